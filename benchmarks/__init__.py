@@ -1,0 +1,1 @@
+"""Benchmark scripts; :mod:`benchmarks.scipy_reference` is the independent baseline model."""

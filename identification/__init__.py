@@ -1,0 +1,1 @@
+"""Identification: least-squares refits of the pam_casadi parameter set (not yet built)."""

@@ -1,0 +1,160 @@
+"""The antagonistic actuator, (x, u, p) -> dx/dt, built once in CasADi SX.
+
+State ``x = [theta (rad), omega (rad/s), p1 (Pa abs), p2 (Pa abs)]``.
+Input ``u = [valve1, valve2]``, each -1 (exhaust), 0 (hold) or +1 (fill); relaxed input
+``w = [fill1, hold1, exhaust1, fill2, hold2, exhaust2]``, mode weights that sum to one per
+valve. The integer codes map onto weights through polynomials that are exact on {-1, 0, 1}:
+``fill = u (u + 1) / 2``, ``exhaust = u (u - 1) / 2``, ``hold = 1 - u^2``, so both forms are
+the same CasADi expression.
+
+Kinematics and signs (consistent with Table 3, where exhausting muscle 2 drives theta
+negative, muscle 1 contracts and muscle 2 extends)::
+
+    k1 = k0 - r theta / l0,            k2 = k0 + dk0 + r theta / l0,
+    T  = (F2 - F1) r,                  J d(omega)/dt = T - T_L           (eq. 14)
+
+with ``F_i`` the tension of muscle ``i`` (static spring plus damper, eqs. 1-5).
+"""
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from . import muscle, valve
+from .params import NAMES, symbols
+
+STATE_NAMES = ["theta_rad", "omega_rad_s", "p1_pa", "p2_pa"]
+INPUT_NAMES = ["valve1", "valve2"]
+WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
+OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
+
+
+def code_to_weights(u):
+    """Mode weights ``[fill, hold, exhaust]`` of one valve code, exact for u in {-1, 0, 1}."""
+    return [u * (u + 1) / 2, 1 - u ** 2, u * (u - 1) / 2]
+
+
+def contractions(theta, prm):
+    """``k1, k2`` [-] of the two muscles at arm angle ``theta`` [rad]."""
+    s = prm["r_m"] * theta / prm["l0_m"]
+    return prm["k0"] - s, prm["k0"] + prm["k0_offset"] + s
+
+
+def muscle_inflow(p_abs, w_fill, w_exhaust, prm):
+    """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
+
+    Fill: supply upstream, muscle downstream. Exhaust: muscle upstream, atmosphere
+    downstream. Flow reverses if the pressures cross.
+    """
+    args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
+    q_fill = valve.signed_flow(prm["p_supply_pa"], p_abs, *args)
+    q_exhaust = valve.signed_flow(p_abs, prm["p_atm_pa"], *args)
+    return w_fill * q_fill - w_exhaust * q_exhaust
+
+
+def rhs(x, w, prm, smooth=False):
+    """Right-hand side dx/dt [rad/s, rad/s^2, Pa/s, Pa/s] for mode weights ``w``.
+
+    Returns
+    -------
+    dx : casadi.SX
+    extra : dict
+        Forces, contractions and torque, for outputs.
+    """
+    theta, omega, p1, p2 = x[0], x[1], x[2], x[3]
+    k1, k2 = contractions(theta, prm)
+    k_dot = prm["r_m"] * omega / prm["l0_m"]
+    k1_dot, k2_dot = -k_dot, k_dot
+    f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth)
+    f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth)
+    torque = (f2 - f1) * prm["r_m"]
+    omega_dot = (torque - prm["load_torque_nm"]) / prm["J_kgm2"]
+    q1 = muscle_inflow(p1, w[0], w[2], prm)
+    q2 = muscle_inflow(p2, w[3], w[5], prm)
+    p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
+    p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
+    dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)
+    return dx, {"force1": f1, "force2": f2, "k1": k1, "k2": k2, "torque": torque,
+                "q1": q1, "q2": q2}
+
+
+@dataclass
+class ActuatorModel:
+    """The CasADi functions of the actuator, all built from the same SX expressions.
+
+    Attributes
+    ----------
+    ode : casadi.Function
+        ``(x[4], u[2], p[np]) -> dx[4]``, integer valve codes.
+    ode_relaxed : casadi.Function
+        ``(x[4], w[6], p[np]) -> dx[4]``, mode weights.
+    outputs : casadi.Function
+        ``(x[4], p[np]) -> y[7]``: theta_deg, p1_kpa, p2_kpa (gauge), force1_n,
+        force2_n (spring force, no damper: what a force gauge at rest reads), k1, k2.
+    static_torque : casadi.Function
+        ``(theta, p1, p2, p) -> T`` [N m] at zero speed.
+    air_content : casadi.Function
+        ``(x, p) -> [P1 V1^n, P2 V2^n]``, conserved while a valve holds.
+    smooth : bool
+        Whether the force limit is the smooth one.
+    """
+
+    ode: ca.Function
+    ode_relaxed: ca.Function
+    outputs: ca.Function
+    static_torque: ca.Function
+    air_content: ca.Function
+    smooth: bool
+
+    n_x = 4
+    n_u = 2
+    n_w = 6
+    n_p = len(NAMES)
+
+
+@lru_cache(maxsize=None)
+def build_model(smooth=False):
+    """Build (once per ``smooth`` flag) the :class:`ActuatorModel`.
+
+    Parameters
+    ----------
+    smooth : bool
+        Use the smooth force limit (for optimisers) instead of the paper's hard clip.
+    """
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("u", 2)
+    w = ca.SX.sym("w", 6)
+    p, prm = symbols()
+    dx_w, extra = rhs(x, w, prm, smooth)
+    weights_of_u = ca.vertcat(*code_to_weights(u[0]), *code_to_weights(u[1]))
+    dx_u = ca.substitute(dx_w, w, weights_of_u)
+    ode_relaxed = ca.Function("pam_ode_relaxed", [x, w, p], [dx_w], ["x", "w", "p"], ["dx"])
+    ode = ca.Function("pam_ode", [x, u, p], [dx_u], ["x", "u", "p"], ["dx"])
+
+    k1, k2 = extra["k1"], extra["k2"]
+    fs1 = muscle.static_force(k1, x[2], prm, prm["k0"], smooth)
+    fs2 = muscle.static_force(k2, x[3], prm, prm["k0"] + prm["k0_offset"], smooth)
+    y = ca.vertcat(x[0] * 180 / np.pi, (x[2] - prm["p_atm_pa"]) / 1e3,
+                   (x[3] - prm["p_atm_pa"]) / 1e3, fs1, fs2, k1, k2)
+    outputs = ca.Function("pam_outputs", [x, p], [y], ["x", "p"], ["y"])
+
+    th, pa, pb = ca.SX.sym("theta"), ca.SX.sym("p1"), ca.SX.sym("p2")
+    ka, kb = contractions(th, prm)
+    t_static = (muscle.static_force(kb, pb, prm, prm["k0"] + prm["k0_offset"], smooth)
+                - muscle.static_force(ka, pa, prm, prm["k0"], smooth)) * prm["r_m"] \
+        - prm["load_torque_nm"]
+    static_torque = ca.Function("pam_static_torque", [th, pa, pb, p], [t_static])
+
+    n = prm["polytropic_n"]
+    content = ca.vertcat(x[2] * muscle.muscle_volume(k1, prm) ** n,
+                         x[3] * muscle.muscle_volume(k2, prm) ** n)
+    air_content = ca.Function("pam_air_content", [x, p], [content])
+    return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, smooth)
+
+
+def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0):
+    """State vector at rest: angle [deg], gauge pressures [kPa] -> SI absolute."""
+    p2_kpa = p1_kpa if p2_kpa is None else p2_kpa
+    pa = params["p_atm_pa"]
+    return np.array([np.radians(theta_deg), 0.0, pa + p1_kpa * 1e3, pa + p2_kpa * 1e3])

@@ -1,0 +1,98 @@
+"""Resolve what the paper leaves inconsistent: effective flow quantity and K_S, from Table 4.
+
+1. With the datasheet conductance an exhaust empties the muscle several times faster than
+   Table 4 shows. One effective quantity is fitted to Table 4's p2 column: either the
+   conductance ``C_m3_per_s_pa`` or a dead volume ``dead_volume_m3`` per muscle. Both are
+   tried; the one with the smaller p2 RMSE is kept (and its p1 RMSE is reported, since the
+   p1 column is a check neither was fitted to).
+2. The paper's undefined constant K_S is read as a linear spring in each muscle,
+   ``F_S = F(k, P) + K_S (k0 - k)``, fitted to Table 4's angle column.
+
+The two one-parameter fits are coupled (the angle changes the volumes, the pressure the
+forces); they are alternated until neither changes (a fixed point in which each
+quantity is the least-squares fit to its own column, as the issue asks).
+"""
+import json
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .data import load_steady_table
+from .params import datasheet_parameters
+from .paths import data_file
+from .steady import predict_steady_table
+
+CANDIDATES = {
+    # name: (initial value, bounds, log-scaled)
+    "C_m3_per_s_pa": (1e-9, (1e-11, 1e-8)),
+    "dead_volume_m3": (3e-4, (0.0, 5e-3)),
+}
+COLUMNS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
+
+
+def rmse_by_column(pred, table, rows=None):
+    """RMSE per final-value column between two tables (NaN cells skipped)."""
+    out = {}
+    for c in COLUMNS:
+        a, b = np.asarray(pred[c]), np.asarray(table[c])
+        if rows is not None:
+            a, b = a[rows], b[rows]
+        ok = np.isfinite(a) & np.isfinite(b)
+        out[c] = float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else float("nan")
+    return out
+
+
+def _fit_scalar(params, name, column, table, x0, bounds):
+    scale = x0 if x0 > 0 else 1.0
+
+    def res(z):
+        pr = predict_steady_table(table, params.replace(**{name: z[0] * scale}))
+        return pr[column] - table[column]
+
+    sol = least_squares(res, [x0 / scale], bounds=([bounds[0] / scale], [bounds[1] / scale]),
+                        x_scale="jac", xtol=1e-12, ftol=1e-12, diff_step=1e-6)
+    if not sol.success:
+        raise RuntimeError(f"fit of {name} to {column} did not converge: {sol.message}")
+    return float(sol.x[0] * scale)
+
+
+def calibrate(table=None, candidates=CANDIDATES, max_rounds=30, progress=print):
+    """Fit each candidate flow quantity (to p2) and K_S (to theta); pick the best candidate.
+
+    Returns
+    -------
+    dict
+        ``quantity``, ``values`` (the fitted parameters), ``rmse`` per column for the
+        chosen candidate, and ``candidates`` (each one's values and RMSEs).
+    """
+    table = table if table is not None else load_steady_table(data_file("table4_paper_model.csv"))
+    base = datasheet_parameters()
+    report = {}
+    for name, (q0, bounds) in candidates.items():
+        q, ks = q0, 0.0
+        for rnd in range(max_rounds):
+            q_new = _fit_scalar(base.replace(K_S_N=ks), name, "p2_final_kpa", table,
+                                q if q > 0 else q0, bounds)
+            ks_new = _fit_scalar(base.replace(**{name: q_new}), "K_S_N", "theta_final_deg",
+                                 table, ks if ks > 0 else 1000.0, (0.0, 1e5))
+            done = abs(q_new - q) <= 1e-7 * abs(q_new) and abs(ks_new - ks) <= 1e-7 * abs(ks_new)
+            q, ks = q_new, ks_new
+            if progress:
+                progress(f"  [{name}] round {rnd + 1}: {name} = {q:.6g}, K_S_N = {ks:.6g}")
+            if done:
+                break
+        pr = predict_steady_table(table, base.replace(**{name: q, "K_S_N": ks}))
+        report[name] = {"values": {name: q, "K_S_N": ks}, "rmse": rmse_by_column(pr, table),
+                        "rounds": rnd + 1}
+    best = min(report, key=lambda n: report[n]["rmse"]["p2_final_kpa"])
+    return {"quantity": best, "values": report[best]["values"], "rmse": report[best]["rmse"],
+            "candidates": report,
+            "note": "written by `pam calibrate`: effective flow quantity fitted to Table 4 p2, "
+                    "K_S fitted to Table 4 theta (alternating one-parameter fits)"}
+
+
+def write_calibration(result, path=None, force=False):
+    from .io import write_text_safely
+    from .paths import DATA_DIR
+    path = path or DATA_DIR / "calibration.json"
+    return write_text_safely(path, json.dumps(result, indent=2) + "\n", force=force)

@@ -1,0 +1,188 @@
+"""The ``pam`` command line: parses, calls the library, prints. No physics here."""
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PamError
+
+EPILOG = """Units: pressures are gauge kPa in files and on screen, angles in degrees,
+contractions in % on screen. Every command takes --params FILE, a parameter JSON written
+by `pam params --json`. Bad input gives one message naming the file, row and column, and
+exit status 2; no existing file is overwritten without --force."""
+
+
+def _add_params(p):
+    p.add_argument("--params", metavar="FILE",
+                   help="parameter JSON (default: the built-in calibrated set; see `pam params`)")
+
+
+def _load_params(args):
+    from .params import default_parameters, load_parameters
+    if getattr(args, "params", None):
+        return load_parameters(args.params)
+    return default_parameters(getattr(args, "preset", "calibrated") or "calibrated")
+
+
+def cmd_params(args):
+    from .params import NAMES, SPEC_BY_NAME
+    params = _load_params(args)
+    if args.json:
+        print(params.to_json())
+        return 0
+    print(f"{'name':16s} {'value':>14s}  {'unit':11s} source")
+    for n in NAMES:
+        s = SPEC_BY_NAME[n]
+        print(f"{n:16s} {params[n]:14.6g}  {s.unit:11s} {s.source}")
+    return 0
+
+
+def _schedule_from_args(args):
+    from .schedule import ValveSchedule
+    if args.valve_file:
+        return ValveSchedule.from_file(args.valve_file)
+    if args.t_open < 0:
+        raise PamError(f"--t-open must be >= 0 s, got {args.t_open}")
+    return ValveSchedule.pulse(args.t_open, args.muscle, args.mode)
+
+
+def cmd_simulate(args):
+    from .actuator import initial_state
+    from .data import TRACE_COLUMNS, write_csv
+    from .io import check_writable
+    from .simulate import Simulator
+    params = _load_params(args)
+    if args.duration <= 0:
+        raise PamError(f"--duration must be positive, got {args.duration}")
+    for out in (args.csv, args.plot):
+        if out:
+            check_writable(out, args.force)
+    schedule = _schedule_from_args(args)
+    x0 = initial_state(params, args.p1_kpa, args.p2_kpa, args.theta_deg)
+    sim = Simulator(args.method, dt_out=args.dt)
+    trace = sim.simulate(schedule, args.duration, x0, params)
+    if args.csv:
+        write_csv(args.csv, TRACE_COLUMNS, trace.columns(args.experiment), force=args.force)
+    if args.plot:
+        from .plots import trace_plot
+        trace_plot(trace, args.plot, f"pam simulate ({args.method})")
+    y = {k: v[-1] for k, v in trace.y.items()}
+    print(f"t_s={trace.t_s[-1]:.4g} theta_deg={y['theta_deg']:.4f} p1_kpa={y['p1_kpa']:.3f} "
+          f"p2_kpa={y['p2_kpa']:.3f} k1_percent={100 * y['k1']:.3f} "
+          f"k2_percent={100 * y['k2']:.3f}")
+    return 0
+
+
+def cmd_reproduce(args):
+    from .reproduce import run
+    run(args.out, _load_params(args), method=args.method, force=args.force)
+    return 0
+
+
+def cmd_calibrate(args):
+    import json
+    from .calibration import calibrate, write_calibration
+    from .data import load_steady_table
+    from .paths import data_file
+    table = load_steady_table(args.table or data_file("table4_paper_model.csv"))
+    res = calibrate(table)
+    if args.out:
+        write_calibration(res, args.out, force=args.force)
+        print(f"wrote {args.out}")
+    else:
+        print(json.dumps(res, indent=2))
+    return 0
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(
+        prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
+        "actuator (two FESTO MAS-20 muscles, two on/off 3/3 valves), built in CasADi.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("params", help="print the parameter set (name, value, unit, source)",
+                       description="Print the parameter set. With --json, print the parameter "
+                       "file that every --params option reads.")
+    p.add_argument("--json", action="store_true", help="print the JSON parameter file")
+    p.add_argument("--preset", choices=["calibrated", "datasheet"], default="calibrated",
+                   help="built-in set: calibrated to Table 4 (default) or datasheet values only")
+    _add_params(p)
+    p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser(
+        "simulate", help="simulate one experiment and write its trace",
+        description="Simulate one experiment from rest at theta = 0 with both muscles at "
+        "548 kPa (the paper's set-up), by default an exhaust pulse of muscle 2. Prints the "
+        "final state; --csv writes the trace (columns experiment,t_s,valve1,valve2,theta_deg,"
+        "p1_kpa,p2_kpa,force1_n,force2_n), --plot a figure.",
+        epilog="Valve codes: -1 exhaust, 0 hold, +1 fill. A --valve-file has columns "
+        "t_s,valve1,valve2; each row's codes hold from its t_s until the next row "
+        "(both valves hold before the first row).")
+    p.add_argument("--t-open", type=float, default=0.5, metavar="S",
+                   help="valve opening time of the pulse [s] (default 0.5)")
+    p.add_argument("--mode", choices=["exhaust", "fill"], default="exhaust",
+                   help="pulse mode (default exhaust)")
+    p.add_argument("--muscle", type=int, choices=[1, 2], default=2,
+                   help="muscle whose valve pulses (default 2)")
+    p.add_argument("--valve-file", metavar="CSV", help="any valve sequence instead of a pulse")
+    p.add_argument("--duration", type=float, default=2.0, metavar="S",
+                   help="simulated time [s] (default 2, the paper's)")
+    p.add_argument("--p1-kpa", type=float, default=548.0, help="initial gauge pressure, muscle 1")
+    p.add_argument("--p2-kpa", type=float, default=548.0, help="initial gauge pressure, muscle 2")
+    p.add_argument("--theta-deg", type=float, default=0.0, help="initial arm angle [deg]")
+    p.add_argument("--method", choices=["cvodes", "idas", "rk4"], default="cvodes",
+                   help="integrator (default cvodes; rk4 is fixed-step 0.1 ms)")
+    p.add_argument("--dt", type=float, default=1e-3, metavar="S",
+                   help="output sample period [s] (default 0.001)")
+    p.add_argument("--experiment", default="sim", help="name in the CSV's experiment column")
+    p.add_argument("--csv", metavar="OUT", help="write the trace CSV")
+    p.add_argument("--plot", metavar="OUT.png", help="write a plot")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    _add_params(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "reproduce", help="the paper's 15 experiments: tables, errors and figures",
+        description="Simulate the 15 exhaust experiments of the paper's Tables 3 and 4, print "
+        "measured / paper-model / our steady states with RMSE and relative errors (Fig. 7), "
+        "the dynamic overshoot figures, and write plots like Figs. 4, 7-18.")
+    p.add_argument("--out", default="pam_reproduce", metavar="DIR",
+                   help="folder for plots and tables (default ./pam_reproduce)")
+    p.add_argument("--method", choices=["cvodes", "idas", "rk4"], default="cvodes")
+    p.add_argument("--force", action="store_true", help="replace files in a non-empty --out")
+    _add_params(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser(
+        "calibrate", help="refit the effective conductance and K_S to a steady table",
+        description="Fit the effective flow quantity (conductance or dead volume, whichever "
+        "fits better) to the p2 column and K_S to the angle column of a steady-state table "
+        "(default the paper's Table 4), starting from the datasheet parameters.")
+    p.add_argument("--table", metavar="CSV", help="steady-state table (default Table 4)")
+    p.add_argument("--out", metavar="JSON", help="write the result (default: print it)")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+    p.set_defaults(func=cmd_calibrate)
+    return ap
+
+
+def main(argv=None):
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return args.func(args)
+    except PamError as e:
+        print(f"pam: error: {e}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as e:
+        print(f"pam: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("pam: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

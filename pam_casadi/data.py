@@ -1,0 +1,206 @@
+"""Loaders for every table the project reads; errors name the file, row and column.
+
+Rows are counted from 1 for the first data row (the header is row 0). An empty cell means
+"not measured" where a loader allows missing values; the text ``nan`` is always an error.
+"""
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+
+STEADY_COLUMNS = ["t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
+                  "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
+TRACE_COLUMNS = ["experiment", "t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa",
+                 "force1_n", "force2_n"]
+TRACE_OPTIONAL = {"force1_n", "force2_n"}
+VALVE_COLUMNS = ["t_s", "valve1", "valve2"]
+DATASHEET_COLUMNS = ["pressure_kpa", "contraction", "force_n"]
+VALVE_CODES = (-1, 0, 1)
+
+
+def _read_rows(path, required, optional=(), text_columns=()):
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise DataError(path, "file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(path, f"cannot read file: {e}") from None
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    if not rows:
+        raise DataError(path, "file is empty; expected a header " + ",".join(required))
+    header = [c.strip() for c in rows[0]]
+    unknown = [c for c in header if c not in required and c not in optional]
+    missing = [c for c in required if c not in header]
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if missing or unknown or dup:
+        parts = []
+        if missing:
+            parts.append(f"missing column(s) {missing}")
+        if unknown:
+            parts.append(f"unknown column(s) {unknown}")
+        if dup:
+            parts.append(f"repeated column(s) {dup}")
+        raise DataError(path, "; ".join(parts) + "; expected header "
+                        + ",".join(list(required) + [o for o in optional if o in header]),
+                        row=0)
+    if len(rows) < 2:
+        raise DataError(path, "no data rows after the header")
+    cols = {c: [] for c in header}
+    for i, r in enumerate(rows[1:], start=1):
+        if len(r) != len(header):
+            raise DataError(path, f"has {len(r)} fields, the header has {len(header)}", row=i)
+        for c, v in zip(header, r):
+            v = v.strip()
+            if c in text_columns:
+                cols[c].append(v)
+                continue
+            if v == "":
+                cols[c].append(math.nan)  # missing, checked by the caller
+                continue
+            try:
+                x = float(v)
+            except ValueError:
+                raise DataError(path, f"'{v}' is not a number", row=i, column=c) from None
+            if not math.isfinite(x):
+                raise DataError(path, f"'{v}' is not a finite number (leave the cell empty "
+                                "if it was not measured)", row=i, column=c)
+            cols[c].append(x)
+    return {c: (np.array(v, dtype=object) if c in text_columns else np.array(v, float))
+            for c, v in cols.items()}
+
+
+def _require_present(path, cols, names):
+    for c in names:
+        bad = np.flatnonzero(np.isnan(cols[c]))
+        if bad.size:
+            raise DataError(path, "value missing (this column must be filled)",
+                            row=int(bad[0]) + 1, column=c)
+
+
+def _check_codes(path, cols, names, offset=0):
+    for c in names:
+        for i, v in enumerate(cols[c]):
+            if v not in VALVE_CODES:
+                raise DataError(path, f"valve code {v:g} is not -1 (exhaust), 0 (hold) or "
+                                "+1 (fill)", row=i + 1 + offset, column=c)
+
+
+def load_datasheet(path):
+    """FESTO force points: ``pressure_kpa`` (gauge), ``contraction`` (fraction), ``force_n``."""
+    cols = _read_rows(path, DATASHEET_COLUMNS)
+    _require_present(path, cols, DATASHEET_COLUMNS)
+    return cols
+
+
+def load_steady_table(path, allow_missing=False):
+    """Steady-state table with the columns of :data:`STEADY_COLUMNS`.
+
+    Parameters
+    ----------
+    path : str or Path
+    allow_missing : bool
+        If True, empty cells in the final-value columns are kept as NaN (not measured).
+        ``t_open_s`` and the initial pressures must always be present.
+
+    Returns
+    -------
+    dict
+        Column name -> float array (pressures gauge kPa, k2 in %, theta in degrees).
+    """
+    cols = _read_rows(path, STEADY_COLUMNS)
+    _require_present(path, cols, STEADY_COLUMNS[:3] if allow_missing else STEADY_COLUMNS)
+    for i, t in enumerate(cols["t_open_s"]):
+        if t < 0:
+            raise DataError(path, f"opening time {t:g} s is negative", row=i + 1,
+                            column="t_open_s")
+    for c in ("p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa", "p2_final_kpa"):
+        for i, v in enumerate(cols[c]):
+            if v < -101.325:
+                raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i + 1,
+                                column=c)
+    for i, (pi, pf) in enumerate(zip(cols["p2_initial_kpa"], cols["p2_final_kpa"])):
+        if cols["t_open_s"][i] > 0 and np.isfinite(pf) and pf > pi + 1e-9:
+            raise DataError(path, f"final pressure {pf:g} kPa exceeds the initial {pi:g} kPa "
+                            "after an exhaust of muscle 2", row=i + 1, column="p2_final_kpa")
+    return cols
+
+
+def load_valve_file(path):
+    """Valve sequence: ``t_s,valve1,valve2``; each row's codes hold until the next row.
+
+    Returns
+    -------
+    dict
+        ``t_s`` (strictly increasing, first >= 0), ``valve1``, ``valve2`` (ints in -1, 0, 1).
+    """
+    cols = _read_rows(path, VALVE_COLUMNS)
+    _require_present(path, cols, VALVE_COLUMNS)
+    _check_codes(path, cols, ["valve1", "valve2"])
+    t = cols["t_s"]
+    if t[0] < 0:
+        raise DataError(path, f"time {t[0]:g} s is negative", row=1, column="t_s")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 2
+        raise DataError(path, f"time {t[i - 1]:g} s does not increase (previous row "
+                        f"{t[i - 2]:g} s)", row=i, column="t_s")
+    return {"t_s": t, "valve1": cols["valve1"].astype(int), "valve2": cols["valve2"].astype(int)}
+
+
+def load_traces(path, allow_missing=True):
+    """Trace CSV (columns of :data:`TRACE_COLUMNS`, the force columns optional).
+
+    Returns
+    -------
+    dict
+        Experiment name -> dict of column arrays, in file order. Within each experiment
+        ``t_s`` strictly increases and valve codes are -1, 0 or +1. Empty measurement cells
+        are NaN (not measured) when ``allow_missing``.
+    """
+    cols = _read_rows(path, [c for c in TRACE_COLUMNS if c not in TRACE_OPTIONAL],
+                      optional=TRACE_OPTIONAL, text_columns=("experiment",))
+    _require_present(path, cols, ["t_s", "valve1", "valve2"])
+    if not allow_missing:
+        _require_present(path, cols, ["theta_deg", "p1_kpa", "p2_kpa"])
+    _check_codes(path, cols, ["valve1", "valve2"])
+    names = list(dict.fromkeys(cols["experiment"]))
+    out = {}
+    for name in names:
+        idx = np.flatnonzero(cols["experiment"] == name)
+        if name == "":
+            raise DataError(path, "experiment name is empty", row=int(idx[0]) + 1,
+                            column="experiment")
+        t = cols["t_s"][idx]
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            i = int(idx[bad[0] + 1]) + 1
+            raise DataError(path, f"time {t[bad[0] + 1]:g} s does not increase within "
+                            f"experiment '{name}'", row=i, column="t_s")
+        out[name] = {c: v[idx] for c, v in cols.items() if c != "experiment"}
+    return out
+
+
+def write_csv(path, columns, data, force=False, fmt="{:.10g}"):
+    """Write columns (name -> sequence) as CSV, refusing to overwrite unless ``force``."""
+    from .io import write_text_safely
+    n = len(data[columns[0]])
+    lines = [",".join(columns)]
+    for i in range(n):
+        cells = []
+        for c in columns:
+            v = data[c][i]
+            if isinstance(v, str):
+                cells.append(v)
+            elif isinstance(v, (int, np.integer)):
+                cells.append(str(int(v)))
+            elif v is None or (isinstance(v, float) and math.isnan(v)):
+                cells.append("")
+            else:
+                cells.append(fmt.format(float(v)))
+        lines.append(",".join(cells))
+    return write_text_safely(path, "\n".join(lines) + "\n", force=force)

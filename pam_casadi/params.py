@@ -1,0 +1,331 @@
+"""The one named parameter set: name, unit, nominal value and source, in one table.
+
+Every model function takes the parameters as one symbolic vector built from this table
+(:meth:`ParameterSet.symbols`), so identification can free any subset by name. Values are
+SI inside the code; the JSON file (``pam params --json``) uses the keys the project agreed
+on, where pressures are in kPa and the polynomials are lists/objects.
+"""
+import json
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from . import force as force_mod
+from .errors import DataError
+from .paths import data_file
+from .volume import VolumeGeometry, braid_angle_from_datasheet, D0_M
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One row of the parameter table.
+
+    Attributes
+    ----------
+    name : str
+        Key in the symbolic vector (SI units).
+    unit : str
+        Unit of the value in the vector.
+    description : str
+        What it is.
+    source : str
+        Where its nominal value comes from.
+    """
+
+    name: str
+    unit: str
+    description: str
+    source: str
+
+
+_VOLUME_NAMES = ["V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"]
+
+SPECS = [
+    ParamSpec("l0_m", "m", "rest length of each muscle", "paper Table 2"),
+    ParamSpec("k0", "-", "initial contraction of both muscles (fraction)", "paper Table 2 (10.8 %)"),
+    ParamSpec("k0_offset", "-", "muscle 2's initial contraction minus muscle 1's "
+              "(mounting asymmetry)", "0: the paper assumes symmetric mounting"),
+    ParamSpec("J_kgm2", "kg m2", "moment of inertia of arm and load", "paper Table 2"),
+    ParamSpec("r_m", "m", "chain-gear radius (lever of each muscle force)",
+              "least squares of k2 - k0 = r theta / l0 over paper Table 4"),
+    ParamSpec("R_m2s", "m2 s", "damping coefficient of eq. (5), F_D = -R P dk/dt",
+              "paper Table 2"),
+    ParamSpec("C_m3_per_s_pa", "m3/(s Pa)", "effective sonic conductance of each valve",
+              "Matrix 821 datasheet 2.6167e-9; calibrated preset: fitted to Table 4's p2 column"),
+    ParamSpec("b_critical", "-", "critical pressure ratio of each valve",
+              "Matrix 821 datasheet / paper Table 2 (0.433)"),
+    ParamSpec("K_S_N", "N", "linear spring added to each muscle's static force, "
+              "K_S (k0 - k), N per unit contraction",
+              "0 in the datasheet preset; calibrated preset: fitted to Table 4's angle column"),
+    ParamSpec("T0_K", "K", "reference temperature of the normal flow", "ISO 6358 (20 degC)"),
+    ParamSpec("T1_K", "K", "upstream air temperature (isothermal model)", "room temperature"),
+    ParamSpec("p_supply_pa", "Pa", "absolute supply pressure",
+              "600 kPa gauge: the MAS-20's maximum operating pressure (not in the paper)"),
+    ParamSpec("p_atm_pa", "Pa", "atmospheric pressure (exhaust and normal-flow reference)",
+              "standard atmosphere"),
+    ParamSpec("polytropic_n", "-", "polytropic exponent of the pressure dynamics",
+              "1: isothermal, eq. (7)-(8)"),
+    ParamSpec("dead_volume_m3", "m3", "tube and fitting volume added to each muscle", "0"),
+    ParamSpec("load_torque_nm", "N m", "external load torque T_L of eq. (14)",
+              "0: horizontal arm, no load"),
+] + [
+    ParamSpec(n, "m3", f"coefficient {c} of V = a k^3 + b k^2 + c k + d, eq. (9)",
+              "ideal braid geometry, D0 = 20 mm, l0, braid angle from datasheet F(0, p)")
+    for n, c in zip(_VOLUME_NAMES, "abcd")
+] + [
+    ParamSpec(n, f"N/kPa^{j}", f"coefficient of k^{i} p^{j} in eq. (3) (k fraction, p kPa gauge)",
+              "least squares on the FESTO datasheet points")
+    for n, (i, j) in zip(force_mod.COEFFICIENT_NAMES, force_mod.EXPONENTS)
+] + [
+    ParamSpec("F_min_n", "N", "lower limit of the static force approximator", "paper (0 N)"),
+    ParamSpec("F_max_n", "N", "upper limit of the static force approximator", "paper (1200 N)"),
+]
+NAMES = [s.name for s in SPECS]
+SPEC_BY_NAME = {s.name: s for s in SPECS}
+
+#: The keys of the JSON parameter file that map one-to-one onto a vector entry.
+_JSON_SCALARS = {
+    "l0_m": "l0_m", "k0": "k0", "k0_offset": "k0_offset", "J_kgm2": "J_kgm2", "r_m": "r_m",
+    "R_m2s": "R_m2s", "C_m3_per_s_pa": "C_m3_per_s_pa", "K_S_N": "K_S_N",
+    "b_critical": "b_critical", "T0_K": "T0_K", "T1_K": "T1_K",
+    "polytropic_n": "polytropic_n", "dead_volume_m3": "dead_volume_m3",
+    "load_torque_nm": "load_torque_nm",
+}
+_JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
+REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
+                      + ["volume_poly_m3", "force_poly", "force_limits_n"])
+_OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm"}
+
+#: Experiment settings of the paper (not model parameters).
+P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
+PAPER_F0_N = 695.8  # initial force, Table 2
+
+
+@dataclass
+class ParameterSet:
+    """Values of every parameter in :data:`SPECS`, SI, in vector order.
+
+    Attributes
+    ----------
+    values : dict
+        Name -> float.
+    meta : dict
+        Anything else carried along in the JSON file (fit reports, provenance).
+    """
+
+    values: dict
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        missing = [n for n in NAMES if n not in self.values]
+        if missing:
+            raise KeyError(f"parameter set lacks {missing}")
+
+    def __getitem__(self, name):
+        return self.values[name]
+
+    def vector(self):
+        """Values as a numpy vector in :data:`NAMES` order."""
+        return np.array([self.values[n] for n in NAMES], dtype=float)
+
+    def replace(self, **changes):
+        """A copy with some values changed (by vector name)."""
+        unknown = set(changes) - set(NAMES)
+        if unknown:
+            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; known: {NAMES}")
+        vals = dict(self.values)
+        vals.update({k: float(v) for k, v in changes.items()})
+        return ParameterSet(vals, dict(self.meta))
+
+    def force_coefficients(self):
+        return [self.values[n] for n in force_mod.COEFFICIENT_NAMES]
+
+    def volume_coefficients(self):
+        return [self.values[n] for n in _VOLUME_NAMES]
+
+    # -- JSON ---------------------------------------------------------------------------
+    def to_json_dict(self):
+        """The agreed JSON schema (kPa where the key says so)."""
+        out = {k: self.values[v] for k, v in _JSON_SCALARS.items()}
+        out["p_atm_kpa"] = self.values["p_atm_pa"] / 1e3
+        out["p_supply_kpa"] = (self.values["p_supply_pa"] - self.values["p_atm_pa"]) / 1e3
+        out["volume_poly_m3"] = self.volume_coefficients()
+        out["force_poly"] = {
+            "k_unit": "fraction", "p_unit": "kPa",
+            "coefficients": {n: self.values[n] for n in force_mod.COEFFICIENT_NAMES},
+        }
+        out["force_limits_n"] = [self.values["F_min_n"], self.values["F_max_n"]]
+        out["units"] = {k: SPEC_BY_NAME[v].unit for k, v in _JSON_SCALARS.items()}
+        out["units"].update({k: "kPa (gauge)" if k == "p_supply_kpa" else "kPa (absolute)"
+                             for k in _JSON_KPA})
+        out.update(self.meta)
+        return out
+
+    def to_json(self, indent=2):
+        return json.dumps(self.to_json_dict(), indent=indent)
+
+    def save(self, path, force=False):
+        """Write the JSON file; refuse to overwrite an existing file unless ``force``."""
+        from .io import write_text_safely
+        write_text_safely(path, self.to_json() + "\n", force=force)
+
+
+def symbols():
+    """Symbolic parameter vector and a dict name -> its SX element.
+
+    Returns
+    -------
+    p : casadi.SX
+        Column vector of :data:`NAMES`.
+    named : dict
+        Name -> scalar SX.
+    """
+    p = ca.SX.sym("p", len(NAMES))
+    return p, {n: p[i] for i, n in enumerate(NAMES)}
+
+
+def _load_datasheet():
+    from .data import load_datasheet
+    return load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
+
+
+def force_fit():
+    """Fit of eq. (3) to the built-in datasheet points (see :mod:`pam_casadi.force`)."""
+    ds = _load_datasheet()
+    return force_mod.fit_polynomial(ds["contraction"], ds["pressure_kpa"], ds["force_n"])
+
+
+def volume_geometry(l0_m=0.25):
+    """Braid geometry of the MAS-20 from the datasheet (see :mod:`pam_casadi.volume`)."""
+    ds = _load_datasheet()
+    alpha0 = braid_angle_from_datasheet(ds["contraction"], ds["pressure_kpa"], ds["force_n"])
+    return VolumeGeometry(l0_m, D0_M, alpha0)
+
+
+def gear_radius_from_table4(l0_m=0.25, k0=0.108):
+    """Gear radius [m] from Table 4: least squares of ``k2 - k0 = r theta / l0`` (no intercept)."""
+    from .data import load_steady_table
+    t4 = load_steady_table(data_file("table4_paper_model.csv"))
+    theta = np.radians(t4["theta_final_deg"])
+    dk = t4["k2_final_percent"] / 100.0 - k0
+    return float(l0_m * (dk @ theta) / (theta @ theta))
+
+
+def datasheet_parameters():
+    """Parameters from the paper and datasheets alone, before any calibration."""
+    l0, k0 = 0.25, 0.108
+    vals = {
+        "l0_m": l0, "k0": k0, "k0_offset": 0.0, "J_kgm2": 0.1143,
+        "r_m": gear_radius_from_table4(l0, k0), "R_m2s": 0.0007,
+        "C_m3_per_s_pa": 2.6167e-9, "b_critical": 0.433, "K_S_N": 0.0,
+        "T0_K": 293.15, "T1_K": 293.15, "p_atm_pa": 101325.0,
+        "p_supply_pa": 101325.0 + 600e3, "polytropic_n": 1.0, "dead_volume_m3": 0.0,
+        "load_torque_nm": 0.0, "F_min_n": 0.0, "F_max_n": 1200.0,
+    }
+    vals.update(zip(_VOLUME_NAMES, volume_geometry(l0).coefficients))
+    vals.update(zip(force_mod.COEFFICIENT_NAMES, force_fit().coefficients))
+    return ParameterSet({n: float(vals[n]) for n in NAMES}, {"preset": "datasheet"})
+
+
+CALIBRATION_FILE = "calibration.json"
+
+
+def default_parameters(preset="calibrated"):
+    """The nominal parameter set.
+
+    Parameters
+    ----------
+    preset : {"calibrated", "datasheet"}
+        ``"datasheet"``: paper and datasheet values only. ``"calibrated"`` (default): the
+        same with the effective quantities fitted to Table 4 by ``pam calibrate``, read
+        from ``data/calibration.json``.
+    """
+    base = datasheet_parameters()
+    if preset == "datasheet":
+        return base
+    if preset != "calibrated":
+        raise ValueError(f"unknown preset {preset!r}: use 'calibrated' or 'datasheet'")
+    path = data_file(CALIBRATION_FILE)
+    with open(path) as f:
+        cal = json.load(f)
+    out = base.replace(**cal["values"])
+    out.meta = {"preset": "calibrated", "calibration": {
+        "file": "data/" + CALIBRATION_FILE, "quantity": cal["quantity"],
+        "fitted": sorted(cal["values"])}}
+    return out
+
+
+def _number(path, key, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise DataError(path, f"key '{key}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parameters_from_json_dict(d, path="<json>"):
+    """Parse the agreed JSON schema into a :class:`ParameterSet`; errors name the key."""
+    if not isinstance(d, dict):
+        raise DataError(path, "the parameter file must hold one JSON object")
+    missing = [k for k in REQUIRED_JSON_KEYS if k not in d and k not in _OPTIONAL_JSON_KEYS]
+    if missing:
+        raise DataError(path, f"missing key(s) {missing}; write a complete file with "
+                        "`pam params --json > FILE` and edit it")
+    vals = {}
+    for k, v in _JSON_SCALARS.items():
+        if k in d:
+            vals[v] = _number(path, k, d[k])
+        else:
+            vals[v] = 0.0
+    vals["p_atm_pa"] = _number(path, "p_atm_kpa", d["p_atm_kpa"]) * 1e3
+    # p_supply_kpa is gauge, like every pressure in the project's files.
+    vals["p_supply_pa"] = _number(path, "p_supply_kpa", d["p_supply_kpa"]) * 1e3 + vals["p_atm_pa"]
+    vp = d["volume_poly_m3"]
+    if not isinstance(vp, list) or len(vp) != 4:
+        raise DataError(path, "key 'volume_poly_m3' must be a list [a, b, c, d] (m3)")
+    for n, x in zip(_VOLUME_NAMES, vp):
+        vals[n] = _number(path, "volume_poly_m3", x)
+    fp = d["force_poly"]
+    if not isinstance(fp, dict) or not isinstance(fp.get("coefficients"), dict):
+        raise DataError(path, "key 'force_poly' must be an object with 'coefficients'")
+    if fp.get("k_unit", "fraction") != "fraction" or fp.get("p_unit", "kPa") != "kPa":
+        raise DataError(path, "force_poly must use k_unit 'fraction' and p_unit 'kPa'")
+    coeffs = fp["coefficients"]
+    lacking = [n for n in force_mod.COEFFICIENT_NAMES if n not in coeffs]
+    if lacking:
+        raise DataError(path, f"force_poly.coefficients lacks {lacking}")
+    for n in force_mod.COEFFICIENT_NAMES:
+        vals[n] = _number(path, f"force_poly.coefficients.{n}", coeffs[n])
+    fl = d["force_limits_n"]
+    if not isinstance(fl, list) or len(fl) != 2:
+        raise DataError(path, "key 'force_limits_n' must be a list [min, max] (N)")
+    vals["F_min_n"], vals["F_max_n"] = (_number(path, "force_limits_n", x) for x in fl)
+    checks = [("l0_m", vals["l0_m"] > 0), ("J_kgm2", vals["J_kgm2"] > 0),
+              ("r_m", vals["r_m"] > 0), ("C_m3_per_s_pa", vals["C_m3_per_s_pa"] > 0),
+              ("b_critical", 0 < vals["b_critical"] < 1), ("R_m2s", vals["R_m2s"] >= 0),
+              ("polytropic_n", 1 <= vals["polytropic_n"] <= 1.67),
+              ("p_atm_kpa", vals["p_atm_pa"] > 0),
+              ("p_supply_kpa", vals["p_supply_pa"] > vals["p_atm_pa"]),
+              ("force_limits_n", vals["F_max_n"] > vals["F_min_n"]),
+              ("dead_volume_m3", vals["dead_volume_m3"] >= 0),
+              ("T1_K", vals["T1_K"] > 0), ("T0_K", vals["T0_K"] > 0)]
+    for key, ok in checks:
+        if not ok:
+            raise DataError(path, f"key '{key}' is out of its physical range")
+    known = set(REQUIRED_JSON_KEYS) | {"units"}
+    meta = {k: v for k, v in d.items() if k not in known}
+    return ParameterSet(vals, meta)
+
+
+def load_parameters(path):
+    """Read a parameter JSON file (``--params FILE``), with errors naming the file and key."""
+    try:
+        with open(path) as f:
+            text = f.read()
+    except OSError as e:
+        raise DataError(path, f"cannot read parameter file: {e.strerror}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise DataError(path, f"not valid JSON: {e.msg} (line {e.lineno}, column {e.colno})") \
+            from None
+    return parameters_from_json_dict(d, path)

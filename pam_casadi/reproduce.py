@@ -1,0 +1,154 @@
+"""``pam reproduce``: the paper's 15 exhaust experiments, its tables and figures, from one call."""
+import json
+from pathlib import Path
+
+import numpy as np
+
+from . import plots
+from .actuator import initial_state
+from .calibration import COLUMNS, rmse_by_column
+from .data import STEADY_COLUMNS, load_datasheet, load_steady_table, write_csv
+from .force import polynomial
+from .metrics import overshoot_percent
+from .params import P0_KPA, PAPER_F0_N, default_parameters, force_fit, volume_geometry
+from .paths import data_file
+from .schedule import ValveSchedule
+from .simulate import Simulator
+from .steady import predict_steady_table
+
+#: Paper, Table 1 and section 4 (for side-by-side printing only; never used in a fit).
+PAPER_FIT = {"sse": 5.1884e5, "r_square": 0.9918, "adj_r_square": 0.9912, "rmse": 44.4159}
+PAPER_OVERSHOOT = {0.1: {"plant": 15.4, "paper_model": 13.6},
+                   0.3: {"plant": 1.5, "paper_model": 3.3}}
+REFERENCE_VOLUME = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
+FILL_AFTER_DEFLATION = [(0.76, 0.28), (0.92, 0.16)]  # the paper's Figs. 17 and 18
+
+
+def relative_error(model, measured):
+    return 100.0 * (np.asarray(model) - np.asarray(measured)) / np.asarray(measured)
+
+
+def run(out_dir, params=None, method="cvodes", force=False, echo=print):
+    """Run every experiment, print the comparison, write plots and tables into ``out_dir``.
+
+    Returns
+    -------
+    dict
+        The summary that is also written to ``out_dir/summary.json``.
+    """
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()) and not force:
+        from .errors import PamError
+        raise PamError(f"{out}: folder exists and is not empty; nothing overwritten "
+                       "(pass --force to replace its files, or --out another folder)")
+    out.mkdir(parents=True, exist_ok=True)
+    params = params or default_parameters()
+    t3 = load_steady_table(data_file("table3_measured.csv"))
+    t4 = load_steady_table(data_file("table4_paper_model.csv"))
+    ds = load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
+    summary = {}
+
+    # -- sub-models ------------------------------------------------------------------------
+    fit = force_fit()
+    f0 = float(polynomial(params["k0"], P0_KPA, params.force_coefficients()))
+    echo("Static force, eq. (3), fitted to %d FESTO datasheet points (k/0.25, p/600 kPa scaled)"
+         % fit.n_points)
+    echo(f"  {'':14s}{'SSE':>12s}{'R-square':>10s}{'adj R-sq':>10s}{'RMSE [N]':>10s}")
+    echo(f"  {'paper Table 1':14s}{PAPER_FIT['sse']:12.4g}{PAPER_FIT['r_square']:10.4f}"
+         f"{PAPER_FIT['adj_r_square']:10.4f}{PAPER_FIT['rmse']:10.2f}")
+    echo(f"  {'ours':14s}{fit.sse:12.4g}{fit.r_square:10.4f}{fit.adj_r_square:10.4f}"
+         f"{fit.rmse:10.2f}")
+    echo(f"  F(k = 10.8 %, 548 kPa) = {f0:.1f} N   (paper Table 2: F0 = {PAPER_F0_N} N)")
+    summary["force_fit"] = {"ours": {"sse": fit.sse, "r_square": fit.r_square,
+                                     "adj_r_square": fit.adj_r_square, "rmse": fit.rmse,
+                                     "n_points": fit.n_points},
+                            "paper": PAPER_FIT, "F0_n": f0, "paper_F0_n": PAPER_F0_N}
+    geo = volume_geometry(params["l0_m"])
+    vc = params.volume_coefficients()
+    echo(f"Volume, eq. (9): braid angle {np.degrees(geo.alpha0_rad):.1f} deg from datasheet "
+         f"F(0, p); V = {vc[0]:.3g} k^3 + {vc[1]:.3g} k^2 + {vc[2]:.3g} k + {vc[3]:.3g} m3")
+    for k in (0.0, params["k0"], 0.2):
+        ours = np.polyval(vc, k) * 1e6
+        ref = np.polyval(REFERENCE_VOLUME, k) * 1e6
+        echo(f"  V({100 * k:4.1f} %) = {ours:6.1f} cm3   (public re-implementation: {ref:6.1f})")
+    summary["volume"] = {"coefficients_m3": vc, "alpha0_deg": float(np.degrees(geo.alpha0_rad)),
+                         "reference_coefficients_m3": REFERENCE_VOLUME}
+    echo(f"Gear radius from Table 4 (k2 - k0 = r theta / l0): r = {1e3 * params['r_m']:.2f} mm")
+    echo(f"Calibrated to Table 4: C = {params['C_m3_per_s_pa']:.4g} m3/(s Pa) "
+         f"(datasheet 2.6167e-9), K_S = {params['K_S_N']:.4g} N; supply "
+         f"{(params['p_supply_pa'] - params['p_atm_pa']) / 1e3:g} kPa")
+
+    # -- steady states, Tables 3 and 4 -----------------------------------------------------
+    echo("Simulating the 15 exhaust experiments (muscle 2, both muscles at 548 kPa) ...")
+    ours = predict_steady_table(t4, params, method=method)
+    write_csv(out / "steady_states_ours.csv", STEADY_COLUMNS, ours, force=True)
+    labels = {"p1_final_kpa": "p1 [kPa]", "p2_final_kpa": "p2 [kPa]",
+              "k2_final_percent": "k2 [%]", "theta_final_deg": "theta [deg]"}
+    head = f"{'T0':>4s} |" + "|".join(f"{labels[c]:^26s}" for c in COLUMNS)
+    echo("\nSteady states: measured (Table 3) / paper model (Table 4) / ours")
+    echo(head)
+    for i, t in enumerate(t4["t_open_s"]):
+        cells = [f"{t3[c][i]:7.1f} {t4[c][i]:7.1f} {ours[c][i]:7.1f}  " for c in COLUMNS]
+        echo(f"{t:4.1f} |" + "|".join(f" {s:25s}" for s in cells))
+    rm_ours_t4 = rmse_by_column(ours, t4)
+    rm_ours_t3 = rmse_by_column(ours, t3)
+    rm_t4_t3 = rmse_by_column(t4, t3)
+    echo("\nRMSE             " + "".join(f"{labels[c]:>13s}" for c in COLUMNS))
+    for name, r in (("ours vs Table 4", rm_ours_t4), ("ours vs Table 3", rm_ours_t3),
+                    ("paper vs Table 3", rm_t4_t3)):
+        echo(f"{name:17s}" + "".join(f"{r[c]:13.2f}" for c in COLUMNS))
+    rel_ours = {c: relative_error(ours[c], t3[c]) for c in COLUMNS}
+    rel_paper = {c: relative_error(t4[c], t3[c]) for c in COLUMNS}
+    echo("Relative error vs measured (Fig. 7), mean |delta| [%]:  "
+         + ", ".join(f"{labels[c]} ours {np.mean(np.abs(rel_ours[c])):.1f} / paper "
+                     f"{np.mean(np.abs(rel_paper[c])):.1f}" for c in COLUMNS))
+    summary["steady"] = {"rmse_ours_vs_table4": rm_ours_t4, "rmse_ours_vs_table3": rm_ours_t3,
+                         "rmse_paper_vs_table3": rm_t4_t3,
+                         "mean_abs_relative_error_percent": {
+                             "ours": {c: float(np.mean(np.abs(rel_ours[c]))) for c in COLUMNS},
+                             "paper": {c: float(np.mean(np.abs(rel_paper[c]))) for c in COLUMNS}}}
+    plots.relative_errors(t4["t_open_s"], {
+        labels[c]: (rel_ours[c], rel_paper[c]) for c in COLUMNS},
+        out / "fig07_relative_errors.png", "Relative errors of predicted steady states (Fig. 7)")
+
+    # -- dynamics ----------------------------------------------------------------------------
+    sim = Simulator(method, dt_out=1e-3)
+    traces = {}
+    for i, t in enumerate(t4["t_open_s"]):
+        traces[t] = sim.simulate(ValveSchedule.pulse(t), 2.0, initial_state(params), params)
+    echo("\nOvershoot of the position response beyond its final value ('amplitude reduction'):")
+    summary["overshoot_percent"] = {}
+    for t, ref in PAPER_OVERSHOOT.items():
+        i = int(np.argmin(np.abs(t4["t_open_s"] - t)))
+        ov = overshoot_percent(traces[t4["t_open_s"][i]].t_s, traces[t4["t_open_s"][i]].y["theta_deg"],
+                               ours["theta_final_deg"][i])
+        echo(f"  T0 = {t} s: plant {ref['plant']} %, paper model {ref['paper_model']} %, "
+             f"ours {ov:.1f} %")
+        summary["overshoot_percent"][str(t)] = {**ref, "ours": ov}
+    five = [0.1, 0.3, 0.5, 0.7, 0.9]
+    sel = {f"T0 = {t} s": traces[t4["t_open_s"][int(np.argmin(np.abs(t4['t_open_s'] - t)))]]
+           for t in five}
+    for fig_no, t in zip(range(8, 13), five):
+        i = int(np.argmin(np.abs(t4["t_open_s"] - t)))
+        plots.response_family(
+            {f"ours, T0 = {t} s": traces[t4["t_open_s"][i]]}, "theta_deg", "theta [deg]",
+            out / f"fig{fig_no:02d}_position_T0_{t}.png",
+            f"Position response, T0 = {t} s (dashed: measured final, dotted: paper model)",
+            finals={f"ours, T0 = {t} s": [(t3["theta_final_deg"][i], "--"),
+                                         (t4["theta_final_deg"][i], ":")]})
+    plots.response_family({k: v for k, v in sel.items()}, "force2_n", "static force F2 [N]",
+                          out / "fig14_force_responses.png",
+                          "Simulated muscle-2 force, five valve openings (Fig. 14)")
+    plots.response_family({k: v for k, v in sel.items()}, "p2_kpa", "p2 [kPa]",
+                          out / "fig16_pressure_responses.png",
+                          "Simulated muscle-2 pressure, five valve openings (Fig. 16)")
+    for fig_no, (t_def, t_inf) in zip((17, 18), FILL_AFTER_DEFLATION):
+        sched = ValveSchedule([0.0, t_def, 2.0, 2.0 + t_inf], [0, 0, 0, 0], [-1, 0, 1, 0])
+        tr = sim.simulate(sched, 4.0, initial_state(params), params)
+        plots.trace_plot(tr, out / f"fig{fig_no}_deflate_{t_def}_inflate_{t_inf}.png",
+                         f"Exhaust muscle 2 for {t_def} s, then fill it for {t_inf} s at 2 s")
+    plots.force_surface(ds, params.force_coefficients(), out / "fig04_force_surface.png")
+    with open(out / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2, default=float)
+    echo(f"\nWrote plots, steady_states_ours.csv and summary.json to {out}/")
+    return summary

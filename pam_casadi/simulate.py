@@ -1,0 +1,252 @@
+"""Integration of the hybrid model: CVODES, IDAS (CasADi ``integrator``) and fixed-step RK4.
+
+All three integrate the same :func:`pam_casadi.actuator.build_model` ODE. The valve codes
+are piecewise constant, so CVODES and IDAS are restarted at every switch (never stepping
+across a discontinuity). RK4 uses a fixed step (default 0.1 ms, the paper's) built with
+``mapaccum``; valve switches are applied at the nearest step.
+"""
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .actuator import build_model, initial_state
+from .errors import SolverError
+from .params import default_parameters
+from .schedule import ValveSchedule
+
+METHODS = ("cvodes", "idas", "rk4")
+
+
+@dataclass
+class Trace:
+    """A simulated (or measured) experiment.
+
+    Attributes
+    ----------
+    t_s : numpy.ndarray
+        Sample times [s].
+    x : numpy.ndarray
+        States (4 x N): theta [rad], omega [rad/s], p1, p2 [Pa abs].
+    valve1, valve2 : numpy.ndarray
+        Codes in force from each sample on.
+    y : dict
+        Outputs by name (theta_deg, p1_kpa, p2_kpa, force1_n, force2_n, k1, k2).
+    """
+
+    t_s: np.ndarray
+    x: np.ndarray
+    valve1: np.ndarray
+    valve2: np.ndarray
+    y: dict = field(default_factory=dict)
+
+    def columns(self, experiment="sim"):
+        """The trace CSV columns (``pam_casadi.data.TRACE_COLUMNS``)."""
+        n = len(self.t_s)
+        return {"experiment": [experiment] * n, "t_s": self.t_s, "valve1": self.valve1,
+                "valve2": self.valve2, "theta_deg": self.y["theta_deg"],
+                "p1_kpa": self.y["p1_kpa"], "p2_kpa": self.y["p2_kpa"],
+                "force1_n": self.y["force1_n"], "force2_n": self.y["force2_n"]}
+
+
+def rk4_step_function(n_sub=1, smooth=False, relaxed=False):
+    """One RK4 sample step ``(x, u, p, dt) -> x_next`` with ``n_sub`` equal sub-steps.
+
+    Parameters
+    ----------
+    n_sub : int
+        Number of classical RK4 steps of length ``dt / n_sub``.
+    relaxed : bool
+        Take mode weights ``w[6]`` instead of valve codes ``u[2]``.
+    """
+    model = build_model(smooth)
+    f = model.ode_relaxed if relaxed else model.ode
+    x = ca.SX.sym("x", 4)
+    u = ca.SX.sym("w" if relaxed else "u", 6 if relaxed else 2)
+    p = ca.SX.sym("p", model.n_p)
+    dt = ca.SX.sym("dt")
+    h = dt / n_sub
+    xk = x
+    for _ in range(n_sub):
+        k1 = f(xk, u, p)
+        k2 = f(xk + h / 2 * k1, u, p)
+        k3 = f(xk + h / 2 * k2, u, p)
+        k4 = f(xk + h * k3, u, p)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    name = "pam_step_relaxed" if relaxed else "pam_step"
+    return ca.Function(name, [x, u, p, dt], [xk], ["x", "w" if relaxed else "u", "p", "dt"],
+                       ["x_next"])
+
+
+class Simulator:
+    """Simulate experiments with one of :data:`METHODS`.
+
+    Parameters
+    ----------
+    method : {"cvodes", "idas", "rk4"}
+    dt_out : float
+        Output sample period [s] (a multiple of ``rk4_dt`` for RK4).
+    rk4_dt : float
+        RK4 step [s]; default the paper's 0.1 ms.
+    reltol, abstol : float
+        Tolerances of CVODES / IDAS.
+    jit : bool
+        Compile the RK4 loop to C with CasADi's JIT (needs a C compiler).
+    smooth : bool
+        Use the smooth force limit.
+    """
+
+    def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
+                 jit=False, smooth=False, integrator_options=None):
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
+        self.method = method
+        self.dt_out = float(dt_out)
+        self.rk4_dt = float(rk4_dt)
+        self.decimate = int(round(self.dt_out / self.rk4_dt))
+        if method == "rk4" and abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12:
+            raise ValueError("dt_out must be a multiple of rk4_dt")
+        self.model = build_model(smooth)
+        self.reltol, self.abstol = reltol, abstol
+        self.jit = jit
+        self.integrator_options = dict(integrator_options or {})
+        self._cache = {}
+
+    # -- integrator building blocks -------------------------------------------------------
+    def _integrator(self, m):
+        """CasADi integrator over m output points of spacing h: dx/dtau = h f, tau = 1..m."""
+        key = ("int", m)
+        if key not in self._cache:
+            x = ca.SX.sym("x", 4)
+            u = ca.SX.sym("u", 2)
+            p = ca.SX.sym("p", self.model.n_p)
+            h = ca.SX.sym("h")
+            ode = h * self.model.ode(x, u, p)
+            opts = {"reltol": self.reltol, "abstol": self.abstol}
+            if self.method == "cvodes":
+                # Adams is the cheaper multistep family here: the ODE is not stiff.
+                opts.update(max_num_steps=100000, linear_multistep_method="adams")
+            opts.update(self.integrator_options)
+            self._cache[key] = ca.integrator(
+                f"sim_{self.method}_{m}", self.method,
+                {"x": x, "p": ca.vertcat(u, p, h), "ode": ode}, 0.0, list(range(1, m + 1)),
+                opts)
+        return self._cache[key]
+
+    def _rk4_chain(self, n):
+        key = ("rk4", n)
+        if key not in self._cache:
+            step = rk4_step_function()
+            x = ca.SX.sym("x", 4)
+            u = ca.SX.sym("u", 2)
+            p = ca.SX.sym("p", self.model.n_p)
+            dt = ca.SX.sym("dt")
+            # one output sample = `decimate` RK4 steps with the same valve codes
+            xs = x
+            for _ in range(self.decimate):
+                xs = step(xs, u, p, dt)
+            opts = {}
+            if self.jit:
+                opts = {"jit": True, "compiler": "shell",
+                        "jit_options": {"flags": ["-O2"], "verbose": False}}
+            sample = ca.Function("pam_sample", [x, u, p, dt], [xs], opts)
+            self._cache[key] = sample.mapaccum(f"rk4_chain_{n}", n)
+        return self._cache[key]
+
+    def _outputs(self, n):
+        key = ("out", n)
+        if key not in self._cache:
+            self._cache[key] = self.model.outputs.map(n)
+        return self._cache[key]
+
+    # -- public ---------------------------------------------------------------------------
+    def simulate(self, schedule, t_end, x0=None, params=None):
+        """Simulate one experiment.
+
+        Parameters
+        ----------
+        schedule : ValveSchedule
+        t_end : float
+            Duration [s].
+        x0 : array_like, optional
+            Initial state; default the paper's (548 kPa in both muscles, theta = 0).
+        params : ParameterSet, optional
+            Default :func:`pam_casadi.params.default_parameters`.
+
+        Returns
+        -------
+        Trace
+        """
+        params = params if params is not None else default_parameters()
+        x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
+        pv = params.vector()
+        if self.method == "rk4":
+            t, xs = self._simulate_rk4(schedule, t_end, x0, pv)
+        else:
+            t, xs = self._simulate_integrator(schedule, t_end, x0, pv)
+        v1, v2 = schedule.codes_at(t)
+        y = np.array(self._outputs(len(t))(xs, pv))
+        names = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
+        return Trace(t, xs, v1, v2, dict(zip(names, y)))
+
+    def _simulate_integrator(self, schedule, t_end, x0, pv):
+        dt = self.dt_out
+        times, states = [0.0], [x0]
+        x = x0
+        for a, b, u in schedule.segments(t_end):
+            # output times: global multiples of dt inside (a, b), then b itself; runs of
+            # equal spacing go to one integrator call, so CVODES restarts only at switches
+            # (and once more after a switch that falls between output samples)
+            first = np.floor(a / dt + 1e-9) + 1
+            out_t = np.r_[np.arange(first, np.floor(b / dt - 1e-9) + 1) * dt, b]
+            steps = np.diff(np.r_[a, out_t])
+            keep = steps > 1e-12
+            out_t, steps = out_t[keep], steps[keep]
+            pieces = []
+            for h in steps:
+                if pieces and abs(pieces[-1][0] - h) <= 1e-9 * dt:
+                    pieces[-1][1] += 1
+                else:
+                    pieces.append([h, 1])
+            t_now = a
+            for h, m in pieces:
+                try:
+                    res = self._integrator(m)(x0=x, p=np.r_[u, pv, h])
+                except RuntimeError as e:
+                    raise SolverError(
+                        f"{self.method} failed on [{t_now:.6g}, {t_now + m * h:.6g}] s with "
+                        f"valve codes {u}: {str(e).splitlines()[-1]} (reltol {self.reltol}, "
+                        f"abstol {self.abstol}); try --method rk4") from None
+                xf = np.array(res["xf"])
+                states.extend(xf.T)
+                x = xf[:, -1]
+                t_now += m * h
+            times.extend(out_t)
+        return np.array(times), np.array(states).T
+
+    def _simulate_rk4(self, schedule, t_end, x0, pv):
+        dt = self.dt_out
+        n = int(round(t_end / dt))
+        t = np.arange(n + 1) * dt
+        # code applied during each output sample, switches snapped to the step grid
+        steps = np.arange(n * self.decimate) * self.rk4_dt
+        v1, v2 = schedule.codes_at(steps + 0.5 * self.rk4_dt)
+        if self.decimate > 1:
+            v1s, v2s = v1.reshape(n, self.decimate), v2.reshape(n, self.decimate)
+            if np.any(v1s != v1s[:, :1]) or np.any(v2s != v2s[:, :1]):
+                return self._simulate_rk4_fine(schedule, t_end, x0, pv)
+            v1, v2 = v1s[:, 0], v2s[:, 0]
+        xs = np.array(self._rk4_chain(n)(x0, np.vstack([v1, v2]), pv, self.rk4_dt))
+        return t, np.hstack([x0[:, None], xs])
+
+    def _simulate_rk4_fine(self, schedule, t_end, x0, pv):
+        """RK4 at output spacing rk4_dt when switches fall between output samples."""
+        fine = Simulator("rk4", dt_out=self.rk4_dt, rk4_dt=self.rk4_dt, jit=self.jit,
+                         smooth=self.model.smooth)
+        t, xs = fine._simulate_rk4(schedule, t_end, x0, pv)
+        return t[::self.decimate], xs[:, ::self.decimate]
+
+
+def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **options):
+    """Simulate one experiment (see :class:`Simulator`)."""
+    return Simulator(method, **options).simulate(schedule, t_end, x0, params)

@@ -1,0 +1,90 @@
+"""Valve flow, ISO 6358, eq. (6) of the paper with its subsonic ratio corrected.
+
+Normal (reference-condition) volume flow from the upstream to the downstream port:
+
+    q = C p_up sqrt(T0 / T_up) phi(r),   r = p_down / p_up,
+    phi(r) = 1                                     for r <= b      (choked),
+    phi(r) = sqrt(1 - ((r - b) / (1 - b))^2)       for b < r       (subsonic).
+
+The paper prints the subsonic ratio as (P2 - b)/(P1 - b); the standard form above is used.
+``phi`` has an infinite slope at ``r -> 1``, which breaks Newton iterations and
+integrator Jacobians. Above ``r_lam`` (default 0.999) it is replaced by the quadratic in
+``s = 1 - r`` that matches ``phi`` and its slope at ``r_lam`` and vanishes at ``r = 1``
+(the "laminar" region that Simscape and others use). The flow is then linear in the
+pressure difference near zero, so :func:`signed_flow` is continuously differentiable
+through ``p_a = p_b`` and flow reverses when the pressures cross.
+"""
+import casadi as ca
+import numpy as np
+
+LAMINAR_RATIO = 0.999
+
+
+def _laminar_coefficients(b, r_lam):
+    """Coefficients ``A, B`` of ``phi = A s + B s^2`` on ``s = 1 - r in [0, 1 - r_lam]``."""
+    x = (r_lam - b) / (1 - b)
+    phi_l = ca.sqrt(1 - x ** 2)
+    slope = x / ((1 - b) * phi_l)  # |d phi / d r| at r_lam
+    s_l = 1 - r_lam
+    big_b = (slope * s_l - phi_l) / s_l ** 2
+    big_a = (2 * phi_l - slope * s_l) / s_l
+    return big_a, big_b
+
+
+def flow_function(ratio, b, r_lam=LAMINAR_RATIO):
+    """Dimensionless flow function ``phi(r)`` of ISO 6358 with the laminar end region.
+
+    Parameters
+    ----------
+    ratio : float or casadi.SX
+        ``p_down / p_up``, in [0, 1].
+    b : float or casadi.SX
+        Critical pressure ratio [-].
+    r_lam : float
+        Start of the laminar region [-].
+    """
+    x = (ratio - b) / (1 - b)
+    subsonic = ca.sqrt(ca.fmax(1 - x ** 2, 0))
+    big_a, big_b = _laminar_coefficients(b, r_lam)
+    s = 1 - ratio
+    laminar = big_a * s + big_b * s ** 2
+    return ca.if_else(ratio <= b, 1.0, ca.if_else(ratio <= r_lam, subsonic, laminar))
+
+
+def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO):
+    """Normal volume flow through the valve from ``p_up`` to ``p_down``, eq. (6) [m3/s].
+
+    Parameters
+    ----------
+    p_up, p_down : float or casadi.SX
+        Absolute upstream and downstream pressure [Pa], ``p_up >= p_down``.
+    conductance : float or casadi.SX
+        Sonic conductance C [m3/(s Pa)].
+    b : float or casadi.SX
+        Critical pressure ratio [-].
+    t0_k, t_up_k : float or casadi.SX
+        Reference and upstream temperature [K].
+    """
+    return p_up * conductance * ca.sqrt(t0_k / t_up_k) * flow_function(p_down / p_up, b, r_lam)
+
+
+def signed_flow(p_from, p_to, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO):
+    """Normal volume flow from port ``p_from`` to port ``p_to`` [m3/s], negative if reversed.
+
+    Eq. (6) applied with the higher pressure as upstream; antisymmetric in its ports.
+    """
+    hi = ca.fmax(p_from, p_to)
+    lo = ca.fmin(p_from, p_to)
+    q = flow(hi, lo, conductance, b, t0_k, t_up_k, r_lam)
+    return ca.if_else(p_from >= p_to, q, -q)
+
+
+def flow_numeric(p_up, p_down, conductance, b, t0_k=293.15, t_up_k=293.15,
+                 r_lam=LAMINAR_RATIO):
+    """:func:`flow` evaluated for numbers, returning a float or numpy array."""
+    p_up_s, p_down_s = ca.SX.sym("pu"), ca.SX.sym("pd")
+    fun = ca.Function("q", [p_up_s, p_down_s],
+                      [flow(p_up_s, p_down_s, conductance, b, t0_k, t_up_k, r_lam)])
+    out = np.array(fun(np.atleast_1d(p_up).astype(float)[None, :] * np.ones(1),
+                       np.atleast_1d(p_down).astype(float)[None, :])).ravel()
+    return out if np.ndim(p_up) or np.ndim(p_down) else float(out[0])

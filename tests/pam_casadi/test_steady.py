@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from pam_casadi import Simulator, ValveSchedule, initial_state
+from pam_casadi.calibration import rmse_by_column
+from pam_casadi.steady import predict_steady_table, settle, steady_after_schedule
+
+
+@pytest.mark.parametrize("t_open", [0.1, 0.7, 1.5])
+def test_settle_equals_long_simulation(params, t_open):
+    sched = ValveSchedule.pulse(t_open)
+    tr = Simulator("cvodes", dt_out=1e-2).simulate(sched, t_open + 10.0, params=params)
+    rest = steady_after_schedule(sched, params)
+    assert tr.y["theta_deg"][-1] == pytest.approx(rest["theta_final_deg"], abs=1e-4)
+    assert tr.y["p2_kpa"][-1] == pytest.approx(rest["p2_final_kpa"], abs=1e-3)
+
+
+def test_settle_of_rest_state_is_itself(params):
+    x0 = initial_state(params)
+    np.testing.assert_allclose(settle(x0, params), x0, atol=1e-9)
+
+
+def test_reproduces_paper_table4(params, table4):
+    # The calibrated parameters (C fitted to p2, K_S to theta) must reproduce the paper's
+    # own model. Tolerances: the issue's "about 1 deg, 2 kPa (p2)"; p1 and k2 were not fitted
+    # and depend on the volume law, which the paper does not give: within the spread of the
+    # two volume laws (ours, derived from braid geometry, gives 11 kPa; the public
+    # re-implementation's cubic about 5 kPa), and within the table's 0.1 % rounding x 2 for k2.
+    pred = predict_steady_table(table4, params)
+    rm = rmse_by_column(pred, table4)
+    assert rm["theta_final_deg"] < 1.0
+    assert rm["p2_final_kpa"] < 2.0
+    assert rm["p1_final_kpa"] < 15.0
+    assert rm["k2_final_percent"] < 0.2
+
+
+def test_closer_to_the_plant_than_the_paper(params, table3, table4):
+    pred = predict_steady_table(table4, params)
+    ours, paper = rmse_by_column(pred, table3), rmse_by_column(table4, table3)
+    assert ours["theta_final_deg"] < paper["theta_final_deg"] * 1.05
+    assert ours["p1_final_kpa"] < paper["p1_final_kpa"]
+
+
+def test_datasheet_conductance_empties_too_fast(datasheet_params, table4):
+    # the inconsistency stated in the issue: with the datasheet C the exhaust is far faster
+    pred = predict_steady_table(table4, datasheet_params)
+    i = int(np.argmin(np.abs(table4["t_open_s"] - 0.5)))
+    assert pred["p2_final_kpa"][i] < 0.7 * table4["p2_final_kpa"][i]
+
+
+def test_steady_needs_holding_valves(params):
+    with pytest.raises(ValueError):
+        steady_after_schedule(ValveSchedule([0.0], [0], [-1]), params)
