@@ -48,10 +48,17 @@ def polynomial(k, p_kpa, coefficients):
     coefficients : sequence
         The 21 coefficients in :data:`COEFFICIENT_NAMES` order (k fraction, p kPa).
     """
-    # Horner-like evaluation by total degree keeps the SX graph small.
-    total = 0
+    # Nested Horner form, sum_i k^i (sum_j a_ij p^j): 20 multiplications and additions,
+    # which keeps the SX graph (and every integrator step) small.
+    by_i = {}
     for (i, j), a in zip(EXPONENTS, coefficients):
-        total = total + a * k ** i * p_kpa ** j
+        by_i.setdefault(i, {})[j] = a
+    total = 0
+    for i in sorted(by_i, reverse=True):
+        inner = 0
+        for j in range(max(by_i[i]), -1, -1):
+            inner = inner * p_kpa + by_i[i].get(j, 0)
+        total = total * k + inner
     return total
 
 

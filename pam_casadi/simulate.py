@@ -133,30 +133,48 @@ class Simulator:
                 opts)
         return self._cache[key]
 
-    def _rk4_chain(self, n):
-        key = ("rk4", n)
+    RK4_CHUNK = 10  # steps unrolled per SX chunk: small enough to compile in seconds
+
+    def _jit_options(self):
+        if not self.jit:
+            return {}
+        return {"jit": True, "compiler": "shell",
+                "jit_options": {"flags": ["-O2"], "verbose": False}}
+
+    def _rk4_chain(self, n_chunks):
+        """RK4 steps chained: (x0, U[2 x K n], p, dt) -> X[4 x K n], K = RK4_CHUNK.
+
+        Each chunk of K steps is one unrolled SX function (optionally JIT-compiled), and
+        ``mapaccum`` chains the chunks: far less call overhead than one call per step.
+        """
+        key = ("rk4", n_chunks)
         if key not in self._cache:
-            step = rk4_step_function()
-            x = ca.SX.sym("x", 4)
-            u = ca.SX.sym("u", 2)
-            p = ca.SX.sym("p", self.model.n_p)
-            dt = ca.SX.sym("dt")
-            # one output sample = `decimate` RK4 steps with the same valve codes
-            xs = x
-            for _ in range(self.decimate):
-                xs = step(xs, u, p, dt)
-            opts = {}
-            if self.jit:
-                opts = {"jit": True, "compiler": "shell",
-                        "jit_options": {"flags": ["-O2"], "verbose": False}}
-            sample = ca.Function("pam_sample", [x, u, p, dt], [xs], opts)
-            self._cache[key] = sample.mapaccum(f"rk4_chain_{n}", n)
+            chunk = self._cache.get("rk4_chunk")
+            if chunk is None:
+                step = rk4_step_function(smooth=self.model.smooth)
+                k = self.RK4_CHUNK
+                x = ca.SX.sym("x", 4)
+                us = ca.SX.sym("u", 2, k)
+                p = ca.SX.sym("p", self.model.n_p)
+                dt = ca.SX.sym("dt")
+                cols, xk = [], x
+                for i in range(k):
+                    xk = step(xk, us[:, i], p, dt)
+                    cols.append(xk)
+                chunk = ca.Function("pam_rk4_chunk", [x, us, p, dt], [xk, ca.horzcat(*cols)],
+                                    self._jit_options())
+                self._cache["rk4_chunk"] = chunk
+            self._cache[key] = chunk.mapaccum(f"rk4_chain_{n_chunks}", n_chunks, [0], [0])
         return self._cache[key]
 
     def _outputs(self, n):
         key = ("out", n)
         if key not in self._cache:
-            self._cache[key] = self.model.outputs.map(n)
+            f = self.model.outputs
+            if self.jit:
+                f = ca.Function("pam_outputs_jit", f.sx_in(), f.call(f.sx_in()),
+                                self._jit_options())
+            self._cache[key] = f.map(n)
         return self._cache[key]
 
     # -- public ---------------------------------------------------------------------------
@@ -225,26 +243,17 @@ class Simulator:
         return np.array(times), np.array(states).T
 
     def _simulate_rk4(self, schedule, t_end, x0, pv):
-        dt = self.dt_out
-        n = int(round(t_end / dt))
-        t = np.arange(n + 1) * dt
-        # code applied during each output sample, switches snapped to the step grid
-        steps = np.arange(n * self.decimate) * self.rk4_dt
-        v1, v2 = schedule.codes_at(steps + 0.5 * self.rk4_dt)
-        if self.decimate > 1:
-            v1s, v2s = v1.reshape(n, self.decimate), v2.reshape(n, self.decimate)
-            if np.any(v1s != v1s[:, :1]) or np.any(v2s != v2s[:, :1]):
-                return self._simulate_rk4_fine(schedule, t_end, x0, pv)
-            v1, v2 = v1s[:, 0], v2s[:, 0]
-        xs = np.array(self._rk4_chain(n)(x0, np.vstack([v1, v2]), pv, self.rk4_dt))
-        return t, np.hstack([x0[:, None], xs])
-
-    def _simulate_rk4_fine(self, schedule, t_end, x0, pv):
-        """RK4 at output spacing rk4_dt when switches fall between output samples."""
-        fine = Simulator("rk4", dt_out=self.rk4_dt, rk4_dt=self.rk4_dt, jit=self.jit,
-                         smooth=self.model.smooth)
-        t, xs = fine._simulate_rk4(schedule, t_end, x0, pv)
-        return t[::self.decimate], xs[:, ::self.decimate]
+        n_out = int(round(t_end / self.dt_out))
+        n = n_out * self.decimate
+        k = self.RK4_CHUNK
+        n_chunks = -(-n // k)
+        # the code applied during each step; switches land on the nearest step
+        mid = (np.arange(n_chunks * k) + 0.5) * self.rk4_dt
+        v1, v2 = schedule.codes_at(mid)
+        _, xs = self._rk4_chain(n_chunks)(x0, np.vstack([v1, v2]), pv, self.rk4_dt)
+        xs = np.array(xs)[:, :n]
+        t = np.arange(n_out + 1) * self.dt_out
+        return t, np.hstack([x0[:, None], xs[:, self.decimate - 1::self.decimate]])
 
 
 def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **options):

@@ -28,7 +28,7 @@ def test_rk4_fourth_order(params):
     sched = ValveSchedule([0.0], [0], [0])
     ref = Simulator("rk4", dt_out=0.02, rk4_dt=1.25e-5).simulate(sched, 0.2, x0, params).x[:, -1]
     errs = []
-    for h in (1e-3, 5e-4, 2.5e-4):
+    for h in (2e-3, 1e-3, 5e-4):
         x = Simulator("rk4", dt_out=0.02, rk4_dt=h).simulate(sched, 0.2, x0, params).x[:, -1]
         errs.append(abs(x[0] - ref[0]))
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))

@@ -1,0 +1,99 @@
+"""Command-line smoke tests and bad-input cases (exit status 2, clear message, no overwrite)."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pam_casadi.cli import main
+from pam_casadi.data import TRACE_COLUMNS, load_traces
+
+
+def run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_console_script_help():
+    res = subprocess.run([sys.executable, "-m", "pam_casadi.cli", "simulate", "--help"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0 and "--valve-file" in res.stdout
+
+
+def test_params_json(capsys):
+    rc, out, _ = run(["params", "--json"], capsys)
+    d = json.loads(out)
+    assert rc == 0 and d["l0_m"] == 0.25 and len(d["force_poly"]["coefficients"]) == 21
+    rc, out, _ = run(["params"], capsys)
+    assert rc == 0 and "C_m3_per_s_pa" in out
+
+
+def test_simulate_writes_trace_and_plot(tmp_path, capsys):
+    csv, png = tmp_path / "t.csv", tmp_path / "t.png"
+    rc, out, _ = run(["simulate", "--t-open", "0.3", "--csv", str(csv), "--plot", str(png)], capsys)
+    assert rc == 0 and "theta_deg=" in out
+    assert csv.read_text().splitlines()[0] == ",".join(TRACE_COLUMNS)
+    tr = load_traces(csv)["sim"]
+    assert tr["theta_deg"][-1] < -5 and png.stat().st_size > 1000
+    # existing outputs are not overwritten without --force
+    before = csv.read_text()
+    rc, _, err = run(["simulate", "--csv", str(csv)], capsys)
+    assert rc == 2 and "exists" in err and csv.read_text() == before
+    rc, _, _ = run(["simulate", "--csv", str(csv), "--force"], capsys)
+    assert rc == 0
+
+
+def test_simulate_valve_file_replays_pulse(tmp_path, capsys):
+    vf = tmp_path / "v.csv"
+    vf.write_text("t_s,valve1,valve2\n0,0,-1\n0.5,0,0\n")
+    rc1, out1, _ = run(["simulate", "--valve-file", str(vf)], capsys)
+    rc2, out2, _ = run(["simulate", "--t-open", "0.5"], capsys)
+    assert rc1 == rc2 == 0 and out1 == out2
+
+
+def test_simulate_with_params_file(tmp_path, capsys):
+    p = tmp_path / "p.json"
+    rc, out, _ = run(["params", "--json"], capsys)
+    d = json.loads(out)
+    d["C_m3_per_s_pa"] *= 2
+    p.write_text(json.dumps(d))
+    _, slow, _ = run(["simulate"], capsys)
+    rc, fast, _ = run(["simulate", "--params", str(p)], capsys)
+    assert rc == 0 and slow != fast
+
+
+@pytest.mark.parametrize("content, fragment", [
+    (None, "file not found"),
+    ("t_s,valve\n0,0\n", "missing column"),
+    ("t_s,valve1,valve2\n0,0,nan\n", "row 1, column 'valve2'"),
+    ("t_s,valve1,valve2\n0.5,0,-1\n0.1,0,0\n", "row 2, column 't_s'"),
+    ("t_s,valve1,valve2\n0,0,3\n", "row 1, column 'valve2'"),
+])
+def test_simulate_bad_valve_file(tmp_path, capsys, content, fragment):
+    vf = tmp_path / "v.csv"
+    if content is not None:
+        vf.write_text(content)
+    out = tmp_path / "o.csv"
+    rc, _, err = run(["simulate", "--valve-file", str(vf), "--csv", str(out)], capsys)
+    assert rc == 2 and fragment in err and "Traceback" not in err and not out.exists()
+
+
+def test_bad_params_json(tmp_path, capsys):
+    p = tmp_path / "p.json"
+    p.write_text("{\"l0_m\": 0.25,}")
+    rc, _, err = run(["simulate", "--params", str(p)], capsys)
+    assert rc == 2 and "not valid JSON" in err and "p.json" in err
+
+
+def test_reproduce(tmp_path, capsys):
+    out = tmp_path / "rep"
+    rc, text, _ = run(["reproduce", "--out", str(out)], capsys)
+    assert rc == 0
+    for frag in ("paper Table 1", "F0 = 695.8", "ours vs Table 4", "T0 = 0.1 s: plant 15.4 %"):
+        assert frag in text
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steady"]["rmse_ours_vs_table4"]["theta_final_deg"] < 1.0
+    assert len(list(out.glob("*.png"))) >= 10
+    rc, _, err = run(["reproduce", "--out", str(out)], capsys)
+    assert rc == 2 and "not empty" in err
