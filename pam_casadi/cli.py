@@ -95,6 +95,17 @@ def cmd_calibrate(args):
     return 0
 
 
+def cmd_export_c(args):
+    from .export import export_c
+    params = _load_params(args)
+    files = export_c(args.out, params, baked=args.baked, force=args.force,
+                     substeps=args.substeps)
+    for f in files:
+        print(f"wrote {f}")
+    print(f"build with: make -C {args.out}   (then {args.out}/example_main)")
+    return 0
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
@@ -165,6 +176,23 @@ def build_parser():
     p.add_argument("--out", metavar="JSON", help="write the result (default: print it)")
     p.add_argument("--force", action="store_true", help="overwrite --out")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser(
+        "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",
+        description="Generate plain C of the model with CasADi: pam_ode(x, u, p) -> dx/dt, "
+        "pam_step(x, u, p, dt) -> next state (RK4), their Jacobians w.r.t. x and u, and the "
+        "same for the relaxed mode weights w. The header documents the order and units of "
+        "every input and output. `make -C DIR` builds libpam_model.so and example_main.",
+        epilog="x = [theta rad, omega rad/s, p1 Pa abs, p2 Pa abs]; u = [valve1, valve2] in "
+        "{-1, 0, +1}; w = [fill1, hold1, exhaust1, fill2, hold2, exhaust2].")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
+    p.add_argument("--baked", action="store_true",
+                   help="bake the parameter values in as constants (no p input)")
+    p.add_argument("--substeps", type=int, default=1, metavar="N",
+                   help="RK4 sub-steps inside one pam_step call (default 1)")
+    p.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    _add_params(p)
+    p.set_defaults(func=cmd_export_c)
     return ap
 
 
