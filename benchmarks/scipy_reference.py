@@ -34,6 +34,8 @@ class ReferenceModel:
         co = pj["force_poly"]["coefficients"]
         self.terms = [(int(name[1]), int(name[2]), float(a)) for name, a in co.items()]
         self.fmin, self.fmax = pj["force_limits_n"]
+        self.s0 = pj.get("force_scale", 1.0)
+        self.s1 = pj.get("force_scale_per_mpa", 0.0)
         self.rl = laminar_ratio
 
     # ISO 6358 flow function with the quadratic end region near ratio 1
@@ -63,7 +65,7 @@ class ReferenceModel:
         pk = (p_abs - self.pa) / 1000.0
         f = sum(a * k ** i * pk ** j for i, j, a in self.terms)
         f = min(max(f, self.fmin), self.fmax)
-        return f + self.KS * (k_ref - k)
+        return (self.s0 + self.s1 * pk / 1000.0) * f + self.KS * (k_ref - k)
 
     def V(self, k):
         a, b, c, d = self.vol

@@ -106,6 +106,29 @@ def cmd_export_c(args):
     return 0
 
 
+def cmd_identify(args):
+    from identification.run import identify
+    nominal = _load_params(args)
+    out = args.out
+    report = args.report or (str(Path(out).with_suffix(".md")) if out else None)
+    plot = args.plot or (str(Path(out).with_suffix(".png")) if out else None)
+    identify(nominal, steady=args.steady, traces=args.traces,
+             free=args.free.split(",") if args.free else None, force_poly=args.force_poly,
+             holdout=args.holdout, kfold=args.kfold, sigma=args.sigma,
+             steady_weight=args.steady_weight, traces_weight=args.traces_weight,
+             n_starts=args.starts, seed=args.seed, max_nfev=args.max_nfev,
+             decimate=args.decimate, out=out, report=report, plot=plot, force=args.force)
+    return 0
+
+
+def cmd_predict(args):
+    from identification.run import predict
+    predict(_load_params(args), steady=args.steady, traces=args.traces, out=args.out,
+            force=args.force)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
@@ -176,6 +199,59 @@ def build_parser():
     p.add_argument("--out", metavar="JSON", help="write the result (default: print it)")
     p.add_argument("--force", action="store_true", help="overwrite --out")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser(
+        "identify", help="refit parameters to measurements, validated on held-out data",
+        description="Least-squares refit of named parameters (exact CasADi derivatives, "
+        "bounded trust-region Gauss-Newton, several starts) to a steady-state table and/or "
+        "trace CSV. Held-out rows/experiments never enter the fit; the report gives train and "
+        "held-out RMSE per column next to the paper's own model, standard errors, "
+        "correlations and which parameters the data cannot determine. Without data options "
+        "it fits the paper's Table 3 (odd rows fitted, even rows held out).",
+        epilog="Steady tables: each row simulated from rest at theta = 0 with its initial "
+        "pressures, muscle 2 exhausted for t_open_s, then settled. Traces: each experiment "
+        "simulated from its first sample with its own valve columns.")
+    p.add_argument("--steady", metavar="CSV", help="steady-state table")
+    p.add_argument("--traces", metavar="CSV", help="trace CSV (experiment,t_s,valve1,...)")
+    p.add_argument("--free", metavar="NAMES",
+                   help="comma list of parameters to fit (vector names, see `pam params`); "
+                   "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N")
+    p.add_argument("--force-poly", choices=["correction", "full", "none"], default="correction",
+                   help="force surface: 2-parameter scale correction (default), all 21 "
+                   "coefficients, or fixed")
+    p.add_argument("--holdout", metavar="SPEC",
+                   help="held-out 1-based rows and/or experiment names, comma separated, or "
+                   "even / odd / none (default: even rows of a steady table)")
+    p.add_argument("--kfold", type=int, metavar="K", help="also K-fold cross-validate traces "
+                   "by experiment")
+    p.add_argument("--sigma", metavar="COL=V,...", help="measurement std devs (the weights); "
+                   "defaults theta 0.1 deg, pressures 1 kPa, k2 0.1 %%, forces 10 N")
+    p.add_argument("--steady-weight", type=float, default=1.0)
+    p.add_argument("--traces-weight", type=float, default=1.0)
+    p.add_argument("--starts", type=int, default=5, help="number of starts (default 5)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-nfev", type=int, default=60, help="evaluations per start")
+    p.add_argument("--decimate", type=int, default=1, help="use every N-th trace sample")
+    p.add_argument("--out", default="identified_params.json", metavar="JSON",
+                   help="fitted parameter file (default ./identified_params.json); the report "
+                   "and plot go beside it (.md, .png) unless --report / --plot say otherwise")
+    p.add_argument("--report", metavar="MD")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--force", action="store_true", help="overwrite existing outputs")
+    _add_params(p)
+    p.set_defaults(func=cmd_identify)
+
+    p = sub.add_parser(
+        "predict", help="model predictions for a steady table or traces, same columns",
+        description="For each row of a steady-state table, the predicted final values from "
+        "its t_open_s and initial pressures; or, for a trace CSV, each experiment simulated "
+        "with its own valve sequence from its first sample. Output has the input's columns.")
+    p.add_argument("--steady", metavar="CSV")
+    p.add_argument("--traces", metavar="CSV")
+    p.add_argument("--out", required=True, metavar="CSV")
+    p.add_argument("--force", action="store_true")
+    _add_params(p)
+    p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser(
         "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",

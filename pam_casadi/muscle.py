@@ -8,8 +8,10 @@ from .volume import volume, volume_rate
 def static_force(k, p_abs, prm, k_ref, smooth=False):
     """Spring force of one muscle [N]: eq. (3), limited, plus the linear spring K_S.
 
-    ``F_S = lim(F(k, p_gauge)) + K_S (k_ref - k)`` with ``lim`` the clip to
-    ``[F_min, F_max]`` (hard, or smooth when ``smooth``), ``p_gauge`` in kPa.
+    ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k)`` with ``lim`` the
+    clip to ``[F_min, F_max]`` (hard, or smooth when ``smooth``), ``p_gauge`` in kPa, and
+    ``s0 = force_scale`` (1), ``s1 = force_scale_per_mpa`` (0): a low-dimensional correction
+    of the datasheet surface that identification can free.
 
     Parameters
     ----------
@@ -26,7 +28,8 @@ def static_force(k, p_abs, prm, k_ref, smooth=False):
     coeffs = [prm[n] for n in force_mod.COEFFICIENT_NAMES]
     raw = force_mod.polynomial(k, p_kpa, coeffs)
     limit = force_mod.smooth_limit if smooth else force_mod.hard_limit
-    return limit(raw, prm["F_min_n"], prm["F_max_n"]) + prm["K_S_N"] * (k_ref - k)
+    scale = prm["force_scale"] + prm["force_scale_per_mpa"] * p_kpa / 1e3
+    return scale * limit(raw, prm["F_min_n"], prm["F_max_n"]) + prm["K_S_N"] * (k_ref - k)
 
 
 def damper_force(k_dot, p_abs, prm):

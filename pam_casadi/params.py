@@ -37,38 +37,50 @@ class ParamSpec:
     unit: str
     description: str
     source: str
+    bounds: tuple = (-np.inf, np.inf)
 
 
 _VOLUME_NAMES = ["V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"]
 
 SPECS = [
-    ParamSpec("l0_m", "m", "rest length of each muscle", "paper Table 2"),
-    ParamSpec("k0", "-", "initial contraction of both muscles (fraction)", "paper Table 2 (10.8 %)"),
+    ParamSpec("l0_m", "m", "rest length of each muscle", "paper Table 2", (0.05, 1.0)),
+    ParamSpec("k0", "-", "initial contraction of both muscles (fraction)", "paper Table 2 (10.8 %)",
+              (0.0, 0.25)),
     ParamSpec("k0_offset", "-", "muscle 2's initial contraction minus muscle 1's "
-              "(mounting asymmetry)", "0: the paper assumes symmetric mounting"),
-    ParamSpec("J_kgm2", "kg m2", "moment of inertia of arm and load", "paper Table 2"),
+              "(mounting asymmetry)", "0: the paper assumes symmetric mounting", (-0.05, 0.05)),
+    ParamSpec("J_kgm2", "kg m2", "moment of inertia of arm and load", "paper Table 2",
+              (1e-3, 10.0)),
     ParamSpec("r_m", "m", "chain-gear radius (lever of each muscle force)",
-              "least squares of k2 - k0 = r theta / l0 over paper Table 4"),
+              "least squares of k2 - k0 = r theta / l0 over paper Table 4", (0.005, 0.1)),
     ParamSpec("R_m2s", "m2 s", "damping coefficient of eq. (5), F_D = -R P dk/dt",
-              "paper Table 2"),
+              "paper Table 2", (0.0, 0.01)),
     ParamSpec("C_m3_per_s_pa", "m3/(s Pa)", "effective sonic conductance of each valve",
-              "Matrix 821 datasheet 2.6167e-9; calibrated preset: fitted to Table 4's p2 column"),
+              "Matrix 821 datasheet 2.6167e-9; calibrated preset: fitted to Table 4's p2 column",
+              (1e-12, 1e-7)),
     ParamSpec("b_critical", "-", "critical pressure ratio of each valve",
-              "Matrix 821 datasheet / paper Table 2 (0.433)"),
+              "Matrix 821 datasheet / paper Table 2 (0.433)", (0.05, 0.95)),
     ParamSpec("K_S_N", "N", "linear spring added to each muscle's static force, "
               "K_S (k0 - k), N per unit contraction",
-              "0 in the datasheet preset; calibrated preset: fitted to Table 4's angle column"),
-    ParamSpec("T0_K", "K", "reference temperature of the normal flow", "ISO 6358 (20 degC)"),
-    ParamSpec("T1_K", "K", "upstream air temperature (isothermal model)", "room temperature"),
+              "0 in the datasheet preset; calibrated preset: fitted to Table 4's angle column",
+              (-5e3, 2e4)),
+    ParamSpec("force_scale", "-", "scale of the static force surface (1 = datasheet)",
+              "1: the datasheet surface", (0.3, 2.0)),
+    ParamSpec("force_scale_per_mpa", "1/MPa", "pressure-dependent part of the force scale, "
+              "F_S = (force_scale + force_scale_per_mpa p[MPa]) F(k, p) + K_S (k0 - k)",
+              "0: the datasheet surface", (-1.0, 1.0)),
+    ParamSpec("T0_K", "K", "reference temperature of the normal flow", "ISO 6358 (20 degC)", (200.0, 400.0)),
+    ParamSpec("T1_K", "K", "upstream air temperature (isothermal model)", "room temperature", (200.0, 400.0)),
     ParamSpec("p_supply_pa", "Pa", "absolute supply pressure",
-              "600 kPa gauge: the MAS-20's maximum operating pressure (not in the paper)"),
+              "600 kPa gauge: the MAS-20's maximum operating pressure (not in the paper)",
+              (2e5, 1.2e6)),
     ParamSpec("p_atm_pa", "Pa", "atmospheric pressure (exhaust and normal-flow reference)",
-              "standard atmosphere"),
+              "standard atmosphere", (5e4, 1.2e5)),
     ParamSpec("polytropic_n", "-", "polytropic exponent of the pressure dynamics",
-              "1: isothermal, eq. (7)-(8)"),
-    ParamSpec("dead_volume_m3", "m3", "tube and fitting volume added to each muscle", "0"),
+              "1: isothermal, eq. (7)-(8)", (1.0, 1.67)),
+    ParamSpec("dead_volume_m3", "m3", "tube and fitting volume added to each muscle", "0",
+              (0.0, 2e-3)),
     ParamSpec("load_torque_nm", "N m", "external load torque T_L of eq. (14)",
-              "0: horizontal arm, no load"),
+              "0: horizontal arm, no load", (-50.0, 50.0)),
 ] + [
     ParamSpec(n, "m3", f"coefficient {c} of V = a k^3 + b k^2 + c k + d, eq. (9)",
               "ideal braid geometry, D0 = 20 mm, l0, braid angle from datasheet F(0, p)")
@@ -86,6 +98,7 @@ SPEC_BY_NAME = {s.name: s for s in SPECS}
 
 #: The keys of the JSON parameter file that map one-to-one onto a vector entry.
 _JSON_SCALARS = {
+    "force_scale": "force_scale", "force_scale_per_mpa": "force_scale_per_mpa",
     "l0_m": "l0_m", "k0": "k0", "k0_offset": "k0_offset", "J_kgm2": "J_kgm2", "r_m": "r_m",
     "R_m2s": "R_m2s", "C_m3_per_s_pa": "C_m3_per_s_pa", "K_S_N": "K_S_N",
     "b_critical": "b_critical", "T0_K": "T0_K", "T1_K": "T1_K",
@@ -95,7 +108,9 @@ _JSON_SCALARS = {
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
                       + ["volume_poly_m3", "force_poly", "force_limits_n"])
-_OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm"}
+_OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_scale",
+                       "force_scale_per_mpa"}
+_OPTIONAL_DEFAULTS = {"force_scale": 1.0}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -137,6 +152,16 @@ class ParameterSet:
         vals = dict(self.values)
         vals.update({k: float(v) for k, v in changes.items()})
         return ParameterSet(vals, dict(self.meta))
+
+    def scale_of(self, name):
+        """Typical magnitude of a parameter, for scaling fits: |value|, else its bounds."""
+        v = abs(self.values[name])
+        if v > 0:
+            return v
+        lo, hi = SPEC_BY_NAME[name].bounds
+        span = max(abs(x) for x in (lo, hi) if np.isfinite(x)) if np.isfinite([lo, hi]).any() \
+            else 1.0
+        return 0.1 * span
 
     def force_coefficients(self):
         return [self.values[n] for n in force_mod.COEFFICIENT_NAMES]
@@ -222,6 +247,7 @@ def datasheet_parameters():
         "T0_K": 293.15, "T1_K": 293.15, "p_atm_pa": 101325.0,
         "p_supply_pa": 101325.0 + 600e3, "polytropic_n": 1.0, "dead_volume_m3": 0.0,
         "load_torque_nm": 0.0, "F_min_n": 0.0, "F_max_n": 1200.0,
+        "force_scale": 1.0, "force_scale_per_mpa": 0.0,
     }
     vals.update(zip(_VOLUME_NAMES, volume_geometry(l0).coefficients))
     vals.update(zip(force_mod.COEFFICIENT_NAMES, force_fit().coefficients))
@@ -275,7 +301,7 @@ def parameters_from_json_dict(d, path="<json>"):
         if k in d:
             vals[v] = _number(path, k, d[k])
         else:
-            vals[v] = 0.0
+            vals[v] = _OPTIONAL_DEFAULTS.get(k, 0.0)
     vals["p_atm_pa"] = _number(path, "p_atm_kpa", d["p_atm_kpa"]) * 1e3
     # p_supply_kpa is gauge, like every pressure in the project's files.
     vals["p_supply_pa"] = _number(path, "p_supply_kpa", d["p_supply_kpa"]) * 1e3 + vals["p_atm_pa"]

@@ -6,6 +6,7 @@ across a discontinuity). RK4 uses a fixed step (default 0.1 ms, the paper's) bui
 ``mapaccum``; valve switches are applied at the nearest step.
 """
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -259,3 +260,66 @@ class Simulator:
 def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **options):
     """Simulate one experiment (see :class:`Simulator`)."""
     return Simulator(method, **options).simulate(schedule, t_end, x0, params)
+
+
+@lru_cache(maxsize=None)
+def _grid_integrator(m, reltol=1e-9, abstol=1e-7):
+    """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing)."""
+    model = build_model()
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
+    return ca.integrator(f"grid_{m}", "cvodes",
+                         {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
+                         0.0, list(range(1, m + 1)),
+                         {"reltol": reltol, "abstol": abstol, "max_num_steps": 100000,
+                          "linear_multistep_method": "adams"})
+
+
+def trace_function(schedule, t_samples, x0):
+    """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
+
+    Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
+    every valve switch; the samples need not be uniform.
+
+    Parameters
+    ----------
+    schedule : ValveSchedule
+    t_samples : array_like
+        Strictly increasing sample times [s], the first one the initial time (>= 0).
+    x0 : array_like
+        State at ``t_samples[0]``.
+
+    Returns
+    -------
+    casadi.Function
+        ``(p) -> Y[5 x n]``: theta_deg, p1_kpa, p2_kpa, force1_n, force2_n at each sample.
+    """
+    model = build_model()
+    t_samples = np.asarray(t_samples, float)
+    p = ca.MX.sym("p", model.n_p)
+    t0, t_end = t_samples[0], t_samples[-1]
+    x = ca.DM(np.asarray(x0, float))
+    cols = [x]
+    for a, b, u in schedule.segments(t_end):
+        if b <= t0 + 1e-12:
+            continue
+        a = max(a, t0)
+        inside = t_samples[(t_samples > a + 1e-12) & (t_samples <= b + 1e-12)]
+        stops = inside if inside.size and abs(inside[-1] - b) <= 1e-12 else np.r_[inside, b]
+        report = np.r_[np.ones(inside.size, bool), np.zeros(stops.size - inside.size, bool)]
+        steps = np.diff(np.r_[a, stops])
+        i = 0
+        while i < len(steps):
+            j = i
+            while j + 1 < len(steps) and abs(steps[j + 1] - steps[i]) <= 1e-9 * steps[i]:
+                j += 1
+            m = j - i + 1
+            xf = _grid_integrator(m)(x0=x, p=ca.vertcat(ca.DM(u), p, steps[i]))["xf"]
+            for k in range(m):
+                if report[i + k]:
+                    cols.append(xf[:, k])
+            x = xf[:, -1]
+            i = j + 1
+    xs = ca.horzcat(*cols)
+    y = model.outputs.map(xs.shape[1])(xs, ca.repmat(p, 1, xs.shape[1]))
+    return ca.Function("trace", [p], [y[:5, :]], ["p"], ["Y"])

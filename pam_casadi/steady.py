@@ -83,11 +83,83 @@ def steady_after_schedule(schedule, params, x0=None, method="cvodes", simulator=
             "k1_final_percent": 100 * y[5], "k2_final_percent": 100 * y[6]}
 
 
+STEADY_OUTPUTS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
+
+
+@lru_cache(maxsize=None)
+def _pulse_integrator(reltol=1e-8, abstol=1e-6):
+    """CVODES over one valve-open interval, time scaled: dx/dtau = h f(x, u, p), tau in [0, 1]."""
+    model = build_model()
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
+    return ca.integrator("pulse", "cvodes",
+                         {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
+                         0.0, 1.0, {"reltol": reltol, "abstol": abstol,
+                                    "linear_multistep_method": "adams",
+                                    "max_num_steps": 100000})
+
+
+@lru_cache(maxsize=None)
+def steady_row_function():
+    """One steady-state experiment: ``(x0, u, t_open, p) -> y`` with
+    ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
+
+    The valves ``u`` are open for ``t_open`` from rest state ``x0``, then both hold and the
+    arm settles (:func:`equilibrium_function`). Its Jacobian w.r.t. ``p``
+    (:func:`steady_row_jacobian`) is computed in reverse mode: four adjoint sweeps of the
+    integrator, much cheaper than one forward sensitivity per parameter.
+    """
+    model = build_model()
+    x0, u = ca.MX.sym("x0", 4), ca.MX.sym("u", 2)
+    t, p = ca.MX.sym("t_open"), ca.MX.sym("p", model.n_p)
+    xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
+    y = model.outputs(equilibrium_function()(xc, p), p)
+    return ca.Function("steady_row", [x0, u, t, p], [ca.vertcat(y[1], y[2], 100 * y[6], y[0])],
+                       ["x0", "u", "t_open", "p"], ["y"])
+
+
+@lru_cache(maxsize=None)
+def steady_row_jacobian():
+    """``(x0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
+    g = steady_row_function()
+    return g.factory("steady_row_jac", ["x0", "u", "t_open", "p"], ["jac:y:p"])
+
+
+def steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode="exhaust", muscle=2):
+    """Numeric inputs (X0, U, T) of the mapped :func:`steady_row_function`."""
+    n = len(t_open)
+    code = {"exhaust": -1, "fill": 1}[mode]
+    u = [0, 0]
+    u[muscle - 1] = code
+    x0 = np.vstack([np.zeros(n), np.zeros(n), p_atm_pa + 1e3 * np.asarray(p1_initial_kpa, float),
+                    p_atm_pa + 1e3 * np.asarray(p2_initial_kpa, float)])
+    return x0, np.tile(np.array(u, float)[:, None], (1, n)), np.asarray(t_open, float)[None, :]
+
+
+def steady_table_function(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode="exhaust",
+                          muscle=2):
+    """Symbolic map ``p -> Y`` of a steady-state table's final values, exact derivatives.
+
+    Each row starts at rest at theta = 0 with its own initial pressures, opens ``muscle``'s
+    valve in ``mode`` for its ``t_open`` (CVODES), then settles (rootfinder).
+
+    Returns
+    -------
+    casadi.Function
+        ``(p[np]) -> Y[n_rows x 4]``, columns :data:`STEADY_OUTPUTS`.
+    """
+    x0, u, t = steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode, muscle)
+    n = x0.shape[1]
+    p = ca.MX.sym("p", build_model().n_p)
+    y = steady_row_function().map(n)(x0, u, t, ca.repmat(p, 1, n))
+    return ca.Function("steady_table", [p], [y.T], ["p"], ["Y"])
+
+
 def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes"):
     """Model's final values for each row of a steady-state table.
 
     Each row starts at rest at theta = 0 with its own initial pressures and opens
-    ``muscle``'s valve in ``mode`` for its ``t_open_s``.
+    ``muscle``'s valve in ``mode`` for its ``t_open_s`` (see :func:`steady_table_function`).
 
     Parameters
     ----------
@@ -99,14 +171,13 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
     dict
         The same columns, final values predicted.
     """
+    f = steady_table_function(table["t_open_s"], table["p1_initial_kpa"],
+                              table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle)
+    try:
+        y = np.array(f(params.vector()))
+    except RuntimeError as e:
+        raise SolverError(f"steady-state prediction failed: {str(e).splitlines()[-1]}") from None
     out = {c: np.array(v, float).copy() for c, v in table.items()}
-    sim = Simulator(method, dt_out=1e-2)
-    for i, t_open in enumerate(table["t_open_s"]):
-        x0 = initial_state(params, table["p1_initial_kpa"][i], table["p2_initial_kpa"][i])
-        sched = ValveSchedule.pulse(t_open, muscle, mode)
-        if t_open > 0:
-            sim.dt_out = t_open
-        r = steady_after_schedule(sched, params, x0, simulator=sim)
-        for c in ("theta_final_deg", "p1_final_kpa", "p2_final_kpa", "k2_final_percent"):
-            out[c][i] = r[c]
+    for j, c in enumerate(STEADY_OUTPUTS):
+        out[c] = y[:, j]
     return out

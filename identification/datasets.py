@@ -1,0 +1,179 @@
+"""Measurement sets a fit can use: steady-state tables and time-series traces.
+
+Each set builds a CasADi residual graph ``p -> r`` over the model's full parameter vector;
+missing cells (NaN) are left out of the residual, never treated as zeros. Rows or
+experiments held out are not in the graph at all.
+"""
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from pam_casadi.errors import DataError
+from pam_casadi.schedule import ValveSchedule
+from pam_casadi.simulate import trace_function
+from pam_casadi.actuator import build_model
+from pam_casadi.steady import (STEADY_OUTPUTS, steady_inputs, steady_row_function,
+                               steady_row_jacobian, steady_table_function)
+
+#: Default measurement standard deviations, the residual weights (1 / sigma).
+STEADY_SIGMA = {"p1_final_kpa": 1.0, "p2_final_kpa": 1.0, "k2_final_percent": 0.1,
+                "theta_final_deg": 0.1}
+TRACE_SIGMA = {"theta_deg": 0.1, "p1_kpa": 1.0, "p2_kpa": 1.0, "force1_n": 10.0,
+               "force2_n": 10.0}
+TRACE_SIGNALS = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n"]
+
+
+@dataclass
+class SteadyData:
+    """Rows of a steady-state table (exhausts of ``muscle``; the paper's experiments).
+
+    Attributes
+    ----------
+    table : dict
+        Columns of the table (all rows).
+    rows : numpy.ndarray
+        0-based indices of the rows this set uses.
+    sigma : dict
+        Column -> standard deviation (weight 1/sigma).
+    weight : float
+        Extra factor on this set's residuals when combined with others.
+    """
+
+    table: dict
+    rows: np.ndarray
+    sigma: dict = field(default_factory=lambda: dict(STEADY_SIGMA))
+    weight: float = 1.0
+    mode: str = "exhaust"
+    muscle: int = 2
+    name: str = "steady"
+
+    def subset(self, rows):
+        return SteadyData(self.table, np.asarray(rows, int), self.sigma, self.weight, self.mode,
+                          self.muscle, self.name)
+
+    def measured(self):
+        return np.column_stack([self.table[c][self.rows] for c in STEADY_OUTPUTS])
+
+    def prediction_function(self, p_atm_pa):
+        t = self.table
+        return steady_table_function(t["t_open_s"][self.rows], t["p1_initial_kpa"][self.rows],
+                                     t["p2_initial_kpa"][self.rows], p_atm_pa, self.mode,
+                                     self.muscle)
+
+    def residual_functions(self, problem):
+        """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule)."""
+        t, rows = self.table, self.rows
+        x0, u, tt = steady_inputs(t["t_open_s"][rows], t["p1_initial_kpa"][rows],
+                                  t["p2_initial_kpa"][rows], problem.nominal["p_atm_pa"],
+                                  self.mode, self.muscle)
+        n = len(rows)
+        g = steady_row_function().map(n)
+        gj = steady_row_jacobian().map(n)
+        meas = self.measured()
+        cells = [(i, j) for j, c in enumerate(STEADY_OUTPUTS) for i in range(n)
+                 if np.isfinite(meas[i, j])]
+        ii = np.array([c[0] for c in cells], int)
+        jj = np.array([c[1] for c in cells], int)
+        w = np.array([self.weight / self.sigma[STEADY_OUTPUTS[j]] for j in jj])
+        target = meas[ii, jj]
+        labels = [(int(rows[i]), STEADY_OUTPUTS[j]) for i, j in cells]
+        npar = build_model().n_p
+
+        def r(z):
+            y = np.array(g(x0, u, tt, problem.full_vector(z)))  # 4 x n
+            return w * (y[jj, ii] - target)
+
+        def jac(z):
+            big = np.array(gj(x0, u, tt, problem.full_vector(z)))  # 4 x (n * np)
+            blocks = big.reshape(4, n, npar)                         # [output, row, param]
+            dz = blocks[:, :, problem.index] * problem.scale
+            return w[:, None] * dz[jj, ii, :]
+
+        return r, jac, labels
+
+    def n_units(self):
+        return len(self.rows)
+
+
+@dataclass
+class TraceExperiment:
+    name: str
+    t_s: np.ndarray
+    schedule: ValveSchedule
+    measured: dict
+    x0: np.ndarray
+
+
+@dataclass
+class TraceData:
+    """Experiments of a trace file, each simulated with its own valve sequence.
+
+    The initial state of each experiment is its first sample (at rest: omega = 0); cells
+    not measured are NaN and left out.
+    """
+
+    experiments: list
+    sigma: dict = field(default_factory=lambda: dict(TRACE_SIGMA))
+    weight: float = 1.0
+    name: str = "traces"
+
+    @classmethod
+    def from_traces(cls, traces, params, path="<traces>", decimate=1):
+        exps = []
+        pa = params["p_atm_pa"]
+        for name, tr in traces.items():
+            idx = np.arange(0, len(tr["t_s"]), decimate)
+            t = tr["t_s"][idx]
+            sched = ValveSchedule.from_samples(tr["t_s"], tr["valve1"], tr["valve2"])
+            first = {c: tr[c][0] for c in ("theta_deg", "p1_kpa", "p2_kpa")}
+            if not all(np.isfinite(v) for v in first.values()):
+                raise DataError(path, f"experiment '{name}': the first sample must have "
+                                "theta_deg, p1_kpa and p2_kpa (it is the initial state)")
+            x0 = np.array([np.radians(first["theta_deg"]), 0.0, pa + 1e3 * first["p1_kpa"],
+                           pa + 1e3 * first["p2_kpa"]])
+            meas = {c: tr[c][idx] if c in tr else np.full(idx.size, np.nan)
+                    for c in TRACE_SIGNALS}
+            exps.append(TraceExperiment(name, t, sched, meas, x0))
+        return cls(exps)
+
+    def subset(self, names):
+        names = list(names)
+        return TraceData([e for e in self.experiments if e.name in names], self.sigma,
+                         self.weight, self.name)
+
+    def names(self):
+        return [e.name for e in self.experiments]
+
+    def residual(self, p, p_atm_pa):
+        parts, labels = [], []
+        for e in self.experiments:
+            y = trace_function(e.schedule, e.t_s, e.x0)(p)
+            for j, c in enumerate(TRACE_SIGNALS):
+                m = e.measured[c]
+                ok = np.flatnonzero(np.isfinite(m))
+                ok = ok[ok > 0] if c in ("theta_deg", "p1_kpa", "p2_kpa") else ok
+                if ok.size == 0:
+                    continue
+                scale = self.weight / self.sigma[c]
+                parts.append(scale * (y[j, ok.tolist()].T - ca.DM(m[ok])))
+                labels += [(e.name, c)] * ok.size
+        return ca.vertcat(*parts), labels
+
+    def residual_functions(self, problem):
+        """``z -> r`` and ``z -> dr/dz``: CasADi graph, forward sensitivities (many outputs)."""
+        z = ca.MX.sym("z", len(problem.names))
+        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"])
+        rf = ca.Function("r_traces", [z], [r])
+        jf = ca.Function("J_traces", [z], [ca.jacobian(r, z)])
+        return (lambda zz: np.array(rf(zz)).ravel(), lambda zz: np.array(jf(zz)), labels)
+
+    def predictions(self, params):
+        out = {}
+        for e in self.experiments:
+            y = np.array(trace_function(e.schedule, e.t_s, e.x0)(params.vector()))
+            out[e.name] = dict(zip(TRACE_SIGNALS, y))
+        return out
+
+    def n_units(self):
+        return len(self.experiments)

@@ -1,0 +1,145 @@
+"""Validation report of a fit: train and held-out RMSE, the paper's model, uncertainty."""
+import numpy as np
+
+from pam_casadi import plots
+from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
+
+from .datasets import TRACE_SIGNALS
+
+UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
+         "theta_final_deg": "deg", "theta_deg": "deg", "p1_kpa": "kPa", "p2_kpa": "kPa",
+         "force1_n": "N", "force2_n": "N"}
+
+
+def _rmse(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else None
+
+
+def steady_scores(table, params, rows, reference=None):
+    """RMSE per final-value column over ``rows`` for the fitted model (and a reference table)."""
+    pred = predict_steady_table(table, params)
+    out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {}}
+    for c in STEADY_OUTPUTS:
+        out["model"][c] = _rmse(pred[c][rows], table[c][rows]) if len(rows) else None
+        if reference is not None and len(rows):
+            out["reference"][c] = _rmse(reference[c][rows], table[c][rows])
+    return out, pred
+
+
+def match_reference(table, reference):
+    """Reference rows aligned with ``table`` by opening time (NaN where none matches)."""
+    out = {c: np.full(len(table["t_open_s"]), np.nan) for c in STEADY_OUTPUTS}
+    for i, t in enumerate(table["t_open_s"]):
+        j = np.flatnonzero(np.abs(reference["t_open_s"] - t) < 1e-9)
+        if j.size:
+            for c in STEADY_OUTPUTS:
+                out[c][i] = reference[c][j[0]]
+    return out
+
+
+def trace_scores(data, params):
+    pred = data.predictions(params)
+    out = {}
+    for e in data.experiments:
+        out[e.name] = {c: _rmse(pred[e.name][c][1:], e.measured[c][1:]) for c in TRACE_SIGNALS}
+    pooled = {}
+    for c in TRACE_SIGNALS:
+        a = np.concatenate([pred[e.name][c][1:] for e in data.experiments]) \
+            if data.experiments else np.array([])
+        b = np.concatenate([e.measured[c][1:] for e in data.experiments]) \
+            if data.experiments else np.array([])
+        pooled[c] = _rmse(a, b) if a.size else None
+    return {"per_experiment": out, "pooled": pooled}, pred
+
+
+def format_report(result, scores, title="pam identify"):
+    """Markdown text of the fit and its validation."""
+    lines = [f"# {title}", ""]
+    s = result.summary()
+    lines.append(f"Free parameters: {', '.join(result.free)}. Cost (weighted SSE) "
+                 f"{result.cost:.6g} over {result.uncertainty['n_residuals']} residuals; "
+                 f"{result.n_at_best} of {s['n_starts']} starts reached the best optimum; "
+                 f"{s['time_s']:.2f} s.")
+    lines += ["", "| parameter | value | std error | 95 % interval |", "| --- | --- | --- | --- |"]
+    for n, v in result.uncertainty["parameters"].items():
+        if v["determined"]:
+            lines.append(f"| {n} | {v['value']:.6g} | {v['std_error']:.3g} | "
+                         f"[{v['ci95'][0]:.6g}, {v['ci95'][1]:.6g}] |")
+        else:
+            lines.append(f"| {n} | (last iterate {v['value']:.4g}) | not determined by these "
+                         "data | - |")
+    und = result.uncertainty["undetermined"]
+    sv = result.uncertainty["singular_values_relative"]
+    lines += ["", "Identifiability: relative singular values of the scaled Jacobian "
+              + ", ".join(f"{x:.2e}" for x in sv) + f" (threshold {result.uncertainty['rel_tol']:g})."]
+    lines.append("Not determined by these data: " + (", ".join(und) if und else "none") + ".")
+    corr = np.array(result.uncertainty["correlation"])
+    strong = [(result.free[i], result.free[j], corr[i, j]) for i in range(len(result.free))
+              for j in range(i) if abs(corr[i, j]) > 0.95
+              and result.free[i] not in und and result.free[j] not in und]
+    if strong:
+        lines.append("Strongly correlated (|rho| > 0.95): " + ", ".join(
+            f"{a}/{b} {r:+.3f}" for a, b, r in strong) + ".")
+    for key in ("steady", "traces"):
+        if key not in scores:
+            continue
+        sc = scores[key]
+        lines += ["", f"## {key}", ""]
+        if key == "steady":
+            lines += ["| column | train RMSE | held-out RMSE | paper model, held-out rows |",
+                      "| --- | --- | --- | --- |"]
+            for c in STEADY_OUTPUTS:
+                tr, ho = sc["train"]["model"].get(c), sc["holdout"]["model"].get(c)
+                ref = sc["holdout"]["reference"].get(c)
+                fmt = (lambda x: "-" if x is None or not np.isfinite(x) else f"{x:.3f}")
+                lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} | {fmt(ref)} |")
+            lines.append(f"\nTrain rows {sc['train']['rows']}, held-out rows "
+                         f"{sc['holdout']['rows']} (1-based).")
+        else:
+            lines += ["| signal | train RMSE | held-out RMSE |", "| --- | --- | --- |"]
+            for c in TRACE_SIGNALS:
+                tr = sc["train"]["pooled"].get(c)
+                ho = sc["holdout"]["pooled"].get(c) if sc["holdout"] else None
+                fmt = (lambda x: "-" if x is None else f"{x:.3f}")
+                lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} |")
+    return "\n".join(lines) + "\n"
+
+
+def steady_plot(table, pred, train, holdout, path):
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, 2, figsize=(9, 7))
+    for a, c in zip(ax.ravel(), STEADY_OUTPUTS):
+        a.plot(table["t_open_s"], pred[c], "-", color="0.6", label="model")
+        a.plot(table["t_open_s"][train], table[c][train], "o", label="measured, fitted")
+        a.plot(table["t_open_s"][holdout], table[c][holdout], "s", mfc="none",
+               label="measured, held out")
+        a.set_xlabel("t_open [s]")
+        a.set_ylabel(f"{c} [{UNITS[c]}]")
+        a.grid(alpha=0.3)
+    ax[0, 0].legend(fontsize=8)
+    fig.suptitle("pam identify: measured vs predicted steady states")
+    return plots._save(fig, path)
+
+
+def trace_plot(data_train, data_hold, params, path):
+    import matplotlib.pyplot as plt
+    exps = [(e, "fitted") for e in data_train.experiments] + \
+        [(e, "held out") for e in (data_hold.experiments if data_hold else [])]
+    exps = exps[:6]
+    fig, ax = plt.subplots(len(exps), 2, figsize=(10, 2.4 * len(exps)), squeeze=False)
+    for row, (e, kind) in enumerate(exps):
+        src = data_train if kind == "fitted" else data_hold
+        pred = src.subset([e.name]).predictions(params)[e.name]
+        ax[row, 0].plot(e.t_s, e.measured["theta_deg"], "k.", ms=2)
+        ax[row, 0].plot(e.t_s, pred["theta_deg"], "-")
+        ax[row, 0].set_ylabel(f"{e.name} ({kind})\ntheta [deg]", fontsize=8)
+        for c in ("p1_kpa", "p2_kpa"):
+            ax[row, 1].plot(e.t_s, e.measured[c], "k.", ms=2)
+            ax[row, 1].plot(e.t_s, pred[c], "-")
+        ax[row, 1].set_ylabel("p [kPa]")
+    for a in ax.ravel():
+        a.grid(alpha=0.3)
+    fig.suptitle("pam identify: measured (dots) vs predicted traces")
+    return plots._save(fig, path)
