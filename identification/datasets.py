@@ -90,7 +90,10 @@ class SteadyData:
             dz = blocks[:, :, problem.index] * problem.scale
             return w[:, None] * dz[jj, ii, :]
 
-        return r, jac, labels
+        return (lambda zz, nn: r(zz)), (lambda zz, nn: (jac(zz), np.zeros((len(w), 0)))), labels
+
+    def nuisance_names(self):
+        return []
 
     def n_units(self):
         return len(self.rows)
@@ -145,14 +148,26 @@ class TraceData:
     def names(self):
         return [e.name for e in self.experiments]
 
-    def residual(self, p, p_atm_pa):
+    #: scales of the initial-state nuisance parameters: theta [rad], p1, p2 [Pa]
+    X0_SCALE = np.array([np.radians(0.1), 1e3, 1e3])
+
+    def nuisance_names(self):
+        """Per experiment, offsets of its initial state from the first sample (fitted)."""
+        return [f"{e.name}:{c}" for e in self.experiments
+                for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
+
+    def residual(self, p, p_atm_pa, dx0=None):
+        """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
         parts, labels = [], []
-        for e in self.experiments:
-            y = trace_function(e.schedule, e.t_s, e.x0)(p)
+        for k, e in enumerate(self.experiments):
+            x0 = ca.DM(e.x0)
+            if dx0 is not None:
+                d = dx0[3 * k:3 * k + 3] * ca.DM(self.X0_SCALE)
+                x0 = x0 + ca.vertcat(d[0], 0, d[1], d[2])
+            y = trace_function(e.schedule, e.t_s, None)(x0, p)
             for j, c in enumerate(TRACE_SIGNALS):
                 m = e.measured[c]
                 ok = np.flatnonzero(np.isfinite(m))
-                ok = ok[ok > 0] if c in ("theta_deg", "p1_kpa", "p2_kpa") else ok
                 if ok.size == 0:
                     continue
                 scale = self.weight / self.sigma[c]
@@ -161,17 +176,31 @@ class TraceData:
         return ca.vertcat(*parts), labels
 
     def residual_functions(self, problem):
-        """``z -> r`` and ``z -> dr/dz``: CasADi graph, forward sensitivities (many outputs)."""
-        z = ca.MX.sym("z", len(problem.names))
-        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"])
-        rf = ca.Function("r_traces", [z], [r])
-        jf = ca.Function("J_traces", [z], [ca.jacobian(r, z)])
-        return (lambda zz: np.array(rf(zz)).ravel(), lambda zz: np.array(jf(zz)), labels)
+        """``(z, zn) -> r`` and ``(z, zn) -> (dr/dz, dr/dzn)``, forward sensitivities.
 
-    def predictions(self, params):
+        ``zn`` are this set's nuisance parameters (:meth:`nuisance_names`).
+        """
+        z = ca.MX.sym("z", len(problem.names))
+        zn = ca.MX.sym("zn", 3 * len(self.experiments))
+        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"], zn)
+        rf = ca.Function("r_traces", [z, zn], [r])
+        jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, z), ca.jacobian(r, zn)])
+
+        def jac(zz, nn):
+            a, b = jf(zz, nn)
+            return np.array(a), np.array(b)
+
+        return (lambda zz, nn: np.array(rf(zz, nn)).ravel(), jac, labels)
+
+    def predictions(self, params, dx0=None):
+        """Predicted signals per experiment; ``dx0`` scaled initial-state offsets (or None)."""
         out = {}
-        for e in self.experiments:
-            y = np.array(trace_function(e.schedule, e.t_s, e.x0)(params.vector()))
+        for k, e in enumerate(self.experiments):
+            x0 = e.x0.copy()
+            if dx0 is not None and e.name in dx0:
+                d = np.asarray(dx0[e.name]) * self.X0_SCALE
+                x0 = x0 + np.array([d[0], 0.0, d[1], d[2]])
+            y = np.array(trace_function(e.schedule, e.t_s, None)(x0, params.vector()))
             out[e.name] = dict(zip(TRACE_SIGNALS, y))
         return out
 

@@ -43,22 +43,39 @@ class FitResult:
 
 
 def residual_functions(datasets, problem):
-    """Numeric ``z -> r`` and ``z -> dr/dz`` for the datasets combined, and the labels."""
-    parts = [ds.residual_functions(problem) for ds in datasets]
-    labels = []
-    for ds, (_, _, lab) in zip(datasets, parts):
+    """Numeric ``z -> r`` and ``z -> dr/dz`` for the datasets combined, and the labels.
+
+    ``z`` holds the scaled model parameters first, then each dataset's nuisance
+    parameters (initial states of trace experiments).
+    """
+    n = len(problem.names)
+    parts, slices, labels, start = [], [], [], n
+    for ds in datasets:
+        rf, jf, lab = ds.residual_functions(problem)
+        k = len(ds.nuisance_names())
+        parts.append((rf, jf))
+        slices.append(slice(start, start + k))
+        start += k
         labels += [(ds.name,) + tuple(x) for x in lab]
+    n_total = start
 
     def r(z):
-        return np.concatenate([f(z) for f, _, _ in parts])
+        return np.concatenate([rf(z[:n], z[sl]) for (rf, _), sl in zip(parts, slices)])
 
     def jac(z):
-        return np.vstack([j(z) for _, j, _ in parts])
+        rows = []
+        for (_, jf), sl in zip(parts, slices):
+            jm, jn = jf(z[:n], z[sl])
+            block = np.zeros((jm.shape[0], n_total))
+            block[:, :n] = jm
+            block[:, sl] = jn
+            rows.append(block)
+        return np.vstack(rows)
 
-    return r, jac, labels
+    return r, jac, labels, n_total
 
 
-def _starts(problem, n_starts, rng, spread):
+def _starts(problem, n_starts, rng, spread, n_nuisance=0):
     lo, hi = problem.lower, problem.upper
     span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)
     inner_lo = np.where(np.isfinite(lo), lo + 1e-6 * span, -np.inf)
@@ -69,11 +86,11 @@ def _starts(problem, n_starts, rng, spread):
         z = np.where(z0 != 0, z0 * (1 + spread * rng.standard_normal(z0.size)),
                      spread * rng.standard_normal(z0.size))
         out.append(np.clip(z, inner_lo, inner_hi))
-    return out
+    return [np.r_[z, np.zeros(n_nuisance)] for z in out]
 
 
 def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
-        progress=print, tol=1e-10):
+        progress=print, tol=1e-10, method="single", ms_interval=0.1):
     """Fit ``free`` parameters of ``nominal`` to the datasets.
 
     Parameters
@@ -86,6 +103,10 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
         Starts: the nominal point and ``n_starts - 1`` seeded perturbations.
     spread : float
         Relative size of the start perturbations.
+    method : {"single", "multiple"}
+        Single shooting (default), or multiple shooting for trace data
+        (:mod:`.multiple_shooting`): its optimum then starts a single-shooting polish, which
+        also gives the uncertainty analysis.
 
     Returns
     -------
@@ -98,17 +119,31 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
     """
     t_begin = time.perf_counter()
     problem = FreeParameters(list(free), nominal)
-    rfun, jfun, labels = residual_functions(datasets, problem)
-    if len(labels) < len(free):
+    rfun, jfun, labels, n_total = residual_functions(datasets, problem)
+    n_model = len(problem.names)
+    nuisance = [n for ds in datasets for n in ds.nuisance_names()]
+    lower = np.r_[problem.lower, np.full(n_total - n_model, -np.inf)]
+    upper = np.r_[problem.upper, np.full(n_total - n_model, np.inf)]
+    if len(labels) < n_total:
         raise SolverError(f"{len(labels)} measured values cannot determine {len(free)} "
                           f"free parameters ({', '.join(free)})")
     rng = np.random.default_rng(seed)
     results = []
-    for k, z0 in enumerate(_starts(problem, n_starts, rng, spread)):
+    starts = _starts(problem, n_starts, rng, spread, n_total - n_model)
+    ms_stats = None
+    if method == "multiple":
+        from .multiple_shooting import multiple_shooting_fit
+        z_ms, ms_stats = multiple_shooting_fit(datasets, nominal, free, ms_interval,
+                                               progress=progress)
+        starts = [np.r_[np.clip(z_ms, problem.lower, problem.upper), np.zeros(n_total - n_model)]]
+    elif method != "single":
+        raise ValueError("method must be 'single' or 'multiple'")
+    n_starts = len(starts)
+    for k, z0 in enumerate(starts):
         t0 = time.perf_counter()
         try:
             sol = least_squares(rfun, z0, jac=jfun,
-                                bounds=(problem.lower, problem.upper), method="trf",
+                                bounds=(lower, upper), method="trf",
                                 xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
                                 x_scale=1.0)
             rec = {"start": k, "cost": float(2 * sol.cost), "status": int(sol.status),
@@ -137,10 +172,23 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
     z = best["z"]
     r = rfun(z)
     jac = jfun(z)
-    fitted = problem.params_of(z)
-    unc = analyze(jac, r, problem.names, problem.scale, z * problem.scale)
+    fitted = problem.params_of(z[:n_model])
+    unc = analyze(jac, r, problem.names + nuisance,
+                  np.r_[problem.scale, np.ones(n_total - n_model)],
+                  np.r_[z[:n_model] * problem.scale, z[n_model:]])
+    # nuisance parameters are reported apart from the model's (scaled units)
+    unc["nuisance"] = {n: unc["parameters"].pop(n) for n in nuisance}
+    unc["undetermined"] = [n for n in unc["undetermined"] if n not in nuisance]
+    unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
     starts = [{k: (v if k != "z" else None) for k, v in rec.items() if k != "z"}
               for rec in results]
+    x0_offsets = {}
+    for ds in datasets:
+        names = ds.nuisance_names()
+        for i, nm in enumerate(names[::3]):
+            exp = nm.split(":")[0]
+            x0_offsets[exp] = [unc["nuisance"][names[3 * i + j]]["value"] for j in range(3)]
     return FitResult(fitted, problem.names, float(r @ r), best["status"], best["message"],
                      starts, n_best, unc, labels, r, time.perf_counter() - t_begin,
-                     sum(x["nfev"] for x in results))
+                     sum(x["nfev"] for x in results),
+                     {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats})

@@ -4,6 +4,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from pam_casadi.errors import PamError
 from pam_casadi.force import COEFFICIENT_NAMES
 from pam_casadi.params import NAMES, SPEC_BY_NAME
 
@@ -29,14 +30,14 @@ def resolve_free(names=None, force_poly="correction"):
     free = list(DEFAULT_FREE if names is None else names)
     unknown = [n for n in free if n not in NAMES]
     if unknown:
-        raise ValueError(f"unknown parameter name(s) {unknown}; see `pam params` for the names")
+        raise PamError(f"unknown parameter name(s) {unknown}; see `pam params` for the names")
     free = [n for n in free if n not in FORCE_CORRECTION + COEFFICIENT_NAMES]
     if force_poly == "correction":
         free += FORCE_CORRECTION
     elif force_poly == "full":
         free += COEFFICIENT_NAMES
     elif force_poly != "none":
-        raise ValueError("force_poly must be 'correction', 'full' or 'none'")
+        raise PamError("force_poly must be 'correction', 'full' or 'none'")
     return list(dict.fromkeys(free))
 
 

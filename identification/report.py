@@ -39,8 +39,9 @@ def match_reference(table, reference):
     return out
 
 
-def trace_scores(data, params):
-    pred = data.predictions(params)
+def trace_scores(data, params, dx0=None):
+    """RMSE per signal (after the first sample); ``dx0``: fitted initial-state offsets."""
+    pred = data.predictions(params, dx0)
     out = {}
     for e in data.experiments:
         out[e.name] = {c: _rmse(pred[e.name][c][1:], e.measured[c][1:]) for c in TRACE_SIGNALS}
@@ -123,7 +124,7 @@ def steady_plot(table, pred, train, holdout, path):
     return plots._save(fig, path)
 
 
-def trace_plot(data_train, data_hold, params, path):
+def trace_plot(data_train, data_hold, params, path, dx0=None):
     import matplotlib.pyplot as plt
     exps = [(e, "fitted") for e in data_train.experiments] + \
         [(e, "held out") for e in (data_hold.experiments if data_hold else [])]
@@ -131,7 +132,7 @@ def trace_plot(data_train, data_hold, params, path):
     fig, ax = plt.subplots(len(exps), 2, figsize=(10, 2.4 * len(exps)), squeeze=False)
     for row, (e, kind) in enumerate(exps):
         src = data_train if kind == "fitted" else data_hold
-        pred = src.subset([e.name]).predictions(params)[e.name]
+        pred = src.subset([e.name]).predictions(params, dx0 if kind == "fitted" else None)[e.name]
         ax[row, 0].plot(e.t_s, e.measured["theta_deg"], "k.", ms=2)
         ax[row, 0].plot(e.t_s, pred["theta_deg"], "-")
         ax[row, 0].set_ylabel(f"{e.name} ({kind})\ntheta [deg]", fontsize=8)

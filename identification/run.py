@@ -70,7 +70,7 @@ def _parse_sigma(spec):
 def identify(nominal, steady=None, traces=None, free=None, force_poly="correction",
              holdout=None, kfold=None, sigma=None, steady_weight=1.0, traces_weight=1.0,
              n_starts=5, seed=0, max_nfev=60, decimate=1, out=None, report=None, plot=None,
-             force=False, echo=print):
+             force=False, echo=print, method="single", ms_interval=0.1):
     """Fit, validate on held-out data, write the parameter JSON and report.
 
     Returns
@@ -113,8 +113,10 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
          + (" and " if table is not None and trace_dict else "")
          + (f"{len(datasets[-1].experiments)} trace experiments" if trace_dict else "")
          + f", {n_starts} start(s) ...")
+    if method == "multiple" and not trace_dict:
+        raise PamError("--method multiple needs --traces (steady rows are single intervals)")
     result = fit(datasets, nominal, free_names, n_starts=n_starts, seed=seed,
-                 max_nfev=max_nfev, progress=echo)
+                 max_nfev=max_nfev, progress=echo, method=method, ms_interval=ms_interval)
     scores = {}
     if table is not None:
         ref = None
@@ -128,7 +130,8 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
         if plot:
             steady_plot(table, pred, train_rows, hold_rows, plot)
     if trace_dict:
-        tr_sc, _ = trace_scores(datasets[-1], result.params)
+        dx0 = result.extra.get("x0_offsets")
+        tr_sc, _ = trace_scores(datasets[-1], result.params, dx0)
         ho = held.get("traces")
         ho_sc = trace_scores(ho, result.params)[0] if ho is not None else None
         scores["traces"] = {"train": tr_sc, "holdout": ho_sc,
@@ -137,8 +140,8 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
             scores["traces"]["kfold"] = _kfold(td_all, nominal, free_names, kfold, seed,
                                                max_nfev, echo)
         if plot and table is None:
-            trace_plot(datasets[-1], ho, result.params, plot)
-    record = {"free": free_names, "force_poly": force_poly,
+            trace_plot(datasets[-1], ho, result.params, plot, dx0)
+    record = {"free": free_names, "force_poly": force_poly, "method": method,
               "data": {"steady": str(steady) if steady else None,
                        "traces": str(traces) if traces else None,
                        "steady_train_rows": [int(r) + 1 for r in train_rows],

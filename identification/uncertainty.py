@@ -6,13 +6,15 @@ With residuals weighted by 1/sigma and parameters scaled to order one, the Jacob
 are only nominal). Identifiability: the singular values of ``J``. A direction whose
 singular value is below ``rel_tol`` times the largest changes the fit by less than
 ``rel_tol`` of the best-determined one; the parameters that load on such a direction are
-reported as *not determined by these data*, and get no interval.
+reported as *not determined by these data*, and get no interval. So is a parameter whose
+standard error exceeds ``rel_std_max`` times its typical magnitude (the scale the fit
+uses): the data may move it, but they do not pin it down.
 """
 import numpy as np
 from scipy import stats
 
 
-def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3):
+def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3, rel_std_max=0.5):
     """Standard errors, correlations, 95 % intervals and the identifiability check.
 
     Parameters
@@ -52,6 +54,7 @@ def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3):
     std = np.sqrt(np.clip(np.diag(cov_z), 0, None)) * np.abs(scale)
     d = np.sqrt(np.clip(np.diag(cov_z), 1e-300, None))
     corr = cov_z / np.outer(d, d)
+    undetermined |= {names[i] for i in range(n) if std[i] > rel_std_max * abs(scale[i])}
     tq = float(stats.t.ppf(0.975, dof))
     params = {}
     for i, name in enumerate(names):

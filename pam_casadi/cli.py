@@ -117,7 +117,8 @@ def cmd_identify(args):
              holdout=args.holdout, kfold=args.kfold, sigma=args.sigma,
              steady_weight=args.steady_weight, traces_weight=args.traces_weight,
              n_starts=args.starts, seed=args.seed, max_nfev=args.max_nfev,
-             decimate=args.decimate, out=out, report=report, plot=plot, force=args.force)
+             decimate=args.decimate, out=out, report=report, plot=plot, force=args.force,
+             method=args.method, ms_interval=args.ms_interval)
     return 0
 
 
@@ -232,6 +233,11 @@ def build_parser():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-nfev", type=int, default=60, help="evaluations per start")
     p.add_argument("--decimate", type=int, default=1, help="use every N-th trace sample")
+    p.add_argument("--method", choices=["single", "multiple"], default="single",
+                   help="single shooting (default) or multiple shooting of traces (IPOPT, "
+                   "Gauss-Newton Hessian, nodes initialised from the data)")
+    p.add_argument("--ms-interval", type=float, default=0.1, metavar="S",
+                   help="multiple-shooting interval [s] (default 0.1)")
     p.add_argument("--out", default="identified_params.json", metavar="JSON",
                    help="fitted parameter file (default ./identified_params.json); the report "
                    "and plot go beside it (.md, .png) unless --report / --plot say otherwise")

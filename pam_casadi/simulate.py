@@ -275,7 +275,7 @@ def _grid_integrator(m, reltol=1e-9, abstol=1e-7):
                           "linear_multistep_method": "adams"})
 
 
-def trace_function(schedule, t_samples, x0):
+def trace_function(schedule, t_samples, x0, with_states=False):
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -286,19 +286,22 @@ def trace_function(schedule, t_samples, x0):
     schedule : ValveSchedule
     t_samples : array_like
         Strictly increasing sample times [s], the first one the initial time (>= 0).
-    x0 : array_like
-        State at ``t_samples[0]``.
+    x0 : array_like or None
+        State at ``t_samples[0]``; None makes it an input of the function.
 
     Returns
     -------
     casadi.Function
-        ``(p) -> Y[5 x n]``: theta_deg, p1_kpa, p2_kpa, force1_n, force2_n at each sample.
+        ``(p) -> Y[5 x n]`` (or ``(x0, p) -> Y`` when ``x0`` is None): theta_deg, p1_kpa,
+        p2_kpa, force1_n, force2_n at each sample; with ``with_states`` a second output,
+        the states X[4 x n].
     """
     model = build_model()
     t_samples = np.asarray(t_samples, float)
     p = ca.MX.sym("p", model.n_p)
     t0, t_end = t_samples[0], t_samples[-1]
-    x = ca.DM(np.asarray(x0, float))
+    x0_in = ca.MX.sym("x0", 4)
+    x = x0_in if x0 is None else ca.DM(np.asarray(x0, float))
     cols = [x]
     for a, b, u in schedule.segments(t_end):
         if b <= t0 + 1e-12:
@@ -322,4 +325,7 @@ def trace_function(schedule, t_samples, x0):
             i = j + 1
     xs = ca.horzcat(*cols)
     y = model.outputs.map(xs.shape[1])(xs, ca.repmat(p, 1, xs.shape[1]))
-    return ca.Function("trace", [p], [y[:5, :]], ["p"], ["Y"])
+    outs, onames = ([y[:5, :], xs], ["Y", "X"]) if with_states else ([y[:5, :]], ["Y"])
+    if x0 is None:
+        return ca.Function("trace", [x0_in, p], outs, ["x0", "p"], onames)
+    return ca.Function("trace", [p], outs, ["p"], onames)

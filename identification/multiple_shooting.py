@@ -1,0 +1,115 @@
+"""Multiple shooting for trace data: node states as unknowns, continuity as constraints.
+
+Each experiment is cut into shooting intervals of about ``interval`` seconds (at sample
+times). The unknowns are the scaled model parameters and one state per node, initialised
+from the measurements themselves (theta and pressures measured at the node, omega from a
+central difference of theta), which is what makes multiple shooting robust against poor
+parameter guesses: the trajectory never has to be simulated far from the data. IPOPT
+solves ``min 1/2 |r|^2`` subject to ``x_end(interval j) = s_(j+1)`` with the Gauss-Newton
+Hessian ``J^T J`` passed as ``hess_lag`` (constraint curvature ignored). Steady-state
+residuals, if any, enter the same objective.
+"""
+import time
+
+import casadi as ca
+import numpy as np
+
+from pam_casadi.errors import SolverError
+from pam_casadi.simulate import trace_function
+
+from .datasets import TRACE_SIGNALS, SteadyData, TraceData
+from .problem import FreeParameters
+
+STATE_SCALE = np.array([np.radians(1.0), 1.0, 1e4, 1e4])  # theta, omega, p1, p2
+
+
+def _node_indices(t, interval):
+    dt = np.median(np.diff(t)) if len(t) > 1 else interval
+    k = max(1, int(round(interval / dt)))
+    idx = list(range(0, len(t) - 1, k))
+    return idx + [len(t) - 1]
+
+
+def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, progress=print):
+    """Fit by multiple shooting; returns (scaled z at the optimum, stats dict).
+
+    Raises
+    ------
+    SolverError
+        IPOPT did not converge (its return status is in the message).
+    """
+    t0 = time.perf_counter()
+    problem = FreeParameters(list(free), nominal)
+    z = ca.MX.sym("z", len(problem.names))
+    p = problem.full_vector(z)
+    pa = nominal["p_atm_pa"]
+    w_parts, w0, res, cons = [z], [problem.z_of(nominal)], [], []
+    lbw, ubw = [problem.lower], [problem.upper]
+    n_nodes = 0
+    for ds in datasets:
+        if isinstance(ds, SteadyData):
+            r, _ = ds.residual(p, pa)
+            res.append(r)
+            continue
+        assert isinstance(ds, TraceData)
+        for e in ds.experiments:
+            nodes = _node_indices(e.t_s, interval)
+            theta = np.radians(e.measured["theta_deg"])
+            omega = np.gradient(np.where(np.isfinite(theta), theta, 0.0), e.t_s)
+            s_prev = None
+            for j, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
+                guess = np.array([theta[a], omega[a], pa + 1e3 * e.measured["p1_kpa"][a],
+                                  pa + 1e3 * e.measured["p2_kpa"][a]])
+                if not np.all(np.isfinite(guess)):
+                    guess = e.x0
+                if j == 0:
+                    guess[1] = 0.0  # experiments start at rest
+                s = ca.MX.sym(f"s_{e.name}_{j}", 4)
+                w_parts.append(s)
+                w0.append(guess / STATE_SCALE)
+                lbw.append(np.full(4, -np.inf))
+                ubw.append(np.full(4, np.inf))
+                n_nodes += 1
+                x_node = s * ca.DM(STATE_SCALE)
+                if s_prev is not None:
+                    cons.append(s_prev - s)
+                fy = trace_function(e.schedule, e.t_s[a:b + 1], None, with_states=True)
+                y, xs = fy(x_node, p)
+                first = 0 if j == 0 else 1
+                for k, c in enumerate(TRACE_SIGNALS):
+                    m = e.measured[c][a + first:b + 1]
+                    ok = np.flatnonzero(np.isfinite(m))
+                    if ok.size:
+                        res.append(ds.weight / ds.sigma[c]
+                                   * (y[k, (ok + first).tolist()].T - ca.DM(m[ok])))
+                s_prev = xs[:, -1] / ca.DM(STATE_SCALE)
+    w = ca.vertcat(*w_parts)
+    r = ca.vertcat(*res)
+    g = ca.vertcat(*cons) if cons else ca.MX(0, 1)
+    jr = ca.jacobian(r, w)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    hess = ca.Function("gn_hess", [w, ca.MX.sym("p", 0), lam_f, lam_g],
+                       [ca.triu(lam_f * (jr.T @ jr))], ["x", "p", "lam_f", "lam_g"],
+                       ["hess_gamma_x_x"])
+    solver = ca.nlpsol("ms_fit", "ipopt", {"x": w, "f": 0.5 * ca.sumsqr(r), "g": g},
+                       {"hess_lag": hess, "print_time": False,
+                        "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": 1e-9,
+                                  "sb": "yes"}})
+    if progress:
+        progress(f"  multiple shooting: {len(problem.names)} parameters, {n_nodes} nodes, "
+                 f"{g.shape[0]} continuity constraints, IPOPT with Gauss-Newton Hessian")
+    sol = solver(x0=np.concatenate(w0), lbx=np.concatenate(lbw), ubx=np.concatenate(ubw),
+                 lbg=0, ubg=0)
+    st = solver.stats()
+    if not st["success"]:
+        raise SolverError(f"multiple-shooting fit did not converge: IPOPT status "
+                          f"'{st['return_status']}' after {st['iter_count']} iterations "
+                          f"({n_nodes} nodes of {interval} s; tried from the measured states)")
+    zf = np.array(sol["x"]).ravel()[:len(problem.names)]
+    stats = {"method": "multiple shooting", "status": st["return_status"],
+             "iterations": st["iter_count"], "nodes": n_nodes, "interval_s": interval,
+             "cost": float(2 * sol["f"]), "time_s": time.perf_counter() - t0}
+    if progress:
+        progress(f"  IPOPT: {st['return_status']} in {st['iter_count']} iterations, cost "
+                 f"{stats['cost']:.6g}, {stats['time_s']:.2f} s")
+    return zf, stats

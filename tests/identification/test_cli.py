@@ -1,0 +1,100 @@
+"""pam identify / pam predict: round trip and bad input."""
+import json
+
+import numpy as np
+import pytest
+
+from identification.synthetic import paper_experiments, synthetic_traces
+from pam_casadi.cli import main
+from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, \
+    write_csv
+from pam_casadi.paths import data_file
+
+
+def run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_identify_then_predict_round_trip(tmp_path, capsys):
+    out = tmp_path / "fit.json"
+    rc, text, _ = run(["identify", "--out", str(out), "--starts", "2"], capsys)
+    assert rc == 0 and "held-out RMSE" in text and "not determined by these data" in text
+    d = json.loads(out.read_text())
+    ident = d["identification"]
+    assert ident["data"]["steady_holdout_rows"] == [2, 4, 6, 8, 10, 12, 14]
+    assert "R_m2s" in ident["uncertainty"]["undetermined"]
+    assert (tmp_path / "fit.md").exists() and (tmp_path / "fit.png").exists()
+    pred = tmp_path / "pred.csv"
+    rc, _, _ = run(["predict", "--params", str(out), "--steady",
+                    str(data_file("table3_measured.csv")), "--out", str(pred)], capsys)
+    assert rc == 0
+    p = load_steady_table(pred)
+    t3 = load_steady_table(data_file("table3_measured.csv"))
+    even = np.arange(1, 15, 2)
+    rmse = np.sqrt(np.mean((p["theta_final_deg"][even] - t3["theta_final_deg"][even]) ** 2))
+    held = ident["scores"]["steady"]["holdout"]["model"]["theta_final_deg"]
+    assert rmse == pytest.approx(held, rel=1e-6)
+    # outputs are not overwritten without --force
+    before = out.read_text()
+    rc, _, err = run(["identify", "--out", str(out)], capsys)
+    assert rc == 2 and "exists" in err and out.read_text() == before
+
+
+def test_identify_and_predict_traces(tmp_path, capsys, params):
+    traces = synthetic_traces(params.replace(C_m3_per_s_pa=1.3e-9),
+                              paper_experiments((0.3, 0.9), ()), decimate=100, seed=2)
+    cols = {c: [] for c in TRACE_COLUMNS}
+    for name, tr in traces.items():
+        cols["experiment"] += [name] * len(tr["t_s"])
+        for c in TRACE_COLUMNS[1:]:
+            cols[c] += list(tr[c])
+    path = tmp_path / "tr.csv"
+    write_csv(path, TRACE_COLUMNS, {k: np.array(v, dtype=object) if k == "experiment"
+                                    else np.array(v, float) for k, v in cols.items()})
+    out = tmp_path / "fit.json"
+    rc, text, err = run(["identify", "--traces", str(path), "--free", "C_m3_per_s_pa",
+                         "--force-poly", "none", "--holdout", "exhaust_0.9", "--starts", "1",
+                         "--out", str(out)], capsys)
+    assert rc == 0, err
+    fitted = json.loads(out.read_text())["C_m3_per_s_pa"]
+    assert fitted == pytest.approx(1.3e-9, rel=0.01)
+    pred = tmp_path / "pred.csv"
+    rc, _, _ = run(["predict", "--params", str(out), "--traces", str(path), "--out", str(pred)],
+                   capsys)
+    got = load_traces(pred)
+    assert rc == 0 and list(got) == list(traces)
+    assert np.max(np.abs(got["exhaust_0.9"]["p2_kpa"] - traces["exhaust_0.9"]["p2_kpa"])) < 6
+
+
+HEADER = ",".join(STEADY_COLUMNS) + "\n"
+
+
+@pytest.mark.parametrize("body, args, fragment", [
+    (HEADER.replace("theta_final_deg", "theta") + "0.1,548,548,540,500,10,-2\n", [],
+     "missing column"),
+    (HEADER + "0.1,548,548,540,500,10,nan\n0.2,548,548,530,450,9,-4\n", [],
+     "row 1, column 'theta_final_deg'"),
+    (HEADER + "0.1,548,548,540,600,10,-2\n0.2,548,548,530,450,9,-4\n", [],
+     "row 1, column 'p2_final_kpa'"),
+    (HEADER + "0.1,548,548,540,500,10,-2\n0.2,548,548,530,450,9,-4\n", ["--holdout", "7"],
+     "row 7, which does not exist"),
+    (None, ["--max-nfev", "1", "--starts", "1", "--holdout", "none"],
+     "did not converge"),
+])
+def test_identify_bad_input(tmp_path, capsys, body, args, fragment):
+    path = tmp_path / "t.csv"
+    if body is None:
+        path = data_file("table3_measured.csv")
+    else:
+        path.write_text(body)
+    out = tmp_path / "o.json"
+    rc, _, err = run(["identify", "--steady", str(path), "--out", str(out)] + args, capsys)
+    assert rc == 2 and fragment in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_unknown_free_parameter(tmp_path, capsys):
+    rc, _, err = run(["identify", "--free", "C,K_S", "--out", str(tmp_path / "o.json")], capsys)
+    assert rc == 2 and "unknown parameter name" in err
