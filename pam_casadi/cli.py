@@ -216,7 +216,8 @@ def build_parser():
     p.add_argument("--traces", metavar="CSV", help="trace CSV (experiment,t_s,valve1,...)")
     p.add_argument("--free", metavar="NAMES",
                    help="comma list of parameters to fit (vector names, see `pam params`); "
-                   "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N")
+                   "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "
+                   "the force surface as --force-poly says")
     p.add_argument("--force-poly", choices=["correction", "full", "none"], default="correction",
                    help="force surface: 2-parameter scale correction (default), all 21 "
                    "coefficients, or fixed")
@@ -227,8 +228,10 @@ def build_parser():
                    "by experiment")
     p.add_argument("--sigma", metavar="COL=V,...", help="measurement std devs (the weights); "
                    "defaults theta 0.1 deg, pressures 1 kPa, k2 0.1 %%, forces 10 N")
-    p.add_argument("--steady-weight", type=float, default=1.0)
-    p.add_argument("--traces-weight", type=float, default=1.0)
+    p.add_argument("--steady-weight", type=float, default=1.0, metavar="W",
+                   help="factor on the steady residuals when fitting both kinds (default 1)")
+    p.add_argument("--traces-weight", type=float, default=1.0, metavar="W",
+                   help="factor on the trace residuals when fitting both kinds (default 1)")
     p.add_argument("--starts", type=int, default=5, help="number of starts (default 5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-nfev", type=int, default=60, help="evaluations per start")

@@ -56,8 +56,10 @@ def test_identify_and_predict_traces(tmp_path, capsys, params):
     out = tmp_path / "fit.json"
     rc, text, err = run(["identify", "--traces", str(path), "--free", "C_m3_per_s_pa",
                          "--force-poly", "none", "--holdout", "exhaust_0.9", "--starts", "1",
-                         "--out", str(out)], capsys)
+                         "--kfold", "2", "--out", str(out)], capsys)
     assert rc == 0, err
+    kf = json.loads(out.read_text())["identification"]["scores"]["traces"]["kfold"]
+    assert len(kf["folds"]) == 2 and kf["mean_holdout_rmse"]["p2_kpa"] < 3
     fitted = json.loads(out.read_text())["C_m3_per_s_pa"]
     assert fitted == pytest.approx(1.3e-9, rel=0.01)
     pred = tmp_path / "pred.csv"
