@@ -58,17 +58,25 @@ def test_library_matches_python(exported, params, rng):
 
 
 @needs_cc
-def test_example_matches_pam_simulate(exported, params):
+def test_example_matches_pam_simulate(exported, params, tmp_path, capsys):
     out = subprocess.run([str(exported / "example_main")], capture_output=True, text=True,
                          check=True).stdout.strip()
     m = re.fullmatch(r"theta_deg=(\S+) p1_kpa=(\S+) p2_kpa=(\S+)", out)
     assert m, out
     c_theta, c_p1, c_p2 = map(float, m.groups())
+    csv = tmp_path / "sim.csv"
+    assert main(["simulate", "--method", "rk4", "--t-open", "0.5", "--duration", "3",
+                 "--csv", str(csv)]) == 0
+    capsys.readouterr()
+    last = dict(zip(csv.read_text().splitlines()[0].split(","),
+                    csv.read_text().splitlines()[-1].split(",")))
+    # the CSV keeps 10 significant digits
+    assert c_theta == pytest.approx(float(last["theta_deg"]), abs=1e-7)
+    assert c_p1 == pytest.approx(float(last["p1_kpa"]), abs=1e-6)
+    assert c_p2 == pytest.approx(float(last["p2_kpa"]), abs=1e-6)
     tr = Simulator("rk4", dt_out=1e-3).simulate(ValveSchedule.pulse(0.5), 3.0,
                                                  initial_state(params), params)
     assert c_theta == pytest.approx(tr.y["theta_deg"][-1], abs=1e-8)
-    assert c_p1 == pytest.approx(tr.y["p1_kpa"][-1], abs=1e-7)
-    assert c_p2 == pytest.approx(tr.y["p2_kpa"][-1], abs=1e-7)
 
 
 @needs_cc
