@@ -96,6 +96,9 @@ class ActuatorModel:
         ``(theta, p1, p2, p) -> T`` [N m] at zero speed.
     air_content : casadi.Function
         ``(x, p) -> [P1 V1^n, P2 V2^n]``, conserved while a valve holds.
+    supply_flow : casadi.Function
+        ``(x, w, p) -> q`` [m3/s, normal]: air drawn from the supply by the filling valves
+        (never negative: a muscle above supply pressure does not refill the supply).
     smooth : bool
         Whether the force limit is the smooth one.
     """
@@ -105,6 +108,7 @@ class ActuatorModel:
     outputs: ca.Function
     static_torque: ca.Function
     air_content: ca.Function
+    supply_flow: ca.Function
     smooth: bool
 
     n_x = 4
@@ -150,7 +154,12 @@ def build_model(smooth=False):
     content = ca.vertcat(x[2] * muscle.muscle_volume(k1, prm) ** n,
                          x[3] * muscle.muscle_volume(k2, prm) ** n)
     air_content = ca.Function("pam_air_content", [x, p], [content])
-    return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, smooth)
+    args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
+    drawn = sum(w[i] * ca.fmax(valve.signed_flow(prm["p_supply_pa"], x[j], *args), 0)
+                for i, j in ((0, 2), (3, 3)))
+    supply_flow = ca.Function("pam_supply_flow", [x, w, p], [drawn], ["x", "w", "p"], ["q"])
+    return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
+                         smooth)
 
 
 def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0):

@@ -130,6 +130,29 @@ def cmd_predict(args):
     return 0
 
 
+def cmd_schedule(args):
+    from mpc.run import schedule_command
+    if args.target_deg is None:
+        raise PamError("--target-deg is required")
+    schedule_command(_load_params(args), args.target_deg, args.from_deg, args.horizon, args.dt,
+                     args.solver, args.rounding, args.max_switches, args.min_dwell, args.bonmin,
+                     args.bonmin_time_limit, args.single_pulse, args.json, args.valve_csv,
+                     args.plot, args.force)
+    return 0
+
+
+def cmd_mpc(args):
+    from mpc.run import mpc_command, parse_reference
+    from .params import load_parameters
+    ctrl = _load_params(args)
+    plant = load_parameters(args.plant_params) if args.plant_params else ctrl
+    ref = parse_reference(args.reference, args.dwell)
+    mpc_command(ctrl, plant, ref, args.horizon, args.dt, args.solver, args.noise_deg,
+                args.noise_kpa, args.seed, args.json, args.csv, args.plot, args.force,
+                args.scheme)
+    return 0
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
@@ -261,6 +284,59 @@ def build_parser():
     p.add_argument("--force", action="store_true")
     _add_params(p)
     p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser(
+        "schedule", help="open-loop valve schedule to a target angle (relaxed OCP + rounding)",
+        description="Solve the relaxed valve-schedule OCP (direct multiple shooting, mode "
+        "weights) from the paper's set-up (or a rest state at --from-deg) to --target-deg, "
+        "round it to on/off codes (CIA as a MILP with switch and dwell limits, or sum-up "
+        "rounding), optionally compare with bonmin's exact MINLP. --single-pulse instead "
+        "finds the one exhaust opening time that settles at the target (the inverse of "
+        "Table 3) and compares it with the measured table.")
+    p.add_argument("--target-deg", type=float, help="target arm angle [deg]")
+    p.add_argument("--from-deg", type=float, help="start at rest at this angle (default 0)")
+    p.add_argument("--horizon", type=float, default=1.0, metavar="S", help="default 1.0 s")
+    p.add_argument("--dt", type=float, default=0.02, metavar="S", help="control interval")
+    p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
+    p.add_argument("--rounding", choices=["cia", "sur"], default="cia")
+    p.add_argument("--max-switches", type=int, help="CIA: most mode changes per valve")
+    p.add_argument("--min-dwell", type=int, default=1, help="CIA: minimum intervals per mode")
+    p.add_argument("--bonmin", action="store_true", help="also solve the MINLP with bonmin "
+                   "(short horizons) and report the integrality gap")
+    p.add_argument("--bonmin-time-limit", type=float, default=120.0, metavar="S")
+    p.add_argument("--single-pulse", action="store_true",
+                   help="one exhaust pulse: the opening time that reaches --target-deg")
+    p.add_argument("--json", metavar="OUT", help="schedule, prediction, costs, statuses")
+    p.add_argument("--valve-csv", metavar="OUT", help="t_s,valve1,valve2 for pam simulate")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--force", action="store_true")
+    _add_params(p)
+    p.set_defaults(func=cmd_schedule)
+
+    p = sub.add_parser(
+        "mpc", help="closed-loop MPC against a (mismatched) plant simulator",
+        description="Run MPC at 1/dt Hz: noisy measurements, relaxed OCP warm-started from the "
+        "shifted previous solution, sum-up rounding of the first interval, plant simulated "
+        "with --plant-params (default: the controller's own). A failed solve holds both "
+        "valves and is recorded as a fallback.")
+    p.add_argument("--reference", metavar="SPEC",
+                   help="step targets in degrees, e.g. -10,-25,-5, or a CSV t_s,theta_deg")
+    p.add_argument("--dwell", type=float, default=2.0, metavar="S", help="time per step")
+    p.add_argument("--plant-params", metavar="FILE", help="plant parameter JSON (mismatch)")
+    p.add_argument("--horizon", type=float, default=0.5, metavar="S")
+    p.add_argument("--dt", type=float, default=0.02, metavar="S")
+    p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
+    p.add_argument("--scheme", choices=["nlp", "rti"], default="nlp",
+                   help="full NLP solve per sample, or one real-time iteration")
+    p.add_argument("--noise-deg", type=float, default=0.05)
+    p.add_argument("--noise-kpa", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="OUT")
+    p.add_argument("--csv", metavar="OUT", help="closed-loop trace in the trace CSV columns")
+    p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--force", action="store_true")
+    _add_params(p)
+    p.set_defaults(func=cmd_mpc)
 
     p = sub.add_parser(
         "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",

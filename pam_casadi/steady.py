@@ -181,3 +181,34 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
     for j, c in enumerate(STEADY_OUTPUTS):
         out[c] = y[:, j]
     return out
+
+
+def rest_state_at(theta_deg, params, p_high_kpa=548.0):
+    """A state at rest at ``theta_deg``: one muscle at ``p_high_kpa``, the other's pressure
+    chosen so that the static torque vanishes (negative angles: muscle 2 lower).
+
+    Raises
+    ------
+    SolverError
+        No pressure in [atmosphere, supply] balances the arm there.
+    """
+    from scipy.optimize import brentq
+    model = build_model()
+    pv = params.vector()
+    pa, ps = params["p_atm_pa"], params["p_supply_pa"]
+    th = np.radians(theta_deg)
+    hi = pa + 1e3 * p_high_kpa
+
+    def torque(p_low, low_is_2):
+        p1, p2 = (hi, p_low) if low_is_2 else (p_low, hi)
+        return float(model.static_torque(th, p1, p2, pv))
+
+    low_is_2 = theta_deg <= 0
+    f_lo, f_hi = torque(pa, low_is_2), torque(ps, low_is_2)
+    if f_lo * f_hi > 0:
+        raise SolverError(f"no rest state at {theta_deg:g} deg with one muscle at "
+                          f"{p_high_kpa:g} kPa: the other muscle's pressure would have to leave "
+                          "[atmosphere, supply]")
+    p_low = brentq(lambda q: torque(q, low_is_2), pa, ps, xtol=1e-6)
+    p1, p2 = (hi, p_low) if low_is_2 else (p_low, hi)
+    return np.array([th, 0.0, p1, p2])

@@ -1,0 +1,172 @@
+"""From relaxed mode weights to on/off schedules: sum-up rounding and CIA (MILP).
+
+Combinatorial integral approximation (Sager; Jung, Reinelt & Sager): choose one-hot
+integer weights ``b`` close to the relaxed ``a`` in the integrated sense,
+
+    min_b  max_{k, m} | sum_{j <= k} (a_{m,j} - b_{m,j}) dt |,
+
+which bounds the state deviation of the integer schedule from the relaxed one (the
+dynamics are affine in the weights). Sum-up rounding solves it greedily with the bound
+``(n_modes - 1) dt``-type guarantee; the MILP adds a maximum number of switches and a
+minimum dwell time, solved with ``scipy.optimize.milp`` (HiGHS). Each valve is its own
+three-mode problem: the valves' CIA constraints do not couple.
+"""
+import numpy as np
+from scipy.optimize import Bounds, LinearConstraint, milp
+
+from pam_casadi.errors import SolverError
+
+CODES = np.array([1, 0, -1])  # fill, hold, exhaust: the weight order of each valve
+
+
+def split_valves(w):
+    """6 x N weights -> two 3 x N blocks (valve 1, valve 2)."""
+    w = np.asarray(w, float)
+    return w[:3], w[3:]
+
+
+def codes_of(w):
+    """Valve codes (valve1, valve2 arrays) of one-hot weights (6 x N)."""
+    w1, w2 = split_valves(w)
+    return CODES[np.argmax(w1, axis=0)], CODES[np.argmax(w2, axis=0)]
+
+
+def weights_of(codes1, codes2):
+    """One-hot 6 x N weights of two code sequences."""
+    def one(c):
+        c = np.asarray(c, int)
+        out = np.zeros((3, c.size))
+        out[np.searchsorted(-CODES, -c), np.arange(c.size)] = 1.0
+        return out
+    return np.vstack([one(codes1), one(codes2)])
+
+
+def sum_up_rounding(a, dt=1.0):
+    """Sum-up rounding of one valve's relaxed weights ``a`` (3 x N) -> one-hot (3 x N)."""
+    a = np.asarray(a, float)
+    b = np.zeros_like(a)
+    acc = np.zeros(a.shape[0])
+    for k in range(a.shape[1]):
+        acc += a[:, k] * dt
+        m = int(np.argmax(acc))
+        b[m, k] = 1.0
+        acc[m] -= dt
+    return b
+
+
+def integral_error(a, b, dt=1.0):
+    """``max_{k,m} |sum_{j<=k} (a - b) dt|`` of one valve."""
+    return float(np.max(np.abs(np.cumsum((np.asarray(a) - np.asarray(b)) * dt, axis=1))))
+
+
+def count_switches(b):
+    """Number of changes of mode in a one-hot schedule (3 x N)."""
+    m = np.argmax(np.asarray(b), axis=0)
+    return int(np.sum(m[1:] != m[:-1]))
+
+
+def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limit=10.0):
+    """CIA of one valve's weights as a MILP with switch and dwell limits.
+
+    Parameters
+    ----------
+    a : array (3 x N)
+        Relaxed weights.
+    max_switches : int or None
+        Largest number of mode changes over the horizon.
+    min_dwell : int
+        Minimum number of intervals a mode, once entered, is kept (the last run may be cut
+        by the horizon's end).
+    previous : int or None
+        Index of the mode applied just before the horizon (counts a switch at k = 0).
+
+    Returns
+    -------
+    (b, eta)
+        One-hot schedule (3 x N) and the achieved integral error.
+    """
+    a = np.asarray(a, float)
+    nm, n = a.shape
+    nb = nm * n
+    # variables: b (nm*n, binary, index m*n + k), s (nm*n switch indicators), eta
+    nv = 2 * nb + 1
+    eta = nv - 1
+
+    def bi(m, k):
+        return m * n + k
+
+    def si(m, k):
+        return nb + m * n + k
+
+    rows, lo, hi = [], [], []
+
+    def add(coefs, lb, ub):
+        row = np.zeros(nv)
+        for i, c in coefs:
+            row[i] += c
+        rows.append(row)
+        lo.append(lb)
+        hi.append(ub)
+
+    for k in range(n):
+        add([(bi(m, k), 1.0) for m in range(nm)], 1.0, 1.0)
+    cum = np.cumsum(a * dt, axis=1)
+    for m in range(nm):
+        for k in range(n):
+            coefs = [(bi(m, j), dt) for j in range(k + 1)]
+            add(coefs + [(eta, 1.0)], cum[m, k], np.inf)     # cum_a - cum_b <= eta
+            add(coefs + [(eta, -1.0)], -np.inf, cum[m, k])   # cum_b - cum_a <= eta
+    for m in range(nm):
+        for k in range(n):
+            prev_b = None if k > 0 else (1.0 if previous == m else 0.0 if previous is not None
+                                         else None)
+            if k == 0 and prev_b is None:
+                add([(si(m, 0), 1.0)], 0.0, 0.0)
+                continue
+            if k == 0:
+                add([(si(m, 0), 1.0), (bi(m, 0), -1.0)], -prev_b, np.inf)
+                add([(si(m, 0), 1.0), (bi(m, 0), 1.0)], prev_b, np.inf)
+            else:
+                add([(si(m, k), 1.0), (bi(m, k), -1.0), (bi(m, k - 1), 1.0)], 0.0, np.inf)
+                add([(si(m, k), 1.0), (bi(m, k), 1.0), (bi(m, k - 1), -1.0)], 0.0, np.inf)
+    if max_switches is not None:
+        add([(si(m, k), 1.0) for m in range(nm) for k in range(n)], 0.0, 2.0 * max_switches)
+    if min_dwell > 1:
+        for m in range(nm):
+            for k in range(1, n):
+                # entering mode m at k: b[m,k] - b[m,k-1] = 1 forces b[m,k+i] = 1
+                for i in range(1, min_dwell):
+                    if k + i < n:
+                        add([(bi(m, k + i), 1.0), (bi(m, k), -1.0), (bi(m, k - 1), 1.0)],
+                            0.0, np.inf)
+    c = np.zeros(nv)
+    c[eta] = 1.0
+    integrality = np.r_[np.ones(nb), np.zeros(nb), 0]
+    bounds = Bounds(np.zeros(nv), np.r_[np.ones(2 * nb), np.inf])
+    res = milp(c, constraints=LinearConstraint(np.array(rows), lo, hi),
+               integrality=integrality, bounds=bounds,
+               options={"time_limit": time_limit, "disp": False})
+    if res.x is None:
+        raise SolverError(f"CIA MILP found no schedule (HiGHS status {res.status}: "
+                          f"{res.message}; max_switches={max_switches}, min_dwell={min_dwell})")
+    b = np.round(res.x[:nb].reshape(nm, n))
+    return b, float(res.x[eta])
+
+
+def round_schedule(w, dt, method="cia", max_switches=None, min_dwell=1, previous_codes=None):
+    """Round both valves' relaxed weights (6 x N) -> one-hot (6 x N) and a report."""
+    out, report = [], {}
+    for v, a in enumerate(split_valves(w)):
+        prev = None
+        if previous_codes is not None:
+            prev = int(np.flatnonzero(CODES == previous_codes[v])[0])
+        if method == "sur":
+            b = sum_up_rounding(a, dt)
+            eta = integral_error(a, b, dt)
+        elif method == "cia":
+            b, eta = cia_milp(a, dt, max_switches, min_dwell, prev)
+        else:
+            raise ValueError("method must be 'sur' or 'cia'")
+        out.append(b)
+        report[f"valve{v + 1}"] = {"integral_error_s": eta, "switches": count_switches(b)}
+    return np.vstack(out), report
