@@ -89,6 +89,13 @@ class LoopSettings:
         Band for the settling time of each step.
     speed_gain : float
         Correction gain of the speed estimate.
+    preview : bool
+        Let the OCP see future reference changes (default: the current target is held
+        over the horizon, so a step is not anticipated).
+    deadband_deg, deadband_speed_deg_s : float
+        Within this angle error and speed of a constant target both valves hold: the
+        relaxed optimum stays slightly fractional near the target, and rounding it makes
+        on/off valves chatter (0 switches the deadband off).
     """
 
     noise_deg: float = 0.05
@@ -96,6 +103,9 @@ class LoopSettings:
     seed: int = 0
     settle_band_deg: float = 0.5
     speed_gain: float = 0.5
+    preview: bool = False
+    deadband_deg: float = 0.15
+    deadband_speed_deg_s: float = 2.0
 
 
 def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loop=None,
@@ -121,6 +131,8 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     log = {k: [] for k in ("t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa",
                            "force1_n", "force2_n")}
     times, fallbacks, air = [], [], 0.0
+    deadband_count = 0
+    cold_retries = 0
     x_pred = None
     for k in range(n_steps):
         t = k * s.dt
@@ -133,11 +145,24 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
         else:
             omega = x_pred[1] + loop.speed_gain * (meas[0] - x_pred[0]) / s.dt
         est = np.array([meas[0], omega, meas[2], meas[3]])
-        ref = reference(t + np.arange(s.n + 1) * s.dt)
+        ref = reference(t + np.arange(s.n + 1) * s.dt) if loop.preview else \
+            np.full(s.n + 1, float(reference(t)))
         t0 = time.perf_counter()
         sol = ocp.solve(est, ref, w_prev, warm)
+        if not sol.success and warm is not None:
+            retried = ocp.solve(est, ref, w_prev, None)  # second try: cold start
+            if retried.success:
+                sol = retried
+                cold_retries += 1
         codes = (0, 0)
-        if sol.success:
+        in_band = (loop.deadband_deg > 0 and abs(np.degrees(est[0]) - ref[0]) < loop.deadband_deg
+                   and abs(np.degrees(est[1])) < loop.deadband_speed_deg_s
+                   and np.all(ref == ref[0]))
+        if sol.success and in_band:
+            warm = ocp.shift(sol)
+            memory = np.zeros(6)
+            deadband_count += 1
+        elif sol.success:
             # sum-up rounding with memory: the first interval's mode per valve
             chosen = []
             for v in range(2):
@@ -204,6 +229,8 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
               "solve_time_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
                                 "max": float(np.max(ms))},
               "fallbacks": {"count": len(fallbacks), "events": fallbacks},
+              "deadband_holds": deadband_count,
+              "cold_start_retries": cold_retries,
               "settings": {"dt": s.dt, "horizon_s": s.horizon_s, "solver": s.solver,
                            "scheme": scheme,
                            "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa,

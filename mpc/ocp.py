@@ -62,7 +62,7 @@ class OcpSettings:
     q_theta: float = 1.0
     q_theta_terminal: float = 1.0
     q_omega_terminal: float = 1e-3
-    r_switch: float = 0.02
+    r_switch: float = 0.2
     r_air: float = 0.05
     theta_bounds_deg: tuple = (-60.0, 60.0)
     p_bounds_kpa: tuple = (-5.0, 700.0)
@@ -166,6 +166,7 @@ class RelaxedOCP:
         self._J = J
         self.solver = self._make_solver()
         self._cost_fn = ca.Function("cost", [self._z, self._p], [J])
+        self._ng = self._g.shape[0]
         self._warm = None
 
     def _make_solver(self):
@@ -243,7 +244,7 @@ class RelaxedOCP:
         ref = self.reference(theta_ref_deg)
         p = np.r_[x_init / X_SCALE, ref, w_prev]
         lbx, ubx = self._lbx.copy(), self._ubx.copy()
-        lbx[:4] = ubx[:4] = x_init / X_SCALE
+        lbx[:4] = ubx[:4] = x_init / X_SCALE  # the initial state, fixed through its bounds
         args = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
         if warm is None:
             args["x0"] = self.initial_guess(x_init)

@@ -88,6 +88,7 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
     a = np.asarray(a, float)
     nm, n = a.shape
     nb = nm * n
+    scale_dt, dt = dt, 1.0  # solved in units of intervals: better conditioned for HiGHS
     # variables: b (nm*n, binary, index m*n + k), s (nm*n switch indicators), eta
     nv = 2 * nb + 1
     eta = nv - 1
@@ -150,7 +151,7 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
         raise SolverError(f"CIA MILP found no schedule (HiGHS status {res.status}: "
                           f"{res.message}; max_switches={max_switches}, min_dwell={min_dwell})")
     b = np.round(res.x[:nb].reshape(nm, n))
-    return b, float(res.x[eta])
+    return b, integral_error(a, b, scale_dt)
 
 
 def round_schedule(w, dt, method="cia", max_switches=None, min_dwell=1, previous_codes=None):

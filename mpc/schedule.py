@@ -22,7 +22,7 @@ def start_state(params, from_deg=None):
 
 
 def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_switches=None,
-         min_dwell=1, bonmin=False, bonmin_time_limit=120.0, progress=print):
+         min_dwell=1, bonmin=False, bonmin_time_limit=120.0, progress=print, relaxed="gn"):
     """Valve schedule from the start state to ``target_deg`` over the OCP's horizon.
 
     Returns
@@ -35,15 +35,28 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
     settings = settings or OcpSettings(horizon_s=1.0)
     ocp = RelaxedOCP(params, settings)
     x0 = start_state(params, from_deg)
-    t0 = time.perf_counter()
-    rel = ocp.solve(x0, target_deg)
-    t_rel = time.perf_counter() - t0
+    tried = []
+    rel = None
+    if relaxed == "gn":
+        from .rti import RtiOCP, solve_gauss_newton
+        gn = RtiOCP(params, settings, blocks=[1] * settings.n)
+        t0 = time.perf_counter()
+        rel = solve_gauss_newton(gn, x0, target_deg)
+        t_rel = time.perf_counter() - t0
+        tried.append(f"Gauss-Newton SQP: {rel.status}")
+        if rel.success:
+            rel.cost, _ = ocp.cost(x0, target_deg, rel.w)
+    if rel is None or not rel.success:
+        t0 = time.perf_counter()
+        rel = ocp.solve(x0, target_deg)
+        t_rel = time.perf_counter() - t0
+        tried.append(f"{settings.solver}: {rel.status}")
     if not rel.success:
-        raise SolverError(f"relaxed OCP failed: {settings.solver} status '{rel.status}' after "
-                          f"{rel.iterations} iterations (horizon {settings.horizon_s} s, target "
-                          f"{target_deg} deg); try a longer --horizon or a reachable target")
+        raise SolverError(f"relaxed OCP failed ({'; '.join(tried)}) after {rel.iterations} "
+                          f"iterations (horizon {settings.horizon_s} s, target {target_deg} deg); "
+                          "try a longer --horizon or a reachable target")
     if progress:
-        progress(f"relaxed OCP ({settings.solver}): {rel.status}, cost {rel.cost:.5g}, "
+        progress(f"relaxed OCP ({'; '.join(tried)}): cost {rel.cost:.5g}, "
                  f"{rel.iterations} iterations, {1e3 * t_rel:.0f} ms")
     t0 = time.perf_counter()
     w_int, rep = round_schedule(rel.w, settings.dt, rounding, max_switches, min_dwell)
@@ -60,11 +73,16 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
                          "p1_kpa": ((x_int[2] - pa) / 1e3).tolist(),
                          "p2_kpa": ((x_int[3] - pa) / 1e3).tolist()},
            "cost": {"relaxed": rel.cost, "integer": j_int},
-           "status": {"relaxed": rel.status, "solver": settings.solver,
+           "status": {"relaxed": rel.status, "tried": tried,
                       "rounding": {"method": rounding, "max_switches": max_switches,
                                    "min_dwell": min_dwell, **rep}},
            "times_s": {"relaxed": t_rel, "rounding": t_round},
            "settings": {"horizon_s": settings.horizon_s, "dt": settings.dt}}
+    reached = abs(out["predicted"]["theta_deg"][-1] - target_deg) <= 1.0
+    out["reached"] = bool(reached)
+    if progress and not reached:
+        progress(f"warning: the target is not reached within the {settings.horizon_s:g} s "
+                 f"horizon (predicted final angle {out['predicted']['theta_deg'][-1]:.2f} deg)")
     if progress:
         progress(f"{rounding.upper()} rounding: integer cost {j_int:.5g} "
                  f"({100 * (j_int - rel.cost) / abs(rel.cost):+.2f} % vs relaxed), "

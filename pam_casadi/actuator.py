@@ -155,7 +155,13 @@ def build_model(smooth=False):
                          x[3] * muscle.muscle_volume(k2, prm) ** n)
     air_content = ca.Function("pam_air_content", [x, p], [content])
     args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
-    drawn = sum(w[i] * ca.fmax(valve.signed_flow(prm["p_supply_pa"], x[j], *args), 0)
+    def positive(q):
+        if not smooth:
+            return ca.fmax(q, 0)
+        eps = 1e-6  # [m3/s]: softplus width, for optimisers (about 0.06 normal l/min)
+        return eps * (ca.fmax(q / eps, 0) + ca.log1p(ca.exp(-ca.fabs(q / eps))))
+
+    drawn = sum(w[i] * positive(valve.signed_flow(prm["p_supply_pa"], x[j], *args))
                 for i, j in ((0, 2), (3, 3)))
     supply_flow = ca.Function("pam_supply_flow", [x, w, p], [drawn], ["x", "w", "p"], ["q"])
     return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
