@@ -119,8 +119,9 @@ def main(argv=None):
                                R_m2s=factor * params["R_m2s"],
                                force_scale=factor * params["force_scale"])
         log(f"2. plant with C, R, force scale x{factor} ...")
-        res, _ = run_closed_loop(params, plant, ref, settings, LoopSettings(), progress=None,
-                                 scheme="rti")
+        # the target for a mismatched plant is +-1 deg: settling is counted in that band
+        res, _ = run_closed_loop(params, plant, ref, settings, LoopSettings(settle_band_deg=1.0),
+                                 progress=None, scheme="rti")
         out["mismatch_rti"][f"x{factor}"] = loop_summary(res)
     if not args.skip_nlp:
         log("3. nominal closed loop, full IPOPT solve per sample ...")

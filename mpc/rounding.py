@@ -143,7 +143,12 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
     c = np.zeros(nv)
     c[eta] = 1.0
     integrality = np.r_[np.ones(nb), np.zeros(nb), 0]
-    bounds = Bounds(np.zeros(nv), np.r_[np.ones(2 * nb), np.inf])
+    eta_max = np.inf
+    if max_switches is None and min_dwell <= 1 and previous is None:
+        # sum-up rounding is feasible here, so its error bounds the optimum: a cut that
+        # spares the branch and bound most of its tree
+        eta_max = integral_error(a, sum_up_rounding(a, 1.0), 1.0) + 1e-9
+    bounds = Bounds(np.zeros(nv), np.r_[np.ones(2 * nb), eta_max])
     res = milp(c, constraints=LinearConstraint(np.array(rows), lo, hi),
                integrality=integrality, bounds=bounds,
                options={"time_limit": time_limit, "disp": False})

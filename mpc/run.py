@@ -99,12 +99,13 @@ def parse_reference(spec, dwell):
 
 def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solver="ipopt",
                 noise_deg=0.05, noise_kpa=1.0, seed=0, json_out=None, csv_out=None, plot=None,
-                force=False, scheme="nlp", echo=print):
+                force=False, scheme="rti", echo=print, settle_band=0.5):
     for p in (json_out, csv_out, plot):
         if p:
             check_writable(p, force)
     s = OcpSettings(horizon_s=horizon, dt=dt, solver=solver)
-    loop = LoopSettings(noise_deg=noise_deg, noise_kpa=noise_kpa, seed=seed)
+    loop = LoopSettings(noise_deg=noise_deg, noise_kpa=noise_kpa, seed=seed,
+                        settle_band_deg=settle_band)
     echo(f"closed loop: {reference.duration:g} s at {1 / dt:g} Hz, horizon {horizon:g} s, "
          f"{solver}, scheme {scheme}")
     res, log = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,

@@ -149,7 +149,7 @@ def cmd_mpc(args):
     ref = parse_reference(args.reference, args.dwell)
     mpc_command(ctrl, plant, ref, args.horizon, args.dt, args.solver, args.noise_deg,
                 args.noise_kpa, args.seed, args.json, args.csv, args.plot, args.force,
-                args.scheme)
+                args.scheme, settle_band=args.settle_band)
     return 0
 
 
@@ -315,10 +315,12 @@ def build_parser():
 
     p = sub.add_parser(
         "mpc", help="closed-loop MPC against a (mismatched) plant simulator",
-        description="Run MPC at 1/dt Hz: noisy measurements, relaxed OCP warm-started from the "
-        "shifted previous solution, sum-up rounding of the first interval, plant simulated "
-        "with --plant-params (default: the controller's own). A failed solve holds both "
-        "valves and is recorded as a fallback.")
+        description="Run MPC at 1/dt Hz: noisy measurements; per sample one real-time "
+        "iteration (a Gauss-Newton SQP step on a condensed QP, shift-initialised) or a full "
+        "IPOPT solve of the relaxed OCP warm-started from the shifted previous solution; "
+        "sum-up rounding of the first interval; plant simulated with --plant-params "
+        "(default: the controller's own). A failed solve holds both valves and is recorded "
+        "as a fallback.")
     p.add_argument("--reference", metavar="SPEC",
                    help="step targets in degrees, e.g. -10,-25,-5, or a CSV t_s,theta_deg")
     p.add_argument("--dwell", type=float, default=2.0, metavar="S", help="time per step")
@@ -326,11 +328,13 @@ def build_parser():
     p.add_argument("--horizon", type=float, default=0.5, metavar="S")
     p.add_argument("--dt", type=float, default=0.02, metavar="S")
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
-    p.add_argument("--scheme", choices=["nlp", "rti"], default="nlp",
-                   help="full NLP solve per sample, or one real-time iteration")
+    p.add_argument("--scheme", choices=["nlp", "rti"], default="rti",
+                   help="one real-time iteration per sample (default) or a full NLP solve")
     p.add_argument("--noise-deg", type=float, default=0.05)
     p.add_argument("--noise-kpa", type=float, default=1.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--settle-band", type=float, default=0.5, metavar="DEG",
+                   help="band around each target for its settling time (default 0.5 deg)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--csv", metavar="OUT", help="closed-loop trace in the trace CSV columns")
     p.add_argument("--plot", metavar="PNG")
@@ -357,9 +361,25 @@ def build_parser():
     return ap
 
 
+def _join_negative_lists(argv):
+    """Let ``--reference -10,-25,-5`` through: argparse would take the list for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--reference" and i + 1 < len(argv) and argv[i + 1][:2].startswith("-") \
+                and argv[i + 1][1:2].isdigit():
+            out.append(f"--reference={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None):
     ap = build_parser()
-    args = ap.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = ap.parse_args(_join_negative_lists(argv))
     try:
         return args.func(args)
     except PamError as e:
