@@ -10,7 +10,6 @@ report says how many reached the best optimum.
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 from scipy.optimize import least_squares
 

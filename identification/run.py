@@ -1,6 +1,4 @@
 """``pam identify`` / ``pam predict``: data in, held-out split, fit, report, files out."""
-import json
-from pathlib import Path
 
 import numpy as np
 

@@ -125,7 +125,6 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     rng = np.random.default_rng(loop.seed)
     x = initial_state(plant_params) if x0 is None else np.asarray(x0, float)
     n_steps = int(round(reference.duration / s.dt))
-    pa_c = ctrl_params["p_atm_pa"]
     est = x.copy()
     warm, w_prev, memory = None, HOLD.copy(), np.zeros(6)
     log = {k: [] for k in ("t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa",
@@ -235,5 +234,4 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
                            "scheme": scheme,
                            "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa,
                            "seed": loop.seed}}
-    _ = pa_c
     return result, log

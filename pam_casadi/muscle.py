@@ -1,5 +1,4 @@
 """One muscle: static spring, pressure-dependent damper, and pressure dynamics."""
-import casadi as ca
 
 from . import force as force_mod
 from .volume import volume, volume_rate

@@ -14,7 +14,6 @@ import numpy as np
 from .actuator import build_model, initial_state
 from .errors import SolverError
 from .params import default_parameters
-from .schedule import ValveSchedule
 
 METHODS = ("cvodes", "idas", "rk4")
 

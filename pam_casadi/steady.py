@@ -18,7 +18,6 @@ from . import muscle
 from .actuator import build_model, contractions, initial_state
 from .errors import SolverError
 from .params import symbols
-from .schedule import ValveSchedule
 from .simulate import Simulator
 
 
@@ -38,7 +37,6 @@ def equilibrium_function(smooth=False):
     res = ca.Function("torque_residual", [theta, ca.vertcat(xc, p)], [torque])
     solver = ca.rootfinder("settle", "newton", res,
                            {"abstol": 1e-10, "max_iter": 60, "error_on_fail": True})
-    th = ca.MX.sym("theta0")
     xm = ca.MX.sym("xc", 4)
     pm = ca.MX.sym("p", p.numel())
     th_eq = solver(xm[0], ca.vertcat(xm, pm))
