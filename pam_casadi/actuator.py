@@ -91,7 +91,8 @@ class ActuatorModel:
         ``(x[4], w[6], p[np]) -> dx[4]``, mode weights.
     outputs : casadi.Function
         ``(x[4], p[np]) -> y[7]``: theta_deg, p1_kpa, p2_kpa (gauge), force1_n,
-        force2_n (spring force, no damper: what a force gauge at rest reads), k1, k2.
+        force2_n (each muscle's total tension, spring plus damper, eqs. 1-5: what a force
+        gauge in series with the muscle reads), k1, k2.
     static_torque : casadi.Function
         ``(theta, p1, p2, p) -> T`` [N m] at zero speed.
     air_content : casadi.Function
@@ -137,10 +138,8 @@ def build_model(smooth=False):
     ode = ca.Function("pam_ode", [x, u, p], [dx_u], ["x", "u", "p"], ["dx"])
 
     k1, k2 = extra["k1"], extra["k2"]
-    fs1 = muscle.static_force(k1, x[2], prm, prm["k0"], smooth)
-    fs2 = muscle.static_force(k2, x[3], prm, prm["k0"] + prm["k0_offset"], smooth)
     y = ca.vertcat(x[0] * 180 / np.pi, (x[2] - prm["p_atm_pa"]) / 1e3,
-                   (x[3] - prm["p_atm_pa"]) / 1e3, fs1, fs2, k1, k2)
+                   (x[3] - prm["p_atm_pa"]) / 1e3, extra["force1"], extra["force2"], k1, k2)
     outputs = ca.Function("pam_outputs", [x, p], [y], ["x", "p"], ["y"])
 
     th, pa, pb = ca.SX.sym("theta"), ca.SX.sym("p1"), ca.SX.sym("p2")

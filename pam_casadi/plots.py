@@ -27,7 +27,7 @@ def trace_plot(trace, path, title="", measured=None):
         ax[1].plot(measured["t_s"], measured["p2_kpa"], "k.", ms=2)
     ax[0].set_ylabel("theta [deg]")
     ax[1].set_ylabel("gauge pressure [kPa]")
-    ax[2].set_ylabel("static force [N]")
+    ax[2].set_ylabel("muscle force [N]")
     ax[2].set_xlabel("t [s]")
     for a in ax:
         a.grid(alpha=0.3)

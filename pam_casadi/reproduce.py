@@ -136,7 +136,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
             f"Position response, T0 = {t} s (dashed: measured final, dotted: paper model)",
             finals={f"ours, T0 = {t} s": [(t3["theta_final_deg"][i], "--"),
                                          (t4["theta_final_deg"][i], ":")]})
-    plots.response_family({k: v for k, v in sel.items()}, "force2_n", "static force F2 [N]",
+    plots.response_family({k: v for k, v in sel.items()}, "force2_n", "muscle force F2 [N]",
                           out / "fig14_force_responses.png",
                           "Simulated muscle-2 force, five valve openings (Fig. 14)")
     plots.response_family({k: v for k, v in sel.items()}, "p2_kpa", "p2 [kPa]",
