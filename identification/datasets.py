@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pam_casadi.errors import DataError
+from pam_casadi.params import P0_KPA
 from pam_casadi.schedule import ValveSchedule
 from pam_casadi.simulate import trace_function
 from pam_casadi.actuator import build_model
@@ -129,10 +129,13 @@ class TraceData:
             idx = np.arange(0, len(tr["t_s"]), decimate)
             t = tr["t_s"][idx]
             sched = ValveSchedule.from_samples(tr["t_s"], tr["valve1"], tr["valve2"])
-            first = {c: tr[c][0] for c in ("theta_deg", "p1_kpa", "p2_kpa")}
-            if not all(np.isfinite(v) for v in first.values()):
-                raise DataError(path, f"experiment '{name}': the first sample must have "
-                                "theta_deg, p1_kpa and p2_kpa (it is the initial state)")
+            # initial state: the first sample where measured, else the paper's set-up
+            # (theta 0, 548 kPa); either way it is refined as a nuisance parameter
+            default = {"theta_deg": 0.0, "p1_kpa": P0_KPA, "p2_kpa": P0_KPA}
+            first = {}
+            for c, d0 in default.items():
+                v = tr[c][0] if c in tr else np.nan
+                first[c] = v if np.isfinite(v) else d0
             x0 = np.array([np.radians(first["theta_deg"]), 0.0, pa + 1e3 * first["p1_kpa"],
                            pa + 1e3 * first["p2_kpa"]])
             meas = {c: tr[c][idx] if c in tr else np.full(idx.size, np.nan)

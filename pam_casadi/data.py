@@ -112,7 +112,17 @@ def load_steady_table(path, allow_missing=False):
     dict
         Column name -> float array (pressures gauge kPa, k2 in %, theta in degrees).
     """
-    cols = _read_rows(path, STEADY_COLUMNS)
+    if allow_missing:
+        # final-value columns may be absent altogether: then they are "not measured"
+        cols = _read_rows(path, STEADY_COLUMNS[:3], optional=STEADY_COLUMNS[3:])
+        n = len(cols["t_open_s"])
+        for c in STEADY_COLUMNS[3:]:
+            cols.setdefault(c, np.full(n, np.nan))
+        if all(np.all(np.isnan(cols[c])) for c in STEADY_COLUMNS[3:]):
+            raise DataError(path, "no measured final values: the table needs at least one of "
+                            + ", ".join(STEADY_COLUMNS[3:]), row=0)
+    else:
+        cols = _read_rows(path, STEADY_COLUMNS)
     _require_present(path, cols, STEADY_COLUMNS[:3] if allow_missing else STEADY_COLUMNS)
     for i, t in enumerate(cols["t_open_s"]):
         if t < 0:
@@ -162,11 +172,23 @@ def load_traces(path, allow_missing=True):
         ``t_s`` strictly increases and valve codes are -1, 0 or +1. Empty measurement cells
         are NaN (not measured) when ``allow_missing``.
     """
-    cols = _read_rows(path, [c for c in TRACE_COLUMNS if c not in TRACE_OPTIONAL],
-                      optional=TRACE_OPTIONAL, text_columns=("experiment",))
+    signals = ["theta_deg", "p1_kpa", "p2_kpa"]
+    if allow_missing:
+        # any measured signal may be absent: it is then not measured (NaN)
+        cols = _read_rows(path, ["experiment", "t_s", "valve1", "valve2"],
+                          optional=signals + sorted(TRACE_OPTIONAL), text_columns=("experiment",))
+        n = len(cols["t_s"])
+        for c in signals:
+            cols.setdefault(c, np.full(n, np.nan))
+        if all(np.all(np.isnan(cols[c])) for c in signals + sorted(TRACE_OPTIONAL) if c in cols):
+            raise DataError(path, "no measured signal: the file needs at least one of "
+                            + ", ".join(signals + sorted(TRACE_OPTIONAL)), row=0)
+    else:
+        cols = _read_rows(path, [c for c in TRACE_COLUMNS if c not in TRACE_OPTIONAL],
+                          optional=TRACE_OPTIONAL, text_columns=("experiment",))
     _require_present(path, cols, ["t_s", "valve1", "valve2"])
     if not allow_missing:
-        _require_present(path, cols, ["theta_deg", "p1_kpa", "p2_kpa"])
+        _require_present(path, cols, signals)
     _check_codes(path, cols, ["valve1", "valve2"])
     names = list(dict.fromkeys(cols["experiment"]))
     out = {}

@@ -75,7 +75,7 @@ HEADER = ",".join(STEADY_COLUMNS) + "\n"
 
 @pytest.mark.parametrize("body, args, fragment", [
     (HEADER.replace("theta_final_deg", "theta") + "0.1,548,548,540,500,10,-2\n", [],
-     "missing column"),
+     "unknown column(s) ['theta']"),
     (HEADER + "0.1,548,548,540,500,10,nan\n0.2,548,548,530,450,9,-4\n", [],
      "row 1, column 'theta_final_deg'"),
     (HEADER + "0.1,548,548,540,600,10,-2\n0.2,548,548,530,450,9,-4\n", [],
@@ -100,3 +100,34 @@ def test_identify_bad_input(tmp_path, capsys, body, args, fragment):
 def test_unknown_free_parameter(tmp_path, capsys):
     rc, _, err = run(["identify", "--free", "C,K_S", "--out", str(tmp_path / "o.json")], capsys)
     assert rc == 2 and "unknown parameter name" in err
+
+
+def test_missing_columns_are_missing(tmp_path, capsys, params):
+    """A steady table without k2 and p1 columns, and traces without p1, still fit."""
+    t3 = load_steady_table(data_file("table3_measured.csv"))
+    cols = ["t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p2_final_kpa", "theta_final_deg"]
+    path = tmp_path / "partial.csv"
+    write_csv(path, cols, t3)
+    out = tmp_path / "fit.json"
+    rc, text, err = run(["identify", "--steady", str(path), "--free", "C_m3_per_s_pa,K_S_N",
+                         "--force-poly", "none", "--starts", "1", "--out", str(out)], capsys)
+    assert rc == 0, err
+    sc = json.loads(out.read_text())["identification"]["scores"]["steady"]["train"]["model"]
+    assert sc["k2_final_percent"] is None and sc["theta_final_deg"] is not None
+    traces = synthetic_traces(params.replace(C_m3_per_s_pa=1.3e-9),
+                              paper_experiments((0.4,), ()), decimate=100, seed=5)
+    tcols = ["experiment", "t_s", "valve1", "valve2", "theta_deg", "p2_kpa"]
+    data = {c: [] for c in tcols}
+    for name, tr in traces.items():
+        data["experiment"] += [name] * len(tr["t_s"])
+        for c in tcols[1:]:
+            data[c] += list(tr[c])
+    tpath = tmp_path / "tr.csv"
+    write_csv(tpath, tcols, {k: np.array(v, dtype=object) if k == "experiment"
+                             else np.array(v, float) for k, v in data.items()})
+    rc, _, err = run(["identify", "--traces", str(tpath), "--free", "C_m3_per_s_pa",
+                      "--force-poly", "none", "--holdout", "none", "--starts", "1",
+                      "--out", str(tmp_path / "t.json")], capsys)
+    assert rc == 0, err
+    assert json.loads((tmp_path / "t.json").read_text())["C_m3_per_s_pa"] == \
+        pytest.approx(1.3e-9, rel=0.02)
