@@ -41,16 +41,31 @@ def contractions(theta, prm):
     return prm["k0"] - s, prm["k0"] + prm["k0_offset"] + s
 
 
-def muscle_inflow(p_abs, w_fill, w_exhaust, prm):
+def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None):
     """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
 
     Fill: supply upstream, muscle downstream. Exhaust: muscle upstream, atmosphere
-    downstream. Flow reverses if the pressures cross.
+    downstream. Flow reverses if the pressures cross. A leak of conductance
+    ``leak_C_m3_per_s_pa`` to the atmosphere is always open (0 by default).
     """
     args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
-    q_fill = valve.signed_flow(prm["p_supply_pa"], p_abs, *args)
+    p_supply = prm["p_supply_pa"] if p_supply is None else p_supply
+    q_fill = valve.signed_flow(p_supply, p_abs, *args)
     q_exhaust = valve.signed_flow(p_abs, prm["p_atm_pa"], *args)
-    return w_fill * q_fill - w_exhaust * q_exhaust
+    q_leak = valve.signed_flow(p_abs, prm["p_atm_pa"], prm["leak_C_m3_per_s_pa"],
+                               prm["b_critical"], prm["T0_K"], prm["T1_K"])
+    return w_fill * q_fill - w_exhaust * q_exhaust - q_leak
+
+
+def supply_pressure(w, prm):
+    """Supply pressure seen by the filling valves [Pa]: it droops by ``supply_droop_pa``
+    per open filling valve (a supply line with resistance; 0 by default)."""
+    return prm["p_supply_pa"] - prm["supply_droop_pa"] * (w[0] + w[3])
+
+
+def friction_torque(omega, prm):
+    """Coulomb friction of the joint, smooth sign: ``T_f tanh(omega / omega_f)`` [N m]."""
+    return prm["friction_nm"] * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
 def rhs(x, w, prm, smooth=False):
@@ -69,9 +84,10 @@ def rhs(x, w, prm, smooth=False):
     f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth)
     f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth)
     torque = (f2 - f1) * prm["r_m"]
-    omega_dot = (torque - prm["load_torque_nm"]) / prm["J_kgm2"]
-    q1 = muscle_inflow(p1, w[0], w[2], prm)
-    q2 = muscle_inflow(p2, w[3], w[5], prm)
+    omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
+    ps = supply_pressure(w, prm)
+    q1 = muscle_inflow(p1, w[0], w[2], prm, ps)
+    q2 = muscle_inflow(p2, w[3], w[5], prm, ps)
     p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
     p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
     dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)

@@ -152,6 +152,49 @@ def cmd_mpc(args):
     return 0
 
 
+def cmd_synth(args):
+    import json
+    from .data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
+    from .effects import PlantEffects, parse_effect
+    from .io import check_writable
+    from .synth import experiment_set, synthesize, synthesize_steady
+    values = {}
+    if args.effects_json:
+        try:
+            with open(args.effects_json) as f:
+                d = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            raise PamError(f"{args.effects_json}: cannot read effects JSON: {e}") from None
+        if not isinstance(d, dict):
+            raise PamError(f"{args.effects_json}: expected an object NAME: value or [values]")
+        for k, v in d.items():
+            vals = v if isinstance(v, list) else [v]
+            name, vv = parse_effect(f"{k}=" + ",".join(str(x) for x in vals))
+            values[name] = vv
+    for spec in args.effect or []:
+        name, vv = parse_effect(spec)
+        values[name] = vv
+    effects = PlantEffects(values)
+    params = _load_params(args)
+    for out in (args.out, args.steady):
+        if out:
+            check_writable(out, args.force)
+    effects.apply_to(params)  # refuses unavailable effects before any work
+    exps = experiment_set(args.experiments, args.n_random, args.seed, args.duration)
+    print(f"synthesising {len(exps)} experiments with effects "
+          f"{values if values else 'none'} (seed {args.seed}) ...")
+    cols = synthesize(params, effects, exps, args.dt, args.noise_deg, args.noise_kpa,
+                      args.noise_n, args.seed)
+    write_csv(args.out, TRACE_COLUMNS, cols, force=args.force)
+    print(f"wrote {args.out}")
+    if args.steady:
+        table = synthesize_steady(params, effects, None, args.noise_deg, args.noise_kpa,
+                                  args.seed)
+        write_csv(args.steady, STEADY_COLUMNS, table, force=args.force)
+        print(f"wrote {args.steady}")
+    return 0
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
@@ -340,6 +383,33 @@ def build_parser():
     p.add_argument("--force", action="store_true")
     _add_params(p)
     p.set_defaults(func=cmd_mpc)
+
+    p = sub.add_parser(
+        "synth", help="synthetic plant data with unmodelled effects switched on",
+        description="Simulate experiments on a plant = the model plus unmodelled effects "
+        "(each off unless named), with seeded sensor noise; write the trace CSV and, with "
+        "--steady, a steady-state table of the exhaust pulses.",
+        epilog="Effects (NAME=VALUE[,VALUE]): dead_volume [m3], valve_delay [s], "
+        "coulomb_friction [N m], polytropic [-], leakage [m3/(s Pa)], mounting_asymmetry "
+        "[-], force_scale s0[,s1 per MPa], supply_droop [kPa per filling valve], "
+        "sensor_offset p1[,p2] [kPa]; hysteresis is not available yet.")
+    p.add_argument("--out", required=True, metavar="CSV", help="trace CSV")
+    p.add_argument("--effect", action="append", metavar="NAME=VALUE[,VALUE]")
+    p.add_argument("--effects-json", metavar="FILE", help='{"dead_volume": 5e-5, ...}')
+    p.add_argument("--experiments", choices=["paper", "fills", "random", "all"],
+                   default="paper", help="paper exhaust pulses (default), fills after "
+                   "deflation, random sequences, or all")
+    p.add_argument("--n-random", type=int, default=5)
+    p.add_argument("--duration", type=float, default=2.5, metavar="S")
+    p.add_argument("--dt", type=float, default=1e-3, metavar="S", help="sample period")
+    p.add_argument("--noise-deg", type=float, default=0.05)
+    p.add_argument("--noise-kpa", type=float, default=1.0)
+    p.add_argument("--noise-n", type=float, default=5.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steady", metavar="CSV", help="also a steady-state table")
+    p.add_argument("--force", action="store_true")
+    _add_params(p)
+    p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser(
         "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",

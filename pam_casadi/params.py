@@ -79,6 +79,14 @@ SPECS = [
               "1: isothermal, eq. (7)-(8)", (1.0, 1.67)),
     ParamSpec("dead_volume_m3", "m3", "tube and fitting volume added to each muscle", "0",
               (0.0, 2e-3)),
+    ParamSpec("friction_nm", "N m", "Coulomb friction torque of the joint (smooth sign)",
+              "0: the paper neglects friction", (0.0, 20.0)),
+    ParamSpec("friction_speed_rad_s", "rad/s", "speed scale of the friction's smooth sign, "
+              "T_f = friction_nm tanh(omega / friction_speed)", "0.05 rad/s", (1e-4, 1.0)),
+    ParamSpec("leak_C_m3_per_s_pa", "m3/(s Pa)", "sonic conductance of a leak from each "
+              "muscle to the atmosphere (always open)", "0: no leak", (0.0, 1e-9)),
+    ParamSpec("supply_droop_pa", "Pa", "drop of the supply pressure per filling valve "
+              "(p_supply - droop (fill1 + fill2))", "0: stiff supply", (0.0, 2e5)),
     ParamSpec("load_torque_nm", "N m", "external load torque T_L of eq. (14)",
               "0: horizontal arm, no load", (-50.0, 50.0)),
 ] + [
@@ -103,14 +111,17 @@ _JSON_SCALARS = {
     "R_m2s": "R_m2s", "C_m3_per_s_pa": "C_m3_per_s_pa", "K_S_N": "K_S_N",
     "b_critical": "b_critical", "T0_K": "T0_K", "T1_K": "T1_K",
     "polytropic_n": "polytropic_n", "dead_volume_m3": "dead_volume_m3",
-    "load_torque_nm": "load_torque_nm",
+    "load_torque_nm": "load_torque_nm", "friction_nm": "friction_nm",
+    "friction_speed_rad_s": "friction_speed_rad_s", "leak_C_m3_per_s_pa": "leak_C_m3_per_s_pa",
+    "supply_droop_pa": "supply_droop_pa",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
                       + ["volume_poly_m3", "force_poly", "force_limits_n"])
 _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_scale",
-                       "force_scale_per_mpa"}
-_OPTIONAL_DEFAULTS = {"force_scale": 1.0}
+                       "force_scale_per_mpa", "friction_nm", "friction_speed_rad_s",
+                       "leak_C_m3_per_s_pa", "supply_droop_pa"}
+_OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -247,7 +258,8 @@ def datasheet_parameters():
         "T0_K": 293.15, "T1_K": 293.15, "p_atm_pa": 101325.0,
         "p_supply_pa": 101325.0 + 600e3, "polytropic_n": 1.0, "dead_volume_m3": 0.0,
         "load_torque_nm": 0.0, "F_min_n": 0.0, "F_max_n": 1200.0,
-        "force_scale": 1.0, "force_scale_per_mpa": 0.0,
+        "force_scale": 1.0, "force_scale_per_mpa": 0.0, "friction_nm": 0.0,
+        "friction_speed_rad_s": 0.05, "leak_C_m3_per_s_pa": 0.0, "supply_droop_pa": 0.0,
     }
     vals.update(zip(_VOLUME_NAMES, volume_geometry(l0).coefficients))
     vals.update(zip(force_mod.COEFFICIENT_NAMES, force_fit().coefficients))

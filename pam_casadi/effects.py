@@ -1,0 +1,104 @@
+"""Unmodelled effects of the real plant, each off by default, switched into the same model.
+
+Most effects are parameters of the one CasADi model (:mod:`pam_casadi.params`), so a fit can
+free them like any other; two act at the plant's edges: ``valve_delay`` shifts the valve
+commands in time, ``sensor_offset`` adds to the measured pressures. ``hysteresis`` (a
+rate-independent force hysteresis) needs extra states and is not available yet.
+
+Each entry: name -> (description, value units, the parameters it sets, plausible range).
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import PamError
+
+
+@dataclass(frozen=True)
+class Effect:
+    name: str
+    description: str
+    units: str
+    params: tuple           # parameter-vector names set by the values (in order)
+    plausible: tuple        # (low, high) of the first value, for random draws
+    n_values: int = 1
+
+
+EFFECTS = {e.name: e for e in [
+    Effect("dead_volume", "tube and fitting volume added to each muscle", "m3",
+           ("dead_volume_m3",), (2e-5, 1.5e-4)),
+    Effect("valve_delay", "transport delay of the valve commands", "s", (), (0.005, 0.04)),
+    Effect("coulomb_friction", "joint friction torque, smooth sign", "N m", ("friction_nm",),
+           (0.2, 2.0)),
+    Effect("polytropic", "pressure-dynamics exponent between 1 (isothermal) and 1.4", "-",
+           ("polytropic_n",), (1.1, 1.4)),
+    Effect("leakage", "leak orifice from each muscle to the atmosphere", "m3/(s Pa)",
+           ("leak_C_m3_per_s_pa",), (2e-12, 2e-11)),
+    Effect("mounting_asymmetry", "offset between the muscles' initial contractions", "-",
+           ("k0_offset",), (-0.02, 0.02)),
+    Effect("force_scale", "pressure-dependent scaling of the static force, "
+           "s0 + s1 p[MPa] (values: s0[,s1])", "-, 1/MPa",
+           ("force_scale", "force_scale_per_mpa"), (0.85, 1.15), 2),
+    Effect("supply_droop", "supply pressure sagging per filling valve", "kPa",
+           ("supply_droop_pa",), (10.0, 60.0)),
+    Effect("sensor_offset", "pressure sensor offsets (values: p1[,p2])", "kPa", (),
+           (-5.0, 5.0), 2),
+    Effect("hysteresis", "rate-independent force hysteresis in the muscles (not available "
+           "yet: needs extra states)", "N", (), (10.0, 40.0)),
+]}
+
+
+def parse_effect(spec):
+    """``NAME=VALUE[,VALUE]`` -> (name, [values]); errors name the known effects."""
+    if "=" not in spec:
+        raise PamError(f"--effect '{spec}': write NAME=VALUE[,VALUE]; effects: "
+                       + ", ".join(EFFECTS))
+    name, vals = spec.split("=", 1)
+    name = name.strip()
+    if name not in EFFECTS:
+        raise PamError(f"unknown effect '{name}'; known: {', '.join(EFFECTS)}")
+    try:
+        values = [float(v) for v in vals.split(",") if v.strip()]
+    except ValueError:
+        raise PamError(f"--effect {name}: '{vals}' is not a number list") from None
+    eff = EFFECTS[name]
+    if not values or len(values) > eff.n_values:
+        raise PamError(f"--effect {name} takes 1 to {eff.n_values} value(s) [{eff.units}]")
+    if not all(np.isfinite(values)):
+        raise PamError(f"--effect {name}: values must be finite")
+    return name, values
+
+
+@dataclass
+class PlantEffects:
+    """The effects switched on in a synthetic plant, and how they change a simulation."""
+
+    values: dict   # name -> list of values
+
+    def apply_to(self, params):
+        """Parameter set with the parameter-type effects switched on."""
+        changes = {}
+        for name, vals in self.values.items():
+            eff = EFFECTS[name]
+            if name == "hysteresis":
+                raise PamError("effect 'hysteresis' is not available yet (it needs extra "
+                               "states in the model); available: "
+                               + ", ".join(n for n in EFFECTS if n != "hysteresis"))
+            if name == "supply_droop":
+                changes["supply_droop_pa"] = 1e3 * vals[0]
+                continue
+            if name == "force_scale":
+                changes["force_scale"] = vals[0]
+                changes["force_scale_per_mpa"] = vals[1] if len(vals) > 1 else 0.0
+                continue
+            for p, v in zip(eff.params, vals):
+                changes[p] = v
+        return params.replace(**changes) if changes else params
+
+    @property
+    def delay_s(self):
+        return float(self.values.get("valve_delay", [0.0])[0])
+
+    def sensor_offsets_kpa(self):
+        v = self.values.get("sensor_offset", [0.0])
+        return float(v[0]), float(v[1] if len(v) > 1 else v[0])

@@ -1,0 +1,93 @@
+"""Unmodelled effects: each changes the plant the way its physics says; bad names refused."""
+import numpy as np
+import pytest
+
+from pam_casadi import Simulator, ValveSchedule, initial_state
+from pam_casadi.cli import main
+from pam_casadi.data import load_steady_table, load_traces
+from pam_casadi.effects import EFFECTS, PlantEffects, parse_effect
+from pam_casadi.errors import PamError
+from pam_casadi.synth import experiment_set, synthesize
+
+
+def run(params, effects, sched, duration=1.5):
+    plant = PlantEffects(effects).apply_to(params)
+    return Simulator("cvodes", dt_out=1e-2).simulate(sched, duration, initial_state(plant), plant)
+
+
+def test_effects_off_by_default(params):
+    assert PlantEffects({}).apply_to(params) is params
+    for name in ("friction_nm", "leak_C_m3_per_s_pa", "supply_droop_pa", "dead_volume_m3",
+                 "k0_offset", "force_scale_per_mpa"):
+        assert params[name] == 0.0
+    assert params["polytropic_n"] == 1.0 and params["force_scale"] == 1.0
+
+
+def test_leak_empties_a_holding_muscle(params):
+    hold = ValveSchedule([0.0], [0], [0])
+    base = run(params, {}, hold, 0.5)
+    leak = run(params, {"leakage": [1e-11]}, hold, 0.5)
+    assert base.y["p1_kpa"][-1] == pytest.approx(548.0, abs=1e-6)
+    # choked leak (p_atm / p < b): dP/dt = p_atm C_leak P / V(k0), nearly constant here
+    p = params["p_atm_pa"] + 548e3
+    v = np.polyval(params.volume_coefficients(), params["k0"])
+    expected = params["p_atm_pa"] * 1e-11 * p / v * 0.5 / 1e3
+    assert 548.0 - leak.y["p1_kpa"][-1] == pytest.approx(expected, rel=0.02)
+    assert leak.y["p2_kpa"][-1] == pytest.approx(leak.y["p1_kpa"][-1], abs=1e-6)
+
+
+def test_friction_opposes_motion(params, model, rng):
+    fric = PlantEffects({"coulomb_friction": [1.0]}).apply_to(params)
+    for _ in range(10):
+        x = initial_state(params, *rng.uniform(200, 600, 2), rng.uniform(-30, 0))
+        x[1] = rng.normal(scale=2)
+        a = float(model.ode(x, [0, 0], params.vector())[1])
+        b = float(model.ode(x, [0, 0], fric.vector())[1])
+        torque = 1.0 * np.tanh(x[1] / params["friction_speed_rad_s"])
+        assert (a - b) * params["J_kgm2"] == pytest.approx(torque, rel=1e-9)
+        assert (b - a) * x[1] <= 0
+
+
+def test_supply_droop_slows_filling(params):
+    sched = ValveSchedule.pulse(0.5, muscle=1, mode="fill")
+    x0 = initial_state(params, 300.0, 548.0)
+    plain = Simulator("cvodes", dt_out=1e-2).simulate(sched, 0.3, x0, params)
+    plant = PlantEffects({"supply_droop": [50.0]}).apply_to(params)
+    droop = Simulator("cvodes", dt_out=1e-2).simulate(sched, 0.3, x0, plant)
+    assert droop.y["p1_kpa"][-1] < plain.y["p1_kpa"][-1] - 1.0
+
+
+def test_delay_and_sensor_offset_in_synth(params):
+    exps = {"e": (ValveSchedule.pulse(0.3), 0.6)}
+    clean = synthesize(params, PlantEffects({}), exps, 1e-3, 0, 0, 0, progress=None)
+    shifted = synthesize(params, PlantEffects({"valve_delay": [0.02], "sensor_offset": [3, -2]}),
+                         exps, 1e-3, 0, 0, 0, progress=None)
+    np.testing.assert_array_equal(clean["valve2"], shifted["valve2"])  # commands as sent
+    i = int(np.flatnonzero(np.isclose(clean["t_s"], 0.3))[0])
+    j = int(np.flatnonzero(np.isclose(clean["t_s"], 0.32))[0])
+    assert shifted["p2_kpa"][j] + 2 == pytest.approx(clean["p2_kpa"][i], abs=0.05)
+    assert shifted["p1_kpa"][0] == pytest.approx(clean["p1_kpa"][0] + 3)
+
+
+def test_parse_effect_errors():
+    assert parse_effect("dead_volume=5e-5") == ("dead_volume", [5e-5])
+    assert parse_effect("force_scale=0.9,0.1") == ("force_scale", [0.9, 0.1])
+    for bad, msg in (("nope=1", "unknown effect"), ("dead_volume", "NAME=VALUE"),
+                     ("dead_volume=a", "not a number"), ("dead_volume=1,2", "1 to 1")):
+        with pytest.raises(PamError, match=msg):
+            parse_effect(bad)
+    assert set(EFFECTS) >= {"dead_volume", "valve_delay", "coulomb_friction", "hysteresis",
+                            "polytropic", "leakage", "mounting_asymmetry", "force_scale",
+                            "supply_droop", "sensor_offset"}
+
+
+def test_synth_cli(tmp_path, capsys):
+    out, steady = tmp_path / "t.csv", tmp_path / "s.csv"
+    assert main(["synth", "--out", str(out), "--effect", "dead_volume=6e-5",
+                 "--experiments", "fills", "--steady", str(steady), "--seed", "3"]) == 0
+    traces = load_traces(out)
+    assert set(traces) == set(experiment_set("fills"))
+    table = load_steady_table(steady)
+    assert len(table["t_open_s"]) == 15
+    assert main(["synth", "--out", str(tmp_path / "h.csv"), "--effect", "hysteresis=20"]) == 2
+    assert "not available yet" in capsys.readouterr().err
