@@ -52,9 +52,11 @@ def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None):
     p_supply = prm["p_supply_pa"] if p_supply is None else p_supply
     q_fill = valve.signed_flow(p_supply, p_abs, *args)
     q_exhaust = valve.signed_flow(p_abs, prm["p_atm_pa"], *args)
-    q_leak = valve.signed_flow(p_abs, prm["p_atm_pa"], prm["leak_C_m3_per_s_pa"],
-                               prm["b_critical"], prm["T0_K"], prm["T1_K"])
-    return w_fill * q_fill - w_exhaust * q_exhaust - q_leak
+    # the leak joins the same two ports as the exhaust valve and eq. (6) is linear in the
+    # conductance, so it is the exhaust flow scaled by C_leak / C (the critical ratio is
+    # taken as the valve's)
+    leak = prm["leak_C_m3_per_s_pa"] / prm["C_m3_per_s_pa"]
+    return w_fill * q_fill - (w_exhaust + leak) * q_exhaust
 
 
 def supply_pressure(w, prm):
