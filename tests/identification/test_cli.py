@@ -11,6 +11,17 @@ from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, lo
 from pam_casadi.paths import data_file
 
 
+def write_traces(path, traces, columns=TRACE_COLUMNS):
+    """Write a dict of synthetic traces as a trace CSV with the given columns."""
+    cols = {c: [] for c in columns}
+    for name, tr in traces.items():
+        cols["experiment"] += [name] * len(tr["t_s"])
+        for c in columns[1:]:
+            cols[c] += list(tr[c])
+    write_csv(path, columns, {k: np.array(v, dtype=object) if k == "experiment"
+                              else np.array(v, float) for k, v in cols.items()})
+
+
 def run(args, capsys):
     rc = main(args)
     out = capsys.readouterr()
@@ -45,14 +56,8 @@ def test_identify_then_predict_round_trip(tmp_path, capsys):
 def test_identify_and_predict_traces(tmp_path, capsys, params):
     traces = synthetic_traces(params.replace(C_m3_per_s_pa=1.3e-9),
                               paper_experiments((0.3, 0.9), ()), decimate=100, seed=2)
-    cols = {c: [] for c in TRACE_COLUMNS}
-    for name, tr in traces.items():
-        cols["experiment"] += [name] * len(tr["t_s"])
-        for c in TRACE_COLUMNS[1:]:
-            cols[c] += list(tr[c])
     path = tmp_path / "tr.csv"
-    write_csv(path, TRACE_COLUMNS, {k: np.array(v, dtype=object) if k == "experiment"
-                                    else np.array(v, float) for k, v in cols.items()})
+    write_traces(path, traces)
     out = tmp_path / "fit.json"
     rc, text, err = run(["identify", "--traces", str(path), "--free", "C_m3_per_s_pa",
                          "--force-poly", "none", "--holdout", "exhaust_0.9", "--starts", "1",
@@ -116,15 +121,9 @@ def test_missing_columns_are_missing(tmp_path, capsys, params):
     assert sc["k2_final_percent"] is None and sc["theta_final_deg"] is not None
     traces = synthetic_traces(params.replace(C_m3_per_s_pa=1.3e-9),
                               paper_experiments((0.4,), ()), decimate=100, seed=5)
-    tcols = ["experiment", "t_s", "valve1", "valve2", "theta_deg", "p2_kpa"]
-    data = {c: [] for c in tcols}
-    for name, tr in traces.items():
-        data["experiment"] += [name] * len(tr["t_s"])
-        for c in tcols[1:]:
-            data[c] += list(tr[c])
     tpath = tmp_path / "tr.csv"
-    write_csv(tpath, tcols, {k: np.array(v, dtype=object) if k == "experiment"
-                             else np.array(v, float) for k, v in data.items()})
+    write_traces(tpath, traces, ["experiment", "t_s", "valve1", "valve2", "theta_deg",
+                                 "p2_kpa"])
     rc, _, err = run(["identify", "--traces", str(tpath), "--free", "C_m3_per_s_pa",
                       "--force-poly", "none", "--holdout", "none", "--starts", "1",
                       "--out", str(tmp_path / "t.json")], capsys)
