@@ -24,6 +24,27 @@ REFERENCE_VOLUME = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
 FILL_AFTER_DEFLATION = [(0.76, 0.28), (0.92, 0.16)]  # the paper's Figs. 17 and 18
 
 
+OUTPUT_FILES = {"summary.json", "steady_states_ours.csv", "fig04_force_surface.png",
+                "fig07_relative_errors.png", "fig14_force_responses.png",
+                "fig16_pressure_responses.png"}
+MARKER = "pam reproduce"
+
+
+def _own_previous_run(folder):
+    """True if ``folder`` holds only what an earlier ``pam reproduce`` wrote there."""
+    try:
+        with open(folder / "summary.json") as f:
+            if json.load(f).get("written_by") != MARKER:
+                return False
+    except (OSError, ValueError, AttributeError):
+        return False
+    for p in folder.iterdir():
+        if not (p.is_file() and (p.name in OUTPUT_FILES or
+                                 (p.name.startswith("fig") and p.suffix == ".png"))):
+            return False
+    return True
+
+
 def relative_error(model, measured):
     return 100.0 * (np.asarray(model) - np.asarray(measured)) / np.asarray(measured)
 
@@ -37,16 +58,17 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
         The summary that is also written to ``out_dir/summary.json``.
     """
     out = Path(out_dir)
-    if out.exists() and any(out.iterdir()) and not force:
+    if out.exists() and any(out.iterdir()) and not force and not _own_previous_run(out):
         from .errors import PamError
-        raise PamError(f"{out}: folder exists and is not empty; nothing overwritten "
-                       "(pass --force to replace its files, or --out another folder)")
+        raise PamError(f"{out}: folder exists and holds files that pam reproduce did not "
+                       "write; nothing overwritten (pass --force to replace its files, or "
+                       "--out another folder)")
     out.mkdir(parents=True, exist_ok=True)
     params = params or default_parameters()
     t3 = load_steady_table(data_file("table3_measured.csv"))
     t4 = load_steady_table(data_file("table4_paper_model.csv"))
     ds = load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
-    summary = {}
+    summary = {"written_by": MARKER}
 
     # -- sub-models ------------------------------------------------------------------------
     fit = force_fit()

@@ -95,5 +95,10 @@ def test_reproduce(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steady"]["rmse_ours_vs_table4"]["theta_final_deg"] < 1.0
     assert len(list(out.glob("*.png"))) >= 10
+    # a second run replaces what the first one wrote ...
+    rc, _, _ = run(["reproduce", "--out", str(out)], capsys)
+    assert rc == 0
+    # ... but not a folder that holds anything else
+    (out / "notes.txt").write_text("mine")
     rc, _, err = run(["reproduce", "--out", str(out)], capsys)
-    assert rc == 2 and "not empty" in err
+    assert rc == 2 and "did not write" in err and (out / "notes.txt").read_text() == "mine"
