@@ -14,6 +14,15 @@ negative, muscle 1 contracts and muscle 2 extends)::
     T  = (F2 - F1) r,                  J d(omega)/dt = T - T_L           (eq. 14)
 
 with ``F_i`` the tension of muscle ``i`` (static spring plus damper, eqs. 1-5).
+
+The *hysteresis variant* (``build_model(hysteresis=True)``, for the unmodelled-effects
+library) adds one state per muscle, the hysteresis force ``z_i`` [N] of a Dahl model,
+rate-independent (it depends on the contraction path, not on time)::
+
+    F_i -> F_i - z_i,      dz_i/dt = (H dk_i/dt - |dk_i/dt| z_i) / delta,
+
+so ``z_i`` tends to ``H sign(dk_i/dt)`` within a contraction change ``delta`` after each
+reversal (``H = hysteresis_n``, ``delta = hysteresis_width``); with ``H = 0`` it stays 0.
 """
 from dataclasses import dataclass
 from functools import lru_cache
@@ -25,6 +34,9 @@ from . import muscle, valve
 from .params import NAMES, symbols
 
 STATE_NAMES = ["theta_rad", "omega_rad_s", "p1_pa", "p2_pa"]
+HYSTERESIS_STATE_NAMES = ["z1_n", "z2_n"]
+#: speed scale of the smooth |dk/dt| in the hysteresis law [1/s]
+_K_DOT_SMOOTH = 1e-3
 INPUT_NAMES = ["valve1", "valve2"]
 WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
 OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
@@ -70,8 +82,17 @@ def friction_torque(omega, prm):
     return prm["friction_nm"] * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
+def hysteresis_rate(z, k_dot, prm):
+    """Dahl hysteresis force rate ``(H k_dot - |k_dot| z) / delta`` [N/s] (smooth |.|)."""
+    abs_k_dot = k_dot * ca.tanh(k_dot / _K_DOT_SMOOTH)
+    return (prm["hysteresis_n"] * k_dot - abs_k_dot * z) / prm["hysteresis_width"]
+
+
 def rhs(x, w, prm, smooth=False):
     """Right-hand side dx/dt [rad/s, rad/s^2, Pa/s, Pa/s] for mode weights ``w``.
+
+    ``x`` of 6 entries carries the hysteresis forces ``z1, z2`` [N] (their rates [N/s]
+    are appended to ``dx``).
 
     Returns
     -------
@@ -85,6 +106,9 @@ def rhs(x, w, prm, smooth=False):
     k1_dot, k2_dot = -k_dot, k_dot
     f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth)
     f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth)
+    hysteresis = x.numel() == 6
+    if hysteresis:
+        f1, f2 = f1 - x[4], f2 - x[5]
     torque = (f2 - f1) * prm["r_m"]
     omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
     ps = supply_pressure(w, prm)
@@ -93,6 +117,8 @@ def rhs(x, w, prm, smooth=False):
     p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
     p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
     dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)
+    if hysteresis:
+        dx = ca.vertcat(dx, hysteresis_rate(x[4], k1_dot, prm), hysteresis_rate(x[5], k2_dot, prm))
     return dx, {"force1": f1, "force2": f2, "k1": k1, "k2": k2, "torque": torque,
                 "q1": q1, "q2": q2}
 
@@ -120,6 +146,11 @@ class ActuatorModel:
         (never negative: a muscle above supply pressure does not refill the supply).
     smooth : bool
         Whether the force limit is the smooth one.
+    n_x : int
+        4, or 6 for the hysteresis variant (states ``z1, z2`` [N] appended).
+
+    The outputs' pressures are what the sensors read: gauge pressure plus
+    ``p1_sensor_offset_pa`` / ``p2_sensor_offset_pa`` (0 by default).
     """
 
     ode: ca.Function
@@ -129,23 +160,26 @@ class ActuatorModel:
     air_content: ca.Function
     supply_flow: ca.Function
     smooth: bool
+    n_x: int = 4
 
-    n_x = 4
     n_u = 2
     n_w = 6
     n_p = len(NAMES)
 
 
 @lru_cache(maxsize=None)
-def build_model(smooth=False):
-    """Build (once per ``smooth`` flag) the :class:`ActuatorModel`.
+def build_model(smooth=False, hysteresis=False):
+    """Build (once per flag combination) the :class:`ActuatorModel`.
 
     Parameters
     ----------
     smooth : bool
         Use the smooth force limit (for optimisers) instead of the paper's hard clip.
+    hysteresis : bool
+        The variant with Dahl force hysteresis (6 states, see the module docstring).
     """
-    x = ca.SX.sym("x", 4)
+    n_x = 6 if hysteresis else 4
+    x = ca.SX.sym("x", n_x)
     u = ca.SX.sym("u", 2)
     w = ca.SX.sym("w", 6)
     p, prm = symbols()
@@ -156,8 +190,10 @@ def build_model(smooth=False):
     ode = ca.Function("pam_ode", [x, u, p], [dx_u], ["x", "u", "p"], ["dx"])
 
     k1, k2 = extra["k1"], extra["k2"]
-    y = ca.vertcat(x[0] * 180 / np.pi, (x[2] - prm["p_atm_pa"]) / 1e3,
-                   (x[3] - prm["p_atm_pa"]) / 1e3, extra["force1"], extra["force2"], k1, k2)
+    y = ca.vertcat(x[0] * 180 / np.pi,
+                   (x[2] - prm["p_atm_pa"] + prm["p1_sensor_offset_pa"]) / 1e3,
+                   (x[3] - prm["p_atm_pa"] + prm["p2_sensor_offset_pa"]) / 1e3,
+                   extra["force1"], extra["force2"], k1, k2)
     outputs = ca.Function("pam_outputs", [x, p], [y], ["x", "p"], ["y"])
 
     th, pa, pb = ca.SX.sym("theta"), ca.SX.sym("p1"), ca.SX.sym("p2")
@@ -182,11 +218,19 @@ def build_model(smooth=False):
                 for i, j in ((0, 2), (3, 3)))
     supply_flow = ca.Function("pam_supply_flow", [x, w, p], [drawn], ["x", "w", "p"], ["q"])
     return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
-                         smooth)
+                         smooth, n_x)
 
 
-def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0):
-    """State vector at rest: angle [deg], gauge pressures [kPa] -> SI absolute."""
+def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0, n_x=4):
+    """State vector at rest: angle [deg], gauge pressures [kPa] -> SI absolute (true
+    pressures, not sensor readings); ``n_x = 6`` appends zero hysteresis forces."""
     p2_kpa = p1_kpa if p2_kpa is None else p2_kpa
     pa = params["p_atm_pa"]
-    return np.array([np.radians(theta_deg), 0.0, pa + p1_kpa * 1e3, pa + p2_kpa * 1e3])
+    x = [np.radians(theta_deg), 0.0, pa + p1_kpa * 1e3, pa + p2_kpa * 1e3]
+    return np.array(x + [0.0] * (n_x - 4))
+
+
+def pad_state(x0, n_x):
+    """A 4-state vector extended with zero hysteresis forces to ``n_x`` entries."""
+    x0 = np.asarray(x0, float).ravel()
+    return np.r_[x0, np.zeros(n_x - x0.size)] if x0.size < n_x else x0

@@ -179,7 +179,9 @@ def cmd_synth(args):
     for out in (args.out, args.steady):
         if out:
             check_writable(out, args.force)
-    effects.apply_to(params)  # refuses unavailable effects before any work
+    if args.steady and effects.needs_hysteresis_states:
+        raise PamError("a steady-state table of a plant with hysteresis is not available: "
+                       "its rest angle depends on the path (write traces only)")
     exps = experiment_set(args.experiments, args.n_random, args.seed, args.duration)
     print(f"synthesising {len(exps)} experiments with effects "
           f"{values if values else 'none'} (seed {args.seed}) ...")
@@ -392,7 +394,8 @@ def build_parser():
         epilog="Effects (NAME=VALUE[,VALUE]): dead_volume [m3], valve_delay [s], "
         "coulomb_friction [N m], polytropic [-], leakage [m3/(s Pa)], mounting_asymmetry "
         "[-], force_scale s0[,s1 per MPa], supply_droop [kPa per filling valve], "
-        "sensor_offset p1[,p2] [kPa]; hysteresis is not available yet.")
+        "sensor_offset p1[,p2] [kPa], hysteresis amplitude [N][,width of build-up, "
+        "contraction fraction].")
     p.add_argument("--out", required=True, metavar="CSV", help="trace CSV")
     p.add_argument("--effect", action="append", metavar="NAME=VALUE[,VALUE]")
     p.add_argument("--effects-json", metavar="FILE", help='{"dead_volume": 5e-5, ...}')

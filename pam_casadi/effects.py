@@ -1,9 +1,10 @@
 """Unmodelled effects of the real plant, each off by default, switched into the same model.
 
-Most effects are parameters of the one CasADi model (:mod:`pam_casadi.params`), so a fit can
-free them like any other; two act at the plant's edges: ``valve_delay`` shifts the valve
-commands in time, ``sensor_offset`` adds to the measured pressures. ``hysteresis`` (a
-rate-independent force hysteresis) needs extra states and is not available yet.
+Every effect is a set of parameters of the one CasADi model (:mod:`pam_casadi.params`), so
+a fit can free them like any other: ``valve_delay`` moves the valve switches of a simulation
+(:func:`pam_casadi.simulate.trace_function` keeps it differentiable), ``sensor_offset``
+adds to the pressures the outputs report, and ``hysteresis`` (a rate-independent Dahl force
+hysteresis) switches the model to its 6-state variant.
 
 Each entry: name -> (description, value units, the parameters it sets, plausible range).
 """
@@ -27,7 +28,8 @@ class Effect:
 EFFECTS = {e.name: e for e in [
     Effect("dead_volume", "tube and fitting volume added to each muscle", "m3",
            ("dead_volume_m3",), (2e-5, 1.5e-4)),
-    Effect("valve_delay", "transport delay of the valve commands", "s", (), (0.005, 0.04)),
+    Effect("valve_delay", "transport delay of the valve commands", "s", ("valve_delay_s",),
+           (0.005, 0.04)),
     Effect("coulomb_friction", "joint friction torque, smooth sign", "N m", ("friction_nm",),
            (0.2, 2.0)),
     Effect("polytropic", "pressure-dynamics exponent between 1 (isothermal) and 1.4", "-",
@@ -41,10 +43,11 @@ EFFECTS = {e.name: e for e in [
            ("force_scale", "force_scale_per_mpa"), (0.85, 1.15), 2),
     Effect("supply_droop", "supply pressure sagging per filling valve", "kPa",
            ("supply_droop_pa",), (10.0, 60.0)),
-    Effect("sensor_offset", "pressure sensor offsets (values: p1[,p2])", "kPa", (),
-           (-5.0, 5.0), 2),
-    Effect("hysteresis", "rate-independent force hysteresis in the muscles (not available "
-           "yet: needs extra states)", "N", (), (10.0, 40.0)),
+    Effect("sensor_offset", "pressure sensor offsets (values: p1[,p2])", "kPa",
+           ("p1_sensor_offset_pa", "p2_sensor_offset_pa"), (5.0, 15.0), 2),
+    Effect("hysteresis", "rate-independent force hysteresis in the muscles, Dahl model "
+           "(values: amplitude[,width]: force [N], contraction change of build-up [-])",
+           "N, -", ("hysteresis_n", "hysteresis_width"), (10.0, 40.0), 2),
 ]}
 
 
@@ -80,10 +83,10 @@ class PlantEffects:
         changes = {}
         for name, vals in self.values.items():
             eff = EFFECTS[name]
-            if name == "hysteresis":
-                raise PamError("effect 'hysteresis' is not available yet (it needs extra "
-                               "states in the model); available: "
-                               + ", ".join(n for n in EFFECTS if n != "hysteresis"))
+            if name == "sensor_offset":
+                changes["p1_sensor_offset_pa"] = 1e3 * vals[0]
+                changes["p2_sensor_offset_pa"] = 1e3 * (vals[1] if len(vals) > 1 else vals[0])
+                continue
             if name == "supply_droop":
                 changes["supply_droop_pa"] = 1e3 * vals[0]
                 continue
@@ -96,9 +99,6 @@ class PlantEffects:
         return params.replace(**changes) if changes else params
 
     @property
-    def delay_s(self):
-        return float(self.values.get("valve_delay", [0.0])[0])
-
-    def sensor_offsets_kpa(self):
-        v = self.values.get("sensor_offset", [0.0])
-        return float(v[0]), float(v[1] if len(v) > 1 else v[0])
+    def needs_hysteresis_states(self):
+        """Whether the plant must be simulated with the 6-state hysteresis variant."""
+        return "hysteresis" in self.values

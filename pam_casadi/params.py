@@ -89,6 +89,18 @@ SPECS = [
               "(p_supply - droop (fill1 + fill2))", "0: stiff supply", (0.0, 2e5)),
     ParamSpec("load_torque_nm", "N m", "external load torque T_L of eq. (14)",
               "0: horizontal arm, no load", (-50.0, 50.0)),
+    ParamSpec("valve_delay_s", "s", "transport delay from a valve command to the valve "
+              "moving (both valves)", "0: the paper's valves switch at once", (0.0, 0.2)),
+    ParamSpec("p1_sensor_offset_pa", "Pa", "offset of muscle 1's pressure sensor "
+              "(reads p1 + offset)", "0: ideal sensor", (-5e4, 5e4)),
+    ParamSpec("p2_sensor_offset_pa", "Pa", "offset of muscle 2's pressure sensor",
+              "0: ideal sensor", (-5e4, 5e4)),
+    ParamSpec("hysteresis_n", "N", "amplitude of the rate-independent force hysteresis of "
+              "each muscle (Dahl model; used by the hysteresis model variant only)",
+              "0: the paper's model has none", (0.0, 300.0)),
+    ParamSpec("hysteresis_width", "-", "contraction change over which the hysteresis force "
+              "builds up after a reversal (Dahl model)", "0.002 (0.2 % contraction)",
+              (1e-4, 0.05)),
 ] + [
     ParamSpec(n, "m3", f"coefficient {c} of V = a k^3 + b k^2 + c k + d, eq. (9)",
               "ideal braid geometry, D0 = 20 mm, l0, braid angle from datasheet F(0, p)")
@@ -113,15 +125,20 @@ _JSON_SCALARS = {
     "polytropic_n": "polytropic_n", "dead_volume_m3": "dead_volume_m3",
     "load_torque_nm": "load_torque_nm", "friction_nm": "friction_nm",
     "friction_speed_rad_s": "friction_speed_rad_s", "leak_C_m3_per_s_pa": "leak_C_m3_per_s_pa",
-    "supply_droop_pa": "supply_droop_pa",
+    "supply_droop_pa": "supply_droop_pa", "valve_delay_s": "valve_delay_s",
+    "p1_sensor_offset_pa": "p1_sensor_offset_pa", "p2_sensor_offset_pa": "p2_sensor_offset_pa",
+    "hysteresis_n": "hysteresis_n", "hysteresis_width": "hysteresis_width",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
                       + ["volume_poly_m3", "force_poly", "force_limits_n"])
 _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_scale",
                        "force_scale_per_mpa", "friction_nm", "friction_speed_rad_s",
-                       "leak_C_m3_per_s_pa", "supply_droop_pa"}
-_OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05}
+                       "leak_C_m3_per_s_pa", "supply_droop_pa", "valve_delay_s",
+                       "p1_sensor_offset_pa", "p2_sensor_offset_pa", "hysteresis_n",
+                       "hysteresis_width"}
+_OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
+                      "hysteresis_width": 0.002}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -260,6 +277,8 @@ def datasheet_parameters():
         "load_torque_nm": 0.0, "F_min_n": 0.0, "F_max_n": 1200.0,
         "force_scale": 1.0, "force_scale_per_mpa": 0.0, "friction_nm": 0.0,
         "friction_speed_rad_s": 0.05, "leak_C_m3_per_s_pa": 0.0, "supply_droop_pa": 0.0,
+        "valve_delay_s": 0.0, "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
+        "hysteresis_n": 0.0, "hysteresis_width": 0.002,
     }
     vals.update(zip(_VOLUME_NAMES, volume_geometry(l0).coefficients))
     vals.update(zip(force_mod.COEFFICIENT_NAMES, force_fit().coefficients))
@@ -345,6 +364,9 @@ def parameters_from_json_dict(d, path="<json>"):
               ("p_supply_kpa", vals["p_supply_pa"] > vals["p_atm_pa"]),
               ("force_limits_n", vals["F_max_n"] > vals["F_min_n"]),
               ("dead_volume_m3", vals["dead_volume_m3"] >= 0),
+              ("valve_delay_s", vals["valve_delay_s"] >= 0),
+              ("hysteresis_n", vals["hysteresis_n"] >= 0),
+              ("hysteresis_width", vals["hysteresis_width"] > 0),
               ("T1_K", vals["T1_K"] > 0), ("T0_K", vals["T0_K"] > 0)]
     for key, ok in checks:
         if not ok:

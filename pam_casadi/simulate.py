@@ -3,7 +3,8 @@
 All three integrate the same :func:`pam_casadi.actuator.build_model` ODE. The valve codes
 are piecewise constant, so CVODES and IDAS are restarted at every switch (never stepping
 across a discontinuity). RK4 uses a fixed step (default 0.1 ms, the paper's) built with
-``mapaccum``; valve switches are applied at the nearest step.
+``mapaccum``; valve switches are applied at the nearest step. The valves act
+``valve_delay_s`` after their commands (0 by default); traces report the commands.
 """
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -11,7 +12,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .actuator import build_model, initial_state
+from .actuator import build_model, initial_state, pad_state
 from .errors import SolverError
 from .params import default_parameters
 
@@ -49,7 +50,7 @@ class Trace:
                 "force1_n": self.y["force1_n"], "force2_n": self.y["force2_n"]}
 
 
-def rk4_step_function(n_sub=1, smooth=False, relaxed=False):
+def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False):
     """One RK4 sample step ``(x, u, p, dt) -> x_next`` with ``n_sub`` equal sub-steps.
 
     Parameters
@@ -58,10 +59,12 @@ def rk4_step_function(n_sub=1, smooth=False, relaxed=False):
         Number of classical RK4 steps of length ``dt / n_sub``.
     relaxed : bool
         Take mode weights ``w[6]`` instead of valve codes ``u[2]``.
+    hysteresis : bool
+        The 6-state hysteresis variant of the model.
     """
-    model = build_model(smooth)
+    model = build_model(smooth, hysteresis)
     f = model.ode_relaxed if relaxed else model.ode
-    x = ca.SX.sym("x", 4)
+    x = ca.SX.sym("x", model.n_x)
     u = ca.SX.sym("w" if relaxed else "u", 6 if relaxed else 2)
     p = ca.SX.sym("p", model.n_p)
     dt = ca.SX.sym("dt")
@@ -94,10 +97,12 @@ class Simulator:
         Compile the RK4 loop to C with CasADi's JIT (needs a C compiler).
     smooth : bool
         Use the smooth force limit.
+    hysteresis : bool
+        Simulate the 6-state hysteresis variant (a 4-entry ``x0`` is padded with zeros).
     """
 
     def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
-                 jit=False, smooth=False, integrator_options=None):
+                 jit=False, smooth=False, integrator_options=None, hysteresis=False):
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
         self.method = method
@@ -106,7 +111,7 @@ class Simulator:
         self.decimate = int(round(self.dt_out / self.rk4_dt))
         if method == "rk4" and abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12:
             raise ValueError("dt_out must be a multiple of rk4_dt")
-        self.model = build_model(smooth)
+        self.model = build_model(smooth, hysteresis)
         self.reltol, self.abstol = reltol, abstol
         self.jit = jit
         self.integrator_options = dict(integrator_options or {})
@@ -117,7 +122,7 @@ class Simulator:
         """CasADi integrator over m output points of spacing h: dx/dtau = h f, tau = 1..m."""
         key = ("int", m)
         if key not in self._cache:
-            x = ca.SX.sym("x", 4)
+            x = ca.SX.sym("x", self.model.n_x)
             u = ca.SX.sym("u", 2)
             p = ca.SX.sym("p", self.model.n_p)
             h = ca.SX.sym("h")
@@ -151,9 +156,10 @@ class Simulator:
         if key not in self._cache:
             chunk = self._cache.get("rk4_chunk")
             if chunk is None:
-                step = rk4_step_function(smooth=self.model.smooth)
+                step = rk4_step_function(smooth=self.model.smooth,
+                                         hysteresis=self.model.n_x == 6)
                 k = self.RK4_CHUNK
-                x = ca.SX.sym("x", 4)
+                x = ca.SX.sym("x", self.model.n_x)
                 us = ca.SX.sym("u", 2, k)
                 p = ca.SX.sym("p", self.model.n_p)
                 dt = ca.SX.sym("dt")
@@ -197,12 +203,20 @@ class Simulator:
         """
         params = params if params is not None else default_parameters()
         x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
+        x0 = pad_state(x0, self.model.n_x)
         pv = params.vector()
+        acting = schedule.delayed(params["valve_delay_s"])
         if self.method == "rk4":
-            t, xs = self._simulate_rk4(schedule, t_end, x0, pv)
+            t, xs = self._simulate_rk4(acting, t_end, x0, pv)
         else:
-            t, xs = self._simulate_integrator(schedule, t_end, x0, pv)
-        v1, v2 = schedule.codes_at(t)
+            t, xs = self._simulate_integrator(acting, t_end, x0, pv)
+            # the integrator also stops where delayed valves switch: report the output grid
+            # and the command times only
+            on_grid = np.abs(t / self.dt_out - np.round(t / self.dt_out)) < 1e-6
+            at_cmd = np.min(np.abs(t[:, None] - schedule.t_s[None, :]), axis=1) < 1e-12
+            keep = on_grid | at_cmd | (np.arange(t.size) == t.size - 1)
+            t, xs = t[keep], xs[:, keep]
+        v1, v2 = schedule.codes_at(t)  # the commands (the valves follow them with the delay)
         y = np.array(self._outputs(len(t))(xs, pv))
         names = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
         return Trace(t, xs, v1, v2, dict(zip(names, y)))
@@ -262,10 +276,10 @@ def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **optio
 
 
 @lru_cache(maxsize=None)
-def _grid_integrator(m, reltol=1e-9, abstol=1e-7):
+def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False):
     """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing)."""
-    model = build_model()
-    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    model = build_model(False, hysteresis)
+    x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
     return ca.integrator(f"grid_{m}", "cvodes",
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
@@ -274,54 +288,111 @@ def _grid_integrator(m, reltol=1e-9, abstol=1e-7):
                           "linear_multistep_method": "adams"})
 
 
-def trace_function(schedule, t_samples, x0, with_states=False):
+def _event_intervals(schedule, t_samples, delay_ref):
+    """Intervals between sample times and delayed valve switches, in time order.
+
+    Switch ``k`` acts at ``t_k + delay``. Returns a list of ``(length, moves, codes,
+    is_sample)``: the interval's length [s] at ``delay_ref``, how the length changes with
+    the delay (+1: it ends at a switch, -1: it starts at one, 0: both or neither), the
+    codes acting over it, and whether it ends at a sample. A switch that falls on a sample
+    is ordered just after it (so the sample stays at its fixed time); lengths use the exact
+    times, so the map is exact at ``delay_ref`` itself.
+    """
+    t0, t_end = t_samples[0], t_samples[-1]
+    switches = []
+    for t, c1, c2 in zip(schedule.t_s, schedule.valve1, schedule.valve2):
+        t_true = t + delay_ref
+        t_order = t_true
+        while np.min(np.abs(t_samples - t_order)) < 1e-9:
+            t_order += 1e-6
+        switches.append((t_order, t_true, (int(c1), int(c2))))
+    codes = (0, 0)
+    for t_order, _, c in switches:
+        if t_order <= t0:
+            codes = c
+    events = sorted([(t, t, "s", None) for t in t_samples[1:]]
+                    + [(a, b, "w", c) for a, b, c in switches if t0 < a < t_end])
+    out, prev_t, prev_kind = [], t0, "s"
+    for _, t_true, kind, c in events:
+        moves = (1 if kind == "w" else 0) - (1 if prev_kind == "w" else 0)
+        out.append((t_true - prev_t, moves, codes, kind == "s"))
+        if kind == "w":
+            codes = c
+        prev_t, prev_kind = t_true, kind
+    return out
+
+
+def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
+                   hysteresis=False):
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
-    every valve switch; the samples need not be uniform.
+    every valve switch; the samples need not be uniform. The valves act ``valve_delay_s``
+    (an entry of ``p``) after their commands: each switch time is ``t_cmd + delay`` with
+    the delay symbolic, so the outputs are differentiable in it. The order of samples and
+    switches is fixed at ``delay_ref``: the map is exact for delays that keep every switch
+    between the same two samples (and a smooth extension beyond).
 
     Parameters
     ----------
     schedule : ValveSchedule
+        The commands.
     t_samples : array_like
         Strictly increasing sample times [s], the first one the initial time (>= 0).
     x0 : array_like or None
         State at ``t_samples[0]``; None makes it an input of the function.
+    delay_ref : float or None
+        Delay [s] at which the structure is built (default 0); pass the value the function
+        will be evaluated near.
+    hysteresis : bool
+        The 6-state hysteresis variant (``x0`` then has 6 entries).
 
     Returns
     -------
     casadi.Function
         ``(p) -> Y[5 x n]`` (or ``(x0, p) -> Y`` when ``x0`` is None): theta_deg, p1_kpa,
         p2_kpa, force1_n, force2_n at each sample; with ``with_states`` a second output,
-        the states X[4 x n].
+        the states X[n_x x n].
     """
-    model = build_model()
+    model = build_model(False, hysteresis)
     t_samples = np.asarray(t_samples, float)
     p = ca.MX.sym("p", model.n_p)
-    t0, t_end = t_samples[0], t_samples[-1]
-    x0_in = ca.MX.sym("x0", 4)
-    x = x0_in if x0 is None else ca.DM(np.asarray(x0, float))
+    from .params import NAMES
+    delay = p[NAMES.index("valve_delay_s")]
+    d_ref = 0.0 if delay_ref is None else float(delay_ref)
+    x0_in = ca.MX.sym("x0", model.n_x)
+    x = x0_in if x0 is None else ca.DM(pad_state(x0, model.n_x))
     cols = [x]
-    for a, b, u in schedule.segments(t_end):
-        if b <= t0 + 1e-12:
+    intervals = _event_intervals(schedule, t_samples, d_ref)
+    i = 0
+    while i < len(intervals):
+        h, moves, codes, is_sample = intervals[i]
+        if moves != 0:
+            xf = _grid_integrator(1, hysteresis=hysteresis)(
+                x0=x, p=ca.vertcat(ca.DM(codes), p, h + moves * (delay - d_ref)))["xf"]
+            if is_sample:
+                cols.append(xf)
+            x = xf
+            i += 1
             continue
-        a = max(a, t0)
-        inside = t_samples[(t_samples > a + 1e-12) & (t_samples <= b + 1e-12)]
-        stops = inside if inside.size and abs(inside[-1] - b) <= 1e-12 else np.r_[inside, b]
-        report = np.r_[np.ones(inside.size, bool), np.zeros(stops.size - inside.size, bool)]
-        steps = np.diff(np.r_[a, stops])
-        i = 0
-        while i < len(steps):
-            j = i
-            while j + 1 < len(steps) and abs(steps[j + 1] - steps[i]) <= 1e-9 * steps[i]:
-                j += 1
-            m = j - i + 1
-            xf = _grid_integrator(m)(x0=x, p=ca.vertcat(ca.DM(u), p, steps[i]))["xf"]
-            for k in range(m):
-                if report[i + k]:
-                    cols.append(xf[:, k])
-            x = xf[:, -1]
-            i = j + 1
+        if h <= 1e-12:  # two switches at the same time, or nothing in between
+            if is_sample:
+                cols.append(x)
+            i += 1
+            continue
+        j = i  # a run of equal fixed steps between samples, all with the same codes
+        while (j + 1 < len(intervals) and intervals[j + 1][1] == 0 and intervals[j + 1][3]
+               and is_sample and intervals[j + 1][2] == codes
+               and abs(intervals[j + 1][0] - h) <= 1e-9 * h):
+            j += 1
+        m = j - i + 1
+        xf = _grid_integrator(m, hysteresis=hysteresis)(
+            x0=x, p=ca.vertcat(ca.DM(codes), p, h))["xf"]
+        for k in range(m):
+            if intervals[i + k][3]:
+                cols.append(xf[:, k])
+        x = xf[:, -1]
+        i = j + 1
     xs = ca.horzcat(*cols)
     y = model.outputs.map(xs.shape[1])(xs, ca.repmat(p, 1, xs.shape[1]))
     outs, onames = ([y[:5, :], xs], ["Y", "X"]) if with_states else ([y[:5, :]], ["Y"])

@@ -69,7 +69,7 @@ def steady_after_schedule(schedule, params, x0=None, method="cvodes", simulator=
     if not schedule.holds_at_end():
         raise ValueError("a steady state needs both valves holding after the last switch")
     x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
-    t_close = schedule.last_switch()
+    t_close = schedule.last_switch() + params["valve_delay_s"]  # when the valves close
     if t_close > 0:
         sim = simulator or Simulator(method, dt_out=max(t_close, 1e-3))
         xc = sim.simulate(schedule, t_close, x0, params).x[:, -1]
@@ -103,14 +103,18 @@ def steady_row_function():
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
     The valves ``u`` are open for ``t_open`` from rest state ``x0``, then both hold and the
-    arm settles (:func:`equilibrium_function`). Its Jacobian w.r.t. ``p``
+    arm settles (:func:`equilibrium_function`). ``x0``'s pressures are the *measured*
+    initial pressures, like ``y``'s: the sensor offsets of ``p`` are taken off them. Its Jacobian w.r.t. ``p``
     (:func:`steady_row_jacobian`) is computed in reverse mode: four adjoint sweeps of the
     integrator, much cheaper than one forward sensitivity per parameter.
     """
     model = build_model()
     x0, u = ca.MX.sym("x0", 4), ca.MX.sym("u", 2)
     t, p = ca.MX.sym("t_open"), ca.MX.sym("p", model.n_p)
-    xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
+    from .params import NAMES
+    offsets = ca.vertcat(0, 0, p[NAMES.index("p1_sensor_offset_pa")],
+                         p[NAMES.index("p2_sensor_offset_pa")])
+    xc = _pulse_integrator()(x0=x0 - offsets, p=ca.vertcat(u, p, t))["xf"]
     y = model.outputs(equilibrium_function()(xc, p), p)
     return ca.Function("steady_row", [x0, u, t, p], [ca.vertcat(y[1], y[2], 100 * y[6], y[0])],
                        ["x0", "u", "t_open", "p"], ["y"])

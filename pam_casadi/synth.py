@@ -38,34 +38,27 @@ def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
     return exps
 
 
-def delayed(schedule, delay):
-    """The schedule as the valves see it: every command ``delay`` seconds later."""
-    if delay <= 0:
-        return schedule
-    return ValveSchedule(np.r_[0.0, schedule.t_s + delay], np.r_[0, schedule.valve1],
-                         np.r_[0, schedule.valve2])
-
-
 def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=1.0,
                noise_n=5.0, seed=0, progress=print):
     """Simulate each experiment on the plant; return trace columns (commands as sent)."""
     plant = effects.apply_to(params)
-    off1, off2 = effects.sensor_offsets_kpa()
     rng = np.random.default_rng(seed)
-    sim = Simulator("cvodes", dt_out=dt)
+    sim = Simulator("cvodes", dt_out=dt, hysteresis=effects.needs_hysteresis_states)
     cols = {c: [] for c in ("experiment", "t_s", "valve1", "valve2", "theta_deg", "p1_kpa",
                             "p2_kpa", "force1_n", "force2_n")}
     for i, (name, (sched, duration)) in enumerate(experiments.items()):
-        tr = sim.simulate(delayed(sched, effects.delay_s), duration, initial_state(plant), plant)
-        v1, v2 = sched.codes_at(tr.t_s)  # the commands, not the delayed valve positions
+        # valve delay and sensor offsets are parameters of the plant: the trace holds the
+        # commands as sent and the pressures as the sensors read them
+        tr = sim.simulate(sched, duration, initial_state(plant), plant)
+        v1, v2 = tr.valve1, tr.valve2
         n = len(tr.t_s)
         cols["experiment"] += [name] * n
         cols["t_s"] += list(tr.t_s)
         cols["valve1"] += list(v1)
         cols["valve2"] += list(v2)
         cols["theta_deg"] += list(tr.y["theta_deg"] + noise_deg * rng.standard_normal(n))
-        cols["p1_kpa"] += list(tr.y["p1_kpa"] + off1 + noise_kpa * rng.standard_normal(n))
-        cols["p2_kpa"] += list(tr.y["p2_kpa"] + off2 + noise_kpa * rng.standard_normal(n))
+        cols["p1_kpa"] += list(tr.y["p1_kpa"] + noise_kpa * rng.standard_normal(n))
+        cols["p2_kpa"] += list(tr.y["p2_kpa"] + noise_kpa * rng.standard_normal(n))
         cols["force1_n"] += list(tr.y["force1_n"] + noise_n * rng.standard_normal(n))
         cols["force2_n"] += list(tr.y["force2_n"] + noise_n * rng.standard_normal(n))
         if progress:
@@ -76,22 +69,25 @@ def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=
 
 def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.0, seed=0):
     """Steady-state table of the plant's exhaust pulses (settled values, noisy)."""
+    if effects.needs_hysteresis_states:
+        from .errors import PamError
+        raise PamError("a steady-state table of a plant with hysteresis is not available: "
+                       "its rest angle depends on the path (write traces instead)")
     plant = effects.apply_to(params)
-    off1, off2 = effects.sensor_offsets_kpa()
+    off1, off2 = plant["p1_sensor_offset_pa"] / 1e3, plant["p2_sensor_offset_pa"] / 1e3
     rng = np.random.default_rng(seed + 1)
     t_open = np.round(np.arange(0.1, 1.55, 0.1), 10) if t_open is None else np.asarray(t_open)
     rows = {c: [] for c in ("t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
                             "p2_final_kpa", "k2_final_percent", "theta_final_deg")}
     x0 = initial_state(plant)
     for t in t_open:
-        # a delayed pulse starts late but lasts as long
-        r = steady_after_schedule(delayed(ValveSchedule.pulse(float(t)), effects.delay_s),
-                                  plant, x0)
+        # a delayed pulse starts late but lasts as long; the readings carry the offsets
+        r = steady_after_schedule(ValveSchedule.pulse(float(t)), plant, x0)
         rows["t_open_s"].append(float(t))
         rows["p1_initial_kpa"].append(548.0 + off1)
         rows["p2_initial_kpa"].append(548.0 + off2)
-        rows["p1_final_kpa"].append(r["p1_final_kpa"] + off1 + noise_kpa * rng.standard_normal())
-        rows["p2_final_kpa"].append(r["p2_final_kpa"] + off2 + noise_kpa * rng.standard_normal())
+        rows["p1_final_kpa"].append(r["p1_final_kpa"] + noise_kpa * rng.standard_normal())
+        rows["p2_final_kpa"].append(r["p2_final_kpa"] + noise_kpa * rng.standard_normal())
         rows["k2_final_percent"].append(r["k2_final_percent"])
         rows["theta_final_deg"].append(r["theta_final_deg"] + noise_deg * rng.standard_normal())
     return {k: np.array(v) for k, v in rows.items()}

@@ -89,5 +89,9 @@ def test_synth_cli(tmp_path, capsys):
     assert set(traces) == set(experiment_set("fills"))
     table = load_steady_table(steady)
     assert len(table["t_open_s"]) == 15
-    assert main(["synth", "--out", str(tmp_path / "h.csv"), "--effect", "hysteresis=20"]) == 2
-    assert "not available yet" in capsys.readouterr().err
+    assert main(["synth", "--out", str(tmp_path / "h.csv"), "--effect", "hysteresis=20",
+                 "--experiments", "fills"]) == 0
+    assert main(["synth", "--out", str(tmp_path / "h2.csv"), "--effect", "hysteresis=20",
+                 "--steady", str(tmp_path / "hs.csv")]) == 2
+    assert "depends on the path" in capsys.readouterr().err
+    assert not (tmp_path / "h2.csv").exists() and not (tmp_path / "hs.csv").exists()
