@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pam_casadi.params import P0_KPA
+from pam_casadi.params import NAMES, P0_KPA
 from pam_casadi.schedule import ValveSchedule
-from pam_casadi.simulate import trace_function
+from pam_casadi.simulate import same_event_order, trace_function
 from pam_casadi.actuator import build_model
 from pam_casadi.steady import (STEADY_OUTPUTS, steady_inputs, steady_row_function,
                                steady_row_jacobian, steady_table_function)
@@ -95,6 +95,9 @@ class SteadyData:
     def nuisance_names(self):
         return []
 
+    def same_structure(self, delay_a, delay_b):
+        return True  # a delayed pulse lasts as long: the steady rows do not see the delay
+
     def n_units(self):
         return len(self.rows)
 
@@ -106,6 +109,8 @@ class TraceExperiment:
     schedule: ValveSchedule
     measured: dict
     x0: np.ndarray
+    #: whether x0's p1, p2 are sensor readings (then the sensor offsets are taken off)
+    x0_from_sensors: tuple = (False, False)
 
 
 @dataclass
@@ -113,13 +118,18 @@ class TraceData:
     """Experiments of a trace file, each simulated with its own valve sequence.
 
     The initial state of each experiment is its first sample (at rest: omega = 0); cells
-    not measured are NaN and left out.
+    not measured are NaN and left out. ``hysteresis`` selects the 6-state model variant
+    (the hysteresis forces start at 0). The valve delay of the parameter vector moves the
+    switches; the graphs are built around the nominal delay of the fit.
     """
 
     experiments: list
     sigma: dict = field(default_factory=lambda: dict(TRACE_SIGMA))
     weight: float = 1.0
     name: str = "traces"
+    hysteresis: bool = False
+    #: CVODES (reltol, abstol) of the trace simulations
+    tolerances: tuple = (1e-9, 1e-7)
 
     @classmethod
     def from_traces(cls, traces, params, path="<traces>", decimate=1):
@@ -140,13 +150,41 @@ class TraceData:
                            pa + 1e3 * first["p2_kpa"]])
             meas = {c: tr[c][idx] if c in tr else np.full(idx.size, np.nan)
                     for c in TRACE_SIGNALS}
-            exps.append(TraceExperiment(name, t, sched, meas, x0))
+            from_sensors = tuple(bool(c in tr and np.isfinite(tr[c][0]))
+                                 for c in ("p1_kpa", "p2_kpa"))
+            exps.append(TraceExperiment(name, t, sched, meas, x0, from_sensors))
         return cls(exps)
 
     def subset(self, names):
         names = list(names)
         return TraceData([e for e in self.experiments if e.name in names], self.sigma,
-                         self.weight, self.name)
+                         self.weight, self.name, self.hysteresis, self.tolerances)
+
+    def variant(self, hysteresis):
+        """The same experiments for the model variant with or without hysteresis states."""
+        return TraceData(self.experiments, self.sigma, self.weight, self.name, hysteresis,
+                         self.tolerances)
+
+    def same_structure(self, delay_a, delay_b):
+        """Whether the trace graphs built at one valve delay are exact at the other."""
+        return all(same_event_order(e.schedule, e.t_s, delay_a, delay_b)
+                   for e in self.experiments)
+
+    def signals(self):
+        """The signals measured in at least one experiment."""
+        return [c for c in TRACE_SIGNALS
+                if any(np.isfinite(e.measured[c]).any() for e in self.experiments)]
+
+    def _x0(self, e, p, dx0_k):
+        """Initial state (MX or numeric): first sample, sensor offsets of ``p`` taken off
+        where it is a reading, shifted by the scaled nuisance offsets ``dx0_k``."""
+        numeric = not isinstance(p, (ca.MX, ca.SX))
+        off = [p[NAMES.index(n)] for n in ("p1_sensor_offset_pa", "p2_sensor_offset_pa")]
+        off = [o if s else 0.0 for o, s in zip(off, e.x0_from_sensors)]
+        d = [0.0, 0.0, 0.0] if dx0_k is None else [dx0_k[i] * self.X0_SCALE[i] for i in range(3)]
+        parts = [e.x0[0] + d[0], 0.0, e.x0[2] + d[1] - off[0], e.x0[3] + d[2] - off[1]]
+        parts += [0.0, 0.0] if self.hysteresis else []
+        return np.array(parts, float) if numeric else ca.vertcat(*parts)
 
     def names(self):
         return [e.name for e in self.experiments]
@@ -159,15 +197,14 @@ class TraceData:
         return [f"{e.name}:{c}" for e in self.experiments
                 for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
 
-    def residual(self, p, p_atm_pa, dx0=None):
+    def residual(self, p, p_atm_pa, dx0=None, delay_ref=0.0):
         """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
         parts, labels = [], []
         for k, e in enumerate(self.experiments):
-            x0 = ca.DM(e.x0)
-            if dx0 is not None:
-                d = dx0[3 * k:3 * k + 3] * ca.DM(self.X0_SCALE)
-                x0 = x0 + ca.vertcat(d[0], 0, d[1], d[2])
-            y = trace_function(e.schedule, e.t_s, None)(x0, p)
+            x0 = self._x0(e, p, None if dx0 is None else dx0[3 * k:3 * k + 3])
+            y = trace_function(e.schedule, e.t_s, None, delay_ref=delay_ref,
+                               hysteresis=self.hysteresis, reltol=self.tolerances[0],
+                               abstol=self.tolerances[1])(x0, p)
             for j, c in enumerate(TRACE_SIGNALS):
                 m = e.measured[c]
                 ok = np.flatnonzero(np.isfinite(m))
@@ -185,7 +222,8 @@ class TraceData:
         """
         z = ca.MX.sym("z", len(problem.names))
         zn = ca.MX.sym("zn", 3 * len(self.experiments))
-        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"], zn)
+        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"], zn,
+                                  problem.nominal["valve_delay_s"])
         rf = ca.Function("r_traces", [z, zn], [r])
         jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, z), ca.jacobian(r, zn)])
 
@@ -198,12 +236,15 @@ class TraceData:
     def predictions(self, params, dx0=None):
         """Predicted signals per experiment; ``dx0`` scaled initial-state offsets (or None)."""
         out = {}
+        pv = params.vector()
         for k, e in enumerate(self.experiments):
-            x0 = e.x0.copy()
-            if dx0 is not None and e.name in dx0:
-                d = np.asarray(dx0[e.name]) * self.X0_SCALE
-                x0 = x0 + np.array([d[0], 0.0, d[1], d[2]])
-            y = np.array(trace_function(e.schedule, e.t_s, None)(x0, params.vector()))
+            d = None if dx0 is None or e.name not in dx0 else np.asarray(dx0[e.name])
+            x0 = self._x0(e, pv, d)
+            y = np.array(trace_function(e.schedule, e.t_s, None,
+                                        delay_ref=params["valve_delay_s"],
+                                        hysteresis=self.hysteresis,
+                                        reltol=self.tolerances[0],
+                                        abstol=self.tolerances[1])(x0, pv))
             out[e.name] = dict(zip(TRACE_SIGNALS, y))
         return out
 

@@ -74,7 +74,7 @@ def residual_functions(datasets, problem):
     return r, jac, labels, n_total
 
 
-def _starts(problem, n_starts, rng, spread, n_nuisance=0):
+def _starts(problem, n_starts, rng, spread, n_nuisance=0, nuisance_start=None):
     lo, hi = problem.lower, problem.upper
     span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)
     inner_lo = np.where(np.isfinite(lo), lo + 1e-6 * span, -np.inf)
@@ -85,11 +85,13 @@ def _starts(problem, n_starts, rng, spread, n_nuisance=0):
         z = np.where(z0 != 0, z0 * (1 + spread * rng.standard_normal(z0.size)),
                      spread * rng.standard_normal(z0.size))
         out.append(np.clip(z, inner_lo, inner_hi))
-    return [np.r_[z, np.zeros(n_nuisance)] for z in out]
+    zn = np.zeros(n_nuisance) if nuisance_start is None else np.asarray(nuisance_start, float)
+    return [np.r_[z, zn] for z in out]
 
 
 def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
-        progress=print, tol=1e-10, method="single", ms_interval=0.1):
+        progress=print, tol=1e-10, method="single", ms_interval=0.1, nuisance_start=None,
+        accept_max_nfev=False, scales=None, _rebuilds=0):
     """Fit ``free`` parameters of ``nominal`` to the datasets.
 
     Parameters
@@ -106,6 +108,18 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
         Single shooting (default), or multiple shooting for trace data
         (:mod:`.multiple_shooting`): its optimum then starts a single-shooting polish, which
         also gives the uncertainty analysis.
+    nuisance_start : array_like, optional
+        Start of the nuisance parameters (default zeros), e.g. a previous fit's.
+    scales : dict, optional
+        Typical magnitudes of free parameters whose nominal value is no guide (an effect
+        that starts near zero); the fit works in ``value / scale``.
+    accept_max_nfev : bool
+        Take a start that used up ``max_nfev`` as a result (an estimate good enough for
+        its purpose, e.g. held-out initial states) instead of failing.
+
+    A free valve delay moves valve switches across samples; the trace graphs are exact
+    only near the delay they were built at, so the fit is repeated around the new delay
+    (at most 4 times) until no switch crosses a sample.
 
     Returns
     -------
@@ -117,7 +131,7 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
         No start converged; the message lists every start's status.
     """
     t_begin = time.perf_counter()
-    problem = FreeParameters(list(free), nominal)
+    problem = FreeParameters(list(free), nominal, scales)
     rfun, jfun, labels, n_total = residual_functions(datasets, problem)
     n_model = len(problem.names)
     nuisance = [n for ds in datasets for n in ds.nuisance_names()]
@@ -128,7 +142,7 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
                           f"free parameters ({', '.join(free)})")
     rng = np.random.default_rng(seed)
     results = []
-    starts = _starts(problem, n_starts, rng, spread, n_total - n_model)
+    starts = _starts(problem, n_starts, rng, spread, n_total - n_model, nuisance_start)
     ms_stats = None
     if method == "multiple":
         from .multiple_shooting import multiple_shooting_fit
@@ -147,7 +161,8 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
                                 x_scale=1.0)
             rec = {"start": k, "cost": float(2 * sol.cost), "status": int(sol.status),
                    "message": sol.message, "nfev": int(sol.nfev), "z": sol.x,
-                   "converged": bool(sol.status > 0), "time_s": time.perf_counter() - t0}
+                   "converged": bool(sol.status > 0 or (accept_max_nfev and sol.status == 0)),
+                   "time_s": time.perf_counter() - t0}
         except RuntimeError as e:  # CasADi integrator or rootfinder failure
             rec = {"start": k, "cost": np.inf, "status": -10, "converged": False,
                    "message": "simulation failed: " + str(e).splitlines()[-1][:200],
@@ -169,6 +184,19 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
     # exact cost)
     n_best = sum(1 for r in ok if r["cost"] <= best["cost"] * (1 + 1e-4) + 1e-9)
     z = best["z"]
+    if "valve_delay_s" in problem.names and _rebuilds < 4:
+        d_fit = problem.params_of(z[:n_model])["valve_delay_s"]
+        moved = d_fit - nominal["valve_delay_s"]
+        if not all(ds.same_structure(nominal["valve_delay_s"], d_fit) for ds in datasets):
+            if progress:
+                progress(f"  valve delay moved {1e3 * moved:+.2f} ms: rebuilding the trace "
+                         "graphs around it and refitting")
+            again = fit(datasets, problem.params_of(z[:n_model]), free, 1, seed, spread,
+                        max_nfev, progress, tol, "single", ms_interval, z[n_model:],
+                        accept_max_nfev, scales, _rebuilds + 1)
+            again.time_s = time.perf_counter() - t_begin
+            again.nfev += sum(x["nfev"] for x in results)
+            return again
     r = rfun(z)
     jac = jfun(z)
     fitted = problem.params_of(z[:n_model])

@@ -50,10 +50,13 @@ class FreeParameters:
 
     names: list
     nominal: object  # ParameterSet
+    #: optional name -> typical magnitude, instead of the nominal value's
+    scales: dict = None
 
     def __post_init__(self):
         self.index = [NAMES.index(n) for n in self.names]
-        self.scale = np.array([self.nominal.scale_of(n) for n in self.names])
+        sc = self.scales or {}
+        self.scale = np.array([sc.get(n) or self.nominal.scale_of(n) for n in self.names])
         lo = np.array([SPEC_BY_NAME[n].bounds[0] for n in self.names])
         hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in self.names])
         self.lower, self.upper = lo / self.scale, hi / self.scale

@@ -121,6 +121,19 @@ def cmd_identify(args):
     return 0
 
 
+def cmd_diagnose(args):
+    from identification.diagnosis.run import diagnose
+    if args.jobs is not None and args.jobs < 1:
+        raise PamError("--jobs must be at least 1")
+    if args.decimate < 1:
+        raise PamError("--decimate must be at least 1")
+    diagnose(args.data, _load_params(args), effects=args.effects, holdout=args.holdout,
+             json_out=args.json, report_out=args.report, plots=args.plots, jobs=args.jobs,
+             decimate=args.decimate, free=args.free.split(",") if args.free else None,
+             force=args.force, max_effects=args.max_effects)
+    return 0
+
+
 def cmd_predict(args):
     from identification.run import predict
     predict(_load_params(args), steady=args.steady, traces=args.traces, out=args.out,
@@ -387,6 +400,38 @@ def build_parser():
     p.set_defaults(func=cmd_mpc)
 
     p = sub.add_parser(
+        "diagnose", help="where the model misses the data, which unmodelled effect causes "
+        "it, and how far the gap shrinks once it is added",
+        description="Fit the nominal model on training experiments (whole experiments or "
+        "table rows held out), break the held-out error down by signal, phase, operating "
+        "region and oscillation, refit every candidate effect (in parallel) with the "
+        "nominal parameters and rank them by held-out improvement with a BIC / likelihood-"
+        "ratio penalty (forward selection: the best is added and the rest ranked again), "
+        "and run a sparse regression of the residual rates. Writes a JSON result, and "
+        "optionally a Markdown report and plots.",
+        epilog="Candidate effects: " + "dead_volume, valve_delay, coulomb_friction, "
+        "hysteresis, polytropic, leakage, mounting_asymmetry, force_scale, supply_droop, "
+        "sensor_offset. Default hold-out: every third experiment from the second (traces), "
+        "even rows (steady tables).")
+    p.add_argument("data", metavar="DATA", help="trace CSV or steady-state table")
+    p.add_argument("--effects", metavar="LIST", help="comma list of candidates (default all)")
+    p.add_argument("--json", required=True, metavar="OUT.json")
+    p.add_argument("--report", metavar="OUT.md")
+    p.add_argument("--plots", metavar="DIR")
+    p.add_argument("--holdout", metavar="LIST", help="held-out experiment names (traces) "
+                   "or 1-based rows / even / odd (tables)")
+    p.add_argument("--free", metavar="NAMES", help="baseline free parameters (default "
+                   "R_m2s,k0,C_m3_per_s_pa,K_S_N for traces, without R_m2s for tables)")
+    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: cores)")
+    p.add_argument("--decimate", type=int, default=10, metavar="N",
+                   help="fit every N-th trace sample (default 10: 10 ms at 1 ms data)")
+    p.add_argument("--max-effects", type=int, default=3, metavar="N",
+                   help="most effects forward selection adds (default 3)")
+    p.add_argument("--force", action="store_true", help="replace existing output files")
+    _add_params(p)
+    p.set_defaults(func=cmd_diagnose)
+
+    p = sub.add_parser(
         "synth", help="synthetic plant data with unmodelled effects switched on",
         description="Simulate experiments on a plant = the model plus unmodelled effects "
         "(each off unless named), with seeded sensor noise; write the trace CSV and, with "
@@ -399,9 +444,10 @@ def build_parser():
     p.add_argument("--out", required=True, metavar="CSV", help="trace CSV")
     p.add_argument("--effect", action="append", metavar="NAME=VALUE[,VALUE]")
     p.add_argument("--effects-json", metavar="FILE", help='{"dead_volume": 5e-5, ...}')
-    p.add_argument("--experiments", choices=["paper", "fills", "random", "all"],
+    p.add_argument("--experiments", choices=["paper", "fills", "random", "all", "mix"],
                    default="paper", help="paper exhaust pulses (default), fills after "
-                   "deflation, random sequences, or all")
+                   "deflation, random sequences, all, or mix (10 for a diagnosis: 5 "
+                   "pulses, 2 fills, 3 random)")
     p.add_argument("--n-random", type=int, default=5)
     p.add_argument("--duration", type=float, default=2.5, metavar="S")
     p.add_argument("--dt", type=float, default=1e-3, metavar="S", help="sample period")

@@ -277,7 +277,12 @@ def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **optio
 
 @lru_cache(maxsize=None)
 def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False):
-    """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing)."""
+    """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing).
+
+    Adams with functional iteration, the non-stiff pairing: no Newton matrix to factor,
+    which halves the cost of the forward sensitivities (their augmented system is 4 (1 +
+    n_directions) states) at no loss of accuracy on these dynamics.
+    """
     model = build_model(False, hysteresis)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
@@ -285,7 +290,8 @@ def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False):
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
                          0.0, list(range(1, m + 1)),
                          {"reltol": reltol, "abstol": abstol, "max_num_steps": 100000,
-                          "linear_multistep_method": "adams"})
+                          "linear_multistep_method": "adams",
+                          "nonlinear_solver_iteration": "functional"})
 
 
 def _event_intervals(schedule, t_samples, delay_ref):
@@ -322,8 +328,17 @@ def _event_intervals(schedule, t_samples, delay_ref):
     return out
 
 
+def same_event_order(schedule, t_samples, delay_a, delay_b):
+    """Whether delays ``a`` and ``b`` put every valve switch between the same two samples
+    (then a :func:`trace_function` built at one is exact at the other)."""
+    def order(d):
+        iv = _event_intervals(schedule, np.asarray(t_samples, float), d)
+        return [(m, c, s) for _, m, c, s in iv]
+    return order(delay_a) == order(delay_b)
+
+
 def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
-                   hysteresis=False):
+                   hysteresis=False, reltol=1e-9, abstol=1e-7):
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -346,6 +361,8 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
         will be evaluated near.
     hysteresis : bool
         The 6-state hysteresis variant (``x0`` then has 6 entries).
+    reltol, abstol : float
+        CVODES tolerances (states in SI: rad, rad/s, Pa, N).
 
     Returns
     -------
@@ -368,7 +385,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
     while i < len(intervals):
         h, moves, codes, is_sample = intervals[i]
         if moves != 0:
-            xf = _grid_integrator(1, hysteresis=hysteresis)(
+            xf = _grid_integrator(1, reltol, abstol, hysteresis)(
                 x0=x, p=ca.vertcat(ca.DM(codes), p, h + moves * (delay - d_ref)))["xf"]
             if is_sample:
                 cols.append(xf)
@@ -386,7 +403,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
                and abs(intervals[j + 1][0] - h) <= 1e-9 * h):
             j += 1
         m = j - i + 1
-        xf = _grid_integrator(m, hysteresis=hysteresis)(
+        xf = _grid_integrator(m, reltol, abstol, hysteresis)(
             x0=x, p=ca.vertcat(ca.DM(codes), p, h))["xf"]
         for k in range(m):
             if intervals[i + k][3]:

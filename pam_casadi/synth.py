@@ -13,8 +13,21 @@ from .steady import steady_after_schedule
 
 
 def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
-    """Named ``(schedule, duration)`` pairs."""
+    """Named ``(schedule, duration)`` pairs.
+
+    ``kind``: ``paper`` (the 15 exhaust pulses), ``fills`` (the two deflate-then-fill
+    tests), ``random`` (``n_random`` seeded sequences), ``all``, or ``mix``: ten
+    experiments for a diagnosis, five exhaust pulses (T0 = 0.1, 0.4, 0.7, 1.0, 1.3 s),
+    both fills and three random sequences.
+    """
     exps = {}
+    if kind == "mix":
+        exps.update({k: v for k, v in experiment_set("paper", duration=duration).items()
+                     if k in ("exhaust_0.1", "exhaust_0.4", "exhaust_0.7", "exhaust_1",
+                              "exhaust_1.3")})
+        exps.update(experiment_set("fills", duration=duration))
+        exps.update(experiment_set("random", 3, seed, duration))
+        return exps
     if kind in ("paper", "all"):
         for t in np.round(np.arange(0.1, 1.55, 0.1), 10):
             exps[f"exhaust_{t:g}"] = (ValveSchedule.pulse(float(t)), duration)
@@ -34,7 +47,7 @@ def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
             exps[f"random_{i + 1}"] = (ValveSchedule(np.r_[t, t_hold], np.r_[v1, 0],
                                                      np.r_[v2, 0]), t_hold + 1.5)
     if not exps:
-        raise ValueError("kind must be paper, fills, random or all")
+        raise ValueError("kind must be paper, fills, random, all or mix")
     return exps
 
 

@@ -1,0 +1,119 @@
+"""The candidate effects a diagnosis tries: which parameters each frees, where it starts.
+
+Every candidate is an effect of :data:`pam_casadi.effects.EFFECTS`, switched on in the one
+model by freeing its parameters (``hysteresis`` also selects the model's 6-state variant).
+A steady-state table (settled final values after exhaust pulses) cannot show effects that
+act only while the arm moves or a valve fills; those are left out of its scope, by name.
+"""
+from dataclasses import dataclass
+
+from pam_casadi.effects import EFFECTS
+from pam_casadi.errors import PamError
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One effect as the diagnosis fits it.
+
+    Attributes
+    ----------
+    effect : str
+        Name in :data:`pam_casadi.effects.EFFECTS`.
+    free : tuple
+        Parameter-vector names freed together with the baseline's.
+    start : dict
+        Start values (SI) of ``free``: small but inside the bounds, so the fit sees a
+        gradient even when the true value is zero.
+    kinds : tuple
+        Data the effect is visible in: ``"traces"`` and/or ``"steady"``.
+    needs : tuple
+        Signals without which it cannot be told (any one of them).
+    hysteresis : bool
+        Whether it needs the model's hysteresis states.
+    scale : dict
+        Typical magnitude of each free parameter (the fit's scaling), from the effect's
+        plausible range.
+    """
+
+    effect: str
+    free: tuple
+    start: dict
+    kinds: tuple = ("traces",)
+    needs: tuple = ()
+    hysteresis: bool = False
+    scale: dict = None
+
+    def effect_values(self, params):
+        """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
+        v = params
+        if self.effect == "sensor_offset":
+            return [v["p1_sensor_offset_pa"] / 1e3, v["p2_sensor_offset_pa"] / 1e3]
+        if self.effect == "supply_droop":
+            return [v["supply_droop_pa"] / 1e3]
+        if self.effect == "hysteresis":
+            return [v["hysteresis_n"], v["hysteresis_width"]]
+        return [v[n] for n in EFFECTS[self.effect].params]
+
+
+PRESSURES = ("p1_kpa", "p2_kpa", "p1_final_kpa", "p2_final_kpa")
+
+CANDIDATES = {c.effect: c for c in [
+    Candidate("dead_volume", ("dead_volume_m3",), {"dead_volume_m3": 5e-6},
+              ("traces", "steady"), scale={"dead_volume_m3": 5e-5}),
+    Candidate("valve_delay", ("valve_delay_s",), {"valve_delay_s": 1e-3},
+              scale={"valve_delay_s": 0.02}),
+    Candidate("coulomb_friction", ("friction_nm",), {"friction_nm": 0.05},
+              scale={"friction_nm": 1.0}),
+    Candidate("hysteresis", ("hysteresis_n",), {"hysteresis_n": 2.0}, hysteresis=True,
+              scale={"hysteresis_n": 20.0}),
+    Candidate("polytropic", ("polytropic_n",), {"polytropic_n": 1.05}, ("traces", "steady"),
+              scale={"polytropic_n": 1.0}),
+    Candidate("leakage", ("leak_C_m3_per_s_pa",), {"leak_C_m3_per_s_pa": 5e-13},
+              scale={"leak_C_m3_per_s_pa": 1e-11}),
+    Candidate("mounting_asymmetry", ("k0_offset",), {"k0_offset": 0.0}, ("traces", "steady"),
+              scale={"k0_offset": 0.01}),
+    Candidate("force_scale", ("force_scale", "force_scale_per_mpa"),
+              {"force_scale": 1.0, "force_scale_per_mpa": 0.0}, ("traces", "steady"),
+              scale={"force_scale": 1.0, "force_scale_per_mpa": 0.2}),
+    Candidate("supply_droop", ("supply_droop_pa",), {"supply_droop_pa": 1e3},
+              scale={"supply_droop_pa": 3e4}),
+    Candidate("sensor_offset", ("p1_sensor_offset_pa", "p2_sensor_offset_pa"),
+              {"p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0}, ("traces", "steady"),
+              needs=PRESSURES, scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
+]}
+
+
+def scales_of(effects):
+    """The fit scales of the parameters of ``effects``."""
+    out = {}
+    for e in effects:
+        out.update(CANDIDATES[e].scale or {})
+    return out
+assert set(CANDIDATES) == set(EFFECTS)
+
+
+def parse_candidates(spec):
+    """``--effects`` (comma list, or None for all) -> list of names; unknown names fail."""
+    if spec is None or spec.strip() in ("", "all"):
+        return list(CANDIDATES)
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    unknown = [n for n in names if n not in CANDIDATES]
+    if unknown:
+        raise PamError(f"--effects: unknown effect(s) {', '.join(unknown)}; known: "
+                       + ", ".join(CANDIDATES))
+    return list(dict.fromkeys(names))
+
+
+def applicable(names, kind, signals):
+    """Split ``names`` into those the data can show and ``{name: reason}`` for the rest."""
+    ok, skipped = [], {}
+    for n in names:
+        c = CANDIDATES[n]
+        if kind not in c.kinds:
+            skipped[n] = ("acts only while the arm moves or a valve fills; a steady-state "
+                          "table of exhaust pulses does not show it")
+        elif c.needs and not any(s in signals for s in c.needs):
+            skipped[n] = "needs a measured pressure"
+        else:
+            ok.append(n)
+    return ok, skipped

@@ -1,0 +1,196 @@
+"""The data a diagnosis works on: a training part to fit, a held-out part to score.
+
+Two kinds: trace files (whole experiments held out) and steady-state tables (rows held
+out). Both give the same three operations, so the ranking does not care which it has:
+``fit_model`` (least squares on the training part, :func:`identification.fit.fit`),
+``evaluate`` (residuals on the held-out part) and ``signals``.
+
+On held-out experiments only the initial state (3 numbers each, the first sample's
+neighbourhood) is estimated, with every model parameter fixed: the first sample is one
+noisy reading, and an error in where an experiment starts is not an error of the model.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from pam_casadi.errors import DataError, PamError, SolverError
+from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
+
+from ..datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
+from ..fit import fit
+
+#: The baseline's free parameters: the paper's model with its uncertain quantities (the
+#: damper R, the initial contraction, the effective valve conductance, the spring K_S);
+#: every effect parameter stays at its "off" value.
+BASELINE_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N"],
+                 "steady": ["k0", "C_m3_per_s_pa", "K_S_N"]}
+
+
+#: CVODES tolerances of the diagnosis' simulations and the fits' stopping tolerance:
+#: looser than identification's defaults (their errors stay far below the sensor noise)
+TOLERANCES = (1e-7, 1e-5)
+FIT_TOL = 1e-8
+
+
+@dataclass
+class Evaluation:
+    """Residuals of one parameter set on the held-out part.
+
+    Attributes
+    ----------
+    rmse : dict
+        Signal -> RMSE in the signal's units (None where not measured).
+    sse : float
+        Sum of squared weighted residuals (weights 1/sigma).
+    n : int
+        Number of residuals.
+    cells : list of dict
+        Per unit (experiment or row): ``name``, ``resid`` (signal -> weighted residual
+        array), ``pred`` and ``meas`` (signal -> arrays), plus what localisation needs.
+    """
+
+    rmse: dict
+    sse: float
+    n: int
+    cells: list
+
+    @property
+    def rms(self):
+        """Pooled RMS of the weighted residuals (1 = at the noise level of sigma)."""
+        return float(np.sqrt(self.sse / max(self.n, 1)))
+
+
+class TraceCase:
+    """Trace experiments split into training and held-out ones."""
+
+    kind = "traces"
+
+    def __init__(self, traces, nominal, holdout, path="<traces>", decimate=10, sigma=None):
+        self.path = path
+        self.raw = traces
+        self.all = TraceData.from_traces(traces, nominal, path, decimate)
+        self.all.tolerances = TOLERANCES
+        if sigma:
+            self.all.sigma.update(sigma)
+        names = self.all.names()
+        unknown = [h for h in holdout if h not in names]
+        if unknown:
+            raise DataError(path, f"--holdout names experiment(s) {unknown} not in the file "
+                            f"(experiments: {', '.join(names)})")
+        self.holdout = [n for n in names if n in holdout]
+        self.train_names = [n for n in names if n not in holdout]
+        if not self.train_names or not self.holdout:
+            raise PamError(f"{path}: needs at least one training and one held-out "
+                           f"experiment (train {self.train_names}, held out {self.holdout})")
+        self.train = self.all.subset(self.train_names)
+        self.hold = self.all.subset(self.holdout)
+        self.n_train = sum(int(np.isfinite(e.measured[c]).sum()) - 0
+                           for e in self.train.experiments for c in TRACE_SIGNALS)
+
+    def signals(self):
+        return self.all.signals()
+
+    def split(self):
+        return {"unit": "experiment", "train": self.train_names, "holdout": self.holdout}
+
+    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
+                  scales=None):
+        return fit([self.train.variant(hysteresis)], start, list(free), n_starts=1,
+                   max_nfev=max_nfev, progress=None, nuisance_start=nuisance_start,
+                   tol=FIT_TOL, scales=scales)
+
+    def evaluate(self, params, hysteresis=False):
+        hold = self.hold.variant(hysteresis)
+        try:
+            st = fit([hold], params, [], n_starts=1, max_nfev=8, progress=None, tol=FIT_TOL,
+                     accept_max_nfev=True)
+            dx0 = st.extra["x0_offsets"]
+        except (SolverError, RuntimeError):  # the first samples then give the start
+            dx0 = None
+        pred = hold.predictions(params, dx0)
+        return self._evaluation(hold, pred)
+
+    def _evaluation(self, data, pred):
+        cells, sse, n = [], 0.0, 0
+        sq = {c: [] for c in TRACE_SIGNALS}
+        for e in data.experiments:
+            resid, meas, prd = {}, {}, {}
+            for c in TRACE_SIGNALS:
+                m = e.measured[c]
+                if not np.isfinite(m).any():
+                    continue
+                r = (pred[e.name][c] - m)[1:]
+                ok = np.isfinite(r)
+                resid[c] = np.where(ok, r / data.sigma[c], np.nan)
+                sse += float(np.nansum(resid[c] ** 2))
+                n += int(ok.sum())
+                sq[c].append(r[ok] ** 2)
+                meas[c], prd[c] = m[1:], pred[e.name][c][1:]
+            v1, v2 = e.schedule.codes_at(e.t_s[1:])
+            cells.append({"name": e.name, "t_s": e.t_s[1:], "resid": resid, "meas": meas,
+                          "pred": prd, "valve1": v1, "valve2": v2,
+                          "last_switch": float(e.schedule.t_s[-1])})
+        rmse = {c: float(np.sqrt(np.mean(np.concatenate(v)))) if v else None
+                for c, v in sq.items()}
+        return Evaluation(rmse, sse, n, cells)
+
+
+class SteadyCase:
+    """Rows of a steady-state table split into training and held-out rows."""
+
+    kind = "steady"
+
+    def __init__(self, table, holdout_rows, path="<table>", sigma=None):
+        self.path = path
+        self.table = table
+        n = len(table["t_open_s"])
+        self.hold_rows = np.array(sorted(holdout_rows), int)
+        self.train_rows = np.setdiff1d(np.arange(n), self.hold_rows)
+        if self.train_rows.size < 2 or self.hold_rows.size == 0:
+            raise PamError(f"{path}: needs at least two training rows and one held-out row "
+                           f"(table has {n} row(s))")
+        self.sigma = dict(STEADY_SIGMA, **(sigma or {}))
+        self.data = SteadyData(table, self.train_rows, self.sigma)
+        self.n_train = int(sum(np.isfinite(table[c][self.train_rows]).sum()
+                               for c in STEADY_OUTPUTS))
+
+    def signals(self):
+        return [c for c in STEADY_OUTPUTS if np.isfinite(self.table[c]).any()]
+
+    def split(self):
+        return {"unit": "row", "train": [int(r) + 1 for r in self.train_rows],
+                "holdout": [int(r) + 1 for r in self.hold_rows]}
+
+    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
+                  scales=None):
+        return fit([self.data], start, list(free), n_starts=1, max_nfev=max_nfev,
+                   progress=None, tol=FIT_TOL, scales=scales)
+
+    def evaluate(self, params, hysteresis=False):
+        pred = predict_steady_table(self.table, params)
+        rows = self.hold_rows
+        cells, sse, n, rmse = [], 0.0, 0, {}
+        for c in STEADY_OUTPUTS:
+            r = pred[c][rows] - self.table[c][rows]
+            ok = np.isfinite(r)
+            rmse[c] = float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else None
+            sse += float(np.sum((r[ok] / self.sigma[c]) ** 2))
+            n += int(ok.sum())
+        for i in rows:
+            cells.append({"name": f"row {i + 1}", "t_open_s": float(self.table["t_open_s"][i]),
+                          "resid": {c: np.array([(pred[c][i] - self.table[c][i]) / self.sigma[c]])
+                                    for c in STEADY_OUTPUTS},
+                          "meas": {c: np.array([self.table[c][i]]) for c in STEADY_OUTPUTS},
+                          "pred": {c: np.array([pred[c][i]]) for c in STEADY_OUTPUTS}})
+        return Evaluation(rmse, sse, n, cells)
+
+
+def default_trace_holdout(names):
+    """Every third experiment, starting with the second (a documented, fixed split)."""
+    return list(names[1::3])
+
+
+UNITS = {"theta_deg": "deg", "p1_kpa": "kPa", "p2_kpa": "kPa", "force1_n": "N",
+         "force2_n": "N", "p1_final_kpa": "kPa", "p2_final_kpa": "kPa",
+         "k2_final_percent": "%", "theta_final_deg": "deg"}
+SIGMA = {**TRACE_SIGMA, **STEADY_SIGMA}

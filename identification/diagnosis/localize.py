@@ -1,0 +1,203 @@
+"""Where the held-out error lies: by signal, phase, operating region, oscillation.
+
+Every share is of the held-out sum of squared *weighted* residuals (residual / sigma), so
+signals in different units add up. Phases of a trace sample (from the commands):
+
+* ``valve open``: a valve fills or exhausts;
+* ``transient``: both hold, and the measured angle has not yet settled;
+* ``settled``: both hold and the angle stays within a band of its final value (3 noise
+  standard deviations, at least 2 % of the experiment's angle range) from then on.
+
+Operating regions: bands of the gauge pressure and of the contraction of the muscle the
+signal belongs to (muscle 2 for the angle: the paper's tests exhaust it).
+"""
+import numpy as np
+
+from pam_casadi.metrics import peaks_of_deviation
+
+from .cases import UNITS
+
+PRESSURE_BANDS_KPA = [(-np.inf, 200.0), (200.0, 400.0), (400.0, np.inf)]
+CONTRACTION_BANDS = [(-np.inf, 0.09), (0.09, 0.125), (0.125, np.inf)]
+PHASES = ["valve open", "transient", "settled"]
+
+
+def _band_name(lo, hi, unit, scale=1.0):
+    if not np.isfinite(lo):
+        return f"< {hi * scale:g} {unit}"
+    if not np.isfinite(hi):
+        return f">= {lo * scale:g} {unit}"
+    return f"{lo * scale:g}-{hi * scale:g} {unit}"
+
+
+def _noise(x):
+    d = np.diff(x[np.isfinite(x)])
+    return float(np.median(np.abs(np.diff(d))) / 0.6745 / np.sqrt(6)) if d.size > 3 else 0.0
+
+
+def phase_of_samples(cell):
+    """Phase label of each sample of one trace experiment (see module docstring)."""
+    t = cell["t_s"]
+    open_ = (cell["valve1"] != 0) | (cell["valve2"] != 0)
+    ph = np.where(open_, "valve open", "transient").astype(object)
+    th = cell["meas"].get("theta_deg")
+    after = t >= cell["last_switch"]
+    if th is None or not np.isfinite(th).any():
+        ph[after & (t >= cell["last_switch"] + 0.5)] = "settled"
+        return ph
+    final = np.nanmean(th[-max(5, len(th) // 10):])
+    band = max(3 * _noise(th), 0.02 * (np.nanmax(th) - np.nanmin(th)), 1e-6)
+    outside = np.flatnonzero(np.abs(th - final) > band)
+    t_settle = t[outside[-1]] if outside.size else t[0]
+    ph[after & (t > t_settle) & ~open_] = "settled"
+    return ph
+
+
+def _region_of(cell, signal, params):
+    """Pressure [kPa] and contraction [-] of the muscle a trace signal belongs to."""
+    muscle = 1 if signal in ("p1_kpa", "force1_n") else 2
+    p = cell["meas"].get(f"p{muscle}_kpa")
+    th = cell["meas"].get("theta_deg")
+    n = len(cell["t_s"])
+    p = np.full(n, np.nan) if p is None else p
+    if th is None:
+        k = np.full(n, np.nan)
+    else:
+        s = params["r_m"] * np.radians(th) / params["l0_m"]
+        k = params["k0"] - s if muscle == 1 else params["k0"] + params["k0_offset"] + s
+    return p, k
+
+
+def localize_traces(evaluation, params):
+    """Shares of the held-out weighted squared error (see module docstring)."""
+    by_phase, by_region, total = {}, {}, 0.0
+    for cell in evaluation.cells:
+        ph = phase_of_samples(cell)
+        for s, r in cell["resid"].items():
+            r2 = np.where(np.isfinite(r), r ** 2, 0.0)
+            total += r2.sum()
+            for name in PHASES:
+                key = (s, name)
+                by_phase[key] = by_phase.get(key, 0.0) + r2[ph == name].sum()
+            p, k = _region_of(cell, s, params)
+            for lo, hi in PRESSURE_BANDS_KPA:
+                key = (s, "pressure " + _band_name(lo, hi, "kPa"))
+                by_region[key] = by_region.get(key, 0.0) + r2[(p >= lo) & (p < hi)].sum()
+            for lo, hi in CONTRACTION_BANDS:
+                key = (s, "contraction " + _band_name(lo, hi, "%", 100))
+                by_region[key] = by_region.get(key, 0.0) + r2[(k >= lo) & (k < hi)].sum()
+    total = max(total, 1e-300)
+    loc = [{"signal": s, "phase": ph, "share": float(v / total)}
+           for (s, ph), v in sorted(by_phase.items(), key=lambda kv: -kv[1])]
+    reg = [{"signal": s, "region": rg, "share": float(v / total)}
+           for (s, rg), v in sorted(by_region.items(), key=lambda kv: -kv[1]) if v > 0]
+    return loc, reg
+
+
+def localize_steady(evaluation):
+    """Shares for a steady-state table: by final-value column, and by opening-time band."""
+    total = sum(float(np.nansum(r ** 2)) for c in evaluation.cells for r in c["resid"].values())
+    total = max(total, 1e-300)
+    loc, reg = {}, {}
+    t_all = np.array([c["t_open_s"] for c in evaluation.cells])
+    edges = np.quantile(t_all, [1 / 3, 2 / 3]) if t_all.size >= 3 else [np.inf, np.inf]
+    for c in evaluation.cells:
+        t = c["t_open_s"]
+        band = ("short" if t <= edges[0] else "middle" if t <= edges[1] else "long")
+        for s, r in c["resid"].items():
+            v = float(np.nansum(r ** 2))
+            loc[s] = loc.get(s, 0.0) + v
+            key = (s, f"opening time {band}")
+            reg[key] = reg.get(key, 0.0) + v
+    out = [{"signal": s, "phase": "settled", "share": v / total}
+           for s, v in sorted(loc.items(), key=lambda kv: -kv[1])]
+    regions = [{"signal": s, "region": rg, "share": v / total}
+               for (s, rg), v in sorted(reg.items(), key=lambda kv: -kv[1])]
+    return out, regions
+
+
+def error_trend_with_opening_time(evaluation, signal):
+    """Slope and correlation of the held-out residual of ``signal`` against opening time."""
+    t = np.array([c["t_open_s"] for c in evaluation.cells])
+    r = np.array([c["pred"][signal][0] - c["meas"][signal][0] for c in evaluation.cells])
+    ok = np.isfinite(r)
+    if ok.sum() < 3:
+        return None
+    slope, icpt = np.polyfit(t[ok], r[ok], 1)
+    corr = float(np.corrcoef(t[ok], r[ok])[0, 1])
+    return {"signal": signal, "slope_per_s": float(slope), "intercept": float(icpt),
+            "correlation": corr, "unit": UNITS[signal]}
+
+
+def oscillation(t, theta, t_from):
+    """Frequency [Hz] and damping ratio of the angle's decaying oscillation after
+    ``t_from``, from the peaks of its deviation from the final value (log decrement)."""
+    sel = t >= t_from
+    t, th = t[sel], theta[sel]
+    if t.size < 20:
+        return None
+    final = np.mean(th[-max(5, th.size // 10):])
+    # smooth a little so noise makes no peaks
+    w = max(1, int(round(0.01 / max(np.median(np.diff(t)), 1e-6))))
+    if w > 1:
+        th = np.convolve(th, np.ones(w) / w, mode="same")
+    tp, ap = peaks_of_deviation(t[w:-w or None], th[w:-w or None], final)
+    noise = 3 * _noise(theta[sel]) + 1e-3
+    keep = ap > noise
+    tp, ap = tp[keep], ap[keep]
+    if tp.size < 3:
+        return None
+    # |deviation| peaks come every half period
+    half = np.median(np.diff(tp))
+    freq = 1.0 / (2 * half)
+    dec = np.median(np.log(ap[:-1] / ap[1:]))  # per half period
+    delta = 2 * dec
+    zeta = delta / np.sqrt(4 * np.pi ** 2 + delta ** 2)
+    return {"frequency_hz": float(freq), "damping_ratio": float(zeta), "n_peaks": int(tp.size)}
+
+
+def oscillation_summary(evaluation):
+    """Measured versus model oscillation of each held-out experiment (where visible)."""
+    rows = []
+    for c in evaluation.cells:
+        if "theta_deg" not in c["meas"]:
+            continue
+        t0 = c["last_switch"]
+        m = oscillation(c["t_s"], c["meas"]["theta_deg"], t0)
+        p = oscillation(c["t_s"], c["pred"]["theta_deg"], t0)
+        if m and p:
+            rows.append({"experiment": c["name"], "measured": m, "model": p})
+    if not rows:
+        return {"experiments": [], "frequency_ratio": None, "damping_ratio_ratio": None}
+    fr = float(np.median([r["model"]["frequency_hz"] / r["measured"]["frequency_hz"]
+                          for r in rows]))
+    dr = float(np.median([r["model"]["damping_ratio"] / max(r["measured"]["damping_ratio"], 1e-6)
+                          for r in rows]))
+    return {"experiments": rows, "frequency_ratio": fr, "damping_ratio_ratio": dr}
+
+
+def describe(localization, regions, osc=None, trend=None):
+    """The localisation in words."""
+    if not localization:
+        return "no held-out residual to localise"
+    top = localization[0]
+    by_signal = {}
+    for d in localization:
+        by_signal[d["signal"]] = by_signal.get(d["signal"], 0.0) + d["share"]
+    s_top = max(by_signal, key=by_signal.get)
+    words = [f"Most of the held-out error is in {s_top} ({100 * by_signal[s_top]:.0f} % of "
+             f"the weighted squared error); the largest single cell is {top['signal']} "
+             f"while {top['phase']} ({100 * top['share']:.0f} %)."]
+    if regions:
+        r = regions[0]
+        words.append(f"By operating region it concentrates in {r['signal']} at "
+                     f"{r['region']} ({100 * r['share']:.0f} %).")
+    if osc and osc.get("frequency_ratio"):
+        fr, dr = osc["frequency_ratio"], osc["damping_ratio_ratio"]
+        words.append(f"After the valves close the model oscillates at {fr:.2f}x the measured "
+                     f"frequency with {dr:.2f}x its damping ratio.")
+    if trend:
+        words.append(f"The {trend['signal']} error grows with the opening time by "
+                     f"{trend['slope_per_s']:.3g} {trend['unit']}/s (correlation "
+                     f"{trend['correlation']:.2f}).")
+    return " ".join(words)

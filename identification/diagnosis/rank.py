@@ -1,0 +1,197 @@
+"""Which effect: refit each candidate with the baseline's parameters, score it on held-out
+data, add the best one and rank the rest again (forward selection).
+
+Scores, with ``N`` training residuals (weighted by 1/sigma), ``S`` their sum of squares
+and ``k`` the free parameters (nuisance initial states included)::
+
+    BIC = N ln(S / N) + k ln N                      (training data)
+    F   = ((S0 - S1) / q) / (S1 / (N - k1))         (likelihood ratio, nested models)
+
+A candidate is *significant* when its training BIC is at least 10 below the model it
+extends ("very strong" evidence), its F test rejects the smaller model at 0.1 %, and it
+also lowers the held-out BIC ``N_h ln(S_h / N_h) + q ln N_h`` (q: parameters it adds), so
+an effect must predict experiments it was not fitted to. Candidates are ranked by that
+held-out BIC.
+"""
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+from scipy import stats
+
+from pam_casadi.errors import SolverError
+from pam_casadi.params import SPEC_BY_NAME
+
+from .candidates import CANDIDATES, scales_of
+
+BIC_MARGIN = 10.0
+LR_ALPHA = 1e-3
+
+
+def _fit_task(case, free, start, hysteresis, nuisance_start, scales):
+    """Fit and evaluate one model; runs in a worker process."""
+    t0 = time.perf_counter()
+    try:
+        res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales)
+    except (SolverError, RuntimeError) as e:
+        return {"ok": False, "error": str(e)[:300], "time_s": time.perf_counter() - t0}
+    ev = case.evaluate(res.params, hysteresis)
+    return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
+
+
+def bic(sse, n, k):
+    return float(n * np.log(max(sse, 1e-300) / n) + k * np.log(n))
+
+
+class Model:
+    """A fitted model: which effects are on, its fit, its held-out evaluation."""
+
+    def __init__(self, effects, free, fit_result, evaluation, n_train, n_nuisance):
+        self.effects = list(effects)
+        self.free = list(free)
+        self.fit = fit_result
+        self.eval = evaluation
+        self.k = len(free) + n_nuisance
+        self.n_train = n_train
+        self.sse = float(fit_result.cost)
+        self.bic = bic(self.sse, n_train, self.k)
+
+    @property
+    def hysteresis(self):
+        return "hysteresis" in self.effects
+
+    @property
+    def params(self):
+        return self.fit.params
+
+
+def effect_parameters(fit_result, names):
+    """Fitted value, standard error and 95 % interval of each named parameter (SI)."""
+    out = {}
+    unc = fit_result.uncertainty["parameters"]
+    for n in names:
+        u = unc.get(n, {})
+        out[n] = {"value": float(fit_result.params[n]), "unit": SPEC_BY_NAME[n].unit,
+                  "std_error": u.get("std_error"), "ci95": u.get("ci95"),
+                  "determined": u.get("determined", False)}
+    return out
+
+
+def compare(base, cand, effect):
+    """Scores of ``cand`` (the model ``base`` plus ``effect``) against ``base``."""
+    q = cand.k - base.k
+    n, nh = cand.n_train, cand.eval.n
+    d_bic = cand.bic - base.bic
+    s0, s1 = base.sse, cand.sse
+    f = ((s0 - s1) / max(q, 1)) / (s1 / max(n - cand.k, 1))
+    p_lr = float(stats.f.sf(f, max(q, 1), max(n - cand.k, 1))) if s1 < s0 else 1.0
+    h_bic = bic(cand.eval.sse, nh, q) - bic(base.eval.sse, nh, 0)
+    improvement = base.eval.rms / cand.eval.rms if cand.eval.rms > 0 else np.inf
+    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0)
+    cd = CANDIDATES[effect]
+    return {"effect": effect, "params": effect_parameters(cand.fit, cd.free),
+            "values": [float(v) for v in cd.effect_values(cand.params)],
+            "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
+            "improvement": float(improvement),
+            "improvement_per_signal": {
+                s: (base.eval.rmse[s] / cand.eval.rmse[s]
+                    if cand.eval.rmse.get(s) and base.eval.rmse.get(s) else None)
+                for s in cand.eval.rmse},
+            "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
+            "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects}
+
+
+def _pool(jobs):
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+
+
+def fit_many(case, tasks, jobs, echo, label):
+    """Run ``tasks`` (name -> (free, start, hysteresis, nuisance_start)) in parallel."""
+    out = {}
+    if jobs <= 1 or len(tasks) == 1:
+        for i, (name, t) in enumerate(tasks.items()):
+            out[name] = _fit_task(case, *t)
+            _report(echo, label, i + 1, len(tasks), name, out[name])
+        return out
+    with _pool(min(jobs, len(tasks))) as ex:
+        futs = {ex.submit(_fit_task, case, *t): name for name, t in tasks.items()}
+        for i, fu in enumerate(as_completed(futs)):
+            name = futs[fu]
+            out[name] = fu.result()
+            _report(echo, label, i + 1, len(tasks), name, out[name])
+    return out
+
+
+def _report(echo, label, i, n, name, r):
+    if not echo:
+        return
+    if r["ok"]:
+        echo(f"  {label} [{i}/{n}] {name}: held-out weighted RMS {r['eval'].rms:.3g} "
+             f"({r['time_s']:.1f} s)")
+    else:
+        echo(f"  {label} [{i}/{n}] {name}: fit failed ({r['error'][:80]})")
+
+
+def _start_params(base_params, effect_names):
+    changes = {}
+    for e in effect_names:
+        changes.update(CANDIDATES[e].start)
+    return base_params.replace(**changes)
+
+
+def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo=print):
+    """Rank ``candidates`` on top of ``baseline``; add the best significant one and rank
+    the rest again, until none is significant (or ``max_effects`` are in).
+
+    Returns
+    -------
+    dict
+        ``ranking`` (best first: the selected effects in order, then the rest by their
+        last round's held-out BIC), ``rounds`` (every candidate's scores per round),
+        ``selected`` (names), ``final`` (the :class:`Model` with them), ``failed``.
+    """
+    jobs = jobs or os.cpu_count() or 1
+    current, selected, rounds, last, failed = baseline, [], [], {}, {}
+    remaining = list(candidates)
+    while remaining and len(selected) < max_effects:
+        tasks = {}
+        nuis = current.fit.extra.get("x0_offsets")
+        nuis_vec = (np.concatenate([nuis[e] for e in nuis]) if nuis else None)
+        for e in remaining:
+            free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
+            hyst = current.hysteresis or CANDIDATES[e].hysteresis
+            tasks[e] = (free, _start_params(current.params, [e]), hyst, nuis_vec,
+                        scales_of(current.effects + [e]))
+        label = f"round {len(rounds) + 1}"
+        res = fit_many(case, tasks, jobs, echo, label)
+        scores = {}
+        for e, r in res.items():
+            if not r["ok"]:
+                failed[e] = r["error"]
+                continue
+            m = Model(current.effects + [e], tasks[e][0], r["fit"], r["eval"], current.n_train,
+                      current.k - len(current.free))
+            scores[e] = (compare(current, m, e), m)
+        order = sorted(scores, key=lambda e: scores[e][0]["holdout_delta_bic"])
+        rounds.append([scores[e][0] for e in order])
+        for e in order:
+            last[e] = scores[e][0]
+        best = next((e for e in order if scores[e][0]["significant"]), None)
+        if best is None:
+            break
+        if echo:
+            s = scores[best][0]
+            echo(f"  {label}: adding {best} (held-out weighted RMS x{1 / s['improvement']:.3g}, "
+                 f"training BIC {s['train_delta_bic']:+.1f})")
+        selected.append(best)
+        current = scores[best][1]
+        remaining.remove(best)
+        last[best] = scores[best][0]
+    rest = sorted((e for e in last if e not in selected),
+                  key=lambda e: last[e]["holdout_delta_bic"])
+    ranking = [last[e] for e in selected] + [last[e] for e in rest]
+    return {"ranking": ranking, "rounds": rounds, "selected": selected, "final": current,
+            "failed": failed}

@@ -1,0 +1,161 @@
+"""The diagnosis as a Markdown report and plots (matplotlib, files only)."""
+import numpy as np
+
+from pam_casadi import plots
+
+from .cases import UNITS
+
+
+def _f(x, digits=3):
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def markdown(result):
+    """The report text of a diagnosis result (the JSON's content, for a person)."""
+    b = result["baseline"]
+    lines = [f"# pam diagnose: {result['data']['path']}", "",
+             f"Data: {result['data']['kind']}; training {result['split']['unit']}s "
+             f"{result['split']['train']}, held out {result['split']['holdout']}.", ""]
+    for note in result["scope"]["notes"]:
+        lines.append(f"- Scope: {note}")
+    lines += ["", "## Baseline (the nominal model refitted)", "",
+              f"Free: {', '.join(b['free'])}.", "",
+              "| signal | held-out RMSE |", "| --- | --- |"]
+    lines += [f"| {s} [{UNITS[s]}] | {_f(v)} |" for s, v in b["holdout_rmse"].items()
+              if v is not None]
+    lines += ["", "## Where the error lies", "", result["where"], "",
+              "| signal | phase | share |", "| --- | --- | --- |"]
+    lines += [f"| {d['signal']} | {d['phase']} | {100 * d['share']:.1f} % |"
+              for d in result["localization"][:8]]
+    lines += ["", "| signal | region | share |", "| --- | --- | --- |"]
+    lines += [f"| {d['signal']} | {d['region']} | {100 * d['share']:.1f} % |"
+              for d in result["regions"][:6]]
+    lines += ["", "## Which effect", "",
+              f"**Verdict: {result['verdict']}**"
+              + (f" (selected in order: {', '.join(result['selected'])})"
+                 if len(result["selected"]) > 1 else ""), "",
+              "| rank | effect | values | held-out improvement | training dBIC | "
+              "held-out dBIC | significant |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for i, r in enumerate(result["ranking"]):
+        vals = ", ".join(f"{v:.4g}" for v in r["values"])
+        lines.append(f"| {i + 1} | {r['effect']} | {vals} | x{r['improvement']:.3g} | "
+                     f"{r['train_delta_bic']:.1f} | {r['holdout_delta_bic']:.1f} | "
+                     f"{'yes' if r['significant'] else 'no'} |")
+    if result["scope"]["not_tested"]:
+        lines += ["", "Not tested on these data: " + "; ".join(
+            f"{k} ({v})" for k, v in result["scope"]["not_tested"].items()) + "."]
+    hf = result["how_far"]
+    if hf:
+        lines += ["", "## How far it shrinks", "",
+                  f"Model with {', '.join(hf['effects'])}.", "",
+                  "| signal | baseline | with the effect(s) | ratio |", "| --- | --- | --- | --- |"]
+        for s, v in hf["holdout_rmse_before"].items():
+            a = hf["holdout_rmse_after"].get(s)
+            if v is None or a is None:
+                continue
+            lines.append(f"| {s} [{UNITS[s]}] | {v:.3g} | {a:.3g} | x{v / a:.3g} |")
+        lines += ["", "| parameter | value | 95 % interval | unit |", "| --- | --- | --- | --- |"]
+        for n, p in hf["parameters"].items():
+            ci = p["ci95"]
+            ci_s = "not determined" if ci is None else f"[{ci[0]:.4g}, {ci[1]:.4g}]"
+            lines.append(f"| {n} | {p['value']:.4g} | {ci_s} | {p['unit']} |")
+    sr = result.get("sparse_regression")
+    if sr and sr.get("baseline"):
+        lines += ["", "## Sparse regression of the baseline's residual rates", ""]
+        for k, v in sr["baseline"]["targets"].items():
+            terms = ", ".join(f"{t['feature']} ({t['coefficient']:.3g})" for t in v["terms"])
+            lines.append(f"- {k}: R^2 {v['r2']:.2f}; terms: {terms or 'none'}")
+        for fl in sr.get("unexplained", []):
+            lines.append(f"- Left after the selected effects: {fl['target']} R^2 "
+                         f"{fl['r2']:.2f} on {', '.join(fl['terms'])}: structure the "
+                         "candidate library does not cover")
+    if result.get("trend"):
+        lines += ["", "## Trends over the opening time (held-out rows)", ""]
+        for t in result["trend"]:
+            lines.append(f"- {t['model']}: {t['signal']} error slope {t['slope_per_s']:.3g} "
+                         f"{t['unit']}/s, correlation {t['correlation']:.2f}")
+    lines += ["", f"Total time {result['timing']['total_s']:.1f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def localization_plot(result, path):
+    import matplotlib.pyplot as plt
+    loc = result["localization"][:10]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.barh([f"{d['signal']} / {d['phase']}" for d in loc][::-1],
+            [100 * d["share"] for d in loc][::-1])
+    ax.set_xlabel("share of held-out weighted squared error [%]")
+    ax.set_title("Where the baseline misses")
+    ax.grid(alpha=0.3, axis="x")
+    return plots._save(fig, path)
+
+
+def ranking_plot(result, path):
+    import matplotlib.pyplot as plt
+    rk = result["ranking"]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    colors = ["tab:green" if r["significant"] else "0.6" for r in rk]
+    ax.barh([r["effect"] for r in rk][::-1], [r["improvement"] for r in rk][::-1],
+            color=colors[::-1])
+    ax.axvline(1.0, color="k", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("held-out RMS improvement (x; green: significant)")
+    ax.set_title("Candidate effects")
+    ax.grid(alpha=0.3, axis="x")
+    return plots._save(fig, path)
+
+
+def response_plot(before, after, label_after, path, kind):
+    """Measured, baseline and augmented responses of the held-out part."""
+    import matplotlib.pyplot as plt
+    if kind == "steady":
+        sig = list(before.cells[0]["meas"])
+        fig, ax = plt.subplots(2, 2, figsize=(9, 6.5))
+        t = [c["t_open_s"] for c in before.cells]
+        for a, s in zip(ax.ravel(), sig):
+            a.plot(t, [c["meas"][s][0] for c in before.cells], "ko", label="measured")
+            a.plot(t, [c["pred"][s][0] for c in before.cells], "s", mfc="none",
+                   label="baseline")
+            if after is not None:
+                a.plot(t, [c["pred"][s][0] for c in after.cells], "^", label=label_after)
+            a.set_xlabel("t_open [s]")
+            a.set_ylabel(f"{s} [{UNITS[s]}]")
+            a.grid(alpha=0.3)
+        ax[0, 0].legend(fontsize=8)
+        return plots._save(fig, path)
+    cells = before.cells[:4]
+    sig = [s for s in ("theta_deg", "p1_kpa", "p2_kpa") if s in cells[0]["meas"]]
+    fig, ax = plt.subplots(len(cells), len(sig), figsize=(3.6 * len(sig), 2.4 * len(cells)),
+                           squeeze=False)
+    for i, c in enumerate(cells):
+        for j, s in enumerate(sig):
+            a = ax[i, j]
+            a.plot(c["t_s"], c["meas"][s], ".", color="0.3", ms=2, label="measured")
+            a.plot(c["t_s"], c["pred"][s], "-", label="baseline")
+            if after is not None:
+                a.plot(after.cells[i]["t_s"], after.cells[i]["pred"][s], "--", label=label_after)
+            a.set_ylabel(f"{s} [{UNITS[s]}]", fontsize=8)
+            a.grid(alpha=0.3)
+            if j == 0:
+                a.set_title(c["name"], fontsize=8, loc="left")
+    ax[0, 0].legend(fontsize=7)
+    for a in ax[-1]:
+        a.set_xlabel("t [s]")
+    return plots._save(fig, path)
+
+
+def jsonable(x):
+    """Numpy scalars and arrays into plain JSON types."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x

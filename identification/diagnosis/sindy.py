@@ -1,0 +1,153 @@
+"""Sparse regression (SINDy-style) of the model's residual rates on candidate features.
+
+From measured traces (Savitzky-Golay smoothed, differentiated) the residual torque and
+pressure rates of a parameter set are::
+
+    tau_res = J (theta'' - f_omega(x, u, p)),      dp_i,res = p_i' - f_pi(x, u, p)
+
+with ``x`` the measured state (omega from the smoothed angle). Samples near a valve switch
+are left out (differentiating across the jump smears it). Each residual is regressed on a
+library of features by sequentially thresholded least squares (STLSQ, Brunton et al.
+2016) on standardised columns: terms whose standardised coefficient stays below
+``threshold`` are dropped and the rest refitted. A residual the library explains well
+(R^2 above ``flag_r2``) *after* the selected effects are in flags structure that the
+candidate effects do not cover.
+"""
+import numpy as np
+from scipy.signal import savgol_filter
+
+from pam_casadi.actuator import build_model
+
+#: feature -> the effects (or model terms) it points to
+HINTS = {
+    "1": "a constant torque: mounting_asymmetry or a load torque",
+    "theta": "a stiffness error: force_scale, K_S or mounting_asymmetry",
+    "omega": "viscous damping (the damper R)",
+    "tanh(omega/0.05)": "dry friction: coulomb_friction or hysteresis",
+    "p1-p2": "a pressure-proportional force error: force_scale",
+    "theta*(p1+p2)": "a pressure-dependent stiffness: force_scale",
+    "dp_model": "the whole pressure rate scaled: dead_volume, polytropic or C",
+    "hold*p": "pressure decay while holding: leakage",
+    "fill": "filling flow short of the model's: supply_droop",
+    "exhaust*p": "exhaust flow error: C or valve_delay",
+    "kdot*p": "the volume-change term: polytropic",
+    "1 (pressure)": "a constant pressure drift",
+}
+
+
+def _stlsq(a, b, threshold=0.1, iters=10):
+    scale = a.std(axis=0)
+    scale[scale == 0] = 1.0
+    an = a / scale
+    bs = b.std() or 1.0
+    coef, *_ = np.linalg.lstsq(an, b / bs, rcond=None)
+    for _ in range(iters):
+        small = np.abs(coef) < threshold
+        coef[small] = 0.0
+        big = ~small
+        if not big.any():
+            break
+        coef[big], *_ = np.linalg.lstsq(an[:, big], b / bs, rcond=None)
+    coef = coef * bs / scale
+    pred = a @ coef
+    ss = float(np.sum((b - b.mean()) ** 2)) or 1.0
+    return coef, 1.0 - float(np.sum((b - pred) ** 2)) / ss
+
+
+def residual_rates(traces, params, guard_s=0.02, window_s=0.025):
+    """Stacked features and residual rates of all experiments with angle and pressures."""
+    model = build_model()
+    pv = params.vector()
+    pa = params["p_atm_pa"]
+    rows = {k: [] for k in ("tau", "dp1", "dp2", "theta", "omega", "p1", "p2", "u1", "u2",
+                            "kdot", "dp1_model", "dp2_model")}
+    for tr in traces.values():
+        if not all(c in tr and np.isfinite(tr[c]).all() for c in ("theta_deg", "p1_kpa",
+                                                                   "p2_kpa")):
+            continue
+        t = tr["t_s"]
+        dt = float(np.median(np.diff(t)))
+        if t.size < 50 or np.ptp(np.diff(t)) > 1e-6 * max(dt, 1e-9):
+            continue  # needs a uniform grid
+        w = max(5, int(round(window_s / dt)) | 1)
+        th = np.radians(tr["theta_deg"])
+        om = savgol_filter(th, w, 3, deriv=1, delta=dt)
+        al = savgol_filter(th, w, 3, deriv=2, delta=dt)
+        p1 = savgol_filter(tr["p1_kpa"], w, 3) * 1e3 - params["p1_sensor_offset_pa"]
+        p2 = savgol_filter(tr["p2_kpa"], w, 3) * 1e3 - params["p2_sensor_offset_pa"]
+        dp1 = savgol_filter(tr["p1_kpa"], w, 3, deriv=1, delta=dt) * 1e3
+        dp2 = savgol_filter(tr["p2_kpa"], w, 3, deriv=1, delta=dt) * 1e3
+        d = params["valve_delay_s"]
+        u1 = np.interp(t - d, t, tr["valve1"], left=0)
+        u2 = np.interp(t - d, t, tr["valve2"], left=0)
+        u1, u2 = np.round(u1), np.round(u2)
+        x = np.vstack([th, om, p1 + pa, p2 + pa])
+        f = np.array(model.ode.map(t.size)(x, np.vstack([u1, u2]), np.tile(pv[:, None],
+                                                                          (1, t.size))))
+        sw = t[np.flatnonzero(np.r_[True, (np.diff(tr["valve1"]) != 0)
+                                    | (np.diff(tr["valve2"]) != 0)])] + d
+        keep = np.min(np.abs(t[:, None] - sw[None, :]), axis=1) > guard_s
+        keep &= (t > t[0] + guard_s) & (t < t[-1] - guard_s)
+        vals = {"tau": params["J_kgm2"] * (al - f[1]), "dp1": dp1 - f[2], "dp2": dp2 - f[3],
+                "theta": th, "omega": om, "p1": p1, "p2": p2, "u1": u1, "u2": u2,
+                "kdot": params["r_m"] * om / params["l0_m"], "dp1_model": f[2],
+                "dp2_model": f[3]}
+        for k, v in vals.items():
+            rows[k].append(v[keep])
+    if not rows["tau"]:
+        return None
+    return {k: np.concatenate(v) for k, v in rows.items()}
+
+
+def _library(r):
+    mpa = 1e-6
+    torque = {"1": np.ones_like(r["theta"]), "theta": r["theta"], "omega": r["omega"],
+              "tanh(omega/0.05)": np.tanh(r["omega"] / 0.05),
+              "p1-p2": (r["p1"] - r["p2"]) * mpa,
+              "theta*(p1+p2)": r["theta"] * (r["p1"] + r["p2"]) * mpa}
+    press = []
+    for i, sign in ((1, -1), (2, 1)):
+        p, u = r[f"p{i}"], r[f"u{i}"]
+        press.append({"1 (pressure)": np.ones_like(p), "dp_model": r[f"dp{i}_model"],
+                      "hold*p": (u == 0) * p * mpa, "fill": (u > 0) * 1.0,
+                      "exhaust*p": (u < 0) * p * mpa, "kdot*p": sign * r["kdot"] * p * mpa})
+    return torque, press
+
+
+def sparse_regression(traces, params, threshold=0.1):
+    """STLSQ of the residual torque [N m] and pressure rates [Pa/s] (see module docstring).
+
+    Returns
+    -------
+    dict or None
+        ``targets``: name -> ``{"terms": [{feature, coefficient, hint}], "r2"}``; None when
+        no experiment has angle and both pressures on a uniform grid.
+    """
+    r = residual_rates(traces, params)
+    if r is None or r["tau"].size < 20:
+        return None
+    torque, press = _library(r)
+    out = {}
+    names = list(torque)
+    coef, r2 = _stlsq(np.column_stack([torque[n] for n in names]), r["tau"], threshold)
+    out["torque_nm"] = {"terms": [{"feature": n, "coefficient": float(c), "hint": HINTS[n]}
+                                  for n, c in zip(names, coef) if c != 0], "r2": r2,
+                        "rms": float(np.sqrt(np.mean(r["tau"] ** 2)))}
+    # both muscles' pressure rates share one library (the effects act on both alike)
+    names = list(press[0])
+    a = np.vstack([np.column_stack([lib[n] for n in names]) for lib in press])
+    b = np.r_[r["dp1"], r["dp2"]]
+    coef, r2 = _stlsq(a, b, threshold)
+    out["pressure_rate_pa_s"] = {"terms": [{"feature": n, "coefficient": float(c),
+                                            "hint": HINTS[n]}
+                                           for n, c in zip(names, coef) if c != 0], "r2": r2,
+                                 "rms": float(np.sqrt(np.mean(b ** 2)))}
+    return {"targets": out, "threshold": threshold, "n_samples": int(r["tau"].size)}
+
+
+def flag_unexplained(after, flag_r2=0.3):
+    """Residual structure left after the selected effects (targets with R^2 > flag_r2)."""
+    if not after:
+        return []
+    return [{"target": k, "r2": v["r2"], "terms": [t["feature"] for t in v["terms"]]}
+            for k, v in after["targets"].items() if v["r2"] > flag_r2 and v["terms"]]
