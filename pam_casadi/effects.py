@@ -31,11 +31,11 @@ EFFECTS = {e.name: e for e in [
     Effect("valve_delay", "transport delay of the valve commands", "s", ("valve_delay_s",),
            (0.005, 0.04)),
     Effect("coulomb_friction", "joint friction torque, smooth sign", "N m", ("friction_nm",),
-           (0.2, 2.0)),
+           (0.5, 2.5)),
     Effect("polytropic", "pressure-dynamics exponent between 1 (isothermal) and 1.4", "-",
            ("polytropic_n",), (1.1, 1.4)),
     Effect("leakage", "leak orifice from each muscle to the atmosphere", "m3/(s Pa)",
-           ("leak_C_m3_per_s_pa",), (2e-12, 2e-11)),
+           ("leak_C_m3_per_s_pa",), (5e-12, 2e-11)),
     Effect("mounting_asymmetry", "offset between the muscles' initial contractions", "-",
            ("k0_offset",), (-0.02, 0.02)),
     Effect("force_scale", "pressure-dependent scaling of the static force, "
@@ -49,6 +49,38 @@ EFFECTS = {e.name: e for e in [
            "(values: amplitude[,width]: force [N], contraction change of build-up [-])",
            "N, -", ("hysteresis_n", "hysteresis_width"), (10.0, 40.0), 2),
 ]}
+
+
+def draw(name, rng):
+    """Values of effect ``name`` at a random, physically plausible magnitude.
+
+    Each is uniform over the effect's ``plausible`` range; signed effects get a random
+    sign. ``force_scale`` draws its pressure dependence s1 (0.2-0.4 per MPa, either sign)
+    with s0 = 1 - 0.3 s1 (the scale is 1 near 300 kPa: a pure pressure dependence, the
+    paper's suspicion); ``sensor_offset`` draws both sensors' offsets independently.
+    """
+    eff = EFFECTS[name]
+    lo, hi = eff.plausible
+    if name == "force_scale":
+        s1 = rng.choice([-1, 1]) * rng.uniform(0.2, 0.4)
+        return [float(1 - 0.3 * s1), float(s1)]
+    if name == "sensor_offset":
+        return [float(rng.choice([-1, 1]) * rng.uniform(lo, hi)) for _ in range(2)]
+    if name == "mounting_asymmetry":
+        return [float(rng.choice([-1, 1]) * rng.uniform(0.005, hi))]
+    return [float(rng.uniform(lo, hi))]
+
+
+def key_quantities(name, values):
+    """The quantities a diagnosis must recover: each effect's departure from "off"
+    (n - 1 for the polytropic exponent, the pressure slope s1 for the force scale)."""
+    if name == "polytropic":
+        return [values[0] - 1.0]
+    if name == "force_scale":
+        return [values[1] if len(values) > 1 else 0.0]
+    if name == "sensor_offset":
+        return [values[0], values[1] if len(values) > 1 else values[0]]
+    return [values[0]]
 
 
 def parse_effect(spec):

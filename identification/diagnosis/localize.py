@@ -13,8 +13,6 @@ signal belongs to (muscle 2 for the angle: the paper's tests exhaust it).
 """
 import numpy as np
 
-from pam_casadi.metrics import peaks_of_deviation
-
 from .cases import UNITS
 
 PRESSURE_BANDS_KPA = [(-np.inf, 200.0), (200.0, 400.0), (400.0, np.inf)]
@@ -129,31 +127,53 @@ def error_trend_with_opening_time(evaluation, signal):
             "correlation": corr, "unit": UNITS[signal]}
 
 
-def oscillation(t, theta, t_from):
+def oscillation(t, theta, t_from, guess_hz=None):
     """Frequency [Hz] and damping ratio of the angle's decaying oscillation after
-    ``t_from``, from the peaks of its deviation from the final value (log decrement)."""
-    sel = t >= t_from
-    t, th = t[sel], theta[sel]
+    ``t_from``: least squares of ``c + A exp(-sigma t) cos(omega_d t + phi)``, started from
+    the zero crossings of the (moving-average smoothed) deviation from the final value.
+    None when no oscillation stands out of the noise."""
+    from scipy.optimize import least_squares
+    sel = (t >= t_from + 0.02) & np.isfinite(theta)
+    t, th = t[sel] - t_from, theta[sel]
     if t.size < 20:
         return None
     final = np.mean(th[-max(5, th.size // 10):])
-    # smooth a little so noise makes no peaks
-    w = max(1, int(round(0.01 / max(np.median(np.diff(t)), 1e-6))))
-    if w > 1:
-        th = np.convolve(th, np.ones(w) / w, mode="same")
-    tp, ap = peaks_of_deviation(t[w:-w or None], th[w:-w or None], final)
-    noise = 3 * _noise(theta[sel]) + 1e-3
-    keep = ap > noise
-    tp, ap = tp[keep], ap[keep]
-    if tp.size < 3:
+    dev = th - final
+    noise = _noise(th) + 1e-6
+    if np.max(np.abs(dev)) < 10 * noise:
         return None
-    # |deviation| peaks come every half period
-    half = np.median(np.diff(tp))
-    freq = 1.0 / (2 * half)
-    dec = np.median(np.log(ap[:-1] / ap[1:]))  # per half period
-    delta = 2 * dec
-    zeta = delta / np.sqrt(4 * np.pi ** 2 + delta ** 2)
-    return {"frequency_hz": float(freq), "damping_ratio": float(zeta), "n_peaks": int(tp.size)}
+    w = max(1, int(round(0.02 / max(np.median(np.diff(t)), 1e-6))))
+    smooth = np.convolve(dev, np.ones(w) / w, mode="same") if w > 1 else dev
+    sgn = np.sign(np.where(np.abs(smooth) > 2 * noise, smooth, 0.0))
+    nz = np.flatnonzero(sgn)
+    cross = [t[nz[k + 1]] for k in range(nz.size - 1) if sgn[nz[k]] != sgn[nz[k + 1]]]
+    if guess_hz is None:
+        if len(cross) < 2:
+            return None
+        guess_hz = 1.0 / (2 * np.median(np.diff(cross)))
+    wd0 = 2 * np.pi * guess_hz
+    a0 = dev[0]
+
+    def res(q):
+        c, a, sig, wd, ph = q
+        return c + a * np.exp(-sig * t) * np.cos(wd * t + ph) - dev
+
+    best = None
+    for ph0 in (0.0, np.pi / 2, np.pi, -np.pi / 2):
+        try:
+            sol = least_squares(res, [0.0, abs(a0) + noise, 2.0, wd0, ph0],
+                                bounds=([-np.inf, 0, 0, 0.2 * wd0, -10], [np.inf, np.inf, 200,
+                                                                           5 * wd0, 10]))
+        except ValueError:
+            continue
+        if best is None or sol.cost < best.cost:
+            best = sol
+    if best is None or best.x[1] < 5 * noise:
+        return None
+    _, amp, sig, wd, _ = best.x
+    wn = np.hypot(wd, sig)
+    return {"frequency_hz": float(wd / (2 * np.pi)), "damping_ratio": float(sig / wn),
+            "amplitude": float(amp)}
 
 
 def oscillation_summary(evaluation):
@@ -163,8 +183,9 @@ def oscillation_summary(evaluation):
         if "theta_deg" not in c["meas"]:
             continue
         t0 = c["last_switch"]
-        m = oscillation(c["t_s"], c["meas"]["theta_deg"], t0)
         p = oscillation(c["t_s"], c["pred"]["theta_deg"], t0)
+        m = oscillation(c["t_s"], c["meas"]["theta_deg"], t0,
+                        p["frequency_hz"] if p else None)
         if m and p:
             rows.append({"experiment": c["name"], "measured": m, "model": p})
     if not rows:

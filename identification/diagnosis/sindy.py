@@ -54,8 +54,12 @@ def _stlsq(a, b, threshold=0.1, iters=10):
     return coef, 1.0 - float(np.sum((b - pred) ** 2)) / ss
 
 
-def residual_rates(traces, params, guard_s=0.02, window_s=0.025):
-    """Stacked features and residual rates of all experiments with angle and pressures."""
+def residual_rates(traces, params, guard_s=0.04, window_theta_s=0.08, window_p_s=0.04):
+    """Stacked features and residual rates of all experiments with angle and pressures.
+
+    The smoothing windows (cubic Savitzky-Golay) are long enough that the differentiated
+    sensor noise does not swamp the residuals, short against the arm's oscillation period
+    (about 0.3 s) and the pressure transients."""
     model = build_model()
     pv = params.vector()
     pa = params["p_atm_pa"]
@@ -67,12 +71,13 @@ def residual_rates(traces, params, guard_s=0.02, window_s=0.025):
             continue
         t = tr["t_s"]
         dt = float(np.median(np.diff(t)))
-        if t.size < 50 or np.ptp(np.diff(t)) > 1e-6 * max(dt, 1e-9):
+        if t.size < 100 or np.ptp(np.diff(t)) > 1e-6 * max(dt, 1e-9):
             continue  # needs a uniform grid
-        w = max(5, int(round(window_s / dt)) | 1)
-        th = np.radians(tr["theta_deg"])
-        om = savgol_filter(th, w, 3, deriv=1, delta=dt)
-        al = savgol_filter(th, w, 3, deriv=2, delta=dt)
+        wt = max(5, int(round(window_theta_s / dt)) | 1)
+        w = max(5, int(round(window_p_s / dt)) | 1)
+        th = savgol_filter(np.radians(tr["theta_deg"]), wt, 3)
+        om = savgol_filter(np.radians(tr["theta_deg"]), wt, 3, deriv=1, delta=dt)
+        al = savgol_filter(np.radians(tr["theta_deg"]), wt, 3, deriv=2, delta=dt)
         p1 = savgol_filter(tr["p1_kpa"], w, 3) * 1e3 - params["p1_sensor_offset_pa"]
         p2 = savgol_filter(tr["p2_kpa"], w, 3) * 1e3 - params["p2_sensor_offset_pa"]
         dp1 = savgol_filter(tr["p1_kpa"], w, 3, deriv=1, delta=dt) * 1e3

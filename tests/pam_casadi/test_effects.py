@@ -95,3 +95,81 @@ def test_synth_cli(tmp_path, capsys):
                  "--steady", str(tmp_path / "hs.csv")]) == 2
     assert "depends on the path" in capsys.readouterr().err
     assert not (tmp_path / "h2.csv").exists() and not (tmp_path / "hs.csv").exists()
+
+
+def test_trace_function_follows_the_valve_delay(params):
+    """The delayed switches: trace_function agrees with the restarted integrator, and its
+    derivative in the delay matches central finite differences."""
+    import casadi as ca
+    from pam_casadi.actuator import initial_state
+    from pam_casadi.params import NAMES
+    from pam_casadi.simulate import trace_function
+    sched = ValveSchedule([0.0, 0.3, 0.62, 0.9], [0, 1, -1, 0], [-1, 0, 0, 0])
+    t = np.arange(0, 1.5001, 0.01)
+    d = 0.0137
+    pd = params.replace(valve_delay_s=d)
+    tr = Simulator("cvodes", dt_out=0.01, reltol=1e-10, abstol=1e-8).simulate(sched, 1.5,
+                                                                              None, pd)
+    f = trace_function(sched, t, initial_state(params), delay_ref=d)
+    y = np.array(f(pd.vector()))
+    assert np.max(np.abs(y[0] - tr.y["theta_deg"])) < 1e-4
+    assert np.max(np.abs(y[1] - tr.y["p1_kpa"])) < 1e-3
+    k = NAMES.index("valve_delay_s")
+    p = ca.MX.sym("p", len(NAMES))
+    jac = ca.Function("j", [p], [ca.jacobian(f(p), p)[:, k]])
+    g = np.array(jac(pd.vector())).ravel()
+    h = 1e-5
+    fd = (np.array(f(pd.replace(valve_delay_s=d + h).vector())) -
+          np.array(f(pd.replace(valve_delay_s=d - h).vector()))).ravel(order="F") / (2 * h)
+    assert np.max(np.abs(g - fd)) < 1e-3 * np.max(np.abs(fd))
+
+
+def test_sensor_offsets_are_in_the_outputs_only(params):
+    sched = ValveSchedule.pulse(0.3)
+    plain = Simulator("cvodes", dt_out=1e-2).simulate(sched, 1.0, params=params)
+    off = Simulator("cvodes", dt_out=1e-2).simulate(
+        sched, 1.0, params=params.replace(p1_sensor_offset_pa=4e3, p2_sensor_offset_pa=-3e3))
+    np.testing.assert_allclose(off.y["p1_kpa"], plain.y["p1_kpa"] + 4, atol=1e-9)
+    np.testing.assert_allclose(off.y["p2_kpa"], plain.y["p2_kpa"] - 3, atol=1e-9)
+    np.testing.assert_allclose(off.x, plain.x)
+
+
+def test_hysteresis_variant(params):
+    """H = 0: the 6-state variant is the 4-state model. H > 0: the hysteresis force is rate
+    independent (the same contraction path at half the speed gives the same loop) and
+    bounded by H."""
+    from pam_casadi.actuator import build_model
+    sched = ValveSchedule([0.0, 0.25, 0.6], [1, 0, 0], [-1, 1, 0])
+    a = Simulator("cvodes", dt_out=1e-2).simulate(sched, 1.5, params=params)
+    b = Simulator("cvodes", dt_out=1e-2, hysteresis=True).simulate(sched, 1.5, params=params)
+    # the same trajectory up to the integrator's tolerance (1e-8 relative)
+    np.testing.assert_allclose(b.x[:2], a.x[:2], atol=1e-5)
+    np.testing.assert_allclose(b.x[2:4], a.x[2:4], rtol=1e-6)
+    assert np.all(b.x[4:] == 0)
+    h = 30.0
+    c = Simulator("cvodes", dt_out=1e-2, hysteresis=True).simulate(
+        sched, 1.5, params=params.replace(hysteresis_n=h))
+    assert np.max(np.abs(c.x[4:])) <= h * (1 + 1e-6)
+    assert np.max(np.abs(c.y["theta_deg"] - a.y["theta_deg"])) > 0.2
+    # rate independence of the Dahl law: integrate dz/dk along k(t) and k(t/2)
+    model = build_model(False, True)
+    pv = params.replace(hysteresis_n=h).vector()
+    from pam_casadi.actuator import hysteresis_rate
+    import casadi as ca
+    z, kd = ca.SX.sym("z"), ca.SX.sym("kd")
+    from pam_casadi.params import symbols
+    p, prm = symbols()
+    rate = ca.Function("r", [z, kd, p], [hysteresis_rate(z, kd, prm)])
+    loops = []
+    for speed in (1.0, 0.5):
+        zz, out, dt = 0.0, [], 1e-5
+        n = int(round(0.4 / speed / dt))
+        for i in range(n):
+            tt = i * dt * speed
+            kdot = speed * 0.05 * 2 * np.pi * 2.5 * np.cos(2 * np.pi * 2.5 * tt)
+            zz += dt * float(rate(zz, kdot, pv))
+            if i % int(round(0.01 / speed / dt)) == 0:
+                out.append(zz)
+        loops.append(np.array(out))
+    assert model.n_x == 6
+    np.testing.assert_allclose(loops[0], loops[1], atol=0.05 * h)

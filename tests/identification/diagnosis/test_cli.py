@@ -1,0 +1,82 @@
+"""Bad input to ``pam diagnose``: clear messages, exit status 2, nothing overwritten; the
+paper's Table 3 runs."""
+import json
+
+import numpy as np
+import pytest
+
+from pam_casadi.cli import main
+from pam_casadi.data import TRACE_COLUMNS, write_csv
+from pam_casadi.effects import PlantEffects
+from pam_casadi.paths import data_file
+from pam_casadi.synth import experiment_set, synthesize
+
+
+@pytest.fixture(scope="module")
+def small_traces(tmp_path_factory, params):
+    exps = dict(list(experiment_set("mix", seed=2).items())[:4])
+    cols = synthesize(params, PlantEffects({"dead_volume": [6e-5]}), exps, dt=5e-3, seed=2,
+                      progress=None)
+    path = tmp_path_factory.mktemp("diag") / "traces.csv"
+    write_csv(path, TRACE_COLUMNS, cols)
+    return path, cols
+
+
+def test_unknown_effect_names(small_traces, tmp_path, capsys):
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(small_traces[0]), "--effects", "dead_volume,bogus",
+                 "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "bogus" in err and "dead_volume" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_one_experiment_cannot_be_held_out(small_traces, tmp_path, capsys):
+    path, cols = small_traces
+    one = cols["experiment"] == cols["experiment"][0]
+    single = tmp_path / "one.csv"
+    write_csv(single, TRACE_COLUMNS, {k: v[one] for k, v in cols.items()})
+    assert main(["diagnose", str(single), "--json", str(tmp_path / "d.json")]) == 2
+    err = capsys.readouterr().err
+    assert "one.csv" in err and "at least two" in err
+
+
+def test_existing_output_is_kept(small_traces, tmp_path, capsys):
+    out = tmp_path / "d.json"
+    out.write_text("mine")
+    assert main(["diagnose", str(small_traces[0]), "--json", str(out)]) == 2
+    assert out.read_text() == "mine"
+    assert "--force" in capsys.readouterr().err
+
+
+def test_no_pressure_columns_reduce_the_scope(small_traces, tmp_path):
+    path, cols = small_traces
+    cols = {k: v for k, v in cols.items() if k not in ("p1_kpa", "p2_kpa")}
+    cols["p1_kpa"] = np.full(len(cols["t_s"]), np.nan)
+    cols["p2_kpa"] = np.full(len(cols["t_s"]), np.nan)
+    nop = tmp_path / "angle_only.csv"
+    write_csv(nop, TRACE_COLUMNS, cols)
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(nop), "--effects", "dead_volume,sensor_offset,"
+                 "coulomb_friction", "--json", str(out), "--jobs", "1"]) == 0
+    res = json.loads(out.read_text())
+    assert "sensor_offset" in res["scope"]["not_tested"]
+    assert any("no pressure" in n for n in res["scope"]["notes"])
+    assert res["baseline"]["holdout_rmse"]["p1_kpa"] is None
+    assert res["verdict"] in ("dead_volume", "coulomb_friction", "none")
+
+
+def test_table3_runs_and_reports(tmp_path):
+    out, rep, plots = tmp_path / "t3.json", tmp_path / "t3.md", tmp_path / "plots"
+    assert main(["diagnose", str(data_file("table3_measured.csv")), "--json", str(out),
+                 "--report", str(rep), "--plots", str(plots)]) == 0
+    res = json.loads(out.read_text())
+    assert res["data"]["kind"] == "steady"
+    assert res["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
+    assert set(res["scope"]["not_tested"]) == {"valve_delay", "coulomb_friction",
+                                               "hysteresis", "leakage", "supply_droop"}
+    assert res["verdict"] in [r["effect"] for r in res["ranking"]] + ["none"]
+    assert res["baseline"]["holdout_rmse"]["p1_final_kpa"] > 0
+    assert "Verdict" in rep.read_text()
+    assert sorted(p.name for p in plots.iterdir()) == ["localization.png", "ranking.png",
+                                                       "responses.png"]

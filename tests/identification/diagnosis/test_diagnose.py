@@ -1,0 +1,90 @@
+"""``pam diagnose`` on data whose effect is withheld from it.
+
+Each dataset is written by ``pam_casadi.synth`` to a neutrally named CSV (only the trace
+columns: no metadata) and diagnosed by ``pam diagnose`` in a separate process, so nothing
+but the file reaches the diagnosis. Which effect goes into which file comes from a seeded
+shuffle of the effect library: a diagnosis that learnt the name any other way than from the
+data could not follow the shuffle.
+"""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pam_casadi.data import TRACE_COLUMNS, write_csv
+from pam_casadi.effects import EFFECTS, PlantEffects, draw, key_quantities
+from pam_casadi.synth import experiment_set, synthesize
+
+#: the effect library in a seeded random order: file i gets effect EFFECT_ORDER[i]
+EFFECT_ORDER = list(np.random.default_rng(2026).permutation(sorted(EFFECTS)))
+N_DEFAULT = 2  # files diagnosed in the default suite; the rest are marked slow
+
+
+#: sensor noise of the synthetic plant: an encoder of 0.02 deg, pressure transducers of
+#: 0.5 kPa (0.1 % of a 0-600 kPa range), force gauges of 2 N (standard deviations)
+NOISE = {"noise_deg": 0.02, "noise_kpa": 0.5, "noise_n": 2.0}
+
+
+def _write_plant(path, params, effects, seed):
+    exps = experiment_set("mix", seed=seed)
+    cols = synthesize(params, PlantEffects(effects), exps, dt=2e-3, seed=seed, progress=None,
+                      **NOISE)
+    write_csv(path, TRACE_COLUMNS, cols)
+    return path
+
+
+def _diagnose(path, tmp_path, *extra):
+    out = tmp_path / (path.stem + "_diagnosis.json")
+    proc = subprocess.run([sys.executable, "-m", "pam_casadi.cli", "diagnose", str(path),
+                           "--json", str(out), *extra], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(out.read_text()), proc
+
+
+def _check_recovered(name, true_values, entry):
+    want = key_quantities(name, true_values)
+    got = key_quantities(name, entry["values"])
+    for w, g in zip(want, got):
+        assert g == pytest.approx(w, rel=0.3), f"{name}: fitted {g}, true {w}"
+
+
+@pytest.mark.parametrize("i", [pytest.param(i, marks=[] if i < N_DEFAULT else pytest.mark.slow)
+                               for i in range(len(EFFECT_ORDER))])
+def test_withheld_effect_is_ranked_first(i, params, tmp_path):
+    name = EFFECT_ORDER[i]
+    values = draw(name, np.random.default_rng(100 + i))
+    path = _write_plant(tmp_path / f"plant_{i}.csv", params, {name: values}, seed=i)
+    res, proc = _diagnose(path, tmp_path)
+    assert res["verdict"] == name, (values, res["ranking"][:3])
+    first = res["ranking"][0]
+    assert first["effect"] == name and first["significant"]
+    _check_recovered(name, values, first)
+    assert first["improvement"] >= 3.0, first
+    assert set(res["baseline"]["holdout_rmse"]) >= {"theta_deg", "p1_kpa", "p2_kpa"}
+    assert {"signal", "phase", "share"} <= set(res["localization"][0])
+    assert "round 1 [" in proc.stdout  # progress is shown
+
+
+def test_no_effect_gives_none(params, tmp_path):
+    path = _write_plant(tmp_path / "plant_none.csv", params, {}, seed=7)
+    res, _ = _diagnose(path, tmp_path)
+    assert res["verdict"] == "none"
+    assert not any(r["significant"] for r in res["ranking"])
+    assert res["how_far"] is None
+
+
+def test_two_effects_both_in_the_top_three(params, tmp_path):
+    """Dead volume plus valve delay: forward selection adds the stronger, then finds the
+    other once it is in (scored singly, a look-alike can push the delay down)."""
+    rng = np.random.default_rng(11)
+    effects = {"dead_volume": draw("dead_volume", rng), "valve_delay": draw("valve_delay", rng)}
+    path = _write_plant(tmp_path / "plant_two.csv", params, effects, seed=11)
+    res, _ = _diagnose(path, tmp_path)
+    top3 = [r["effect"] for r in res["ranking"][:3]]
+    assert set(effects) <= set(top3), res["ranking"][:4]
+    assert set(effects) <= set(res["selected"])
+    for name in effects:  # the model with both: its fitted values
+        _check_recovered(name, effects[name], {"values": res["how_far"]["values"][name]})
