@@ -104,14 +104,24 @@ def parse_candidates(spec):
     return list(dict.fromkeys(names))
 
 
+#: why a steady-state table of exhaust pulses cannot show an effect
+STEADY_BLIND = {
+    "valve_delay": "a delayed pulse lasts as long, so it ends in the same rest state",
+    "coulomb_friction": "acts only while the arm moves (and the table's rest states come "
+                        "from the frictionless torque balance)",
+    "hysteresis": "its rest state depends on the path, which a table does not record",
+    "leakage": "with a leak there is no rest state to compare: the muscles drain",
+    "supply_droop": "acts only while a valve fills; the table's pulses only exhaust",
+}
+
+
 def applicable(names, kind, signals):
     """Split ``names`` into those the data can show and ``{name: reason}`` for the rest."""
     ok, skipped = [], {}
     for n in names:
         c = CANDIDATES[n]
         if kind not in c.kinds:
-            skipped[n] = ("acts only while the arm moves or a valve fills; a steady-state "
-                          "table of exhaust pulses does not show it")
+            skipped[n] = STEADY_BLIND.get(n, "a steady-state table does not show it")
         elif c.needs and not any(s in signals for s in c.needs):
             skipped[n] = "needs a measured pressure"
         else:

@@ -8,10 +8,11 @@ and ``k`` the free parameters (nuisance initial states included)::
     F   = ((S0 - S1) / q) / (S1 / (N - k1))         (likelihood ratio, nested models)
 
 A candidate is *significant* when its training BIC is at least 10 below the model it
-extends ("very strong" evidence), its F test rejects the smaller model at 0.1 %, and it
+extends ("very strong" evidence), its F test rejects the smaller model at 0.1 %, it
 also lowers the held-out BIC ``N_h ln(S_h / N_h) + q ln N_h`` (q: parameters it adds), so
-an effect must predict experiments it was not fitted to. Candidates are ranked by that
-held-out BIC.
+an effect must predict experiments it was not fitted to, and none of its parameters ends
+on a bound of its physical range (``at_bound``: then it absorbs something else).
+Candidates are ranked by that held-out BIC.
 """
 import multiprocessing as mp
 import os
@@ -89,8 +90,11 @@ def compare(base, cand, effect):
     p_lr = float(stats.f.sf(f, max(q, 1), max(n - cand.k, 1))) if s1 < s0 else 1.0
     h_bic = bic(cand.eval.sse, nh, q) - bic(base.eval.sse, nh, 0)
     improvement = base.eval.rms / cand.eval.rms if cand.eval.rms > 0 else np.inf
-    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0)
     cd = CANDIDATES[effect]
+    at_bound = [n for n in cd.free if _at_bound(n, cand.params[n], base.params[n])]
+    # an effect that only helps with a parameter pinned at the edge of its physical range
+    # is not credible as that effect
+    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0 and not at_bound)
     return {"effect": effect, "params": effect_parameters(cand.fit, cd.free),
             "values": [float(v) for v in cd.effect_values(cand.params)],
             "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
@@ -100,7 +104,16 @@ def compare(base, cand, effect):
                     if cand.eval.rmse.get(s) and base.eval.rmse.get(s) else None)
                 for s in cand.eval.rmse},
             "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
-            "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects}
+            "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects,
+            "at_bound": at_bound}
+
+
+def _at_bound(name, value, off):
+    """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value."""
+    lo, hi = SPEC_BY_NAME[name].bounds
+    span = hi - lo
+    return any(abs(value - b) <= 1e-3 * span and abs(b - off) > 1e-3 * span
+               for b in (lo, hi))
 
 
 def _pool(jobs):
@@ -154,6 +167,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
         ``selected`` (names), ``final`` (the :class:`Model` with them), ``failed``.
     """
     jobs = jobs or os.cpu_count() or 1
+    echo = echo or None
     current, selected, rounds, last, failed = baseline, [], [], {}, {}
     remaining = list(candidates)
     while remaining and len(selected) < max_effects:
@@ -192,6 +206,8 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
         last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected),
                   key=lambda e: last[e]["holdout_delta_bic"])
+    for e in selected:  # the values in the model with every selected effect
+        last[e]["final_values"] = [float(v) for v in CANDIDATES[e].effect_values(current.params)]
     ranking = [last[e] for e in selected] + [last[e] for e in rest]
     return {"ranking": ranking, "rounds": rounds, "selected": selected, "final": current,
             "failed": failed}

@@ -34,11 +34,15 @@ def markdown(result):
               f"**Verdict: {result['verdict']}**"
               + (f" (selected in order: {', '.join(result['selected'])})"
                  if len(result["selected"]) > 1 else ""), "",
-              "| rank | effect | values | held-out improvement | training dBIC | "
-              "held-out dBIC | significant |", "| --- | --- | --- | --- | --- | --- | --- |"]
+              "| rank | effect | added to | values | held-out improvement | training dBIC | "
+              "held-out dBIC | significant |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, r in enumerate(result["ranking"]):
         vals = ", ".join(f"{v:.4g}" for v in r["values"])
-        lines.append(f"| {i + 1} | {r['effect']} | {vals} | x{r['improvement']:.3g} | "
+        if r.get("at_bound"):
+            vals += " (on a bound: " + ", ".join(r["at_bound"]) + ")"
+        base = ", ".join(r["relative_to"]) or "baseline"
+        lines.append(f"| {i + 1} | {r['effect']} | {base} | {vals} | x{r['improvement']:.3g} | "
                      f"{r['train_delta_bic']:.1f} | {r['holdout_delta_bic']:.1f} | "
                      f"{'yes' if r['significant'] else 'no'} |")
     if result["scope"]["not_tested"]:

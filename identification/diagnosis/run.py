@@ -95,6 +95,7 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
              max_effects=3):
     """Run the diagnosis; write the JSON (and report, plots); return the result dict."""
     t_begin = time.perf_counter()
+    echo = echo or (lambda *a: None)
     for p in (json_out, report_out):
         if p:
             check_writable(p, force)
@@ -203,8 +204,9 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
         "failed": sel["failed"], "verdict": verdict, "how_far": how_far,
         "sparse_regression": sparse,
         "criteria": {"significant": "training BIC at least 10 lower, F test p < 0.001, "
-                     "and held-out BIC lower", "improvement": "baseline held-out weighted "
-                     "RMS / candidate's (relative to the model it extends)"},
+                     "held-out BIC lower, no parameter on a bound of its range",
+                     "improvement": "baseline held-out weighted RMS / candidate's "
+                     "(relative to the model it extends)"},
         "timing": {"baseline_s": t_base, "ranking_s": t_rank},
     }
     result["timing"]["total_s"] = time.perf_counter() - t_begin

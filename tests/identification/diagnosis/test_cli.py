@@ -2,7 +2,6 @@
 paper's Table 3 runs."""
 import json
 
-import numpy as np
 import pytest
 
 from pam_casadi.cli import main
@@ -51,11 +50,10 @@ def test_existing_output_is_kept(small_traces, tmp_path, capsys):
 
 def test_no_pressure_columns_reduce_the_scope(small_traces, tmp_path):
     path, cols = small_traces
-    cols = {k: v for k, v in cols.items() if k not in ("p1_kpa", "p2_kpa")}
-    cols["p1_kpa"] = np.full(len(cols["t_s"]), np.nan)
-    cols["p2_kpa"] = np.full(len(cols["t_s"]), np.nan)
+    keep = [c for c in TRACE_COLUMNS if c not in ("p1_kpa", "p2_kpa")]
     nop = tmp_path / "angle_only.csv"
-    write_csv(nop, TRACE_COLUMNS, cols)
+    write_csv(nop, keep, {k: cols[k] for k in keep})
+    assert "p1_kpa" not in nop.read_text().splitlines()[0]
     out = tmp_path / "d.json"
     assert main(["diagnose", str(nop), "--effects", "dead_volume,sensor_offset,"
                  "coulomb_friction", "--json", str(out), "--jobs", "1"]) == 0

@@ -68,6 +68,23 @@ def test_withheld_effect_is_ranked_first(i, params, tmp_path):
     assert "round 1 [" in proc.stdout  # progress is shown
 
 
+LOOK_ALIKES = [("dead_volume", "force_scale"), ("force_scale", "dead_volume"),
+               ("hysteresis", "coulomb_friction"), ("coulomb_friction", "hysteresis"),
+               ("leakage", "polytropic"), ("polytropic", "leakage")]
+
+
+@pytest.mark.parametrize("true,look_alike", LOOK_ALIKES)
+def test_look_alikes_are_told_apart(true, look_alike, params, tmp_path):
+    """Both change the same thing (steady states; dissipation; the pressure curves); the
+    data of one must select it, and leave the other insignificant once it is in."""
+    values = draw(true, np.random.default_rng(len(true) + 3 * len(look_alike)))
+    path = _write_plant(tmp_path / "plant.csv", params, {true: values}, seed=5)
+    res, _ = _diagnose(path, tmp_path, "--effects", f"{look_alike},{true}")
+    assert res["selected"] == [true], res["ranking"]
+    other = next(r for r in res["ranking"] if r["effect"] == look_alike)
+    assert not other["significant"] and other["relative_to"] == [true]
+
+
 def test_no_effect_gives_none(params, tmp_path):
     path = _write_plant(tmp_path / "plant_none.csv", params, {}, seed=7)
     res, _ = _diagnose(path, tmp_path)
