@@ -20,14 +20,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from identification.diagnosis.run import diagnose  # noqa: E402
+from identification.diagnosis.trials import EFFECT_ORDER, trial_effect, write_plant  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 from pam_casadi.data import TRACE_COLUMNS, write_csv  # noqa: E402
-from pam_casadi.effects import EFFECTS, PlantEffects, draw, key_quantities  # noqa: E402
+from pam_casadi.effects import PlantEffects, key_quantities  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
 from pam_casadi.synth import experiment_set, synthesize  # noqa: E402
 
@@ -60,27 +59,20 @@ def main():
             "ranking": [(r["effect"], r["improvement"], r["significant"])
                         for r in t3["ranking"]]}
         if "--sweep" in sys.argv:
-            sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-            from identification.diagnosis.test_diagnose import EFFECT_ORDER, NOISE
             rows = []
-            for i, name in enumerate(EFFECT_ORDER):
-                values = draw(name, np.random.default_rng(100 + i))
-                p = Path(tmp) / f"plant_{i}.csv"
-                cols = synthesize(params, PlantEffects({name: values}),
-                                  experiment_set("mix", seed=i), dt=2e-3, seed=i,
-                                  progress=None, **NOISE)
-                write_csv(p, TRACE_COLUMNS, cols)
+            for i in range(len(EFFECT_ORDER)):
+                name, values = trial_effect(i)
+                p = write_plant(Path(tmp) / f"plant_{i}.csv", params, {name: values}, seed=i)
                 t0 = time.perf_counter()
                 r = diagnose(p, params, echo=None)
                 first = r["ranking"][0]
                 rows.append({"effect": name, "true": key_quantities(name, values),
                              "verdict": r["verdict"],
-                             "fitted": key_quantities(name, first["values"])
+                             "fitted": key_quantities(name, first["final_values"])
                              if first["effect"] == name else None,
                              "improvement": first["improvement"],
                              "time_s": time.perf_counter() - t0})
             out["sweep"] = rows
-    assert set(EFFECTS)
     print(json.dumps(out, indent=1, default=float))
 
 

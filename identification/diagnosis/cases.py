@@ -84,7 +84,7 @@ class TraceCase:
                            f"experiment (train {self.train_names}, held out {self.holdout})")
         self.train = self.all.subset(self.train_names)
         self.hold = self.all.subset(self.holdout)
-        self.n_train = sum(int(np.isfinite(e.measured[c]).sum()) - 0
+        self.n_train = sum(int(np.isfinite(e.measured[c]).sum())
                            for e in self.train.experiments for c in TRACE_SIGNALS)
 
     def signals(self):

@@ -13,26 +13,11 @@ import sys
 import numpy as np
 import pytest
 
-from pam_casadi.data import TRACE_COLUMNS, write_csv
-from pam_casadi.effects import EFFECTS, PlantEffects, draw, key_quantities
-from pam_casadi.synth import experiment_set, synthesize
+from identification.diagnosis.trials import EFFECT_ORDER, trial_effect, write_plant
+from pam_casadi.effects import draw, key_quantities
 
-#: the effect library in a seeded random order: file i gets effect EFFECT_ORDER[i]
-EFFECT_ORDER = list(np.random.default_rng(2026).permutation(sorted(EFFECTS)))
-N_DEFAULT = 2  # files diagnosed in the default suite; the rest are marked slow
-
-
-#: sensor noise of the synthetic plant: an encoder of 0.02 deg, pressure transducers of
-#: 0.5 kPa (0.1 % of a 0-600 kPa range), force gauges of 2 N (standard deviations)
-NOISE = {"noise_deg": 0.02, "noise_kpa": 0.5, "noise_n": 2.0}
-
-
-def _write_plant(path, params, effects, seed):
-    exps = experiment_set("mix", seed=seed)
-    cols = synthesize(params, PlantEffects(effects), exps, dt=2e-3, seed=seed, progress=None,
-                      **NOISE)
-    write_csv(path, TRACE_COLUMNS, cols)
-    return path
+N_DEFAULT = 2  # trials diagnosed in the default suite; the rest are marked slow
+_write_plant = write_plant
 
 
 def _diagnose(path, tmp_path, *extra):
@@ -54,8 +39,7 @@ def _check_recovered(name, true_values, entry):
 @pytest.mark.parametrize("i", [pytest.param(i, marks=[] if i < N_DEFAULT else pytest.mark.slow)
                                for i in range(len(EFFECT_ORDER))])
 def test_withheld_effect_is_ranked_first(i, params, tmp_path):
-    name = EFFECT_ORDER[i]
-    values = draw(name, np.random.default_rng(100 + i))
+    name, values = trial_effect(i)
     path = _write_plant(tmp_path / f"plant_{i}.csv", params, {name: values}, seed=i)
     res, proc = _diagnose(path, tmp_path)
     assert res["verdict"] == name, (values, res["ranking"][:3])

@@ -1,0 +1,34 @@
+"""Withheld-effect trials: synthetic plants whose effect the diagnosis is not told.
+
+The effect library in a seeded random order (trial ``i`` gets ``EFFECT_ORDER[i]``), its
+magnitude drawn by :func:`pam_casadi.effects.draw` from ``default_rng(100 + i)``, the ten
+``mix`` experiments of ``pam synth`` at 2 ms with :data:`NOISE`. Used by the tests and by
+``benchmarks/bench_diagnosis.py --sweep``, so both run the same trials.
+"""
+import numpy as np
+
+from pam_casadi.data import TRACE_COLUMNS, write_csv
+from pam_casadi.effects import EFFECTS, PlantEffects, draw
+from pam_casadi.synth import experiment_set, synthesize
+
+EFFECT_ORDER = [str(e) for e in np.random.default_rng(2026).permutation(sorted(EFFECTS))]
+
+#: sensor noise of the trial plants (standard deviations): an encoder of 0.02 deg,
+#: pressure transducers of 0.5 kPa (0.1 % of a 0-600 kPa range), force gauges of 2 N
+NOISE = {"noise_deg": 0.02, "noise_kpa": 0.5, "noise_n": 2.0}
+
+
+def trial_effect(i):
+    """``(name, values)`` of trial ``i``."""
+    name = EFFECT_ORDER[i]
+    return name, draw(name, np.random.default_rng(100 + i))
+
+
+def write_plant(path, params, effects, seed):
+    """Write the trace CSV of a plant with ``effects`` (name -> values); only the trace
+    columns, so nothing but the data says what is in it."""
+    exps = experiment_set("mix", seed=seed)
+    cols = synthesize(params, PlantEffects(effects), exps, dt=2e-3, seed=seed, progress=None,
+                      **NOISE)
+    write_csv(path, TRACE_COLUMNS, cols)
+    return path
