@@ -78,3 +78,18 @@ def test_table3_runs_and_reports(tmp_path):
     assert "Verdict" in rep.read_text()
     assert sorted(p.name for p in plots.iterdir()) == ["localization.png", "ranking.png",
                                                        "responses.png"]
+
+
+def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
+    from pam_casadi.synth import synthesize_steady
+    from pam_casadi.data import STEADY_COLUMNS
+    table = synthesize_steady(params, PlantEffects({"dead_volume": [6e-5]}), noise_deg=0.02,
+                              noise_kpa=0.5, seed=4)
+    path = tmp_path / "table.csv"
+    write_csv(path, STEADY_COLUMNS, table)
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(path), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"] == "dead_volume"
+    assert res["how_far"]["values"]["dead_volume"][0] == pytest.approx(6e-5, rel=0.3)
+    assert res["ranking"][0]["improvement"] >= 3
