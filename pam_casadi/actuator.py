@@ -42,6 +42,12 @@ WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
 OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
 
 
+def contraction_rates(omega, prm):
+    """``dk1/dt, dk2/dt`` [1/s] at arm speed ``omega`` [rad/s] (numeric or symbolic)."""
+    k_dot = prm["r_m"] * omega / prm["l0_m"]
+    return -k_dot, k_dot
+
+
 def code_to_weights(u):
     """Mode weights ``[fill, hold, exhaust]`` of one valve code, exact for u in {-1, 0, 1}."""
     return [u * (u + 1) / 2, 1 - u ** 2, u * (u - 1) / 2]
@@ -102,8 +108,7 @@ def rhs(x, w, prm, smooth=False):
     """
     theta, omega, p1, p2 = x[0], x[1], x[2], x[3]
     k1, k2 = contractions(theta, prm)
-    k_dot = prm["r_m"] * omega / prm["l0_m"]
-    k1_dot, k2_dot = -k_dot, k_dot
+    k1_dot, k2_dot = contraction_rates(omega, prm)
     f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth)
     f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth)
     hysteresis = x.numel() == 6

@@ -13,6 +13,8 @@ signal belongs to (muscle 2 for the angle: the paper's tests exhaust it).
 """
 import numpy as np
 
+from pam_casadi.actuator import contractions
+
 from .cases import UNITS
 
 PRESSURE_BANDS_KPA = [(-np.inf, 200.0), (200.0, 400.0), (400.0, np.inf)]
@@ -59,11 +61,8 @@ def _region_of(cell, signal, params):
     n = len(cell["t_s"])
     p = np.full(n, np.nan) if p is None else p
     if th is None:
-        k = np.full(n, np.nan)
-    else:
-        s = params["r_m"] * np.radians(th) / params["l0_m"]
-        k = params["k0"] - s if muscle == 1 else params["k0"] + params["k0_offset"] + s
-    return p, k
+        return p, np.full(n, np.nan)
+    return p, contractions(np.radians(th), params)[muscle - 1]
 
 
 def localize_traces(evaluation, params):

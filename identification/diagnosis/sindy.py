@@ -16,7 +16,7 @@ candidate effects do not cover.
 import numpy as np
 from scipy.signal import savgol_filter
 
-from pam_casadi.actuator import build_model
+from pam_casadi.actuator import build_model, contraction_rates
 
 #: feature -> the effects (or model terms) it points to
 HINTS = {
@@ -95,7 +95,7 @@ def residual_rates(traces, params, guard_s=0.04, window_theta_s=0.08, window_p_s
         keep &= (t > t[0] + guard_s) & (t < t[-1] - guard_s)
         vals = {"tau": params["J_kgm2"] * (al - f[1]), "dp1": dp1 - f[2], "dp2": dp2 - f[3],
                 "theta": th, "omega": om, "p1": p1, "p2": p2, "u1": u1, "u2": u2,
-                "kdot": params["r_m"] * om / params["l0_m"], "dp1_model": f[2],
+                "kdot": contraction_rates(om, params)[1], "dp1_model": f[2],
                 "dp2_model": f[3]}
         for k, v in vals.items():
             rows[k].append(v[keep])
