@@ -89,3 +89,24 @@ def test_two_effects_both_in_the_top_three(params, tmp_path):
     assert set(effects) <= set(res["selected"])
     for name in effects:  # the model with both: its fitted values
         _check_recovered(name, effects[name], {"values": res["how_far"]["values"][name]})
+
+
+@pytest.mark.parametrize("true,look_alike", [("hysteresis", "coulomb_friction"),
+                                             ("coulomb_friction", "hysteresis")])
+def test_dissipation_look_alikes_without_force_gauges(true, look_alike, params, tmp_path):
+    """Hysteresis in the muscles and friction in the joint, told apart from the angle and
+    the pressures alone (the paper's Table 3 has no forces either)."""
+    from pam_casadi.data import TRACE_COLUMNS, load_traces, write_csv
+    values = draw(true, np.random.default_rng(9))
+    full = _write_plant(tmp_path / "full.csv", params, {true: values}, seed=3)
+    traces = load_traces(full)
+    keep = [c for c in TRACE_COLUMNS if not c.startswith("force")]
+    cols = {c: np.concatenate([np.asarray(d[c]) for d in traces.values()]) for c in keep[1:]}
+    cols["experiment"] = np.concatenate([np.array([n] * len(d["t_s"]), dtype=object)
+                                         for n, d in traces.items()])
+    path = tmp_path / "plant.csv"
+    write_csv(path, keep, cols)
+    res, _ = _diagnose(path, tmp_path, "--effects", f"{look_alike},{true}")
+    assert "force1_n" not in res["data"]["signals"]
+    assert res["selected"] == [true], res["ranking"]
+    _check_recovered(true, values, {"values": res["how_far"]["values"][true]})
