@@ -34,6 +34,8 @@ def markdown(result):
               f"**Verdict: {result['verdict']}**"
               + (f" (selected in order: {', '.join(result['selected'])})"
                  if len(result["selected"]) > 1 else ""), "",
+              *([f"Caveat: {result['verdict_caveat']}.", ""] if result.get("verdict_caveat")
+                else []),
               "| rank | effect | added to | values | held-out improvement | training dBIC | "
               "held-out dBIC | significant |",
               "| --- | --- | --- | --- | --- | --- | --- | --- |"]

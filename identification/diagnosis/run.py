@@ -174,6 +174,16 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
         else:
             sparse["unexplained"] = sindy.flag_unexplained(sparse["baseline"])
 
+    caveat = None
+    if sparse and sparse.get("unexplained"):
+        caveat = ("the sparse regression still explains "
+                  + "; ".join(f"{u['target']} (R^2 {u['r2']:.2f}: {', '.join(u['terms'])})"
+                              for u in sparse["unexplained"])
+                  + (" after the selected effects" if sel["selected"] else "")
+                  + ": structure the candidates do not cover, so the verdict may stand in "
+                  "for an effect outside the library")
+        echo("  caveat: " + caveat)
+
     # -- how far -------------------------------------------------------------------------
     how_far = None
     if sel["selected"]:
@@ -201,7 +211,8 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
         "localization": loc, "regions": regions, "oscillation": osc, "where": where,
         "trend": trend,
         "ranking": sel["ranking"], "rounds": sel["rounds"], "selected": sel["selected"],
-        "failed": sel["failed"], "verdict": verdict, "how_far": how_far,
+        "failed": sel["failed"], "verdict": verdict, "verdict_caveat": caveat,
+        "how_far": how_far,
         "sparse_regression": sparse,
         "criteria": {"significant": "training BIC at least 10 lower, F test p < 0.001, "
                      "held-out BIC lower, no parameter on a bound of its range",

@@ -110,3 +110,15 @@ def test_dissipation_look_alikes_without_force_gauges(true, look_alike, params, 
     assert "force1_n" not in res["data"]["signals"]
     assert res["selected"] == [true], res["ranking"]
     _check_recovered(true, values, {"values": res["how_far"]["values"][true]})
+
+
+def test_sparse_regression_flags_an_effect_outside_the_candidates(params, tmp_path):
+    """A supply droop, with only dead volume and friction as candidates: whatever is
+    selected, the residual pressure rates keep structure, on the filling-valve feature."""
+    path = _write_plant(tmp_path / "plant.csv", params, {"supply_droop": [40.0]}, seed=2)
+    res, _ = _diagnose(path, tmp_path, "--effects", "dead_volume,coulomb_friction",
+                       "--report", str(tmp_path / "r.md"))
+    flags = {u["target"]: u for u in res["sparse_regression"]["unexplained"]}
+    assert "fill" in flags["pressure_rate_pa_s"]["terms"]
+    assert res["verdict_caveat"] and "outside the library" in res["verdict_caveat"]
+    assert "Caveat" in (tmp_path / "r.md").read_text()
