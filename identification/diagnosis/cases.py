@@ -5,6 +5,9 @@ out). Both give the same three operations, so the ranking does not care which it
 ``fit_model`` (least squares on the training part, :func:`identification.fit.fit`),
 ``evaluate`` (residuals on the held-out part) and ``signals``.
 
+A fit that uses up its evaluations is kept (scored, but marked not converged, so it
+cannot be significant) rather than dropped from the ranking.
+
 On held-out experiments only the initial state (3 numbers each, the first sample's
 neighbourhood) is estimated, with every model parameter fixed: the first sample is one
 noisy reading, and an error in where an experiment starts is not an error of the model.
@@ -97,7 +100,7 @@ class TraceCase:
                   scales=None):
         return fit([self.train.variant(hysteresis)], start, list(free), n_starts=1,
                    max_nfev=max_nfev, progress=None, nuisance_start=nuisance_start,
-                   tol=FIT_TOL, scales=scales)
+                   tol=FIT_TOL, scales=scales, accept_max_nfev=True)
 
     def evaluate(self, params, hysteresis=False):
         hold = self.hold.variant(hysteresis)
@@ -164,7 +167,7 @@ class SteadyCase:
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None):
         return fit([self.data], start, list(free), n_starts=1, max_nfev=max_nfev,
-                   progress=None, tol=FIT_TOL, scales=scales)
+                   progress=None, tol=FIT_TOL, scales=scales, accept_max_nfev=True)
 
     def evaluate(self, params, hysteresis=False):
         pred = predict_steady_table(self.table, params)

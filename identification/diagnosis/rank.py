@@ -11,7 +11,8 @@ A candidate is *significant* when its training BIC is at least 10 below the mode
 extends ("very strong" evidence), its F test rejects the smaller model at 0.1 %, it
 also lowers the held-out BIC ``N_h ln(S_h / N_h) + q ln N_h`` (q: parameters it adds), so
 an effect must predict experiments it was not fitted to, and none of its parameters ends
-on a bound of its physical range (``at_bound``: then it absorbs something else).
+on a bound of its physical range (``at_bound``: then it absorbs something else), and its
+fit converged.
 Candidates are ranked by that held-out BIC.
 """
 import multiprocessing as mp
@@ -94,7 +95,9 @@ def compare(base, cand, effect):
     at_bound = [n for n in cd.free if _at_bound(n, cand.params[n], base.params[n])]
     # an effect that only helps with a parameter pinned at the edge of its physical range
     # is not credible as that effect
-    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0 and not at_bound)
+    converged = cand.fit.status != 0  # 0: the fit used up its evaluations
+    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0 and not at_bound
+                       and converged)
     return {"effect": effect, "params": effect_parameters(cand.fit, cd.free),
             "values": [float(v) for v in cd.effect_values(cand.params)],
             "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
@@ -105,7 +108,7 @@ def compare(base, cand, effect):
                 for s in cand.eval.rmse},
             "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
             "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects,
-            "at_bound": at_bound}
+            "at_bound": at_bound, "converged": converged}
 
 
 def _at_bound(name, value, off):

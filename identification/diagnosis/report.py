@@ -43,10 +43,15 @@ def markdown(result):
         vals = ", ".join(f"{v:.4g}" for v in r["values"])
         if r.get("at_bound"):
             vals += " (on a bound: " + ", ".join(r["at_bound"]) + ")"
+        if not r.get("converged", True):
+            vals += " (fit not converged)"
         base = ", ".join(r["relative_to"]) or "baseline"
         lines.append(f"| {i + 1} | {r['effect']} | {base} | {vals} | x{r['improvement']:.3g} | "
                      f"{r['train_delta_bic']:.1f} | {r['holdout_delta_bic']:.1f} | "
                      f"{'yes' if r['significant'] else 'no'} |")
+    if result.get("failed"):
+        lines += ["", "Fits that failed: " + "; ".join(f"{k} ({v})"
+                                                      for k, v in result["failed"].items())]
     if result["scope"]["not_tested"]:
         lines += ["", "Not tested on these data: " + "; ".join(
             f"{k} ({v})" for k, v in result["scope"]["not_tested"].items()) + "."]

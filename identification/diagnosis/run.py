@@ -207,6 +207,7 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
         "baseline": {"free": base_free, "holdout_rmse": baseline.eval.rmse,
                      "holdout_rms_weighted": baseline.eval.rms,
                      "train_rms_weighted": float(np.sqrt(baseline.sse / baseline.n_train)),
+                     "converged": res.status != 0,
                      "params": effect_parameters(baseline.fit, base_free)},
         "localization": loc, "regions": regions, "oscillation": osc, "where": where,
         "trend": trend,
@@ -215,7 +216,8 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
         "how_far": how_far,
         "sparse_regression": sparse,
         "criteria": {"significant": "training BIC at least 10 lower, F test p < 0.001, "
-                     "held-out BIC lower, no parameter on a bound of its range",
+                     "held-out BIC lower, no parameter on a bound of its range, "
+                     "fit converged",
                      "improvement": "baseline held-out weighted RMS / candidate's "
                      "(relative to the model it extends)"},
         "timing": {"baseline_s": t_base, "ranking_s": t_rank},

@@ -61,6 +61,9 @@ def test_no_pressure_columns_reduce_the_scope(small_traces, tmp_path):
     assert "sensor_offset" in res["scope"]["not_tested"]
     assert any("no pressure" in n for n in res["scope"]["notes"])
     assert res["baseline"]["holdout_rmse"]["p1_kpa"] is None
+    # only the testable candidates are ranked, on the signals there are
+    assert {r["effect"] for r in res["ranking"]} == {"dead_volume", "coulomb_friction"}
+    assert all(r["holdout_rmse"]["p1_kpa"] is None for r in res["ranking"])
     assert res["verdict"] in ("dead_volume", "coulomb_friction", "none")
 
 
@@ -73,8 +76,14 @@ def test_table3_runs_and_reports(tmp_path):
     assert res["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
     assert set(res["scope"]["not_tested"]) == {"valve_delay", "coulomb_friction",
                                                "hysteresis", "leakage", "supply_droop"}
-    assert res["verdict"] in [r["effect"] for r in res["ranking"]] + ["none"]
-    assert res["baseline"]["holdout_rmse"]["p1_final_kpa"] > 0
+    # the paper's p1 error grows with the opening time; the selected effect must explain
+    # most of it on rows it was not fitted to
+    trend = next(t for t in res["trend"] if t["model"] == "baseline"
+                 and t["signal"] == "p1_final_kpa")
+    assert abs(trend["correlation"]) > 0.9
+    assert res["verdict"] != "none" and res["ranking"][0]["significant"]
+    before = res["how_far"]["holdout_rmse_before"]["p1_final_kpa"]
+    assert res["how_far"]["holdout_rmse_after"]["p1_final_kpa"] < before / 3
     assert "Verdict" in rep.read_text()
     assert sorted(p.name for p in plots.iterdir()) == ["localization.png", "ranking.png",
                                                        "responses.png"]
