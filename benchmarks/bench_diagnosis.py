@@ -22,13 +22,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from identification.diagnosis.run import diagnose  # noqa: E402
-from identification.diagnosis.trials import EFFECT_ORDER, trial_effect, write_plant  # noqa: E402
+from pam_app.diagnose import diagnose  # noqa: E402
+from pam_app.trials import EFFECT_ORDER, trial_effect, write_plant  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 from pam_casadi.data import TRACE_COLUMNS, write_csv  # noqa: E402
 from pam_casadi.effects import PlantEffects, key_quantities  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
-from pam_casadi.synth import experiment_set, synthesize  # noqa: E402
+from pam_app.synth import experiment_set, synthesize  # noqa: E402
 
 
 def _plant(path, params, effects, seed, **noise):

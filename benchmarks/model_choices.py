@@ -15,7 +15,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import pam_casadi.calibration as calibration  # noqa: E402
+import pam_app.calibrate as calibration  # noqa: E402
 from pam_casadi import Simulator, ValveSchedule, default_parameters  # noqa: E402
 from pam_casadi.params import datasheet_parameters  # noqa: E402
 

@@ -7,8 +7,8 @@ be the datasheet worst case; 1 kPa is used as a typical value).
 """
 import numpy as np
 
+from pam_casadi import experiments
 from pam_casadi.actuator import initial_state
-from pam_casadi.schedule import ValveSchedule
 from pam_casadi.simulate import Simulator
 from pam_casadi.steady import predict_steady_table
 
@@ -19,13 +19,9 @@ STEADY_NOISE = {"p1_final_kpa": 0.5, "p2_final_kpa": 0.5, "k2_final_percent": 0.
 
 
 def paper_experiments(t_opens=(0.3, 0.7, 1.1), fills=((0.76, 0.28),), duration=2.5):
-    """Named valve schedules: exhaust pulses, and deflate-then-fill (Figs. 17-18)."""
-    exps = {f"exhaust_{t:g}": (ValveSchedule.pulse(t), duration) for t in t_opens}
-    for t_def, t_inf in fills:
-        exps[f"deflate_{t_def:g}_fill_{t_inf:g}"] = (
-            ValveSchedule([0.0, t_def, 1.5, 1.5 + t_inf], [0, 0, 0, 0], [-1, 0, 1, 0]),
-            1.5 + t_inf + 1.5)
-    return exps
+    """Named valve schedules: exhaust pulses, and deflate-then-fill (Figs. 17-18), as
+    defined once in :mod:`pam_casadi.experiments`."""
+    return {**experiments.paper_pulses(t_opens, duration), **experiments.fills(fills)}
 
 
 def synthetic_traces(params, experiments, dt_sim=1e-4, decimate=50, noise=None, seed=0):

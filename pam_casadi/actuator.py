@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from . import muscle, valve
+from .measurement import pressure_reading_kpa
 from .params import NAMES, symbols
 
 STATE_NAMES = ["theta_rad", "omega_rad_s", "p1_pa", "p2_pa"]
@@ -129,7 +130,7 @@ def rhs(x, w, prm, smooth=False):
 
 
 @dataclass
-class ActuatorModel:
+class ModelFunctions:
     """The CasADi functions of the actuator, all built from the same SX expressions.
 
     Attributes
@@ -154,8 +155,9 @@ class ActuatorModel:
     n_x : int
         4, or 6 for the hysteresis variant (states ``z1, z2`` [N] appended).
 
-    The outputs' pressures are what the sensors read: gauge pressure plus
-    ``p1_sensor_offset_pa`` / ``p2_sensor_offset_pa`` (0 by default).
+    The outputs' pressures are what the sensors read (the sensor edge,
+    :func:`pam_casadi.measurement.pressure_reading_kpa`: gauge pressure plus
+    ``p1_sensor_offset_pa`` / ``p2_sensor_offset_pa``, 0 by default).
     """
 
     ode: ca.Function
@@ -174,7 +176,7 @@ class ActuatorModel:
 
 @lru_cache(maxsize=None)
 def build_model(smooth=False, hysteresis=False):
-    """Build (once per flag combination) the :class:`ActuatorModel`.
+    """Build (once per flag combination) the :class:`ModelFunctions`.
 
     Parameters
     ----------
@@ -195,10 +197,8 @@ def build_model(smooth=False, hysteresis=False):
     ode = ca.Function("pam_ode", [x, u, p], [dx_u], ["x", "u", "p"], ["dx"])
 
     k1, k2 = extra["k1"], extra["k2"]
-    y = ca.vertcat(x[0] * 180 / np.pi,
-                   (x[2] - prm["p_atm_pa"] + prm["p1_sensor_offset_pa"]) / 1e3,
-                   (x[3] - prm["p_atm_pa"] + prm["p2_sensor_offset_pa"]) / 1e3,
-                   extra["force1"], extra["force2"], k1, k2)
+    y = ca.vertcat(x[0] * 180 / np.pi, pressure_reading_kpa(x[2], prm, 1),
+                   pressure_reading_kpa(x[3], prm, 2), extra["force1"], extra["force2"], k1, k2)
     outputs = ca.Function("pam_outputs", [x, p], [y], ["x", "p"], ["y"])
 
     th, pa, pb = ca.SX.sym("theta"), ca.SX.sym("p1"), ca.SX.sym("p2")
@@ -222,7 +222,7 @@ def build_model(smooth=False, hysteresis=False):
     drawn = sum(w[i] * positive(valve.signed_flow(prm["p_supply_pa"], x[j], *args))
                 for i, j in ((0, 2), (3, 3)))
     supply_flow = ca.Function("pam_supply_flow", [x, w, p], [drawn], ["x", "w", "p"], ["q"])
-    return ActuatorModel(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
+    return ModelFunctions(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
                          smooth, n_x)
 
 

@@ -1,5 +1,35 @@
-"""Figures of merit computed from traces."""
+"""Figures of merit: RMSE (the one definition), overshoot and oscillation peaks."""
 import numpy as np
+
+#: the final-value columns of a steady-state table
+STEADY_FINAL_COLUMNS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
+
+
+def rmse(a, b):
+    """Root-mean-square difference of two arrays over the cells where both are finite.
+
+    Returns NaN when no cell is finite in both (nothing to compare).
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else float("nan")
+
+
+def rmse_by_column(pred, table, rows=None, columns=STEADY_FINAL_COLUMNS):
+    """RMSE per column between two tables (dicts of arrays), NaN cells skipped.
+
+    Parameters
+    ----------
+    rows : array_like of int, optional
+        0-based rows to compare (default all).
+    """
+    out = {}
+    for c in columns:
+        a, b = np.asarray(pred[c], float), np.asarray(table[c], float)
+        if rows is not None:
+            a, b = a[rows], b[rows]
+        out[c] = rmse(a, b)
+    return out
 
 
 def overshoot_percent(t_s, theta_deg, theta_final_deg, t_after=0.0):

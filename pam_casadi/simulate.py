@@ -12,9 +12,12 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .actuator import build_model, initial_state, pad_state
+from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state
 from .errors import SolverError
+from .measurement import SIGNALS, Actuation, Sensors, ValveLine
+from .model import ActuatorModel
 from .params import default_parameters
+from .schedule import ValveSchedule
 
 METHODS = ("cvodes", "idas", "rk4")
 
@@ -40,6 +43,14 @@ class Trace:
     valve1: np.ndarray
     valve2: np.ndarray
     y: dict = field(default_factory=dict)
+
+    def to_experiment(self, name="sim"):
+        """This trace as an :class:`~pam_casadi.experiment.Experiment` (fit data): its
+        commands, its readings, its initial state."""
+        from .experiment import Experiment
+        sched = ValveSchedule.from_samples(self.t_s, self.valve1, self.valve2)
+        return Experiment(name, sched, float(self.t_s[-1] - self.t_s[0]), self.t_s,
+                          {c: self.y[c] for c in SIGNALS}, self.x[:, 0].copy())
 
     def columns(self, experiment="sim"):
         """The trace CSV columns (``pam_casadi.data.TRACE_COLUMNS``)."""
@@ -82,11 +93,15 @@ def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False):
 
 
 class Simulator:
-    """Simulate experiments with one of :data:`METHODS`.
+    """Simulate experiments with one of :data:`METHODS`, whole or step by step.
+
+    ``Simulator(method, ...)`` simulates whole experiments (:meth:`simulate`, parameters
+    per call). ``Simulator(model)`` with an :class:`~pam_casadi.model.ActuatorModel` is
+    also a plant to step (:meth:`reset`, :meth:`make_step`), in the style of do-mpc.
 
     Parameters
     ----------
-    method : {"cvodes", "idas", "rk4"}
+    method : {"cvodes", "idas", "rk4"} or ActuatorModel
     dt_out : float
         Output sample period [s] (a multiple of ``rk4_dt`` for RK4).
     rk4_dt : float
@@ -99,23 +114,39 @@ class Simulator:
         Use the smooth force limit.
     hysteresis : bool
         Simulate the 6-state hysteresis variant (a 4-entry ``x0`` is padded with zeros).
+    sensors : pam_casadi.measurement.Sensors, optional
+        Noise that :meth:`make_step` adds to its readings (default none).
     """
 
     def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
-                 jit=False, smooth=False, integrator_options=None, hysteresis=False):
+                 jit=False, smooth=False, integrator_options=None, hysteresis=False,
+                 sensors=None):
+        if isinstance(method, ActuatorModel):  # Simulator(model, ...): do-mpc style
+            self.actuator = method
+            method = "cvodes"
+            smooth, hysteresis = self.actuator.smooth, self.actuator.hysteresis
+        else:
+            self.actuator = None
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
+        if not (np.isfinite(dt_out) and dt_out > 0 and np.isfinite(rk4_dt) and rk4_dt > 0):
+            raise ValueError(f"sample period and RK4 step must be positive (dt_out {dt_out}, "
+                             f"rk4_dt {rk4_dt})")
         self.method = method
         self.dt_out = float(dt_out)
         self.rk4_dt = float(rk4_dt)
         self.decimate = int(round(self.dt_out / self.rk4_dt))
-        if method == "rk4" and abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12:
-            raise ValueError("dt_out must be a multiple of rk4_dt")
+        if method == "rk4" and (self.decimate < 1 or
+                                abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12):
+            raise ValueError(f"the output period {self.dt_out:g} s must be a whole multiple "
+                             f"of the RK4 step {self.rk4_dt:g} s")
         self.model = build_model(smooth, hysteresis)
         self.reltol, self.abstol = reltol, abstol
         self.jit = jit
         self.integrator_options = dict(integrator_options or {})
+        self.sensors = sensors
         self._cache = {}
+        self._stepper = None
 
     # -- integrator building blocks -------------------------------------------------------
     def _integrator(self, m):
@@ -190,22 +221,36 @@ class Simulator:
         Parameters
         ----------
         schedule : ValveSchedule
+            The commands; the valves follow them through the actuation edge
+            (:class:`~pam_casadi.measurement.Actuation`, ``valve_delay_s``).
         t_end : float
             Duration [s].
         x0 : array_like, optional
             Initial state; default the paper's (548 kPa in both muscles, theta = 0).
         params : ParameterSet, optional
-            Default :func:`pam_casadi.params.default_parameters`.
+            Default: the model's (``Simulator(model)``), else
+            :func:`pam_casadi.params.default_parameters`.
 
         Returns
         -------
         Trace
         """
-        params = params if params is not None else default_parameters()
+        params = self._params(params)
+        if not (np.isfinite(t_end) and t_end > 0):
+            raise ValueError(f"the duration must be positive, got {t_end}")
+        return self._run(Actuation.of(params).applied(schedule), schedule, t_end, x0, params)
+
+    def _params(self, params):
+        if params is not None:
+            return params
+        return self.actuator.params if self.actuator is not None else default_parameters()
+
+    def _run(self, acting, commands, t_end, x0, params):
+        """Simulate valves ``acting`` (already through the actuation edge); the trace
+        reports ``commands``."""
         x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
         x0 = pad_state(x0, self.model.n_x)
         pv = params.vector()
-        acting = schedule.delayed(params["valve_delay_s"])
         if self.method == "rk4":
             t, xs = self._simulate_rk4(acting, t_end, x0, pv)
         else:
@@ -213,13 +258,77 @@ class Simulator:
             # the integrator also stops where delayed valves switch: report the output grid
             # and the command times only
             on_grid = np.abs(t / self.dt_out - np.round(t / self.dt_out)) < 1e-6
-            at_cmd = np.min(np.abs(t[:, None] - schedule.t_s[None, :]), axis=1) < 1e-12
+            at_cmd = np.min(np.abs(t[:, None] - commands.t_s[None, :]), axis=1) < 1e-12
             keep = on_grid | at_cmd | (np.arange(t.size) == t.size - 1)
             t, xs = t[keep], xs[:, keep]
-        v1, v2 = schedule.codes_at(t)  # the commands (the valves follow them with the delay)
+        v1, v2 = commands.codes_at(t)  # the commands (the valves follow them with the delay)
         y = np.array(self._outputs(len(t))(xs, pv))
-        names = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
-        return Trace(t, xs, v1, v2, dict(zip(names, y)))
+        return Trace(t, xs, v1, v2, dict(zip(OUTPUT_NAMES, y)))
+
+    # -- stepwise: the plant of a closed loop -----------------------------------------------
+    def reset(self, x0=None, t0=0.0, params=None):
+        """Start stepping from state ``x0`` (default the set-up) at time ``t0`` [s].
+
+        Returns
+        -------
+        dict
+            The readings at ``t0`` (through the sensors, noisy if :attr:`sensors` is set).
+        """
+        params = self._params(params)
+        self._stepper = {"params": params, "t": float(t0),
+                         "line": ValveLine(Actuation.of(params)),
+                         "x": pad_state(initial_state(params) if x0 is None else x0,
+                                        self.model.n_x)}
+        return self.readings()
+
+    @property
+    def x(self):
+        """The current state of the stepped plant (SI)."""
+        self._require_stepper()
+        return self._stepper["x"].copy()
+
+    @property
+    def t(self):
+        """The current time of the stepped plant [s]."""
+        self._require_stepper()
+        return self._stepper["t"]
+
+    def _require_stepper(self):
+        if self._stepper is None:
+            raise RuntimeError("call reset(x0) before make_step")
+
+    def readings(self, noisy=True):
+        """What the sensors read now (dict of :data:`~pam_casadi.measurement.SIGNALS`)."""
+        self._require_stepper()
+        st = self._stepper
+        y = np.array(self.model.outputs(st["x"], st["params"].vector())).ravel()
+        clean = dict(zip(OUTPUT_NAMES[:len(SIGNALS)], y[:len(SIGNALS)]))
+        return self.sensors.measure(clean) if (noisy and self.sensors is not None) else clean
+
+    def make_step(self, u, dt=None):
+        """Send valve command ``u = (valve1, valve2)`` now and advance ``dt`` [s].
+
+        Commands pass the actuation edge: with a valve delay, the previous command keeps
+        acting until this one arrives (also across step boundaries).
+
+        Returns
+        -------
+        dict
+            The readings at the end of the step.
+        """
+        self._require_stepper()
+        dt = self.dt_out if dt is None else float(dt)
+        if not dt > 0:
+            raise ValueError(f"the step must be positive, got {dt}")
+        codes = tuple(int(c) for c in np.asarray(u).ravel())
+        if len(codes) != 2 or any(c not in (-1, 0, 1) for c in codes):
+            raise ValueError(f"a valve command is two codes in {{-1, 0, +1}}, got {u}")
+        st = self._stepper
+        st["line"].send(st["t"], codes)
+        acting = st["line"].applied_over(st["t"], st["t"] + dt)
+        tr = self._run(acting, acting, dt, st["x"], st["params"])
+        st["x"], st["t"] = tr.x[:, -1], st["t"] + dt
+        return self.readings()
 
     def _simulate_integrator(self, schedule, t_end, x0, pv):
         dt = self.dt_out

@@ -17,6 +17,7 @@ import numpy as np
 from . import muscle
 from .actuator import build_model, contractions, initial_state
 from .errors import SolverError
+from .measurement import named, state_from_readings
 from .params import symbols
 from .simulate import Simulator
 
@@ -99,43 +100,44 @@ def _pulse_integrator(reltol=1e-8, abstol=1e-6):
 
 @lru_cache(maxsize=None)
 def steady_row_function():
-    """One steady-state experiment: ``(x0, u, t_open, p) -> y`` with
+    """One steady-state experiment: ``(y0, u, t_open, p) -> y`` with
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
-    The valves ``u`` are open for ``t_open`` from rest state ``x0``, then both hold and the
-    arm settles (:func:`equilibrium_function`). ``x0``'s pressures are the *measured*
-    initial pressures, like ``y``'s: the sensor offsets of ``p`` are taken off them. Its Jacobian w.r.t. ``p``
-    (:func:`steady_row_jacobian`) is computed in reverse mode: four adjoint sweeps of the
-    integrator, much cheaper than one forward sensitivity per parameter.
+    From rest at theta = 0 with the pressure *readings* ``y0 = [p1_initial_kpa,
+    p2_initial_kpa]`` (the sensor edge takes the offsets of ``p`` off them), the valves
+    ``u`` are open for ``t_open``, then both hold and the arm settles
+    (:func:`equilibrium_function`); ``y`` is read through the same edge. Its Jacobian
+    w.r.t. ``p`` (:func:`steady_row_jacobian`) is computed in reverse mode: four adjoint
+    sweeps of the integrator, much cheaper than one forward sensitivity per parameter.
     """
     model = build_model()
-    x0, u = ca.MX.sym("x0", 4), ca.MX.sym("u", 2)
+    y0, u = ca.MX.sym("y0", 2), ca.MX.sym("u", 2)
     t, p = ca.MX.sym("t_open"), ca.MX.sym("p", model.n_p)
-    from .params import NAMES
-    offsets = ca.vertcat(0, 0, p[NAMES.index("p1_sensor_offset_pa")],
-                         p[NAMES.index("p2_sensor_offset_pa")])
-    xc = _pulse_integrator()(x0=x0 - offsets, p=ca.vertcat(u, p, t))["xf"]
+    x0 = state_from_readings(0.0, y0[0], y0[1], named(p))
+    xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
     y = model.outputs(equilibrium_function()(xc, p), p)
-    return ca.Function("steady_row", [x0, u, t, p], [ca.vertcat(y[1], y[2], 100 * y[6], y[0])],
-                       ["x0", "u", "t_open", "p"], ["y"])
+    return ca.Function("steady_row", [y0, u, t, p], [ca.vertcat(y[1], y[2], 100 * y[6], y[0])],
+                       ["y0", "u", "t_open", "p"], ["y"])
 
 
 @lru_cache(maxsize=None)
 def steady_row_jacobian():
-    """``(x0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
+    """``(y0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
     g = steady_row_function()
-    return g.factory("steady_row_jac", ["x0", "u", "t_open", "p"], ["jac:y:p"])
+    return g.factory("steady_row_jac", ["y0", "u", "t_open", "p"], ["jac:y:p"])
 
 
-def steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode="exhaust", muscle=2):
-    """Numeric inputs (X0, U, T) of the mapped :func:`steady_row_function`."""
+def steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa=None, mode="exhaust",
+                  muscle=2):
+    """Numeric inputs (Y0, U, T) of the mapped :func:`steady_row_function`: the initial
+    pressure readings [kPa], the valve codes and the opening times of each row.
+    (``p_atm_pa`` is not needed: the readings are gauge; kept for callers.)"""
     n = len(t_open)
     code = {"exhaust": -1, "fill": 1}[mode]
     u = [0, 0]
     u[muscle - 1] = code
-    x0 = np.vstack([np.zeros(n), np.zeros(n), p_atm_pa + 1e3 * np.asarray(p1_initial_kpa, float),
-                    p_atm_pa + 1e3 * np.asarray(p2_initial_kpa, float)])
-    return x0, np.tile(np.array(u, float)[:, None], (1, n)), np.asarray(t_open, float)[None, :]
+    y0 = np.vstack([np.asarray(p1_initial_kpa, float), np.asarray(p2_initial_kpa, float)])
+    return y0, np.tile(np.array(u, float)[:, None], (1, n)), np.asarray(t_open, float)[None, :]
 
 
 def steady_table_function(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode="exhaust",

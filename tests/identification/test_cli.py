@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from identification.synthetic import paper_experiments, synthetic_traces
-from pam_casadi.cli import main
+from pam_app.cli import main
 from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, \
     write_csv
 from pam_casadi.paths import data_file

@@ -10,7 +10,7 @@ from mpc.rounding import (cia_milp, codes_of, count_switches, integral_error, ro
                           sum_up_rounding, weights_of)
 from mpc.schedule import single_pulse
 from pam_casadi import initial_state
-from pam_casadi.cli import main
+from pam_app.cli import main
 from pam_casadi.errors import PamError
 from pam_casadi.schedule import ValveSchedule
 from pam_casadi.steady import steady_after_schedule

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from pam_casadi.cli import main
+from pam_app.cli import main
 from pam_casadi.data import TRACE_COLUMNS, load_traces
 
 
@@ -16,7 +16,7 @@ def run(args, capsys):
 
 
 def test_console_script_help():
-    res = subprocess.run([sys.executable, "-m", "pam_casadi.cli", "simulate", "--help"],
+    res = subprocess.run([sys.executable, "-m", "pam_app.cli", "simulate", "--help"],
                          capture_output=True, text=True)
     assert res.returncode == 0 and "--valve-file" in res.stdout
 

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 
 from pam_casadi import Simulator, ValveSchedule, initial_state
-from pam_casadi.cli import main
+from pam_app.cli import main
 from pam_casadi.data import load_steady_table, load_traces
 from pam_casadi.effects import EFFECTS, PlantEffects, parse_effect
 from pam_casadi.errors import PamError
-from pam_casadi.synth import experiment_set, synthesize
+from pam_app.synth import experiment_set, synthesize
 
 
 def run(params, effects, sched, duration=1.5):

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from pam_casadi.calibration import calibrate
+from pam_app.calibrate import calibrate
 from pam_casadi.errors import DataError
 from pam_casadi.params import (NAMES, REQUIRED_JSON_KEYS, SPECS, default_parameters,
                                gear_radius_from_table4, load_parameters,

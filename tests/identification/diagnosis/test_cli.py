@@ -4,11 +4,11 @@ import json
 
 import pytest
 
-from pam_casadi.cli import main
+from pam_app.cli import main
 from pam_casadi.data import TRACE_COLUMNS, write_csv
 from pam_casadi.effects import PlantEffects
 from pam_casadi.paths import data_file
-from pam_casadi.synth import experiment_set, synthesize
+from pam_app.synth import experiment_set, synthesize
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def test_table3_runs_and_reports(tmp_path):
 
 
 def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
-    from pam_casadi.synth import synthesize_steady
+    from pam_app.synth import synthesize_steady
     from pam_casadi.data import STEADY_COLUMNS
     table = synthesize_steady(params, PlantEffects({"dead_volume": [6e-5]}), noise_deg=0.02,
                               noise_kpa=0.5, seed=4)

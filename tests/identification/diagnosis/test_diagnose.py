@@ -1,6 +1,6 @@
 """``pam diagnose`` on data whose effect is withheld from it.
 
-Each dataset is written by ``pam_casadi.synth`` to a neutrally named CSV (only the trace
+Each dataset is written by ``pam_app.synth`` to a neutrally named CSV (only the trace
 columns: no metadata) and diagnosed by ``pam diagnose`` in a separate process, so nothing
 but the file reaches the diagnosis. Which effect goes into which file comes from a seeded
 shuffle of the effect library: a diagnosis that learnt the name any other way than from the
@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from identification.diagnosis.trials import EFFECT_ORDER, trial_effect, write_plant
+from pam_app.trials import EFFECT_ORDER, trial_effect, write_plant
 from pam_casadi.effects import draw, key_quantities
 
 N_DEFAULT = 2  # trials diagnosed in the default suite; the rest are marked slow
@@ -22,7 +22,7 @@ _write_plant = write_plant
 
 def _diagnose(path, tmp_path, *extra):
     out = tmp_path / (path.stem + "_diagnosis.json")
-    proc = subprocess.run([sys.executable, "-m", "pam_casadi.cli", "diagnose", str(path),
+    proc = subprocess.run([sys.executable, "-m", "pam_app.cli", "diagnose", str(path),
                            "--json", str(out), *extra], capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -17,29 +17,17 @@ import json
 import numpy as np
 from scipy.optimize import least_squares
 
-from .data import load_steady_table
-from .params import datasheet_parameters
-from .paths import data_file
-from .steady import predict_steady_table
+from pam_casadi.data import load_steady_table
+from pam_casadi.metrics import STEADY_FINAL_COLUMNS as COLUMNS, rmse_by_column  # noqa: F401
+from pam_casadi.params import datasheet_parameters
+from pam_casadi.paths import data_file
+from pam_casadi.steady import predict_steady_table
 
 CANDIDATES = {
     # name: (initial value, bounds, log-scaled)
     "C_m3_per_s_pa": (1e-9, (1e-11, 1e-8)),
     "dead_volume_m3": (3e-4, (0.0, 5e-3)),
 }
-COLUMNS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
-
-
-def rmse_by_column(pred, table, rows=None):
-    """RMSE per final-value column between two tables (NaN cells skipped)."""
-    out = {}
-    for c in COLUMNS:
-        a, b = np.asarray(pred[c]), np.asarray(table[c])
-        if rows is not None:
-            a, b = a[rows], b[rows]
-        ok = np.isfinite(a) & np.isfinite(b)
-        out[c] = float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else float("nan")
-    return out
 
 
 def _fit_scalar(params, name, column, table, x0, bounds):
@@ -92,7 +80,7 @@ def calibrate(table=None, candidates=CANDIDATES, max_rounds=30, progress=print):
 
 
 def write_calibration(result, path=None, force=False):
-    from .io import write_text_safely
-    from .paths import DATA_DIR
+    from pam_casadi.io import write_text_safely
+    from pam_casadi.paths import DATA_DIR
     path = path or DATA_DIR / "calibration.json"
     return write_text_safely(path, json.dumps(result, indent=2) + "\n", force=force)

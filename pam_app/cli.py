@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 
-from .errors import PamError
+from pam_casadi.errors import PamError
 
 EPILOG = """Units: pressures are gauge kPa in files and on screen, angles in degrees,
 contractions in % on screen. Every command takes --params FILE, a parameter JSON written
@@ -18,14 +18,14 @@ def _add_params(p):
 
 
 def _load_params(args):
-    from .params import default_parameters, load_parameters
+    from pam_casadi.params import default_parameters, load_parameters
     if getattr(args, "params", None):
         return load_parameters(args.params)
     return default_parameters(getattr(args, "preset", "calibrated") or "calibrated")
 
 
 def cmd_params(args):
-    from .params import NAMES, SPEC_BY_NAME
+    from pam_casadi.params import NAMES, SPEC_BY_NAME
     params = _load_params(args)
     if args.json:
         print(params.to_json())
@@ -38,7 +38,7 @@ def cmd_params(args):
 
 
 def _schedule_from_args(args):
-    from .schedule import ValveSchedule
+    from pam_casadi.schedule import ValveSchedule
     if args.valve_file:
         return ValveSchedule.from_file(args.valve_file)
     if args.t_open < 0:
@@ -47,10 +47,10 @@ def _schedule_from_args(args):
 
 
 def cmd_simulate(args):
-    from .actuator import initial_state
-    from .data import TRACE_COLUMNS, write_csv
-    from .io import check_writable
-    from .simulate import Simulator
+    from pam_casadi.actuator import initial_state
+    from pam_casadi.data import TRACE_COLUMNS, write_csv
+    from pam_casadi.io import check_writable
+    from pam_casadi.simulate import Simulator
     params = _load_params(args)
     if args.duration <= 0:
         raise PamError(f"--duration must be positive, got {args.duration}")
@@ -64,7 +64,7 @@ def cmd_simulate(args):
     if args.csv:
         write_csv(args.csv, TRACE_COLUMNS, trace.columns(args.experiment), force=args.force)
     if args.plot:
-        from .plots import trace_plot
+        from pam_casadi.plots import trace_plot
         trace_plot(trace, args.plot, f"pam simulate ({args.method})")
     y = {k: v[-1] for k, v in trace.y.items()}
     print(f"t_s={trace.t_s[-1]:.4g} theta_deg={y['theta_deg']:.4f} p1_kpa={y['p1_kpa']:.3f} "
@@ -81,9 +81,9 @@ def cmd_reproduce(args):
 
 def cmd_calibrate(args):
     import json
-    from .calibration import calibrate, write_calibration
-    from .data import load_steady_table
-    from .paths import data_file
+    from .calibrate import calibrate, write_calibration
+    from pam_casadi.data import load_steady_table
+    from pam_casadi.paths import data_file
     table = load_steady_table(args.table or data_file("table4_paper_model.csv"))
     res = calibrate(table)
     if args.out:
@@ -95,7 +95,7 @@ def cmd_calibrate(args):
 
 
 def cmd_export_c(args):
-    from .export import export_c
+    from pam_casadi.export import export_c
     params = _load_params(args)
     files = export_c(args.out, params, baked=args.baked, force=args.force,
                      substeps=args.substeps)
@@ -106,7 +106,7 @@ def cmd_export_c(args):
 
 
 def cmd_identify(args):
-    from identification.run import identify
+    from .identify import identify
     nominal = _load_params(args)
     out = args.out
     report = args.report or (str(Path(out).with_suffix(".md")) if out else None)
@@ -122,7 +122,7 @@ def cmd_identify(args):
 
 
 def cmd_diagnose(args):
-    from identification.diagnosis.run import diagnose
+    from .diagnose import diagnose
     if args.jobs is not None and args.jobs < 1:
         raise PamError("--jobs must be at least 1")
     if args.decimate < 1:
@@ -135,7 +135,7 @@ def cmd_diagnose(args):
 
 
 def cmd_predict(args):
-    from identification.run import predict
+    from .identify import predict
     predict(_load_params(args), steady=args.steady, traces=args.traces, out=args.out,
             force=args.force)
     print(f"wrote {args.out}")
@@ -143,7 +143,7 @@ def cmd_predict(args):
 
 
 def cmd_schedule(args):
-    from mpc.run import schedule_command
+    from .mpc_jobs import schedule_command
     if args.target_deg is None:
         raise PamError("--target-deg is required")
     schedule_command(_load_params(args), args.target_deg, args.from_deg, args.horizon, args.dt,
@@ -154,8 +154,8 @@ def cmd_schedule(args):
 
 
 def cmd_mpc(args):
-    from mpc.run import mpc_command, parse_reference
-    from .params import load_parameters
+    from .mpc_jobs import mpc_command, parse_reference
+    from pam_casadi.params import load_parameters
     ctrl = _load_params(args)
     plant = load_parameters(args.plant_params) if args.plant_params else ctrl
     ref = parse_reference(args.reference, args.dwell)
@@ -167,9 +167,9 @@ def cmd_mpc(args):
 
 def cmd_synth(args):
     import json
-    from .data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
-    from .effects import PlantEffects, parse_effect
-    from .io import check_writable
+    from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
+    from pam_casadi.effects import PlantEffects, parse_effect
+    from pam_casadi.io import check_writable
     from .synth import experiment_set, synthesize, synthesize_steady
     values = {}
     if args.effects_json:

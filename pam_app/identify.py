@@ -8,10 +8,10 @@ from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from .datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
-from .fit import fit
-from .problem import resolve_free
-from .report import (format_report, match_reference, steady_plot, steady_scores,
+from identification.datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
+from identification.fit import fit
+from identification.problem import resolve_free
+from identification.report import (format_report, match_reference, steady_plot, steady_scores,
                      trace_plot, trace_scores)
 
 

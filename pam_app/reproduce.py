@@ -4,17 +4,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import plots
-from .actuator import initial_state
-from .calibration import COLUMNS, rmse_by_column
-from .data import STEADY_COLUMNS, load_datasheet, load_steady_table, write_csv
-from .force import polynomial
-from .metrics import overshoot_percent
-from .params import P0_KPA, PAPER_F0_N, default_parameters, force_fit, volume_geometry
-from .paths import data_file
-from .schedule import ValveSchedule
-from .simulate import Simulator
-from .steady import predict_steady_table
+from pam_casadi import plots
+from pam_casadi.actuator import initial_state
+from .calibrate import COLUMNS, rmse_by_column
+from pam_casadi.data import STEADY_COLUMNS, load_datasheet, load_steady_table, write_csv
+from pam_casadi.force import polynomial
+from pam_casadi.metrics import overshoot_percent
+from pam_casadi.params import P0_KPA, PAPER_F0_N, default_parameters, force_fit, volume_geometry
+from pam_casadi.paths import data_file
+from pam_casadi.schedule import ValveSchedule
+from pam_casadi.simulate import Simulator
+from pam_casadi.steady import predict_steady_table
 
 #: Paper, Table 1 and section 4 (for side-by-side printing only; never used in a fit).
 PAPER_FIT = {"sse": 5.1884e5, "r_square": 0.9918, "adj_r_square": 0.9912, "rmse": 44.4159}
@@ -59,7 +59,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     """
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not force and not _own_previous_run(out):
-        from .errors import PamError
+        from pam_casadi.errors import PamError
         raise PamError(f"{out}: folder exists and holds files that pam reproduce did not "
                        "write; nothing overwritten (pass --force to replace its files, or "
                        "--out another folder)")

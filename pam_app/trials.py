@@ -9,7 +9,7 @@ import numpy as np
 
 from pam_casadi.data import TRACE_COLUMNS, write_csv
 from pam_casadi.effects import EFFECTS, PlantEffects, draw
-from pam_casadi.synth import experiment_set, synthesize
+from .synth import experiment_set, synthesize
 
 EFFECT_ORDER = [str(e) for e in np.random.default_rng(2026).permutation(sorted(EFFECTS))]
 

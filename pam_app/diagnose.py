@@ -22,10 +22,10 @@ from pam_casadi.data import load_steady_table, load_traces
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import check_writable, write_text_safely
 
-from . import localize, report, sindy
-from .candidates import CANDIDATES, applicable, parse_candidates
-from .cases import BASELINE_FREE, SteadyCase, TraceCase, default_trace_holdout
-from .rank import Model, effect_parameters, forward_selection
+from identification.diagnosis import localize, report, sindy
+from identification.diagnosis.candidates import CANDIDATES, applicable, parse_candidates
+from identification.diagnosis.cases import BASELINE_FREE, SteadyCase, TraceCase, default_trace_holdout
+from identification.diagnosis.rank import Model, effect_parameters, forward_selection
 
 
 def data_kind(path):

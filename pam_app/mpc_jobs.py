@@ -10,9 +10,9 @@ from pam_casadi.errors import PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from .controller import LoopSettings, Reference, run_closed_loop
-from .ocp import OcpSettings
-from .schedule import plan, single_pulse, valve_rows
+from mpc.controller import LoopSettings, Reference, run_closed_loop
+from mpc.ocp import OcpSettings
+from mpc.schedule import plan, single_pulse, valve_rows
 
 
 def _write_valve_csv(path, sched, force):

@@ -1,0 +1,89 @@
+"""The actuator model as one object: parameters, CasADi functions and both edges.
+
+``model = ActuatorModel(params)`` is what every part of the toolkit takes: the simulator
+(:class:`pam_casadi.simulate.Simulator`), identification (``identification.identify``),
+diagnosis and the controller (``mpc.Controller``). It carries no physics of its own: the
+functions are those of :func:`pam_casadi.actuator.build_model`, the edges those of
+:mod:`pam_casadi.measurement`.
+"""
+import numpy as np
+
+from .actuator import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, build_model, initial_state
+from .measurement import Actuation
+from .params import NAMES, ParameterSet, default_parameters
+
+
+class ActuatorModel:
+    """The actuator: parameter set, model functions, actuation edge.
+
+    Parameters
+    ----------
+    params : ParameterSet, optional
+        Default: the calibrated built-in set.
+    smooth : bool
+        Smooth force limit (for optimisers) instead of the paper's hard clip.
+    hysteresis : bool
+        The 6-state variant with Dahl force hysteresis.
+
+    Attributes
+    ----------
+    functions : pam_casadi.actuator.ModelFunctions
+        ``ode``, ``ode_relaxed``, ``outputs``, ``static_torque``, ``air_content``,
+        ``supply_flow`` (CasADi functions of ``(x, u or w, p)``).
+    actuation : pam_casadi.measurement.Actuation
+        The valve delay of ``params``.
+    state_names, input_names, output_names : list of str
+    """
+
+    def __init__(self, params=None, smooth=False, hysteresis=False):
+        if params is not None and not isinstance(params, ParameterSet):
+            raise TypeError("params must be a ParameterSet (see pam_casadi.load_parameters)")
+        self.params = params if params is not None else default_parameters()
+        self.smooth = bool(smooth)
+        self.hysteresis = bool(hysteresis)
+        self.functions = build_model(self.smooth, self.hysteresis)
+        self.actuation = Actuation.of(self.params)
+        self.state_names = STATE_NAMES + (["z1_n", "z2_n"] if hysteresis else [])
+        self.input_names = list(INPUT_NAMES)
+        self.output_names = list(OUTPUT_NAMES)
+
+    def __repr__(self):
+        preset = self.params.meta.get("preset", "custom")
+        return (f"ActuatorModel(params={preset!r}, smooth={self.smooth}, "
+                f"hysteresis={self.hysteresis})")
+
+    @property
+    def n_x(self):
+        return self.functions.n_x
+
+    @property
+    def p(self):
+        """The parameter vector (numpy, :data:`pam_casadi.params.NAMES` order)."""
+        return self.params.vector()
+
+    def with_params(self, params=None, **changes):
+        """The same model with another parameter set, or some values changed by name."""
+        base = params if params is not None else self.params
+        return ActuatorModel(base.replace(**changes) if changes else base, self.smooth,
+                             self.hysteresis)
+
+    def variant(self, smooth=None, hysteresis=None):
+        """The same parameters with other model flags."""
+        return ActuatorModel(self.params, self.smooth if smooth is None else smooth,
+                             self.hysteresis if hysteresis is None else hysteresis)
+
+    def initial_state(self, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0):
+        """State at rest from gauge pressures [kPa] (true, not readings) and angle [deg]."""
+        return initial_state(self.params, p1_kpa, p2_kpa, theta_deg, self.n_x)
+
+    def rhs(self, x, u):
+        """``dx/dt`` (numpy) at state ``x`` for valve codes ``u`` (-1, 0, +1)."""
+        return np.array(self.functions.ode(x, u, self.p)).ravel()
+
+    def outputs(self, x):
+        """Readings of state ``x`` as a dict (:data:`pam_casadi.actuator.OUTPUT_NAMES`)."""
+        y = np.array(self.functions.outputs(x, self.p)).ravel()
+        return dict(zip(self.output_names, (float(v) for v in y)))
+
+    def parameter_names(self):
+        return list(NAMES)
