@@ -17,8 +17,10 @@ needs_cc = pytest.mark.skipif(CC is None or shutil.which("make") is None,
                               reason="no gcc/make on this machine: C export not compiled")
 
 
-def build(folder, target="all"):
-    res = subprocess.run(["make", "-C", str(folder), f"CC={CC}", "CFLAGS=-O2 -Wall -Werror",
+def build(folder, target="all", opt="-O0"):
+    """``make`` with warnings as errors; the fast tier compiles at -O0 (a third of the
+    time), the slow tier at the Makefile's -O2 too (:func:`test_optimised_build_is_clean`)."""
+    res = subprocess.run(["make", "-C", str(folder), f"CC={CC}", f"CFLAGS={opt} -Wall -Werror",
                           target], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr[-3000:]
 
@@ -80,6 +82,21 @@ def test_example_matches_pam_simulate(exported, params, tmp_path, capsys):
 
 
 @needs_cc
+@pytest.mark.slow
+def test_optimised_build_is_clean(exported, tmp_path, params, rng):
+    """At -O2 gcc also warns about what only its optimiser sees; the result must not move."""
+    export_c(tmp_path, params)
+    build(tmp_path, "libpam_model.so", opt="-O2")
+    x, u, _, dt = random_inputs(params, rng, 200)
+    a = np.array(ca.external("pam_step", str(tmp_path / "libpam_model.so")).map(200)(
+        x, u, params.vector(), dt))
+    b = np.array(ca.external("pam_step", str(exported / "libpam_model.so")).map(200)(
+        x, u, params.vector(), dt))
+    assert max_relative_error(a, b) <= 1e-12
+
+
+@needs_cc
+@pytest.mark.slow
 def test_baked_export(tmp_path, params, rng):
     export_c(tmp_path, params, baked=True, substeps=2)
     build(tmp_path, "libpam_model.so")
