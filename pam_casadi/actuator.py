@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from . import muscle, valve
+from .errors import PamError
 from .measurement import pressure_reading_kpa
 from .params import NAMES, symbols
 
@@ -233,6 +234,35 @@ def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0, n_x=4):
     pa = params["p_atm_pa"]
     x = [np.radians(theta_deg), 0.0, pa + p1_kpa * 1e3, pa + p2_kpa * 1e3]
     return np.array(x + [0.0] * (n_x - 4))
+
+
+#: Contractions a state may have: a FESTO muscle contracts up to 25 % and is not made to be
+#: stretched; a few percent either side are allowed for mounting and overshoot.
+CONTRACTION_RANGE = (-0.05, 0.30)
+
+
+def check_state(x, params, what="state"):
+    """Refuse a physically impossible state: absolute pressures must be positive and each
+    muscle's contraction within :data:`CONTRACTION_RANGE`.
+
+    Raises
+    ------
+    PamError
+        Naming the quantity, its value and its range.
+    """
+    x = np.asarray(x, float).ravel()
+    if not np.all(np.isfinite(x)):
+        raise PamError(f"{what}: not finite ({x})")
+    for i in (2, 3):
+        if x[i] <= 0:
+            raise PamError(f"{what}: muscle {i - 1} pressure {(x[i] - params['p_atm_pa']) / 1e3:g}"
+                           " kPa gauge is below vacuum")
+    lo, hi = CONTRACTION_RANGE
+    for i, k in enumerate(contractions(x[0], params), start=1):
+        if not lo <= k <= hi:
+            raise PamError(f"{what}: theta = {np.degrees(x[0]):g} deg puts muscle {i} at "
+                           f"{100 * k:.1f} % contraction, outside [{100 * lo:g}, {100 * hi:g}] %")
+    return x
 
 
 def pad_state(x0, n_x):

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import PamError
+from .params import SPEC_BY_NAME
 
 
 @dataclass(frozen=True)
@@ -23,6 +24,31 @@ class Effect:
     params: tuple           # parameter-vector names set by the values (in order)
     plausible: tuple        # (low, high) of the first value, for random draws
     n_values: int = 1
+    #: factor from the value's unit to the parameter's SI unit (kPa -> Pa: 1e3)
+    to_si: float = 1.0
+
+    def changes(self, values):
+        """Parameter-vector changes for ``values`` (in :attr:`units`), checked against each
+        parameter's physical range (:data:`pam_casadi.params.SPECS` bounds).
+
+        A second value left out repeats the first where both are of one kind (the two
+        sensor offsets), and takes its "off" value otherwise (no pressure dependence of
+        the force scale; the hysteresis keeps its nominal build-up width).
+        """
+        values = list(values)
+        if self.name == "sensor_offset" and len(values) == 1:
+            values = values * 2
+        out = {}
+        for p, v in zip(self.params, values):
+            v = float(v) * self.to_si
+            lo, hi = SPEC_BY_NAME[p].bounds
+            if not (np.isfinite(v) and lo <= v <= hi):
+                raise PamError(f"effect {self.name}: {p} = {v:g} {SPEC_BY_NAME[p].unit} is "
+                               f"outside its physical range [{lo:g}, {hi:g}]")
+            out[p] = v
+        if self.name == "force_scale" and len(values) == 1:
+            out["force_scale_per_mpa"] = 0.0
+        return out
 
 
 EFFECTS = {e.name: e for e in [
@@ -42,9 +68,9 @@ EFFECTS = {e.name: e for e in [
            "s0 + s1 p[MPa] (values: s0[,s1])", "-, 1/MPa",
            ("force_scale", "force_scale_per_mpa"), (0.85, 1.15), 2),
     Effect("supply_droop", "supply pressure sagging per filling valve", "kPa",
-           ("supply_droop_pa",), (10.0, 60.0)),
+           ("supply_droop_pa",), (10.0, 60.0), to_si=1e3),
     Effect("sensor_offset", "pressure sensor offsets (values: p1[,p2])", "kPa",
-           ("p1_sensor_offset_pa", "p2_sensor_offset_pa"), (5.0, 15.0), 2),
+           ("p1_sensor_offset_pa", "p2_sensor_offset_pa"), (5.0, 15.0), 2, to_si=1e3),
     Effect("hysteresis", "rate-independent force hysteresis in the muscles, Dahl model "
            "(values: amplitude[,width]: force [N], contraction change of build-up [-])",
            "N, -", ("hysteresis_n", "hysteresis_width"), (10.0, 40.0), 2),
@@ -101,6 +127,7 @@ def parse_effect(spec):
         raise PamError(f"--effect {name} takes 1 to {eff.n_values} value(s) [{eff.units}]")
     if not all(np.isfinite(values)):
         raise PamError(f"--effect {name}: values must be finite")
+    eff.changes(values)  # physically impossible values are refused here, where they enter
     return name, values
 
 
@@ -110,24 +137,17 @@ class PlantEffects:
 
     values: dict   # name -> list of values
 
+    def __post_init__(self):
+        for name, vals in self.values.items():
+            if name not in EFFECTS:
+                raise PamError(f"unknown effect '{name}'; known: {', '.join(EFFECTS)}")
+            EFFECTS[name].changes(vals)  # refuses physically impossible values
+
     def apply_to(self, params):
         """Parameter set with the parameter-type effects switched on."""
         changes = {}
         for name, vals in self.values.items():
-            eff = EFFECTS[name]
-            if name == "sensor_offset":
-                changes["p1_sensor_offset_pa"] = 1e3 * vals[0]
-                changes["p2_sensor_offset_pa"] = 1e3 * (vals[1] if len(vals) > 1 else vals[0])
-                continue
-            if name == "supply_droop":
-                changes["supply_droop_pa"] = 1e3 * vals[0]
-                continue
-            if name == "force_scale":
-                changes["force_scale"] = vals[0]
-                changes["force_scale_per_mpa"] = vals[1] if len(vals) > 1 else 0.0
-                continue
-            for p, v in zip(eff.params, vals):
-                changes[p] = v
+            changes.update(EFFECTS[name].changes(vals))
         return params.replace(**changes) if changes else params
 
     @property

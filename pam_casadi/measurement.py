@@ -93,10 +93,17 @@ class Actuation:
         """The actuation edge of a parameter set (its ``valve_delay_s``)."""
         return cls(float(params["valve_delay_s"]))
 
+    def arrival(self, t_command):
+        """When commands sent at ``t_command`` [s] move the valves: ``t + delay_s``."""
+        return np.asarray(t_command, float) + self.delay_s
+
     def applied(self, commands):
         """The schedule the valves follow for command schedule ``commands``: every row
         ``delay_s`` later, both valves holding until the first command arrives."""
-        return commands.delayed(self.delay_s)
+        if self.delay_s <= 0:
+            return commands
+        return ValveSchedule(np.r_[0.0, self.arrival(commands.t_s)], np.r_[0, commands.valve1],
+                             np.r_[0, commands.valve2])
 
     def applied_codes(self, commands, t):
         """Codes acting at times ``t`` [s] (two arrays)."""
@@ -142,8 +149,7 @@ class ValveLine:
         Each command acts from its send time plus the delay; the code in force at ``t0``
         is whatever arrived last before it (the previous command, not a hold).
         """
-        d = self.actuation.delay_s
-        arrivals = [(t + d, c) for t, c in zip(self._t, self._codes)]
+        arrivals = list(zip(self.actuation.arrival(self._t), self._codes))
         current = self.initial
         rows = []
         for ta, c in arrivals:

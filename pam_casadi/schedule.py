@@ -80,14 +80,6 @@ class ValveSchedule:
         stops = starts[1:] + [float(t_end)]
         return [(a, b, tuple(int(c[0]) for c in self.codes_at(a))) for a, b in zip(starts, stops)]
 
-    def delayed(self, delay):
-        """The schedule as the valves see it: every command ``delay`` [s] later (both
-        valves hold until the first command arrives)."""
-        if delay <= 0:
-            return self
-        return ValveSchedule(np.r_[0.0, self.t_s + delay], np.r_[0, self.valve1],
-                             np.r_[0, self.valve2])
-
     def last_switch(self):
         """Time of the last row [s]."""
         return float(self.t_s[-1])

@@ -14,7 +14,7 @@ import numpy as np
 
 from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state
 from .errors import SolverError
-from .measurement import SIGNALS, Actuation, Sensors, ValveLine
+from .measurement import SIGNALS, Actuation, ValveLine, named
 from .model import ActuatorModel
 from .params import default_parameters
 from .schedule import ValveSchedule
@@ -415,8 +415,8 @@ def _event_intervals(schedule, t_samples, delay_ref):
     """
     t0, t_end = t_samples[0], t_samples[-1]
     switches = []
-    for t, c1, c2 in zip(schedule.t_s, schedule.valve1, schedule.valve2):
-        t_true = t + delay_ref
+    arrivals = Actuation(delay_ref).arrival(schedule.t_s)
+    for t_true, c1, c2 in zip(arrivals, schedule.valve1, schedule.valve2):
         t_order = t_true
         while np.min(np.abs(t_samples - t_order)) < 1e-9:
             t_order += 1e-6
@@ -444,6 +444,41 @@ def same_event_order(schedule, t_samples, delay_a, delay_b):
         iv = _event_intervals(schedule, np.asarray(t_samples, float), d)
         return [(m, c, s) for _, m, c, s in iv]
     return order(delay_a) == order(delay_b)
+
+
+def _shoot_intervals(intervals, x_now, integrate, delay_change):
+    """States at the samples, integrating interval by interval (see :func:`trace_function`).
+
+    ``x_now`` is a one-element list holding the running state (updated in place);
+    ``integrate(m, codes, h)`` integrates ``m`` steps of length ``h`` from it; an interval
+    that starts or ends at a delayed switch lasts ``h + moves * delay_change``.
+    """
+    cols = [x_now[0]]
+    i = 0
+    while i < len(intervals):
+        h, moves, codes, is_sample = intervals[i]
+        if moves != 0:
+            x_now[0] = integrate(1, codes, h + moves * delay_change)
+            if is_sample:
+                cols.append(x_now[0])
+            i += 1
+            continue
+        if h <= 1e-12:  # two switches at the same time, or nothing in between
+            if is_sample:
+                cols.append(x_now[0])
+            i += 1
+            continue
+        j = i  # a run of equal fixed steps between samples, all with the same codes
+        while (j + 1 < len(intervals) and intervals[j + 1][1] == 0 and intervals[j + 1][3]
+               and is_sample and intervals[j + 1][2] == codes
+               and abs(intervals[j + 1][0] - h) <= 1e-9 * h):
+            j += 1
+        m = j - i + 1
+        xf = integrate(m, codes, h)
+        cols += [xf[:, k] for k in range(m) if intervals[i + k][3]]
+        x_now[0] = xf[:, -1]
+        i = j + 1
+    return cols
 
 
 def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
@@ -483,42 +518,17 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
     model = build_model(False, hysteresis)
     t_samples = np.asarray(t_samples, float)
     p = ca.MX.sym("p", model.n_p)
-    from .params import NAMES
-    delay = p[NAMES.index("valve_delay_s")]
     d_ref = 0.0 if delay_ref is None else float(delay_ref)
     x0_in = ca.MX.sym("x0", model.n_x)
     x = x0_in if x0 is None else ca.DM(pad_state(x0, model.n_x))
-    cols = [x]
-    intervals = _event_intervals(schedule, t_samples, d_ref)
-    i = 0
-    while i < len(intervals):
-        h, moves, codes, is_sample = intervals[i]
-        if moves != 0:
-            xf = _grid_integrator(1, reltol, abstol, hysteresis)(
-                x0=x, p=ca.vertcat(ca.DM(codes), p, h + moves * (delay - d_ref)))["xf"]
-            if is_sample:
-                cols.append(xf)
-            x = xf
-            i += 1
-            continue
-        if h <= 1e-12:  # two switches at the same time, or nothing in between
-            if is_sample:
-                cols.append(x)
-            i += 1
-            continue
-        j = i  # a run of equal fixed steps between samples, all with the same codes
-        while (j + 1 < len(intervals) and intervals[j + 1][1] == 0 and intervals[j + 1][3]
-               and is_sample and intervals[j + 1][2] == codes
-               and abs(intervals[j + 1][0] - h) <= 1e-9 * h):
-            j += 1
-        m = j - i + 1
-        xf = _grid_integrator(m, reltol, abstol, hysteresis)(
-            x0=x, p=ca.vertcat(ca.DM(codes), p, h))["xf"]
-        for k in range(m):
-            if intervals[i + k][3]:
-                cols.append(xf[:, k])
-        x = xf[:, -1]
-        i = j + 1
+    x_now = [x]
+
+    def integrate(m, codes, h):
+        return _grid_integrator(m, reltol, abstol, hysteresis)(
+            x0=x_now[0], p=ca.vertcat(ca.DM(codes), p, h))["xf"]
+
+    cols = _shoot_intervals(_event_intervals(schedule, t_samples, d_ref), x_now, integrate,
+                            named(p)["valve_delay_s"] - d_ref)
     xs = ca.horzcat(*cols)
     y = model.outputs.map(xs.shape[1])(xs, ca.repmat(p, 1, xs.shape[1]))
     outs, onames = ([y[:5, :], xs], ["Y", "X"]) if with_states else ([y[:5, :]], ["Y"])
