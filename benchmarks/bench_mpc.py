@@ -23,38 +23,37 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mpc.controller import LoopSettings, Reference, run_closed_loop  # noqa: E402
-from mpc.ocp import HOLD, X_SCALE, OcpSettings, RelaxedOCP  # noqa: E402
-from mpc.schedule import plan  # noqa: E402
-from pam_casadi import Simulator, ValveSchedule, default_parameters, initial_state  # noqa: E402
+from mpc import (LoopSettings, OcpDescription, OcpSettings, Reference, RelaxedOCP,  # noqa: E402
+                 plan, run_closed_loop)
+from mpc.ocp import HOLD, X_SCALE  # noqa: E402
+from pam_casadi import default_parameters, initial_state  # noqa: E402
+from pam_casadi.model import ActuatorModel  # noqa: E402
+from pam_casadi.simulate import Simulator  # noqa: E402
 
 
 def loop_summary(res):
-    return {"steps": res["steps"], "solve_time_ms": res["solve_time_ms"],
-            "switches": res["switches"], "air_nl": res["air_nl"],
-            "fallbacks": res["fallbacks"]["count"], "tracking_rmse_deg": res["tracking_rmse_deg"]}
+    """The figures of a :class:`mpc.ClosedLoopResult` that the README quotes."""
+    return {"steps": res.steps, "solve_time_ms": res.solve_time_ms, "switches": res.switches,
+            "air_nl": res.air_nl, "fallbacks": res.fallbacks["count"],
+            "tracking_rmse_deg": res.tracking_rmse_deg}
 
 
 def dompc_loop(params, ref, settings, n_steps):
+    """do-mpc on the same relaxed problem: the dynamics, stage, terminal and air terms of
+    :class:`mpc.OcpDescription` (states scaled as in the NLP), switching as do-mpc's
+    ``rterm``; per-step solve times of ``n_steps`` samples against the nominal plant."""
     import casadi as ca
     import do_mpc
-    from pam_casadi.actuator import build_model
-    from pam_casadi.simulate import rk4_step_function
     s = settings
-    step = rk4_step_function(s.substeps, smooth=True, relaxed=True)
-    model_pam = build_model(smooth=True)
-    pv = ca.DM(params.vector())
-    S = ca.DM(X_SCALE)
+    problem = OcpDescription(params, s)
+    S = X_SCALE
     m = do_mpc.model.Model("discrete")
     x = m.set_variable("_x", "x", (4, 1))
     w = m.set_variable("_u", "w", (6, 1))
     r = m.set_variable("_tvp", "ref")
-    m.set_rhs("x", step(x * S, w, pv, s.dt) / S)
-    deg = 180 / np.pi
-    m.set_expression("stage", s.dt * s.q_theta * (x[0] * deg - r) ** 2
-                     + s.r_air * 1e3 * s.dt * model_pam.supply_flow(x * S, w, pv))
-    m.set_expression("term", s.q_theta_terminal * (x[0] * deg - r) ** 2
-                     + s.q_omega_terminal * (x[1] * 10 * deg) ** 2)
+    m.set_rhs("x", problem.step(x * S, w) / S)
+    m.set_expression("stage", problem.stage_residual(x * S, r) ** 2 + problem.air(x * S, w))
+    m.set_expression("term", ca.sumsqr(problem.terminal_residual(x * S, r)))
     m.setup()
     mpc = do_mpc.controller.MPC(m)
     mpc.settings.n_horizon = s.n
@@ -79,8 +78,9 @@ def dompc_loop(params, ref, settings, n_steps):
 
     mpc.set_tvp_fun(tvp_fun)
     mpc.setup()
-    plant = Simulator("cvodes", dt_out=s.dt)
-    xk = initial_state(params)
+    plant = Simulator(ActuatorModel(params), dt_out=s.dt)
+    plant.reset()
+    xk = plant.x
     mpc.x0 = xk / X_SCALE
     mpc.u0 = HOLD
     mpc.set_initial_guess()
@@ -92,7 +92,8 @@ def dompc_loop(params, ref, settings, n_steps):
         times.append(time.perf_counter() - t0)
         c1 = [1, 0, -1][int(np.argmax(u[:3]))]
         c2 = [1, 0, -1][int(np.argmax(u[3:]))]
-        xk = plant.simulate(ValveSchedule([0.0], [c1], [c2]), s.dt, xk, params).x[:, -1]
+        plant.make_step((c1, c2))
+        xk = plant.x
     ms = 1e3 * np.array(times)
     return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
             "max": float(np.max(ms)), "steps_run": n_steps}
@@ -110,8 +111,8 @@ def main(argv=None):
     out = {}
     log = (lambda msg: print(msg, file=sys.stderr))
     log("1. nominal closed loop, RTI ...")
-    res, _ = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
-                             scheme="rti")
+    res = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
+                          scheme="rti")
     out["nominal_rti"] = loop_summary(res)
     out["mismatch_rti"] = {}
     for factor in (1.2, 0.8):
@@ -120,13 +121,13 @@ def main(argv=None):
                                force_scale=factor * params["force_scale"])
         log(f"2. plant with C, R, force scale x{factor} ...")
         # the target for a mismatched plant is +-1 deg: settling is counted in that band
-        res, _ = run_closed_loop(params, plant, ref, settings, LoopSettings(settle_band_deg=1.0),
-                                 progress=None, scheme="rti")
+        res = run_closed_loop(params, plant, ref, settings, LoopSettings(settle_band_deg=1.0),
+                              progress=None, scheme="rti")
         out["mismatch_rti"][f"x{factor}"] = loop_summary(res)
     if not args.skip_nlp:
         log("3. nominal closed loop, full IPOPT solve per sample ...")
-        res, _ = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
-                                 scheme="nlp")
+        res = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
+                              scheme="nlp")
         out["nominal_nlp_ipopt"] = loop_summary(res)
     if not args.skip_dompc:
         try:

@@ -12,6 +12,9 @@ Cost (theta in degrees, air in normal litres)::
 
     J = sum_k dt q_theta (theta_k - ref_k)^2 + q_T (theta_N - ref_N)^2 + q_w omega_N^2
         + r_switch sum_k |w_k - w_{k-1}|^2 + r_air sum_k air_k
+
+written once, as residuals and an air term, in :class:`OcpDescription`; the NLP here and
+the real-time iteration of :mod:`mpc.rti` are both built from it.
 """
 import time
 from dataclasses import dataclass, field
@@ -21,10 +24,21 @@ import numpy as np
 
 from pam_casadi.actuator import build_model
 from pam_casadi.errors import PamError
+from pam_casadi.model import ActuatorModel
+from pam_casadi.params import ParameterSet
 from pam_casadi.simulate import rk4_step_function
 
 X_SCALE = np.array([1.0, 10.0, 1e5, 1e5])  # theta rad, omega rad/s, p1, p2 Pa
 HOLD = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
+
+
+def params_of(model):
+    """The parameter set of an :class:`~pam_casadi.model.ActuatorModel` (or the set itself)."""
+    if isinstance(model, ActuatorModel):
+        return model.params
+    if not isinstance(model, ParameterSet):
+        raise PamError(f"expected an ActuatorModel or a ParameterSet, got {type(model).__name__}")
+    return model
 
 
 @dataclass
@@ -52,8 +66,13 @@ class OcpSettings:
     p_bounds_kpa : tuple
         Gauge pressure bounds [kPa]; the upper one allows some compression above supply.
     solver : {"ipopt", "fatrop"}
+        NLP solver of :class:`RelaxedOCP`.
     max_iter : int
+        Iteration limit of the NLP solver.
     tol : float
+        Convergence tolerance of the NLP solver.
+    options : dict
+        Further ``nlpsol`` options (override the defaults).
     """
 
     horizon_s: float = 0.5
@@ -85,11 +104,40 @@ class OcpSettings:
             raise PamError(f"solver must be 'ipopt' or 'fatrop', got {self.solver!r}")
         if self.theta_bounds_deg[0] >= self.theta_bounds_deg[1]:
             raise PamError("theta bounds must be increasing")
+        if self.p_bounds_kpa[0] >= self.p_bounds_kpa[1]:
+            raise PamError("pressure bounds must be increasing")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise PamError(f"substeps must be a whole number >= 1, got {self.substeps}")
+        for name in ("q_theta", "q_theta_terminal", "q_omega_terminal", "r_switch", "r_air"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise PamError(f"OCP weight {name} must be a finite number >= 0, got {v}")
+        if self.max_iter < 1 or not self.tol > 0:
+            raise PamError(f"max_iter must be >= 1 and tol > 0 (got {self.max_iter}, {self.tol})")
         return self
 
 
 @dataclass
 class OcpSolution:
+    """One solve of the relaxed OCP (NLP or real-time iteration).
+
+    Attributes
+    ----------
+    x : numpy.ndarray
+        Predicted states (4 x N+1) [rad, rad/s, Pa, Pa].
+    w : numpy.ndarray
+        Mode weights (6 x N), ``[fill, hold, exhaust]`` per valve.
+    cost : float
+        The cost ``J`` of :class:`OcpDescription` (inf on failure).
+    status : str
+        Solver status (or the reason of a failure).
+    success : bool
+    iterations : int
+    solve_time_s : float
+    raw : dict
+        Solver data for the warm start (:meth:`RelaxedOCP.shift`, :meth:`RtiOCP.shift`).
+    """
+
     x: np.ndarray          # states (4 x N+1), SI
     w: np.ndarray          # mode weights (6 x N)
     cost: float
@@ -104,63 +152,133 @@ class OcpSolution:
         return np.degrees(self.x[0])
 
 
-class RelaxedOCP:
-    """Relaxed valve-schedule OCP for one parameter set (the controller's model).
+class OcpDescription:
+    r"""The relaxed OCP written once: dynamics, cost terms as residuals, bounds, reference.
+
+    Both :class:`RelaxedOCP` (the NLP, IPOPT / FATROP) and :class:`mpc.rti.RtiOCP`
+    (a condensed Gauss-Newton QP) are built from this object, states in SI. With
+    ``x_k`` the state, ``w_k`` the six mode weights of interval ``k`` and ``ref`` the
+    reference [deg], the cost is
+
+    .. math::
+
+        J = \sum_{k=0}^{N-1} \big( r_{s}(x_k, ref_k)^2 + \lVert r_{w}(w_k, w_{k-1})\rVert^2
+            + a(x_k, w_k) \big) + \lVert r_T(x_N, ref_N) \rVert^2
+
+    with the least-squares residuals
+
+    * tracking ``r_s = sqrt(dt q_theta) (theta_k [deg] - ref_k)``,
+    * terminal ``r_T = [sqrt(q_T) (theta_N [deg] - ref_N), sqrt(q_w) omega_N [deg/s]]``,
+    * switching ``r_w = sqrt(r_switch) (w_k - w_{k-1})`` (``w_{-1}`` the weights applied
+      before the horizon),
+
+    and the air term ``a = r_air 1e3 dt q(x_k, w_k)`` (``q`` the supply flow [m3/s normal]
+    of :func:`pam_casadi.actuator.build_model`, linear in ``w``; 1e3 dt q in normal litres).
+    Dynamics: ``x_{k+1} = F(x_k, w_k)``, RK4 with ``substeps`` steps of the relaxed smooth
+    model. Bounds: theta within ``theta_bounds_deg``, both pressures within
+    ``p_atm + 1e3 p_bounds_kpa``, weights in [0, 1] summing to one per valve.
 
     Parameters
     ----------
     params : ParameterSet
-        The model the controller believes in.
+        The controller's model.
     settings : OcpSettings
     """
 
     def __init__(self, params, settings=None):
         self.params = params
         self.s = (settings or OcpSettings()).validate()
-        n, dt = self.s.n, self.s.dt
+        s = self.s
         model = build_model(smooth=True)
         pv = ca.DM(params.vector())
-        step = rk4_step_function(self.s.substeps, smooth=True, relaxed=True)
+        rk4 = rk4_step_function(s.substeps, smooth=True, relaxed=True)
+        x, w, w_before = ca.SX.sym("x", 4), ca.SX.sym("w", 6), ca.SX.sym("w_before", 6)
+        ref = ca.SX.sym("ref_deg")
+        deg = 180.0 / np.pi
+        #: one interval of the dynamics, ``(x [SI], w) -> x_next``
+        self.step = ca.Function("ocp_step", [x, w], [rk4(x, w, pv, s.dt)], ["x", "w"], ["x_next"])
+        #: tracking residual of a stage, ``(x, ref) -> r_s``
+        self.stage_residual = ca.Function(
+            "ocp_stage_residual", [x, ref], [np.sqrt(s.dt * s.q_theta) * (x[0] * deg - ref)])
+        #: terminal residuals, ``(x_N, ref_N) -> r_T`` (2)
+        self.terminal_residual = ca.Function(
+            "ocp_terminal_residual", [x, ref],
+            [ca.vertcat(np.sqrt(s.q_theta_terminal) * (x[0] * deg - ref),
+                        np.sqrt(s.q_omega_terminal) * x[1] * deg)])
+        #: switching residuals, ``(w_k, w_{k-1}) -> r_w`` (6)
+        self.switch_residual = ca.Function("ocp_switch_residual", [w, w_before],
+                                           [np.sqrt(s.r_switch) * (w - w_before)])
+        #: air term of a stage, ``(x, w) -> a`` (linear in ``w``)
+        self.air = ca.Function("ocp_air", [x, w],
+                               [s.r_air * 1e3 * s.dt * model.supply_flow(x, w, pv)])
+        th_lo, th_hi = np.radians(s.theta_bounds_deg)
+        p_lo, p_hi = (params["p_atm_pa"] + 1e3 * v for v in s.p_bounds_kpa)
+        #: state bounds [SI] (theta, omega, p1, p2)
+        self.x_lo = np.array([th_lo, -np.inf, p_lo, p_lo])
+        self.x_hi = np.array([th_hi, np.inf, p_hi, p_hi])
+
+    def objective(self, xs, ws, ref, w_prev):
+        """The cost ``J`` (see the class) of states ``xs`` (N+1 of them, SI) and weights
+        ``ws`` (N); symbolic (CasADi) or numeric."""
+        n = len(ws)
+        j = 0
+        for k in range(n):
+            j += ca.sumsqr(self.stage_residual(xs[k], ref[k]))
+            j += ca.sumsqr(self.switch_residual(ws[k], w_prev if k == 0 else ws[k - 1]))
+            j += self.air(xs[k], ws[k])
+        return j + ca.sumsqr(self.terminal_residual(xs[n], ref[n]))
+
+    def reference(self, theta_ref_deg):
+        """The reference over the horizon's N+1 points [deg]; a scalar is held."""
+        ref = np.broadcast_to(np.asarray(theta_ref_deg, float), (self.s.n + 1,)).copy()
+        if not np.all(np.isfinite(ref)):
+            raise PamError("the reference contains NaN")
+        return ref
+
+    def simulate(self, x_init, w):
+        """States under weights ``w`` (6 x K) with the OCP's own discretisation (4 x K+1)."""
+        xs = [np.asarray(x_init, float)]
+        for k in range(np.asarray(w).shape[1]):
+            xs.append(np.array(self.step(xs[-1], np.asarray(w)[:, k])).ravel())
+        return np.array(xs).T
+
+
+class RelaxedOCP:
+    """Relaxed valve-schedule OCP for one parameter set (the controller's model): the NLP
+    of :class:`OcpDescription` by direct multiple shooting, states scaled by ``X_SCALE``.
+
+    Parameters
+    ----------
+    params : ParameterSet or ActuatorModel
+        The model the controller believes in.
+    settings : OcpSettings
+    """
+
+    def __init__(self, params, settings=None):
+        self.problem = OcpDescription(params_of(params), settings)
+        self.params, self.s = self.problem.params, self.problem.s
+        n = self.s.n
         S = ca.DM(X_SCALE)
         x_init = ca.MX.sym("x_init", 4)         # scaled
         ref = ca.MX.sym("ref_deg", n + 1)
         w_prev = ca.MX.sym("w_prev", 6)
         xs = [ca.MX.sym(f"x{k}", 4) for k in range(n + 1)]
         ws = [ca.MX.sym(f"w{k}", 6) for k in range(n)]
-        z, g, lbg, ubg = [], [], [], []
-        J = 0
-        deg = 180 / np.pi
+        z, g = [], []
         for k in range(n):
             z += [xs[k], ws[k]]
-            x_next = step(xs[k] * S, ws[k], pv, dt) / S
-            g += [xs[k + 1] - x_next, ws[k][0] + ws[k][1] + ws[k][2] - 1,
-                  ws[k][3] + ws[k][4] + ws[k][5] - 1]
-            lbg += [0] * 6
-            ubg += [0] * 6
-            J += dt * self.s.q_theta * (xs[k][0] * deg - ref[k]) ** 2
-            dw = ws[k] - (w_prev if k == 0 else ws[k - 1])
-            J += self.s.r_switch * ca.sumsqr(dw)
-            J += self.s.r_air * 1e3 * dt * model.supply_flow(xs[k] * S, ws[k], pv)
+            g += [xs[k + 1] - self.problem.step(xs[k] * S, ws[k]) / S,
+                  ws[k][0] + ws[k][1] + ws[k][2] - 1, ws[k][3] + ws[k][4] + ws[k][5] - 1]
         z.append(xs[n])
-        J += self.s.q_theta_terminal * (xs[n][0] * deg - ref[n]) ** 2
-        J += self.s.q_omega_terminal * (xs[n][1] * 10 * deg) ** 2
+        J = self.problem.objective([xk * S for xk in xs], ws, ref, w_prev)
         self._z = ca.vertcat(*z)
         self._p = ca.vertcat(x_init, ref, w_prev)
         self._g = ca.vertcat(*g)
-        self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
+        self._lbg = self._ubg = np.zeros(self._g.shape[0])
         # bounds: x0 fixed through the bounds (updated per solve), weights in [0, 1]
-        th_lo, th_hi = np.radians(self.s.theta_bounds_deg)
-        pa = params["p_atm_pa"]
-        p_lo, p_hi = (pa + 1e3 * v for v in self.s.p_bounds_kpa)
-        x_lo = np.array([th_lo, -np.inf, p_lo, p_lo]) / X_SCALE
-        x_hi = np.array([th_hi, np.inf, p_hi, p_hi]) / X_SCALE
-        lo, hi = [], []
-        for k in range(n):
-            lo += [x_lo, np.zeros(6)]
-            hi += [x_hi, np.ones(6)]
-        lo.append(x_lo)
-        hi.append(x_hi)
-        self._lbx, self._ubx = np.concatenate(lo), np.concatenate(hi)
+        x_lo, x_hi = self.problem.x_lo / X_SCALE, self.problem.x_hi / X_SCALE
+        self._lbx = np.r_[np.tile(np.r_[x_lo, np.zeros(6)], n), x_lo]
+        self._ubx = np.r_[np.tile(np.r_[x_hi, np.ones(6)], n), x_hi]
         self._n_stage = 10
         self.nlp = {"x": self._z, "p": self._p, "f": J, "g": self._g}
         self._J = J
@@ -200,10 +318,8 @@ class RelaxedOCP:
         return np.concatenate(parts)
 
     def reference(self, theta_ref_deg):
-        ref = np.broadcast_to(np.asarray(theta_ref_deg, float), (self.s.n + 1,)).copy()
-        if not np.all(np.isfinite(ref)):
-            raise PamError("the reference contains NaN")
-        return ref
+        """See :meth:`OcpDescription.reference`."""
+        return self.problem.reference(theta_ref_deg)
 
     def initial_guess(self, x_init, w=None):
         """States from simulating the (default: holding) weights from ``x_init``."""
@@ -213,13 +329,8 @@ class RelaxedOCP:
         return self.pack(x, w)
 
     def simulate(self, x_init, w):
-        """States under weights ``w`` with the OCP's own discretisation (4 x N+1)."""
-        step = rk4_step_function(self.s.substeps, smooth=True, relaxed=True)
-        xs = [np.asarray(x_init, float)]
-        pv = self.params.vector()
-        for k in range(np.asarray(w).shape[1]):
-            xs.append(np.array(step(xs[-1], np.asarray(w)[:, k], pv, self.s.dt)).ravel())
-        return np.array(xs).T
+        """See :meth:`OcpDescription.simulate`."""
+        return self.problem.simulate(x_init, w)
 
     def cost(self, x_init, theta_ref_deg, w, w_prev=HOLD):
         """Cost of a given weight schedule (integer or relaxed), states by simulation.

@@ -11,10 +11,12 @@ dynamics are affine in the weights). Sum-up rounding solves it greedily with the
 minimum dwell time, solved with ``scipy.optimize.milp`` (HiGHS). Each valve is its own
 three-mode problem: the valves' CIA constraints do not couple.
 """
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
 
-from pam_casadi.errors import SolverError
+from pam_casadi.errors import PamError, SolverError
 
 CODES = np.array([1, 0, -1])  # fill, hold, exhaust: the weight order of each valve
 
@@ -41,17 +43,91 @@ def weights_of(codes1, codes2):
     return np.vstack([one(codes1), one(codes2)])
 
 
+def _sur_step(acc, a, dt):
+    """One sum-up rounding step: ``acc += a dt``, choose ``m = argmax acc``, ``acc_m -= dt``.
+
+    ``acc`` (the memory ``sum_j (a_j - b_j) dt`` [s] of one valve) is updated in place;
+    returns the chosen mode index.
+    """
+    acc += np.asarray(a, float) * dt
+    m = int(np.argmax(acc))
+    acc[m] -= dt
+    return m
+
+
 def sum_up_rounding(a, dt=1.0):
     """Sum-up rounding of one valve's relaxed weights ``a`` (3 x N) -> one-hot (3 x N)."""
     a = np.asarray(a, float)
     b = np.zeros_like(a)
     acc = np.zeros(a.shape[0])
     for k in range(a.shape[1]):
-        acc += a[:, k] * dt
-        m = int(np.argmax(acc))
-        b[m, k] = 1.0
-        acc[m] -= dt
+        b[_sur_step(acc, a[:, k], dt), k] = 1.0
     return b
+
+
+@dataclass
+class RoundingSettings:
+    """How the controller turns relaxed mode weights into valve codes.
+
+    Attributes
+    ----------
+    method : {"sur"}
+        Sum-up rounding of the first interval with the memory carried between samples
+        (:class:`SumUpRounding`); the only method for the closed loop.
+    deadband_deg : float
+        Within this angle error [deg] of a constant target (and below
+        ``deadband_speed_deg_s``) both valves hold: the relaxed optimum stays slightly
+        fractional near the target, and rounding it makes on/off valves chatter (0 switches
+        the deadband off).
+    deadband_speed_deg_s : float
+        Speed [deg/s] below which the deadband applies.
+    """
+
+    method: str = "sur"
+    deadband_deg: float = 0.15
+    deadband_speed_deg_s: float = 2.0
+
+    def validate(self):
+        if self.method != "sur":
+            raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
+        for name in ("deadband_deg", "deadband_speed_deg_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise PamError(f"{name} must be a finite number >= 0, got {v}")
+        return self
+
+
+class SumUpRounding:
+    """Sum-up rounding sample by sample, the memory carried from one sample to the next.
+
+    At each sample the first interval's relaxed weights ``a`` of each valve are added to
+    its memory, the mode with the largest accumulated weight is applied and ``dt`` taken
+    off it (:func:`sum_up_rounding` over the samples, one column at a time):
+
+        acc <- acc + a dt,   m = argmax acc,   acc_m <- acc_m - dt.
+
+    Parameters
+    ----------
+    dt : float
+        Control interval [s].
+    """
+
+    def __init__(self, dt):
+        self.dt = float(dt)
+        self.memory = np.zeros(6)
+
+    def reset(self):
+        """Forget the memory (after a hold that was not a rounding decision)."""
+        self.memory = np.zeros(6)
+
+    def make_step(self, w_first):
+        """Codes ``(valve1, valve2)`` for the first interval's weights ``w_first`` (6)."""
+        w_first = np.asarray(w_first, float).ravel()
+        codes = []
+        for v in range(2):
+            acc = self.memory[3 * v:3 * v + 3]          # a view: updated in place
+            codes.append(int(CODES[_sur_step(acc, w_first[3 * v:3 * v + 3], self.dt)]))
+        return tuple(codes)
 
 
 def integral_error(a, b, dt=1.0):
@@ -67,6 +143,10 @@ def count_switches(b):
 
 def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limit=10.0):
     """CIA of one valve's weights as a MILP with switch and dwell limits.
+
+    (One function of about 90 lines on purpose: it writes the MILP's variables and its
+    constraint families, one-hot, integral error, switch indicators, switch limit, dwell,
+    side by side, so that it reads as the formulation.)
 
     Parameters
     ----------

@@ -1,17 +1,22 @@
 """Real-time iteration: one Gauss-Newton SQP step per sample on a condensed QP.
 
-Same problem as :class:`mpc.ocp.RelaxedOCP` (same model, cost and bounds), written with four
-inputs per interval ``u = [fill1, exhaust1, fill2, exhaust2]`` (hold = 1 - fill - exhaust).
-Each sample:
+The problem is the :class:`mpc.ocp.OcpDescription` that :class:`mpc.ocp.RelaxedOCP` solves
+as an NLP (same dynamics, residuals, air term, bounds and reference check), written with
+four inputs per interval ``u = [fill1, exhaust1, fill2, exhaust2]`` (hold = 1 - fill -
+exhaust, ``w = M u + h``). Each sample:
 
 1. simulate the controller model along the shifted previous inputs ``u_bar`` and get the
    stage Jacobians ``A_k = dF/dx``, ``B_k = dF/du`` in one CasADi ``mapaccum`` call;
 2. condense: ``dx_k = sum_{j<k} G_{k,j} du_j`` with ``G_{k+1,j} = A_k G_{k,j}``,
    ``G_{j+1,j} = B_j`` (the initial state is measured, so ``dx_0 = 0``);
-3. Gauss-Newton: the tracking, terminal and switching terms are residuals ``r0 + J du``, the
-   air term a linear cost; solve ``min 1/2 du' (J'J) du + (J'r0 + c)' du`` subject to
-   ``0 <= u_bar + du <= 1``, ``fill + exhaust <= 1`` and the angle and pressure bounds
-   (linear in ``du`` through ``G``), with qpOASES (dense, small: 4N variables);
+3. Gauss-Newton: the tracking, terminal and switching residuals of the description are
+   linearised by CasADi, ``r ~ r0 + J du`` (``J = dr/dx G + dr/du``), the air term to first
+   order, ``a ~ a0 + c' du`` (``c = da/du + G' da/dx``); the QP
+
+       min  du' (J'J) du + (2 J'r0 + c)' du      (the cost J to second order, GN Hessian)
+
+   subject to ``0 <= u_bar + du <= 1``, ``fill + exhaust <= 1`` and the angle and pressure
+   bounds (linear in ``du`` through ``G``) is solved with qpOASES (dense, 4N variables);
 4. take the full step. A QP failure is reported as such (the controller then holds).
 
 Move blocking (``blocks``, default 5 single intervals then blocks of 5) keeps the QP at 36
@@ -23,10 +28,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from pam_casadi.actuator import build_model
-from pam_casadi.simulate import rk4_step_function
-
-from .ocp import HOLD, OcpSettings, OcpSolution
+from .ocp import HOLD, OcpDescription, OcpSolution, params_of
 
 # w (6) = M u (4) + h, per valve [fill, hold, exhaust] = [f, 1 - f - e, e]
 _M1 = np.array([[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]])
@@ -36,180 +38,202 @@ M[3:, 2:] = _M1
 H0 = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
 
 
-def u_of_w(w):
-    w = np.asarray(w, float)
-    return w[[0, 2, 3, 5]] if w.ndim == 1 else w[[0, 2, 3, 5], :]
-
-
 class RtiOCP:
-    """Drop-in for :class:`~mpc.ocp.RelaxedOCP` in the closed loop: one SQP step per call."""
+    """Drop-in for :class:`~mpc.ocp.RelaxedOCP` in the closed loop: one SQP step per call.
+
+    Parameters
+    ----------
+    params : ParameterSet or ActuatorModel
+        The controller's model.
+    settings : OcpSettings
+    blocks : list of int, optional
+        Move blocking: the number of intervals in each block (sum N).
+    """
 
     def __init__(self, params, settings=None, blocks=None):
-        self.params = params
-        self.s = (settings or OcpSettings()).validate()
-        n, dt = self.s.n, self.s.dt
-        if blocks is None:
-            first = min(5, n)
-            rest = n - first
-            blocks = [1] * first + [5] * (rest // 5) + ([rest % 5] if rest % 5 else [])
-        if sum(blocks) != n or min(blocks) < 1:
-            raise ValueError(f"blocks {blocks} must be positive and sum to N = {n}")
-        self.blocks = list(blocks)
-        nb = len(blocks)
-        owner = np.repeat(np.arange(nb), blocks)          # block of each interval
+        self.problem = OcpDescription(params_of(params), settings)
+        self.params, self.s = self.problem.params, self.problem.s
+        n = self.s.n
+        self.blocks = _default_blocks(n) if blocks is None else list(blocks)
+        if sum(self.blocks) != n or min(self.blocks) < 1:
+            raise ValueError(f"blocks {self.blocks} must be positive and sum to N = {n}")
+        nb = len(self.blocks)
+        self._owner = np.repeat(np.arange(nb), self.blocks)   # block of each interval
         e = np.zeros((n, nb))
-        e[np.arange(n), owner] = 1.0
-        self._owner = owner
+        e[np.arange(n), self._owner] = 1.0
         self._e4 = np.kron(e, np.eye(4))                  # (4n x 4nb)
-        model = build_model(smooth=True)
-        step = rk4_step_function(self.s.substeps, smooth=True, relaxed=True)
-        pv = ca.DM(params.vector())
-        x = ca.SX.sym("x", 4)
-        u = ca.SX.sym("u", 4)
-        w = ca.mtimes(ca.DM(M), u) + ca.DM(H0)
-        xn = step(x, w, pv, dt)
-        q = model.supply_flow(x, ca.DM([1, 0, 0, 0, 0, 0]), pv)  # fill flow of muscle 1
-        q2 = model.supply_flow(x, ca.DM([0, 0, 0, 1, 0, 0]), pv)
-        stage = ca.Function("rti_stage", [x, u],
-                            [xn, ca.jacobian(xn, x), ca.jacobian(xn, u), ca.vertcat(q, q2)])
-        self._chain = stage.mapaccum("rti_chain", n, [0], [0])
-        self._step = step
-        self._pv = params.vector()
-        pa = params["p_atm_pa"]
-        self._th_lo, self._th_hi = np.radians(self.s.theta_bounds_deg)
-        self._p_lo, self._p_hi = (pa + 1e3 * v for v in self.s.p_bounds_kpa)
+        self._build_functions()
         nv, nc = 4 * nb, 2 * nb + 3 * n
         self._qp = ca.conic("rti_qp", "qpoases",
                             {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)},
                             {"printLevel": "none", "error_on_fail": False, "sparse": False})
-        self._u = None
+
+    def _build_functions(self):
+        """The description's terms and their Jacobians as CasADi functions of ``(x, u)``."""
+        pr, n = self.problem, self.s.n
+        x, u, ref = ca.SX.sym("x", 4), ca.SX.sym("u", 4), ca.SX.sym("ref")
+        w = ca.mtimes(ca.DM(M), u) + ca.DM(H0)
+        xn = pr.step(x, w)
+        stage = ca.Function("rti_stage", [x, u],
+                            [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
+        self._chain = stage.mapaccum("rti_chain", n, [0], [0])
+        rs, air = pr.stage_residual(x, ref), pr.air(x, w)
+        self._stage_terms = ca.Function(
+            "rti_stage_terms", [x, u, ref],
+            [rs, ca.jacobian(rs, x), air, ca.jacobian(air, x), ca.jacobian(air, u)]).map(n)
+        rt = pr.terminal_residual(x, ref)
+        self._terminal = ca.Function("rti_terminal", [x, ref], [rt, ca.jacobian(rt, x)])
+        us, w_prev = ca.SX.sym("U", 4, n), ca.SX.sym("w_prev", 6)
+        ws = ca.mtimes(ca.DM(M), us) + ca.repmat(ca.DM(H0), 1, n)
+        rw = ca.vertcat(*[pr.switch_residual(ws[:, k], w_prev if k == 0 else ws[:, k - 1])
+                          for k in range(n)])
+        u_flat = ca.vec(us)
+        self._switching = ca.Function("rti_switching", [u_flat, w_prev], [rw])
+        # the switching residual is linear in u: its Jacobian is a constant, taken once
+        d_rw = ca.jacobian(rw, u_flat)
+        assert not ca.depends_on(d_rw, ca.vertcat(u_flat, w_prev))
+        self._switching_jac = np.array(ca.Function("rti_switching_jac", [], [d_rw])()["o0"])
 
     # -- interface shared with RelaxedOCP ---------------------------------------------------
     def reference(self, theta_ref_deg):
-        return np.broadcast_to(np.asarray(theta_ref_deg, float), (self.s.n + 1,)).copy()
+        """See :meth:`mpc.ocp.OcpDescription.reference`."""
+        return self.problem.reference(theta_ref_deg)
 
     def simulate(self, x_init, w):
-        xs = [np.asarray(x_init, float)]
-        for k in range(np.asarray(w).shape[1]):
-            xs.append(np.array(self._step(xs[-1], np.asarray(w)[:, k], self._pv,
-                                          self.s.dt)).ravel())
-        return np.array(xs).T
+        """See :meth:`mpc.ocp.OcpDescription.simulate`."""
+        return self.problem.simulate(x_init, w)
 
     def shift(self, solution):
+        """Warm start for the next sample: drop the first interval, repeat the last one."""
         u = solution.raw["u"]
         return {"u": np.c_[u[:, 1:], u[:, -1:]]}
 
-    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None):
-        t0 = time.perf_counter()
-        s, n, dt = self.s, self.s.n, self.s.dt
-        deg = 180.0 / np.pi
+    def condensed_qp(self, x_init, theta_ref_deg, w_prev=HOLD, u_bar=None):
+        """The Gauss-Newton QP in ``du`` at the linearisation point ``u_bar`` (4 x N).
+
+        Returns
+        -------
+        dict or None
+            ``qp`` (the ``conic`` arguments h, g, a, lba, uba, lbx, ubx over the block
+            variables), ``jac``, ``r0`` (residuals), ``c`` (air gradient), ``air0``, ``g``
+            (the condensing matrices, N x 4 x 4N: ``dx_{k+1} = g[k] du``), ``x_bar``
+            (4 x N states at k = 1..N), ``u_bar``; None if the linearisation is not finite.
+        """
+        n = self.s.n
         ref = self.reference(theta_ref_deg)
-        u_bar = np.zeros((4, n)) if warm is None else np.asarray(warm["u"], float)
+        u_bar = np.zeros((4, n)) if u_bar is None else np.asarray(u_bar, float)
         x_init = np.asarray(x_init, float)
-        xs, a_all, b_all, q_all = (np.array(v) for v in self._chain(x_init, u_bar))
+        xs, a_all, b_all = (np.array(v) for v in self._chain(x_init, u_bar))
         if not np.all(np.isfinite(xs)):
-            return self._fail("linearisation not finite", t0)
-        a = a_all.reshape(4, n, 4).transpose(1, 0, 2)   # [k] 4 x 4
-        b = b_all.reshape(4, n, 4).transpose(1, 0, 2)   # [k] 4 x 4
-        # condensing: G[k] (4 x 4n) maps du to dx_{k+1}
-        g = np.zeros((n, 4, 4 * n))
-        g[0, :, 0:4] = b[0]
-        for k in range(1, n):
-            g[k] = a[k] @ g[k - 1]
-            g[k, :, 4 * k:4 * k + 4] = b[k]
-        th_bar = xs[0]                                    # theta at k = 1..n
-        # residuals r = r0 + J du
-        rows_j, rows_r = [], []
-        wk = np.sqrt(dt * s.q_theta) * deg
-        rows_j.append(wk * g[:-1, 0, :])
-        rows_r.append(wk * th_bar[:-1] - np.sqrt(dt * s.q_theta) * ref[1:n])
-        wt = np.sqrt(s.q_theta_terminal) * deg
-        rows_j.append(wt * g[-1:, 0, :])
-        rows_r.append(np.array([wt * th_bar[-1] - np.sqrt(s.q_theta_terminal) * ref[n]]))
-        wo = np.sqrt(s.q_omega_terminal) * 10 * deg / 10.0
-        rows_j.append(wo * g[-1:, 1, :])
-        rows_r.append(np.array([wo * xs[1, -1]]))
-        ws = np.sqrt(s.r_switch)
-        sw_j = np.zeros((6 * n, 4 * n))
-        sw_r = np.zeros(6 * n)
-        for k in range(n):
-            sw_j[6 * k:6 * k + 6, 4 * k:4 * k + 4] = ws * M
-            if k == 0:
-                sw_r[0:6] = ws * (M @ u_bar[:, 0] + H0 - w_prev)
-            else:
-                sw_j[6 * k:6 * k + 6, 4 * k - 4:4 * k] = -ws * M
-                sw_r[6 * k:6 * k + 6] = ws * (M @ (u_bar[:, k] - u_bar[:, k - 1]))
-        rows_j.append(sw_j)
-        rows_r.append(sw_r)
-        jac = np.vstack(rows_j)
-        r0 = np.concatenate(rows_r)
-        # air: linear in u at the linearisation point (fill weights times the fill flows)
-        x_k = np.c_[x_init, xs[:, :-1]]
-        q_k = np.c_[np.array(self._fill_flows(x_k))]
-        c = np.zeros(4 * n)
-        c[0::4] = s.r_air * 1e3 * dt * q_k[0]
-        c[2::4] = s.r_air * 1e3 * dt * q_k[1]
+            return None
+        g = condense(a_all.reshape(4, n, 4).transpose(1, 0, 2),
+                     b_all.reshape(4, n, 4).transpose(1, 0, 2))
+        jac, r0, c, air0 = self._linearised_cost(x_init, xs, u_bar, ref, w_prev, g)
         e4 = self._e4
-        nb = len(self.blocks)
         jb = jac @ e4
-        hess = jb.T @ jb + 1e-8 * np.eye(4 * nb)
-        grad = jb.T @ r0 + e4.T @ c
-        # constraints, per block: every interval of a block must satisfy them
-        ub = u_bar.T.ravel()
+        qp = {"h": 2.0 * jb.T @ jb + 1e-8 * np.eye(e4.shape[1]), "g": 2.0 * jb.T @ r0 + e4.T @ c,
+              **self._constraints(xs, u_bar, g)}
+        return {"qp": qp, "jac": jac, "r0": r0, "c": c, "air0": air0, "g": g, "x_bar": xs,
+                "u_bar": u_bar}
+
+    def _linearised_cost(self, x_init, xs, u_bar, ref, w_prev, g):
+        """Residuals ``r0`` and their condensed Jacobian ``J`` (tracking k = 0..N-1,
+        terminal, switching, in that order), the air term ``a0`` and its condensed gradient
+        ``c``, all from the description's expressions (CasADi Jacobians)."""
+        n = self.s.n
+        x_k = np.c_[x_init, xs[:, :-1]]                    # states at k = 0..N-1
+        rs, drs, air, dair_x, dair_u = (np.array(v) for v in
+                                        self._stage_terms(x_k, u_bar, ref[:n]))
+        gx = np.r_[np.zeros((1, 4, 4 * n)), g[:-1]]        # dx_k / du, k = 0..N-1
+        rt, drt = (np.array(v) for v in self._terminal(xs[:, -1], ref[n]))
+        rw = np.array(self._switching(u_bar.ravel(order="F"), w_prev))
+        jac = np.vstack([np.einsum("ki,kij->kj", drs.reshape(n, 4), gx), drt @ g[-1],
+                         self._switching_jac])
+        r0 = np.r_[rs.ravel(), rt.ravel(), rw.ravel()]
+        c = dair_u.reshape(n, 4).ravel() + np.einsum("ki,kij->j", dair_x.reshape(n, 4), gx)
+        return jac, r0, c, float(np.sum(air))
+
+    def _constraints(self, xs, u_bar, g):
+        """Bounds of the QP in the block variables: inputs in [0, 1], fill + exhaust <= 1
+        per valve, and the description's state bounds linearised through ``g`` (a bound
+        already violated at the linearisation point is relaxed to it)."""
+        n, nb, e4 = self.s.n, len(self.blocks), self._e4
         lbx = np.full(4 * nb, -np.inf)
         ubx = np.full(4 * nb, np.inf)
-        sums = np.zeros(2 * nb) + np.inf
-        for k in range(n):
+        sums = np.full(2 * nb, np.inf)
+        for k in range(n):  # every interval of a block must satisfy them
             bk = self._owner[k]
             lbx[4 * bk:4 * bk + 4] = np.maximum(lbx[4 * bk:4 * bk + 4], -u_bar[:, k])
             ubx[4 * bk:4 * bk + 4] = np.minimum(ubx[4 * bk:4 * bk + 4], 1.0 - u_bar[:, k])
             sums[2 * bk] = min(sums[2 * bk], 1.0 - u_bar[0, k] - u_bar[1, k])
             sums[2 * bk + 1] = min(sums[2 * bk + 1], 1.0 - u_bar[2, k] - u_bar[3, k])
-        a_rows, lba, uba = [], [], []
-        sel = np.zeros((2 * nb, 4 * nb))
-        for bk in range(nb):
-            sel[2 * bk, 4 * bk] = sel[2 * bk, 4 * bk + 1] = 1.0
-            sel[2 * bk + 1, 4 * bk + 2] = sel[2 * bk + 1, 4 * bk + 3] = 1.0
-        a_rows.append(sel)
-        lba.append(np.full(2 * nb, -np.inf))
-        uba.append(sums)
-        for i, (lo, hi) in ((0, (self._th_lo, self._th_hi)), (2, (self._p_lo, self._p_hi)),
-                            (3, (self._p_lo, self._p_hi))):
-            a_rows.append(g[:, i, :] @ e4)
-            lba.append(lo - xs[i])
-            uba.append(hi - xs[i])
-        amat = np.vstack(a_rows)
-        lba, uba = np.concatenate(lba), np.concatenate(uba)
-        # a state bound that is already violated at the linearisation point is relaxed to it
-        lba = np.minimum(lba, 0.0)
-        uba = np.maximum(uba, 0.0)
-        sol = self._qp(h=hess, g=grad, a=amat, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        sel = np.kron(np.eye(2 * nb), [[1.0, 1.0]])      # fill + exhaust of each valve
+        rows, lba, uba = [sel], [np.full(2 * nb, -np.inf)], [sums]
+        x_lo, x_hi = self.problem.x_lo, self.problem.x_hi
+        for i in (0, 2, 3):                               # theta, p1, p2 (omega is free)
+            rows.append(g[:, i, :] @ e4)
+            lba.append(x_lo[i] - xs[i])
+            uba.append(x_hi[i] - xs[i])
+        return {"a": np.vstack(rows), "lba": np.minimum(np.concatenate(lba), 0.0),
+                "uba": np.maximum(np.concatenate(uba), 0.0), "lbx": lbx, "ubx": ubx}
+
+    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None):
+        """One real-time iteration from state ``x_init`` (SI): the QP of
+        :meth:`condensed_qp` at the warm start's inputs (default all valves holding), full
+        step. Returns an :class:`~mpc.ocp.OcpSolution` (predicted states linearised)."""
+        t0 = time.perf_counter()
+        n = self.s.n
+        lin = self.condensed_qp(x_init, theta_ref_deg, w_prev,
+                                None if warm is None else warm["u"])
+        if lin is None:
+            return self._fail("linearisation not finite", t0)
+        sol = self._qp(**lin["qp"])
         st = self._qp.stats()
-        du = e4 @ np.array(sol["x"]).ravel()
+        du = self._e4 @ np.array(sol["x"]).ravel()
         if not st.get("success", False) or not np.all(np.isfinite(du)):
             return self._fail(f"QP (qpOASES) failed: {st.get('return_status', '?')}", t0)
-        u_new = np.clip(ub + du, 0.0, 1.0).reshape(n, 4).T
+        u_new = np.clip(lin["u_bar"].ravel(order="F") + du, 0.0, 1.0).reshape(n, 4).T
         w_new = M @ u_new + H0[:, None]
-        x_pred = np.c_[x_init, xs + np.einsum("kij,j->ik", g, du)]
-        cost = 0.5 * float(np.sum((r0 + jac @ du) ** 2)) + float(c @ du)
+        x_pred = np.c_[np.asarray(x_init, float), lin["x_bar"] + np.einsum("kij,j->ik",
+                                                                          lin["g"], du)]
+        cost = float(np.sum((lin["r0"] + lin["jac"] @ du) ** 2)) + lin["air0"] + lin["c"] @ du
         return OcpSolution(x_pred, np.clip(w_new, 0, 1), cost, "rti step", True, 1,
-                           time.perf_counter() - t0, {"u": u_new})
-
-    def _fill_flows(self, xk):
-        if not hasattr(self, "_flows"):
-            model = build_model(smooth=True)
-            x = ca.SX.sym("x", 4)
-            pv = ca.DM(self._pv)
-            f = ca.Function("fill_flows", [x], [ca.vertcat(
-                model.supply_flow(x, ca.DM([1, 0, 0, 0, 0, 0]), pv),
-                model.supply_flow(x, ca.DM([0, 0, 0, 1, 0, 0]), pv))])
-            self._flows = f.map(self.s.n)
-        return self._flows(xk)
+                           time.perf_counter() - t0, {"u": u_new, "du": du})
 
     def _fail(self, reason, t0):
         n = self.s.n
         return OcpSolution(np.full((4, n + 1), np.nan), np.full((6, n), np.nan), np.inf,
                            reason, False, 0, time.perf_counter() - t0, {})
+
+
+def _default_blocks(n):
+    """Move blocking: 5 single intervals, then blocks of 5 (the rest in a last block)."""
+    first = min(5, n)
+    rest = n - first
+    return [1] * first + [5] * (rest // 5) + ([rest % 5] if rest % 5 else [])
+
+
+def condense(a, b):
+    """Condensing matrices of ``dx_{k+1} = A_k dx_k + B_k du_k`` with ``dx_0 = 0``.
+
+    Parameters
+    ----------
+    a, b : numpy.ndarray
+        ``A_k`` and ``B_k`` stacked (N x 4 x 4 each).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``G`` (N x 4 x 4N) with ``dx_{k+1} = G[k] du``: ``G[k] = A_k G[k-1]`` plus ``B_k``
+        in the columns of ``du_k``.
+    """
+    n = a.shape[0]
+    g = np.zeros((n, 4, 4 * n))
+    g[0, :, 0:4] = b[0]
+    for k in range(1, n):
+        g[k] = a[k] @ g[k - 1]
+        g[k, :, 4 * k:4 * k + 4] = b[k]
+    return g
 
 
 def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev=HOLD):

@@ -88,18 +88,25 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
                  f"({100 * (j_int - rel.cost) / abs(rel.cost):+.2f} % vs relaxed), "
                  f"{1e3 * t_round:.0f} ms")
     if bonmin:
-        if progress:
-            progress(f"bonmin (time limit {bonmin_time_limit:g} s) ...")
-        m = solve_minlp(ocp, x0, target_deg, time_limit=bonmin_time_limit)
-        out["cost"]["bonmin"] = m["cost"]
-        out["status"]["bonmin"] = m["status"]
-        out["times_s"]["bonmin"] = m["time_s"]
-        out["integrality_gap"] = (j_int - m["cost"]) / abs(m["cost"])
-        out["speedup_vs_bonmin"] = m["time_s"] / (t_rel + t_round)
-        if progress:
-            progress(f"bonmin: {m['status']}, cost {m['cost']:.5g}, {m['time_s']:.2f} s; "
-                     f"integrality gap of {rounding.upper()} {100 * out['integrality_gap']:.2f} %")
+        _bonmin_reference(out, ocp, x0, target_deg, j_int, t_rel + t_round, bonmin_time_limit,
+                          rounding, progress)
     return out
+
+
+def _bonmin_reference(out, ocp, x0, target_deg, j_int, t_ours, time_limit, rounding, progress):
+    """Add bonmin's best integer schedule to ``out``: its cost, status and time, the
+    integrality gap ``(J_int - J_bonmin) / |J_bonmin|`` and the speed-up of our schedule."""
+    if progress:
+        progress(f"bonmin (time limit {time_limit:g} s) ...")
+    m = solve_minlp(ocp, x0, target_deg, time_limit=time_limit)
+    out["cost"]["bonmin"] = m["cost"]
+    out["status"]["bonmin"] = m["status"]
+    out["times_s"]["bonmin"] = m["time_s"]
+    out["integrality_gap"] = (j_int - m["cost"]) / abs(m["cost"])
+    out["speedup_vs_bonmin"] = m["time_s"] / t_ours
+    if progress:
+        progress(f"bonmin: {m['status']}, cost {m['cost']:.5g}, {m['time_s']:.2f} s; "
+                 f"integrality gap of {rounding.upper()} {100 * out['integrality_gap']:.2f} %")
 
 
 def valve_rows(plan_result):

@@ -10,9 +10,8 @@ from pam_casadi.errors import PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from mpc.controller import LoopSettings, Reference, run_closed_loop
-from mpc.ocp import OcpSettings
-from mpc.schedule import plan, single_pulse, valve_rows
+from mpc import LoopSettings, OcpSettings, Reference, plan, run_closed_loop, single_pulse
+from mpc.schedule import valve_rows
 
 
 def _write_valve_csv(path, sched, force):
@@ -108,8 +107,9 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
                         settle_band_deg=settle_band)
     echo(f"closed loop: {reference.duration:g} s at {1 / dt:g} Hz, horizon {horizon:g} s, "
          f"{solver}, scheme {scheme}")
-    res, log = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,
-                               progress=echo)
+    result = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,
+                             progress=echo)
+    res, log = result.to_dict(), result.log
     echo(f"tracking RMSE {res['tracking_rmse_deg']:.3f} deg; solve time median "
          f"{res['solve_time_ms']['median']:.2f} ms, p95 {res['solve_time_ms']['p95']:.2f}, max "
          f"{res['solve_time_ms']['max']:.2f}; switches {res['switches']}; air "

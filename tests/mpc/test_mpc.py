@@ -4,21 +4,14 @@ import json
 import numpy as np
 import pytest
 
-from mpc.controller import LoopSettings, Reference, run_closed_loop
-from mpc.ocp import OcpSettings, RelaxedOCP
+from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop, single_pulse
 from mpc.rounding import (cia_milp, codes_of, count_switches, integral_error, round_schedule,
                           sum_up_rounding, weights_of)
-from mpc.schedule import single_pulse
-from pam_casadi import initial_state
 from pam_app.cli import main
+from pam_casadi import initial_state
 from pam_casadi.errors import PamError
 from pam_casadi.schedule import ValveSchedule
 from pam_casadi.steady import steady_after_schedule
-
-
-@pytest.fixture(scope="module")
-def ocp(params):
-    return RelaxedOCP(params, OcpSettings(horizon_s=0.3))
 
 
 def test_relaxed_solution_in_convex_hull(ocp, params):
@@ -47,15 +40,23 @@ def test_sum_up_rounding_bound(rng):
         assert integral_error(a, b2, dt) == pytest.approx(eta, abs=1e-9)
 
 
+def _runs(b):
+    """Lengths of the runs of equal mode in a one-hot schedule (3 x N)."""
+    modes = np.argmax(b, axis=0)
+    return np.diff(np.flatnonzero(np.r_[True, modes[1:] != modes[:-1], True]))
+
+
 def test_cia_switch_and_dwell_limits(rng):
     a = rng.dirichlet(np.ones(3), 20).T
-    b, _ = cia_milp(a, 0.02, max_switches=3, min_dwell=3)
-    assert count_switches(b) <= 3
-    modes = np.argmax(b, axis=0)
-    runs = np.diff(np.flatnonzero(np.r_[True, modes[1:] != modes[:-1], True]))
-    assert np.all(runs[1:-1] >= 3) if runs.size > 2 else True  # inner runs last >= dwell
-    if runs.size > 1:
-        assert runs[-1] >= 1 and runs[0] >= 1
+    free, _ = cia_milp(a, 0.02)
+    # the limits bind: without them the schedule switches more and has short inner runs
+    assert count_switches(free) > 3 and np.min(_runs(free)[1:-1]) < 3
+    b, eta = cia_milp(a, 0.02, max_switches=3, min_dwell=3)
+    assert np.all(b.sum(0) == 1)
+    assert 1 <= count_switches(b) <= 3
+    runs = _runs(b)
+    assert runs.size >= 3 and np.all(runs[1:-1] >= 3)  # inner runs last >= dwell
+    assert eta >= integral_error(a, free, 0.02) - 1e-9  # limits cannot improve the optimum
 
 
 def test_codes_weights_round_trip():
@@ -74,15 +75,16 @@ def test_rounded_schedule_cost_close_to_relaxed(ocp, params):
     assert rep["valve1"]["integral_error_s"] <= ocp.s.dt
 
 
-@pytest.mark.parametrize("scheme", ["rti", "nlp"])
+@pytest.mark.parametrize("scheme", ["rti", pytest.param("nlp", marks=pytest.mark.slow)])
 def test_closed_loop_reaches_target(params, scheme):
     ref = Reference.steps_of([-12.0], 1.5)
-    res, log = run_closed_loop(params, params, ref, OcpSettings(), LoopSettings(seed=1),
-                               progress=None, scheme=scheme)
-    step = res["steps"][0]
+    res = run_closed_loop(params, params, ref, OcpSettings(), LoopSettings(seed=1),
+                          progress=None, scheme=scheme)
+    step = res.steps[0]
     assert step["steady_error_deg"] < 0.5 and step["settling_time_s"] is not None
-    assert res["fallbacks"]["count"] == 0
-    assert set(log["valve1"]) <= {-1, 0, 1} and set(log["valve2"]) <= {-1, 0, 1}
+    assert res.fallbacks["count"] == 0
+    assert set(res.log["valve1"]) <= {-1, 0, 1} and set(res.log["valve2"]) <= {-1, 0, 1}
+    assert res.switches["valve1"] + res.switches["valve2"] >= 1
 
 
 def test_solver_failure_falls_back_to_hold(params, monkeypatch):
@@ -95,11 +97,12 @@ def test_solver_failure_falls_back_to_hold(params, monkeypatch):
                            "Maximum_Iterations_Exceeded", False, 0, 0.0)
 
     monkeypatch.setattr(ocp_mod.RelaxedOCP, "solve", failing)
-    res, log = run_closed_loop(params, params, Reference.steps_of([-10.0], 0.2),
-                               OcpSettings(), LoopSettings(), progress=None, scheme="nlp")
-    assert res["fallbacks"]["count"] == 10
-    assert res["fallbacks"]["events"][0]["reason"] == "Maximum_Iterations_Exceeded"
-    assert set(log["valve1"]) == {0} and set(log["valve2"]) == {0}
+    res = run_closed_loop(params, params, Reference.steps_of([-10.0], 0.2),
+                          OcpSettings(), LoopSettings(), progress=None, scheme="nlp")
+    assert res.fallbacks["count"] == 10
+    assert res.fallbacks["events"][0]["reason"] == "Maximum_Iterations_Exceeded"
+    assert [e["t_s"] for e in res.fallbacks["events"]] == pytest.approx(0.02 * np.arange(10))
+    assert set(res.log["valve1"]) == {0} and set(res.log["valve2"]) == {0}
 
 
 def test_single_pulse_inverts_the_model_mapping(params, table3):
@@ -128,7 +131,8 @@ def test_schedule_cli_json_and_replay(tmp_path, capsys):
 
 
 def test_schedule_cli_bad_input(tmp_path, capsys):
-    assert main(["schedule", "--target-deg", "-85", "--single-pulse"]) == 2
+    # inside the arm's range, beyond one pulse's reach (3 s of exhaust settle near -44 deg)
+    assert main(["schedule", "--target-deg", "-55", "--single-pulse"]) == 2
     assert "unreachable" in capsys.readouterr().err
     assert main(["schedule"]) == 2
     assert "--target-deg is required" in capsys.readouterr().err
@@ -136,14 +140,27 @@ def test_schedule_cli_bad_input(tmp_path, capsys):
     assert "control" in capsys.readouterr().err
 
 
-def test_mpc_cli_outputs(tmp_path, capsys):
+def test_mpc_cli_outputs(tmp_path, capsys, params):
     js, csv = tmp_path / "m.json", tmp_path / "m.csv"
     assert main(["mpc", "--reference", "-6", "--dwell", "0.6", "--scheme", "rti", "--json",
                  str(js), "--csv", str(csv)]) == 0
     d = json.loads(js.read_text())
-    for key in ("tracking_rmse_deg", "steps", "switches", "air_nl", "solve_time_ms",
-                "fallbacks"):
-        assert key in d
-    assert set(d["solve_time_ms"]) == {"median", "p95", "max"}
-    assert csv.read_text().splitlines()[0].startswith("experiment,t_s,valve1,valve2")
+    # the same loop through the Python API gives the same figures (all but the timings)
+    api = run_closed_loop(params, params, Reference.steps_of([-6.0], 0.6), OcpSettings(),
+                          LoopSettings(), progress=None, scheme="rti").to_dict()
+    assert set(d) == set(api) >= {"tracking_rmse_deg", "steps", "switches", "air_nl",
+                                  "solve_time_ms", "fallbacks", "deadband_holds",
+                                  "cold_start_retries", "settings"}
+    for key in ("tracking_rmse_deg", "air_nl"):
+        assert d[key] == pytest.approx(api[key], rel=1e-9)
+    assert d["steps"] == api["steps"] and d["switches"] == api["switches"]
+    assert d["steps"][0]["target_deg"] == -6.0 and d["steps"][0]["steady_error_deg"] < 0.5
+    assert 0 < d["tracking_rmse_deg"] < 6.0 and d["air_nl"] > 0
+    assert d["fallbacks"] == {"count": 0, "events": []}
+    t = d["solve_time_ms"]
+    assert set(t) == {"median", "p95", "max"} and 0 < t["median"] <= t["p95"] <= t["max"]
+    assert d["settings"]["scheme"] == "rti" and d["settings"]["dt"] == 0.02
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("experiment,t_s,valve1,valve2")
+    assert len(lines) == 1 + 31  # 30 samples of 20 ms and the final state
     assert main(["mpc", "--reference", "a,b"]) == 2

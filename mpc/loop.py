@@ -1,0 +1,224 @@
+"""Closed-loop MPC against a plant simulator that is not the controller's model.
+
+Every ``dt`` (default 20 ms, 50 Hz) the loop is
+
+    y_k = plant readings (noisy),  x_hat_k = Estimator(y_k, u_{k-1}),
+    u_k = Controller(x_hat_k, ref),  plant.make_step(u_k, dt),
+
+with the plant a stepped :class:`pam_casadi.simulate.Simulator` of the plant's
+:class:`~pam_casadi.model.ActuatorModel` (CVODES, its sensors adding the noise, its valve
+line honouring the plant's valve delay: a command still in flight keeps acting across
+the sample boundary). :func:`loop_metrics` turns the logged trace into the figures of merit.
+"""
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from pam_casadi.actuator import code_to_weights
+from pam_casadi.errors import PamError
+from pam_casadi.measurement import Sensors
+from pam_casadi.metrics import rmse
+from pam_casadi.model import ActuatorModel
+from pam_casadi.simulate import Simulator
+
+from .controller import Controller
+from .estimator import Estimator, EstimatorSettings
+from .ocp import OcpSettings
+from .rounding import RoundingSettings
+
+#: the logged columns (the trace CSV's, less the experiment name)
+LOG_COLUMNS = ("t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa", "force1_n",
+               "force2_n")
+_READINGS = LOG_COLUMNS[3:]
+
+
+@dataclass
+class LoopSettings:
+    """Closed-loop settings.
+
+    Attributes
+    ----------
+    noise_deg, noise_kpa : float
+        Standard deviations of the angle [deg] and pressure [kPa] measurement noise.
+    seed : int
+        Seed of the noise (draws per sample: theta, p1, p2).
+    settle_band_deg : float
+        Band [deg] for the settling time of each step.
+    speed_gain : float
+        Correction gain of the speed estimate (:class:`mpc.estimator.EstimatorSettings`).
+    preview : bool
+        Let the OCP see future reference changes (default: the current target is held
+        over the horizon, so a step is not anticipated).
+    """
+
+    noise_deg: float = 0.05
+    noise_kpa: float = 1.0
+    seed: int = 0
+    settle_band_deg: float = 0.5
+    speed_gain: float = 0.5
+    preview: bool = False
+
+    def validate(self):
+        for name in ("noise_deg", "noise_kpa", "settle_band_deg"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise PamError(f"{name} must be a finite number >= 0, got {v}")
+        return self
+
+    def sensors(self):
+        """The plant's sensor noise (angle and both pressures)."""
+        return Sensors({"theta_deg": self.noise_deg, "p1_kpa": self.noise_kpa,
+                        "p2_kpa": self.noise_kpa}, seed=self.seed)
+
+
+@dataclass
+class ClosedLoopResult:
+    """What a closed-loop run gives.
+
+    Attributes
+    ----------
+    tracking_rmse_deg : float
+        RMSE of theta against the reference over all samples [deg].
+    steps : list of dict
+        Per reference step: ``target_deg``, ``steady_error_deg`` (mean over the last
+        quarter of the step), ``settling_time_s`` (None if never settled).
+    switches : dict
+        Valve code changes per valve.
+    air_nl : float
+        Air drawn from the supply [normal litres].
+    solve_time_ms : dict
+        Median, 95th percentile and maximum of the controller's time per sample [ms].
+    fallbacks : dict
+        ``count`` and the ``events`` (time, reason) of failed solves.
+    deadband_holds, cold_start_retries : int
+    settings : dict
+    log : dict
+        The plant trace, :data:`LOG_COLUMNS` (one row per sample and the final state).
+    """
+
+    tracking_rmse_deg: float
+    steps: list
+    switches: dict
+    air_nl: float
+    solve_time_ms: dict
+    fallbacks: dict
+    deadband_holds: int
+    cold_start_retries: int
+    settings: dict
+    log: dict = field(default_factory=dict, repr=False)
+
+    def to_dict(self):
+        """The figures of merit as a dict (the ``pam mpc --json`` keys)."""
+        d = asdict(self)
+        d.pop("log")
+        return d
+
+    def to_json(self, **kwargs):
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), default=float, **kwargs)
+
+    def to_frame(self):
+        """The plant trace as a dict of columns (``pandas.DataFrame(result.to_frame())``)."""
+        return {k: np.asarray(v) for k, v in self.log.items()}
+
+
+def _record(log, t, codes, readings):
+    log["t_s"].append(t)
+    log["valve1"].append(codes[0])
+    log["valve2"].append(codes[1])
+    for key in _READINGS:
+        log[key].append(float(readings[key]))
+
+
+def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loop=None,
+                    x0=None, progress=print, scheme="nlp", rounding=None):
+    """Simulate the closed loop.
+
+    Parameters
+    ----------
+    ctrl_params, plant_params : ParameterSet or ActuatorModel
+        The controller's model and the plant.
+    reference : mpc.controller.Reference
+    ocp_settings : OcpSettings, optional
+    loop : LoopSettings, optional
+    x0 : array_like, optional
+        Plant state at t = 0 (default the set-up state).
+    scheme : {"nlp", "rti"}
+    rounding : RoundingSettings, optional
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    s = (ocp_settings or OcpSettings()).validate()
+    loop = (loop or LoopSettings()).validate()
+    model = ctrl_params if isinstance(ctrl_params, ActuatorModel) else ActuatorModel(ctrl_params)
+    plant_model = (plant_params if isinstance(plant_params, ActuatorModel)
+                   else ActuatorModel(plant_params))
+    ctrl = Controller(model, s, rounding or RoundingSettings(), scheme)
+    est = Estimator(model, EstimatorSettings(s.dt, loop.speed_gain, s.substeps))
+    plant = Simulator(plant_model, dt_out=s.dt, sensors=loop.sensors())
+    y = plant.reset(x0)
+    flow, pv = plant_model.functions.supply_flow, plant_model.p
+    log = {k: [] for k in LOG_COLUMNS}
+    n_steps, air, u = int(round(reference.duration / s.dt)), 0.0, None
+    for k in range(n_steps):
+        t = k * s.dt
+        x_hat = est.make_step(y, u)
+        ref = reference.horizon(t, s.n, s.dt, loop.preview)
+        u = ctrl.make_step(x_hat, ref, t)
+        _record(log, t, u, plant.readings(noisy=False))
+        w = np.r_[code_to_weights(u[0]), code_to_weights(u[1])]
+        q0 = float(flow(plant.x, w, pv))
+        y = plant.make_step(u, s.dt)
+        air += 0.5 * (q0 + float(flow(plant.x, w, pv))) * s.dt  # trapezoid [m3 normal]
+        if progress and (k + 1) % 50 == 0:
+            progress(f"  t = {t + s.dt:5.2f} s: theta {np.degrees(plant.x[0]):7.2f} deg, ref "
+                     f"{ref[0]:7.2f}, solve {1e3 * ctrl.solve_times_s[-1]:.1f} ms")
+    _record(log, n_steps * s.dt, (0, 0), plant.readings(noisy=False))
+    metrics = loop_metrics(log, reference, loop.settle_band_deg)
+    ms = 1e3 * np.array(ctrl.solve_times_s)
+    return ClosedLoopResult(
+        **metrics, air_nl=1e3 * air,
+        solve_time_ms={"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+                       "max": float(np.max(ms))},
+        fallbacks={"count": len(ctrl.fallbacks), "events": ctrl.fallbacks},
+        deadband_holds=ctrl.deadband_holds, cold_start_retries=ctrl.cold_start_retries,
+        settings={"dt": s.dt, "horizon_s": s.horizon_s, "solver": s.solver, "scheme": scheme,
+                  "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa, "seed": loop.seed},
+        log=log)
+
+
+def step_metrics(t, theta, a, b, target, band):
+    """Steady error and settling time of one reference step over ``[a, b)``.
+
+    The steady error is ``|mean(theta) - target|`` over the last quarter of the step [deg];
+    the settling time [s after ``a``] is the first sample from which theta stays within
+    ``band`` of the target (0 if always inside, None if outside at the step's last sample).
+    """
+    sel = (t >= a - 1e-9) & (t < b - 1e-9)
+    seg_t, seg = t[sel], theta[sel]
+    tail = seg[seg_t >= a + 0.75 * (b - a)]
+    outside = np.flatnonzero(np.abs(seg - target) > band)
+    if outside.size == 0:
+        settle = 0.0
+    elif outside[-1] == seg.size - 1:
+        settle = None
+    else:
+        settle = float(seg_t[outside[-1] + 1] - a)
+    return {"target_deg": target,
+            "steady_error_deg": float(abs(np.mean(tail) - target)) if tail.size else None,
+            "settling_time_s": settle}
+
+
+def loop_metrics(log, reference, settle_band_deg=0.5):
+    """Tracking RMSE [deg], per-step steady error and settling time, valve switches of a
+    closed-loop log (the last row, the final state, has no command of its own)."""
+    th, tt = np.asarray(log["theta_deg"], float), np.asarray(log["t_s"], float)
+    steps = [step_metrics(tt, th, a, b, target, settle_band_deg) for a, b, target in
+             (reference.steps or [(0.0, reference.duration, float(reference(0)))])]
+    v1, v2 = np.asarray(log["valve1"]), np.asarray(log["valve2"])
+    return {"tracking_rmse_deg": rmse(th[:-1], reference(tt[:-1])), "steps": steps,
+            "switches": {"valve1": int(np.sum(v1[1:-1] != v1[:-2])),
+                         "valve2": int(np.sum(v2[1:-1] != v2[:-2]))}}
