@@ -1,12 +1,15 @@
 """Identification: least-squares refits of the pam_casadi parameter set from measurements.
 
-:mod:`.datasets` (steady tables, traces, residual graphs), :mod:`.problem` (free
-parameters, scaling, bounds), :mod:`.fit` (exact-derivative least squares, multi-start),
-:mod:`.uncertainty` (covariance, identifiability), :mod:`.report` (held-out validation).
+:func:`identify` (model, experiments -> :class:`Identification`) is the entry point;
+underneath, :mod:`.datasets` (steady tables, traces, residual graphs), :mod:`.problem`
+(free parameters, scaling, bounds), :mod:`.fit` (exact-derivative least squares,
+multi-start, :class:`FitSettings`), :mod:`.uncertainty` (covariance, identifiability),
+:mod:`.report` (held-out validation).
 """
+from ._identify import Identification, IdentifySettings, identify
 from .datasets import SteadyData, TraceData
-from .fit import FitResult, fit
+from .fit import FitResult, FitSettings, fit
 from .problem import DEFAULT_FREE, FreeParameters, resolve_free
 
-__all__ = ["SteadyData", "TraceData", "FitResult", "fit", "DEFAULT_FREE", "FreeParameters",
-           "resolve_free"]
+__all__ = ["identify", "Identification", "IdentifySettings", "SteadyData", "TraceData",
+           "FitResult", "FitSettings", "fit", "DEFAULT_FREE", "FreeParameters", "resolve_free"]

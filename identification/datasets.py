@@ -9,10 +9,11 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pam_casadi.params import NAMES, P0_KPA
-from pam_casadi.schedule import ValveSchedule
-from pam_casadi.simulate import same_event_order, trace_function
 from pam_casadi.actuator import build_model
+from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.measurement import SIGNALS, named, state_from_readings
+from pam_casadi.metrics import rmse
+from pam_casadi.simulate import same_event_order, trace_function
 from pam_casadi.steady import (STEADY_OUTPUTS, steady_inputs, steady_row_function,
                                steady_row_jacobian, steady_table_function)
 
@@ -21,7 +22,13 @@ STEADY_SIGMA = {"p1_final_kpa": 1.0, "p2_final_kpa": 1.0, "k2_final_percent": 0.
                 "theta_final_deg": 0.1}
 TRACE_SIGMA = {"theta_deg": 0.1, "p1_kpa": 1.0, "p2_kpa": 1.0, "force1_n": 10.0,
                "force2_n": 10.0}
-TRACE_SIGNALS = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n"]
+TRACE_SIGNALS = list(SIGNALS)
+
+
+def rmse_or_none(a, b):
+    """:func:`pam_casadi.metrics.rmse`, None (JSON null) where nothing is compared."""
+    v = rmse(a, b)
+    return None if np.isnan(v) else v
 
 
 @dataclass
@@ -38,6 +45,14 @@ class SteadyData:
         Column -> standard deviation (weight 1/sigma).
     weight : float
         Extra factor on this set's residuals when combined with others.
+    mode, muscle :
+        What each row does: ``"exhaust"`` (or ``"fill"``) of muscle 1 or 2 for its
+        ``t_open_s``.
+    name : str
+        Label of this set's residuals.
+    columns : tuple of str
+        The final-value columns fitted (default all of :data:`STEADY_OUTPUTS`); the others
+        are left out of the residual, e.g. to fit one quantity to one column.
     """
 
     table: dict
@@ -47,13 +62,49 @@ class SteadyData:
     mode: str = "exhaust"
     muscle: int = 2
     name: str = "steady"
+    columns: tuple = tuple(STEADY_OUTPUTS)
+
+    def __post_init__(self):
+        unknown = [c for c in self.columns if c not in STEADY_OUTPUTS]
+        if unknown or not self.columns:
+            raise ValueError(f"SteadyData.columns must be some of {STEADY_OUTPUTS}, got "
+                             f"{list(self.columns)}")
 
     def subset(self, rows):
+        """The same table and settings on other rows (0-based)."""
         return SteadyData(self.table, np.asarray(rows, int), self.sigma, self.weight, self.mode,
-                          self.muscle, self.name)
+                          self.muscle, self.name, self.columns)
 
     def measured(self):
-        return np.column_stack([self.table[c][self.rows] for c in STEADY_OUTPUTS])
+        """Rows x :data:`STEADY_OUTPUTS` of measured values; NaN where not measured or
+        not among :attr:`columns`."""
+        return np.column_stack([self.table[c][self.rows] if c in self.columns
+                                else np.full(len(self.rows), np.nan) for c in STEADY_OUTPUTS])
+
+    def _inputs(self):
+        t, rows = self.table, self.rows
+        return steady_inputs(t["t_open_s"][rows], t["p1_initial_kpa"][rows],
+                             t["p2_initial_kpa"][rows], None, self.mode, self.muscle)
+
+    def _cells(self):
+        """Measured cells ``(row index, column index)``, their weights and targets."""
+        meas = self.measured()
+        cells = [(i, j) for j in range(len(STEADY_OUTPUTS)) for i in range(len(self.rows))
+                 if np.isfinite(meas[i, j])]
+        ii = np.array([c[0] for c in cells], int)
+        jj = np.array([c[1] for c in cells], int)
+        w = np.array([self.weight / self.sigma[STEADY_OUTPUTS[j]] for j in jj])
+        labels = [(int(self.rows[i]), STEADY_OUTPUTS[j]) for i, j in cells]
+        return ii, jj, w, meas[ii, jj], labels
+
+    def residual(self, p, p_atm_pa=None):
+        """Weighted residual (MX) of a symbolic parameter vector ``p``, and its labels."""
+        y0, u, tt = self._inputs()
+        n = len(self.rows)
+        y = steady_row_function().map(n)(y0, u, tt, ca.repmat(p, 1, n))  # 4 x n
+        ii, jj, w, target, labels = self._cells()
+        parts = [w[k] * (y[int(jj[k]), int(ii[k])] - target[k]) for k in range(len(w))]
+        return ca.vertcat(*parts), labels
 
     def prediction_function(self, p_atm_pa):
         t = self.table
@@ -63,29 +114,19 @@ class SteadyData:
 
     def residual_functions(self, problem):
         """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule)."""
-        t, rows = self.table, self.rows
-        x0, u, tt = steady_inputs(t["t_open_s"][rows], t["p1_initial_kpa"][rows],
-                                  t["p2_initial_kpa"][rows], problem.nominal["p_atm_pa"],
-                                  self.mode, self.muscle)
-        n = len(rows)
+        y0, u, tt = self._inputs()
+        n = len(self.rows)
         g = steady_row_function().map(n)
         gj = steady_row_jacobian().map(n)
-        meas = self.measured()
-        cells = [(i, j) for j, c in enumerate(STEADY_OUTPUTS) for i in range(n)
-                 if np.isfinite(meas[i, j])]
-        ii = np.array([c[0] for c in cells], int)
-        jj = np.array([c[1] for c in cells], int)
-        w = np.array([self.weight / self.sigma[STEADY_OUTPUTS[j]] for j in jj])
-        target = meas[ii, jj]
-        labels = [(int(rows[i]), STEADY_OUTPUTS[j]) for i, j in cells]
+        ii, jj, w, target, labels = self._cells()
         npar = build_model().n_p
 
         def r(z):
-            y = np.array(g(x0, u, tt, problem.full_vector(z)))  # 4 x n
+            y = np.array(g(y0, u, tt, problem.full_vector(z)))  # 4 x n
             return w * (y[jj, ii] - target)
 
-        def jac(z):
-            big = np.array(gj(x0, u, tt, problem.full_vector(z)))  # 4 x (n * np)
+        def jac(z):  # reverse mode: four adjoint sweeps per row, all parameters at once
+            big = np.array(gj(y0, u, tt, problem.full_vector(z)))  # 4 x (n * np)
             blocks = big.reshape(4, n, npar)                         # [output, row, param]
             dz = blocks[:, :, problem.index] * problem.scale
             return w[:, None] * dz[jj, ii, :]
@@ -103,24 +144,29 @@ class SteadyData:
 
 
 @dataclass
-class TraceExperiment:
-    name: str
-    t_s: np.ndarray
-    schedule: ValveSchedule
-    measured: dict
-    x0: np.ndarray
-    #: whether x0's p1, p2 are sensor readings (then the sensor offsets are taken off)
-    x0_from_sensors: tuple = (False, False)
-
-
-@dataclass
 class TraceData:
-    """Experiments of a trace file, each simulated with its own valve sequence.
+    """Experiments (:class:`~pam_casadi.experiment.Experiment`), each simulated with its own
+    valve commands.
 
-    The initial state of each experiment is its first sample (at rest: omega = 0); cells
-    not measured are NaN and left out. ``hysteresis`` selects the 6-state model variant
-    (the hysteresis forces start at 0). The valve delay of the parameter vector moves the
-    switches; the graphs are built around the nominal delay of the fit.
+    The initial state of each experiment is its known ``x0``, else its first readings
+    through the sensor edge (:func:`pam_casadi.measurement.state_from_readings`: at rest,
+    the offsets of the parameter vector taken off the pressure readings); either way it is
+    shifted by three fitted nuisance offsets. Samples not measured are NaN and left out.
+    ``hysteresis`` selects the 6-state model variant (the hysteresis forces start at 0).
+    The valve delay of the parameter vector moves the switches; the graphs are built
+    around the nominal delay of the fit.
+
+    Attributes
+    ----------
+    experiments : list of Experiment
+    sigma : dict
+        Signal -> standard deviation (weight 1/sigma).
+    weight : float
+        Extra factor on this set's residuals when combined with others.
+    name : str
+    hysteresis : bool
+    tolerances : (float, float)
+        CVODES (reltol, abstol) of the trace simulations.
     """
 
     experiments: list
@@ -128,42 +174,37 @@ class TraceData:
     weight: float = 1.0
     name: str = "traces"
     hysteresis: bool = False
-    #: CVODES (reltol, abstol) of the trace simulations
     tolerances: tuple = (1e-9, 1e-7)
 
+    #: scales of the initial-state nuisance offsets, in reading units: theta [deg], p1,
+    #: p2 [kPa]
+    X0_SCALE = np.array([0.1, 1.0, 1.0])
+
     @classmethod
-    def from_traces(cls, traces, params, path="<traces>", decimate=1):
-        exps = []
-        pa = params["p_atm_pa"]
-        for name, tr in traces.items():
-            idx = np.arange(0, len(tr["t_s"]), decimate)
-            t = tr["t_s"][idx]
-            sched = ValveSchedule.from_samples(tr["t_s"], tr["valve1"], tr["valve2"])
-            # initial state: the first sample where measured, else the paper's set-up
-            # (theta 0, 548 kPa); either way it is refined as a nuisance parameter
-            default = {"theta_deg": 0.0, "p1_kpa": P0_KPA, "p2_kpa": P0_KPA}
-            first = {}
-            for c, d0 in default.items():
-                v = tr[c][0] if c in tr else np.nan
-                first[c] = v if np.isfinite(v) else d0
-            x0 = np.array([np.radians(first["theta_deg"]), 0.0, pa + 1e3 * first["p1_kpa"],
-                           pa + 1e3 * first["p2_kpa"]])
-            meas = {c: tr[c][idx] if c in tr else np.full(idx.size, np.nan)
-                    for c in TRACE_SIGNALS}
-            from_sensors = tuple(bool(c in tr and np.isfinite(tr[c][0]))
-                                 for c in ("p1_kpa", "p2_kpa"))
-            exps.append(TraceExperiment(name, t, sched, meas, x0, from_sensors))
-        return cls(exps)
+    def from_experiments(cls, experiments, decimate=1, **settings):
+        """Fit data of ``experiments``, every ``decimate``-th sample (commands exact)."""
+        exps = [e.decimated(decimate) if decimate > 1 else e for e in experiments]
+        return cls(exps, **settings)
+
+    @classmethod
+    def from_traces(cls, traces, decimate=1):
+        """From the ``{name: columns}`` of :func:`pam_casadi.data.load_traces`."""
+        return cls.from_experiments(experiments_from_traces(traces), decimate)
+
+    def _with(self, experiments=None, hysteresis=None):
+        return TraceData(self.experiments if experiments is None else experiments,
+                         self.sigma, self.weight, self.name,
+                         self.hysteresis if hysteresis is None else hysteresis,
+                         self.tolerances)
 
     def subset(self, names):
+        """The experiments named in ``names`` (in this set's order)."""
         names = list(names)
-        return TraceData([e for e in self.experiments if e.name in names], self.sigma,
-                         self.weight, self.name, self.hysteresis, self.tolerances)
+        return self._with([e for e in self.experiments if e.name in names])
 
     def variant(self, hysteresis):
         """The same experiments for the model variant with or without hysteresis states."""
-        return TraceData(self.experiments, self.sigma, self.weight, self.name, hysteresis,
-                         self.tolerances)
+        return self._with(hysteresis=hysteresis)
 
     def same_structure(self, delay_a, delay_b):
         """Whether the trace graphs built at one valve delay are exact at the other."""
@@ -172,41 +213,51 @@ class TraceData:
 
     def signals(self):
         """The signals measured in at least one experiment."""
-        return [c for c in TRACE_SIGNALS
-                if any(np.isfinite(e.measured[c]).any() for e in self.experiments)]
+        return [c for c in TRACE_SIGNALS if any(e.mask(c).any() for e in self.experiments)]
 
-    def _x0(self, e, p, dx0_k):
-        """Initial state (MX or numeric): first sample, sensor offsets of ``p`` taken off
-        where it is a reading, shifted by the scaled nuisance offsets ``dx0_k``."""
-        numeric = not isinstance(p, (ca.MX, ca.SX))
-        off = [p[NAMES.index(n)] for n in ("p1_sensor_offset_pa", "p2_sensor_offset_pa")]
-        off = [o if s else 0.0 for o, s in zip(off, e.x0_from_sensors)]
+    def n_measured(self):
+        """Number of measured samples over all experiments and signals."""
+        return sum(int(e.mask(c).sum()) for e in self.experiments for c in TRACE_SIGNALS)
+
+    def initial_state(self, e, p, dx0_k=None):
+        """Initial state of experiment ``e`` (MX or numeric, as ``p`` and ``dx0_k``).
+
+        ``p`` is a full parameter vector; ``dx0_k`` the 3 scaled nuisance offsets of theta,
+        p1 and p2 (:attr:`X0_SCALE`), or None.
+        """
+        n_x = 6 if self.hysteresis else 4
         d = [0.0, 0.0, 0.0] if dx0_k is None else [dx0_k[i] * self.X0_SCALE[i] for i in range(3)]
-        parts = [e.x0[0] + d[0], 0.0, e.x0[2] + d[1] - off[0], e.x0[3] + d[2] - off[1]]
-        parts += [0.0, 0.0] if self.hysteresis else []
-        return np.array(parts, float) if numeric else ca.vertcat(*parts)
+        symbolic = any(isinstance(v, (ca.MX, ca.SX)) for v in d + [p])
+        if e.x0 is not None:
+            shift = [np.radians(1.0) * d[0], 0.0, 1e3 * d[1], 1e3 * d[2]] + [0.0] * (n_x - 4)
+            x0 = e.initial_state(None, n_x)
+            return ca.DM(x0) + ca.vertcat(*shift) if symbolic else x0 + np.array(shift, float)
+        r, sensed = e.initial_readings()
+        return state_from_readings(r["theta_deg"] + d[0], r["p1_kpa"] + d[1],
+                                   r["p2_kpa"] + d[2], named(p), n_x=n_x,
+                                   from_sensors=sensed)
 
     def names(self):
         return [e.name for e in self.experiments]
-
-    #: scales of the initial-state nuisance parameters: theta [rad], p1, p2 [Pa]
-    X0_SCALE = np.array([np.radians(0.1), 1e3, 1e3])
 
     def nuisance_names(self):
         """Per experiment, offsets of its initial state from the first sample (fitted)."""
         return [f"{e.name}:{c}" for e in self.experiments
                 for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
 
-    def residual(self, p, p_atm_pa, dx0=None, delay_ref=0.0):
+    def _trace_function(self, e, delay_ref):
+        return trace_function(e.schedule, e.t_s, None, delay_ref=delay_ref,
+                              hysteresis=self.hysteresis, reltol=self.tolerances[0],
+                              abstol=self.tolerances[1])
+
+    def residual(self, p, p_atm_pa=None, dx0=None, delay_ref=0.0):
         """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
         parts, labels = [], []
         for k, e in enumerate(self.experiments):
-            x0 = self._x0(e, p, None if dx0 is None else dx0[3 * k:3 * k + 3])
-            y = trace_function(e.schedule, e.t_s, None, delay_ref=delay_ref,
-                               hysteresis=self.hysteresis, reltol=self.tolerances[0],
-                               abstol=self.tolerances[1])(x0, p)
+            x0 = self.initial_state(e, p, None if dx0 is None else dx0[3 * k:3 * k + 3])
+            y = self._trace_function(e, delay_ref)(x0, p)
             for j, c in enumerate(TRACE_SIGNALS):
-                m = e.measured[c]
+                m = e.signal(c)
                 ok = np.flatnonzero(np.isfinite(m))
                 if ok.size == 0:
                     continue
@@ -222,7 +273,7 @@ class TraceData:
         """
         z = ca.MX.sym("z", len(problem.names))
         zn = ca.MX.sym("zn", 3 * len(self.experiments))
-        r, labels = self.residual(problem.full_vector(z), problem.nominal["p_atm_pa"], zn,
+        r, labels = self.residual(problem.full_vector(z), None, zn,
                                   problem.nominal["valve_delay_s"])
         rf = ca.Function("r_traces", [z, zn], [r])
         jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, z), ca.jacobian(r, zn)])
@@ -237,14 +288,10 @@ class TraceData:
         """Predicted signals per experiment; ``dx0`` scaled initial-state offsets (or None)."""
         out = {}
         pv = params.vector()
-        for k, e in enumerate(self.experiments):
+        for e in self.experiments:
             d = None if dx0 is None or e.name not in dx0 else np.asarray(dx0[e.name])
-            x0 = self._x0(e, pv, d)
-            y = np.array(trace_function(e.schedule, e.t_s, None,
-                                        delay_ref=params["valve_delay_s"],
-                                        hysteresis=self.hysteresis,
-                                        reltol=self.tolerances[0],
-                                        abstol=self.tolerances[1])(x0, pv))
+            x0 = self.initial_state(e, pv, d)
+            y = np.array(self._trace_function(e, params["valve_delay_s"])(x0, pv))
             out[e.name] = dict(zip(TRACE_SIGNALS, y))
         return out
 

@@ -7,6 +7,7 @@ fed with the CasADi Jacobian: a Gauss-Newton method with a trust region, bounds 
 parameter. Several starts (the nominal values and seeded perturbations) are run and the
 report says how many reached the best optimum.
 """
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -18,9 +19,92 @@ from pam_casadi.errors import SolverError
 from .problem import FreeParameters
 from .uncertainty import analyze
 
+#: how often a fit with a free valve delay is rebuilt around the delay it found
+MAX_REBUILDS = 4
+
+
+@dataclass
+class FitSettings:
+    """How :func:`fit` minimises (checked by :meth:`validate` on use).
+
+    Attributes
+    ----------
+    n_starts : int
+        Starts: the nominal point and ``n_starts - 1`` seeded perturbations (>= 1).
+    seed : int
+        Seed of the start perturbations.
+    spread : float
+        Relative size of the start perturbations (>= 0).
+    max_nfev : int
+        Residual evaluations per start (>= 1).
+    tol : float
+        ``xtol``, ``ftol`` and ``gtol`` of the trust-region solver (> 0).
+    method : {"single", "multiple"}
+        Single shooting, or multiple shooting for trace data (:mod:`.multiple_shooting`):
+        its optimum then starts a single-shooting polish, which also gives the
+        uncertainty analysis.
+    ms_interval : float
+        Multiple-shooting interval [s] (> 0).
+    accept_max_nfev : bool
+        Take a start that used up ``max_nfev`` as a result (an estimate good enough for its
+        purpose, e.g. held-out initial states) instead of failing.
+    """
+
+    n_starts: int = 5
+    seed: int = 0
+    spread: float = 0.3
+    max_nfev: int = 60
+    tol: float = 1e-10
+    method: str = "single"
+    ms_interval: float = 0.1
+    accept_max_nfev: bool = False
+
+    def validate(self):
+        """Raise ``ValueError`` naming the first setting out of its range."""
+        checks = [("n_starts", self.n_starts >= 1), ("max_nfev", self.max_nfev >= 1),
+                  ("spread", self.spread >= 0), ("tol", self.tol > 0),
+                  ("ms_interval", self.ms_interval > 0),
+                  ("method", self.method in ("single", "multiple"))]
+        for name, ok in checks:
+            if not ok:
+                raise ValueError(f"FitSettings.{name} = {getattr(self, name)!r} is out of "
+                                 "range (see the FitSettings docstring)")
+        return self
+
+    def replace(self, **changes):
+        """A copy with some settings changed (validated)."""
+        return dataclasses.replace(self, **changes).validate()
+
 
 @dataclass
 class FitResult:
+    """The outcome of :func:`fit`.
+
+    Attributes
+    ----------
+    params : ParameterSet
+        The nominal set with the free parameters at the best optimum.
+    free : list of str
+    cost : float
+        Weighted sum of squared residuals at the optimum.
+    status, message :
+        The best start's solver status and message (status 0: evaluations used up).
+    starts : list of dict
+        Every start's cost, status, message, evaluations and time.
+    n_at_best : int
+        Starts that reached the best cost (within 1e-4 relative).
+    uncertainty : dict
+        :func:`.uncertainty.analyze` of the model parameters; ``nuisance`` apart.
+    labels : list of tuple
+        ``(dataset, unit, column)`` of each residual.
+    residual : numpy.ndarray
+    time_s : float
+    nfev : int
+    extra : dict
+        ``x0_offsets`` (experiment -> fitted scaled initial-state offsets) and
+        ``multiple_shooting`` (its statistics, or None).
+    """
+
     params: object
     free: list
     cost: float
@@ -89,9 +173,129 @@ def _starts(problem, n_starts, rng, spread, n_nuisance=0, nuisance_start=None):
     return [np.r_[z, zn] for z in out]
 
 
-def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
-        progress=print, tol=1e-10, method="single", ms_interval=0.1, nuisance_start=None,
-        accept_max_nfev=False, scales=None, _rebuilds=0):
+@dataclass
+class _Problem:
+    """One fit's residual functions, bounds and names (built once per fit)."""
+
+    free: FreeParameters
+    rfun: object
+    jfun: object
+    labels: list
+    n_total: int
+    nuisance: list
+
+    @property
+    def n_model(self):
+        return len(self.free.names)
+
+    def bounds(self):
+        pad = np.full(self.n_total - self.n_model, np.inf)
+        return np.r_[self.free.lower, -pad], np.r_[self.free.upper, pad]
+
+
+def _problem(datasets, nominal, free, scales):
+    problem = FreeParameters(list(free), nominal, scales)
+    rfun, jfun, labels, n_total = residual_functions(datasets, problem)
+    if len(labels) < n_total:
+        raise SolverError(f"{len(labels)} measured values cannot determine {len(free)} "
+                          f"free parameters ({', '.join(free)})")
+    nuisance = [n for ds in datasets for n in ds.nuisance_names()]
+    return _Problem(problem, rfun, jfun, labels, n_total, nuisance)
+
+
+def _start_points(pb, datasets, nominal, settings, nuisance_start, progress):
+    """The starts of the trust-region solver, and the multiple-shooting statistics."""
+    n_nuis = pb.n_total - pb.n_model
+    if settings.method == "multiple":
+        from .multiple_shooting import multiple_shooting_fit
+        z_ms, ms_stats = multiple_shooting_fit(datasets, nominal, pb.free.names,
+                                               settings.ms_interval, progress=progress)
+        return [np.r_[np.clip(z_ms, pb.free.lower, pb.free.upper), np.zeros(n_nuis)]], ms_stats
+    rng = np.random.default_rng(settings.seed)
+    return _starts(pb.free, settings.n_starts, rng, settings.spread, n_nuis,
+                   nuisance_start), None
+
+
+def _solve_from(pb, k, z0, settings):
+    """One start of the trust-region solver: a record of its outcome."""
+    t0 = time.perf_counter()
+    tol = settings.tol
+    try:
+        sol = least_squares(pb.rfun, z0, jac=pb.jfun, bounds=pb.bounds(), method="trf",
+                            xtol=tol, ftol=tol, gtol=tol, max_nfev=settings.max_nfev,
+                            x_scale=1.0)
+        converged = sol.status > 0 or (settings.accept_max_nfev and sol.status == 0)
+        return {"start": k, "cost": float(2 * sol.cost), "status": int(sol.status),
+                "message": sol.message, "nfev": int(sol.nfev), "z": sol.x,
+                "converged": bool(converged), "time_s": time.perf_counter() - t0}
+    except RuntimeError as e:  # CasADi integrator or rootfinder failure
+        return {"start": k, "cost": np.inf, "status": -10, "converged": False,
+                "message": "simulation failed: " + str(e).splitlines()[-1][:200],
+                "nfev": 0, "z": z0, "time_s": time.perf_counter() - t0}
+
+
+def _run_starts(pb, starts, settings, progress):
+    results = []
+    for k, z0 in enumerate(starts):
+        rec = _solve_from(pb, k, z0, settings)
+        results.append(rec)
+        if progress:
+            progress(f"  start {k + 1}/{len(starts)}: cost {rec['cost']:.6g} "
+                     f"({rec['message'][:60]}, {rec['nfev']} evaluations, "
+                     f"{rec['time_s']:.2f} s)")
+    return results
+
+
+def _best(results, settings):
+    """The best converged start and how many reached it; SolverError if none converged."""
+    ok = [r for r in results if r["converged"]]
+    if not ok:
+        tried = "; ".join(f"start {r['start'] + 1}: status {r['status']}, {r['message']}"
+                          for r in results)
+        raise SolverError(f"fit did not converge from any of {len(results)} starts "
+                          f"(trust-region least squares, max {settings.max_nfev} evaluations "
+                          f"each): {tried}")
+    best = min(ok, key=lambda r: r["cost"])
+    # same optimum: cost within 1e-4 relative (the trust region stops on xtol, not on an
+    # exact cost)
+    n_best = sum(1 for r in ok if r["cost"] <= best["cost"] * (1 + 1e-4) + 1e-9)
+    return best, n_best
+
+
+def _delay_moved(pb, z, datasets, nominal):
+    """Whether a free valve delay moved a switch across a sample (graphs then inexact)."""
+    if "valve_delay_s" not in pb.free.names:
+        return False
+    d_fit = pb.free.params_of(z[:pb.n_model])["valve_delay_s"]
+    return not all(ds.same_structure(nominal["valve_delay_s"], d_fit) for ds in datasets)
+
+
+def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
+    """Package the optimum: fitted set, uncertainty, nuisance offsets per experiment."""
+    z, n_model = best["z"], pb.n_model
+    r, jac = pb.rfun(z), pb.jfun(z)
+    unc = analyze(jac, r, pb.free.names + pb.nuisance,
+                  np.r_[pb.free.scale, np.ones(pb.n_total - n_model)],
+                  np.r_[z[:n_model] * pb.free.scale, z[n_model:]])
+    # nuisance parameters are reported apart from the model's (scaled units)
+    unc["nuisance"] = {n: unc["parameters"].pop(n) for n in pb.nuisance}
+    unc["undetermined"] = [n for n in unc["undetermined"] if n not in pb.nuisance]
+    unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
+    starts = [{k: v for k, v in rec.items() if k != "z"} for rec in results]
+    x0_offsets = {}
+    for ds in datasets:
+        names = ds.nuisance_names()
+        for i, nm in enumerate(names[::3]):
+            x0_offsets[nm.split(":")[0]] = [unc["nuisance"][names[3 * i + j]]["value"]
+                                            for j in range(3)]
+    return FitResult(pb.free.params_of(z[:n_model]), pb.free.names, float(r @ r),
+                     best["status"], best["message"], starts, n_best, unc, pb.labels, r,
+                     time.perf_counter() - t_begin, sum(x["nfev"] for x in results),
+                     {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats})
+
+
+def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=None,
+        scales=None, _rebuilds=0, **overrides):
     """Fit ``free`` parameters of ``nominal`` to the datasets.
 
     Parameters
@@ -100,26 +304,21 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
     nominal : ParameterSet
         Start values and every fixed value.
     free : list of str
-    n_starts : int
-        Starts: the nominal point and ``n_starts - 1`` seeded perturbations.
-    spread : float
-        Relative size of the start perturbations.
-    method : {"single", "multiple"}
-        Single shooting (default), or multiple shooting for trace data
-        (:mod:`.multiple_shooting`): its optimum then starts a single-shooting polish, which
-        also gives the uncertainty analysis.
+    settings : FitSettings, optional
+        How to minimise (default ``FitSettings()``).
+    progress : callable or None
+        Receives one line per start.
     nuisance_start : array_like, optional
         Start of the nuisance parameters (default zeros), e.g. a previous fit's.
     scales : dict, optional
         Typical magnitudes of free parameters whose nominal value is no guide (an effect
         that starts near zero); the fit works in ``value / scale``.
-    accept_max_nfev : bool
-        Take a start that used up ``max_nfev`` as a result (an estimate good enough for
-        its purpose, e.g. held-out initial states) instead of failing.
+    **overrides
+        Fields of :class:`FitSettings` to change (``n_starts=1``, ``max_nfev=40``, ...).
 
     A free valve delay moves valve switches across samples; the trace graphs are exact
     only near the delay they were built at, so the fit is repeated around the new delay
-    (at most 4 times) until no switch crosses a sample.
+    (at most :data:`MAX_REBUILDS` times) until no switch crosses a sample.
 
     Returns
     -------
@@ -130,92 +329,23 @@ def fit(datasets, nominal, free, n_starts=5, seed=0, spread=0.3, max_nfev=60,
     SolverError
         No start converged; the message lists every start's status.
     """
+    settings = (settings or FitSettings()).replace(**overrides)
     t_begin = time.perf_counter()
-    problem = FreeParameters(list(free), nominal, scales)
-    rfun, jfun, labels, n_total = residual_functions(datasets, problem)
-    n_model = len(problem.names)
-    nuisance = [n for ds in datasets for n in ds.nuisance_names()]
-    lower = np.r_[problem.lower, np.full(n_total - n_model, -np.inf)]
-    upper = np.r_[problem.upper, np.full(n_total - n_model, np.inf)]
-    if len(labels) < n_total:
-        raise SolverError(f"{len(labels)} measured values cannot determine {len(free)} "
-                          f"free parameters ({', '.join(free)})")
-    rng = np.random.default_rng(seed)
-    results = []
-    starts = _starts(problem, n_starts, rng, spread, n_total - n_model, nuisance_start)
-    ms_stats = None
-    if method == "multiple":
-        from .multiple_shooting import multiple_shooting_fit
-        z_ms, ms_stats = multiple_shooting_fit(datasets, nominal, free, ms_interval,
-                                               progress=progress)
-        starts = [np.r_[np.clip(z_ms, problem.lower, problem.upper), np.zeros(n_total - n_model)]]
-    elif method != "single":
-        raise ValueError("method must be 'single' or 'multiple'")
-    n_starts = len(starts)
-    for k, z0 in enumerate(starts):
-        t0 = time.perf_counter()
-        try:
-            sol = least_squares(rfun, z0, jac=jfun,
-                                bounds=(lower, upper), method="trf",
-                                xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev,
-                                x_scale=1.0)
-            rec = {"start": k, "cost": float(2 * sol.cost), "status": int(sol.status),
-                   "message": sol.message, "nfev": int(sol.nfev), "z": sol.x,
-                   "converged": bool(sol.status > 0 or (accept_max_nfev and sol.status == 0)),
-                   "time_s": time.perf_counter() - t0}
-        except RuntimeError as e:  # CasADi integrator or rootfinder failure
-            rec = {"start": k, "cost": np.inf, "status": -10, "converged": False,
-                   "message": "simulation failed: " + str(e).splitlines()[-1][:200],
-                   "nfev": 0, "z": z0, "time_s": time.perf_counter() - t0}
-        results.append(rec)
-        if progress:
-            progress(f"  start {k + 1}/{n_starts}: cost {rec['cost']:.6g} "
-                     f"({rec['message'][:60]}, {rec['nfev']} evaluations, "
-                     f"{rec['time_s']:.2f} s)")
-    ok = [r for r in results if r["converged"]]
-    if not ok:
-        tried = "; ".join(f"start {r['start'] + 1}: status {r['status']}, {r['message']}"
-                          for r in results)
-        raise SolverError(f"fit did not converge from any of {n_starts} starts "
-                          f"(trust-region least squares, max {max_nfev} evaluations each): "
-                          f"{tried}")
-    best = min(ok, key=lambda r: r["cost"])
-    # same optimum: cost within 1e-4 relative (the trust region stops on xtol, not on an
-    # exact cost)
-    n_best = sum(1 for r in ok if r["cost"] <= best["cost"] * (1 + 1e-4) + 1e-9)
+    pb = _problem(datasets, nominal, free, scales)
+    starts, ms_stats = _start_points(pb, datasets, nominal, settings, nuisance_start,
+                                     progress)
+    results = _run_starts(pb, starts, settings, progress)
+    best, n_best = _best(results, settings)
     z = best["z"]
-    if "valve_delay_s" in problem.names and _rebuilds < 4:
-        d_fit = problem.params_of(z[:n_model])["valve_delay_s"]
-        moved = d_fit - nominal["valve_delay_s"]
-        if not all(ds.same_structure(nominal["valve_delay_s"], d_fit) for ds in datasets):
-            if progress:
-                progress(f"  valve delay moved {1e3 * moved:+.2f} ms: rebuilding the trace "
-                         "graphs around it and refitting")
-            again = fit(datasets, problem.params_of(z[:n_model]), free, 1, seed, spread,
-                        max_nfev, progress, tol, "single", ms_interval, z[n_model:],
-                        accept_max_nfev, scales, _rebuilds + 1)
-            again.time_s = time.perf_counter() - t_begin
-            again.nfev += sum(x["nfev"] for x in results)
-            return again
-    r = rfun(z)
-    jac = jfun(z)
-    fitted = problem.params_of(z[:n_model])
-    unc = analyze(jac, r, problem.names + nuisance,
-                  np.r_[problem.scale, np.ones(n_total - n_model)],
-                  np.r_[z[:n_model] * problem.scale, z[n_model:]])
-    # nuisance parameters are reported apart from the model's (scaled units)
-    unc["nuisance"] = {n: unc["parameters"].pop(n) for n in nuisance}
-    unc["undetermined"] = [n for n in unc["undetermined"] if n not in nuisance]
-    unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
-    starts = [{k: (v if k != "z" else None) for k, v in rec.items() if k != "z"}
-              for rec in results]
-    x0_offsets = {}
-    for ds in datasets:
-        names = ds.nuisance_names()
-        for i, nm in enumerate(names[::3]):
-            exp = nm.split(":")[0]
-            x0_offsets[exp] = [unc["nuisance"][names[3 * i + j]]["value"] for j in range(3)]
-    return FitResult(fitted, problem.names, float(r @ r), best["status"], best["message"],
-                     starts, n_best, unc, labels, r, time.perf_counter() - t_begin,
-                     sum(x["nfev"] for x in results),
-                     {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats})
+    if _rebuilds < MAX_REBUILDS and _delay_moved(pb, z, datasets, nominal):
+        if progress:
+            moved = pb.free.params_of(z[:pb.n_model])["valve_delay_s"] - nominal["valve_delay_s"]
+            progress(f"  valve delay moved {1e3 * moved:+.2f} ms: rebuilding the trace "
+                     "graphs around it and refitting")
+        again = fit(datasets, pb.free.params_of(z[:pb.n_model]), free,
+                    settings.replace(n_starts=1, method="single"), progress, z[pb.n_model:],
+                    scales, _rebuilds + 1)
+        again.time_s = time.perf_counter() - t_begin
+        again.nfev += sum(x["nfev"] for x in results)
+        return again
+    return _result(pb, datasets, results, best, n_best, ms_stats, t_begin)

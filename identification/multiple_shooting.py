@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 from pam_casadi.errors import SolverError
+from pam_casadi.measurement import state_from_readings
 from pam_casadi.simulate import trace_function
 
 from .datasets import TRACE_SIGNALS, SteadyData, TraceData
@@ -30,6 +31,52 @@ def _node_indices(t, interval):
     return idx + [len(t) - 1]
 
 
+class _Nodes:
+    """The unknowns, starts, bounds, residuals and continuity constraints, by node."""
+
+    def __init__(self, w, w0, lbw, ubw):
+        self.w, self.w0, self.lbw, self.ubw = w, w0, lbw, ubw
+        self.res, self.cons, self.n_nodes = [], [], 0
+
+    def _node(self, name, guess):
+        s = ca.MX.sym(name, 4)
+        self.w.append(s)
+        self.w0.append(guess / STATE_SCALE)
+        self.lbw.append(np.full(4, -np.inf))
+        self.ubw.append(np.full(4, np.inf))
+        self.n_nodes += 1
+        return s
+
+    def add_experiment(self, ds, e, p, nominal, interval):
+        """Nodes of one experiment, started from its readings through the sensor edge."""
+        nodes = _node_indices(e.t_s, interval)
+        theta_deg = e.signal("theta_deg")
+        omega = np.gradient(np.where(np.isfinite(theta_deg), np.radians(theta_deg), 0.0),
+                            e.t_s)
+        first_state = np.array(ds.initial_state(e, nominal.vector()), float)
+        s_prev = None
+        for j, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
+            guess = state_from_readings(theta_deg[a], e.signal("p1_kpa")[a],
+                                        e.signal("p2_kpa")[a], nominal, omega[a])
+            if not np.all(np.isfinite(guess)):
+                guess = first_state.copy()
+            if j == 0:
+                guess[1] = 0.0  # experiments start at rest
+            s = self._node(f"s_{e.name}_{j}", guess)
+            if s_prev is not None:
+                self.cons.append(s_prev - s)
+            fy = trace_function(e.schedule, e.t_s[a:b + 1], None, with_states=True)
+            y, xs = fy(s * ca.DM(STATE_SCALE), p)
+            first = 0 if j == 0 else 1
+            for k, c in enumerate(TRACE_SIGNALS):
+                m = e.signal(c)[a + first:b + 1]
+                ok = np.flatnonzero(np.isfinite(m))
+                if ok.size:
+                    self.res.append(ds.weight / ds.sigma[c]
+                                    * (y[k, (ok + first).tolist()].T - ca.DM(m[ok])))
+            s_prev = xs[:, -1] / ca.DM(STATE_SCALE)
+
+
 def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, progress=print):
     """Fit by multiple shooting; returns (scaled z at the optimum, stats dict).
 
@@ -42,47 +89,16 @@ def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, p
     problem = FreeParameters(list(free), nominal)
     z = ca.MX.sym("z", len(problem.names))
     p = problem.full_vector(z)
-    pa = nominal["p_atm_pa"]
-    w_parts, w0, res, cons = [z], [problem.z_of(nominal)], [], []
-    lbw, ubw = [problem.lower], [problem.upper]
-    n_nodes = 0
+    nlp = _Nodes([z], [problem.z_of(nominal)], [problem.lower], [problem.upper])
     for ds in datasets:
         if isinstance(ds, SteadyData):
-            r, _ = ds.residual(p, pa)
-            res.append(r)
+            nlp.res.append(ds.residual(p)[0])
             continue
         assert isinstance(ds, TraceData)
         for e in ds.experiments:
-            nodes = _node_indices(e.t_s, interval)
-            theta = np.radians(e.measured["theta_deg"])
-            omega = np.gradient(np.where(np.isfinite(theta), theta, 0.0), e.t_s)
-            s_prev = None
-            for j, (a, b) in enumerate(zip(nodes[:-1], nodes[1:])):
-                guess = np.array([theta[a], omega[a], pa + 1e3 * e.measured["p1_kpa"][a],
-                                  pa + 1e3 * e.measured["p2_kpa"][a]])
-                if not np.all(np.isfinite(guess)):
-                    guess = e.x0
-                if j == 0:
-                    guess[1] = 0.0  # experiments start at rest
-                s = ca.MX.sym(f"s_{e.name}_{j}", 4)
-                w_parts.append(s)
-                w0.append(guess / STATE_SCALE)
-                lbw.append(np.full(4, -np.inf))
-                ubw.append(np.full(4, np.inf))
-                n_nodes += 1
-                x_node = s * ca.DM(STATE_SCALE)
-                if s_prev is not None:
-                    cons.append(s_prev - s)
-                fy = trace_function(e.schedule, e.t_s[a:b + 1], None, with_states=True)
-                y, xs = fy(x_node, p)
-                first = 0 if j == 0 else 1
-                for k, c in enumerate(TRACE_SIGNALS):
-                    m = e.measured[c][a + first:b + 1]
-                    ok = np.flatnonzero(np.isfinite(m))
-                    if ok.size:
-                        res.append(ds.weight / ds.sigma[c]
-                                   * (y[k, (ok + first).tolist()].T - ca.DM(m[ok])))
-                s_prev = xs[:, -1] / ca.DM(STATE_SCALE)
+            nlp.add_experiment(ds, e, p, nominal, interval)
+    w_parts, w0, lbw, ubw, res, cons = (nlp.w, nlp.w0, nlp.lbw, nlp.ubw, nlp.res, nlp.cons)
+    n_nodes = nlp.n_nodes
     w = ca.vertcat(*w_parts)
     r = ca.vertcat(*res)
     g = ca.vertcat(*cons) if cons else ca.MX(0, 1)

@@ -4,17 +4,14 @@ import numpy as np
 from pam_casadi import plots
 from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
 
-from .datasets import TRACE_SIGNALS
+from .datasets import TRACE_SIGNALS, rmse_or_none
 
 UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
          "theta_final_deg": "deg", "theta_deg": "deg", "p1_kpa": "kPa", "p2_kpa": "kPa",
          "force1_n": "N", "force2_n": "N"}
 
 
-def _rmse(a, b):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    ok = np.isfinite(a) & np.isfinite(b)
-    return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else None
+
 
 
 def steady_scores(table, params, rows, reference=None):
@@ -22,9 +19,9 @@ def steady_scores(table, params, rows, reference=None):
     pred = predict_steady_table(table, params)
     out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {}}
     for c in STEADY_OUTPUTS:
-        out["model"][c] = _rmse(pred[c][rows], table[c][rows]) if len(rows) else None
+        out["model"][c] = rmse_or_none(pred[c][rows], table[c][rows]) if len(rows) else None
         if reference is not None and len(rows):
-            out["reference"][c] = _rmse(reference[c][rows], table[c][rows])
+            out["reference"][c] = rmse_or_none(reference[c][rows], table[c][rows])
     return out, pred
 
 
@@ -44,14 +41,12 @@ def trace_scores(data, params, dx0=None):
     pred = data.predictions(params, dx0)
     out = {}
     for e in data.experiments:
-        out[e.name] = {c: _rmse(pred[e.name][c][1:], e.measured[c][1:]) for c in TRACE_SIGNALS}
+        out[e.name] = {c: rmse_or_none(pred[e.name][c][1:], e.signal(c)[1:]) for c in TRACE_SIGNALS}
     pooled = {}
     for c in TRACE_SIGNALS:
-        a = np.concatenate([pred[e.name][c][1:] for e in data.experiments]) \
-            if data.experiments else np.array([])
-        b = np.concatenate([e.measured[c][1:] for e in data.experiments]) \
-            if data.experiments else np.array([])
-        pooled[c] = _rmse(a, b) if a.size else None
+        a = [pred[e.name][c][1:] for e in data.experiments]
+        b = [e.signal(c)[1:] for e in data.experiments]
+        pooled[c] = rmse_or_none(np.concatenate(a), np.concatenate(b)) if a else None
     return {"per_experiment": out, "pooled": pooled}, pred
 
 
@@ -133,11 +128,11 @@ def trace_plot(data_train, data_hold, params, path, dx0=None):
     for row, (e, kind) in enumerate(exps):
         src = data_train if kind == "fitted" else data_hold
         pred = src.subset([e.name]).predictions(params, dx0 if kind == "fitted" else None)[e.name]
-        ax[row, 0].plot(e.t_s, e.measured["theta_deg"], "k.", ms=2)
+        ax[row, 0].plot(e.t_s, e.signal("theta_deg"), "k.", ms=2)
         ax[row, 0].plot(e.t_s, pred["theta_deg"], "-")
         ax[row, 0].set_ylabel(f"{e.name} ({kind})\ntheta [deg]", fontsize=8)
         for c in ("p1_kpa", "p2_kpa"):
-            ax[row, 1].plot(e.t_s, e.measured[c], "k.", ms=2)
+            ax[row, 1].plot(e.t_s, e.signal(c), "k.", ms=2)
             ax[row, 1].plot(e.t_s, pred[c], "-")
         ax[row, 1].set_ylabel("p [kPa]")
     for a in ax.ravel():

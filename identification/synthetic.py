@@ -9,6 +9,7 @@ import numpy as np
 
 from pam_casadi import experiments
 from pam_casadi.actuator import initial_state
+from pam_casadi.measurement import Sensors
 from pam_casadi.simulate import Simulator
 from pam_casadi.steady import predict_steady_table
 
@@ -24,21 +25,32 @@ def paper_experiments(t_opens=(0.3, 0.7, 1.1), fills=((0.76, 0.28),), duration=2
     return {**experiments.paper_pulses(t_opens, duration), **experiments.fills(fills)}
 
 
-def synthetic_traces(params, experiments, dt_sim=1e-4, decimate=50, noise=None, seed=0):
-    """Trace dict (as :func:`pam_casadi.data.load_traces` returns) of noisy simulations."""
-    noise = dict(TRACE_NOISE if noise is None else noise)
-    rng = np.random.default_rng(seed)
+def synthetic_experiments(params, experiments, dt_sim=1e-4, decimate=50, noise=None, seed=0):
+    """Noisy :class:`~pam_casadi.experiment.Experiment` objects of simulations.
+
+    Each ``{name: (schedule, duration)}`` is simulated from the set-up state
+    (:class:`~pam_casadi.simulate.Simulator`, CVODES), decimated, and read through
+    :class:`~pam_casadi.measurement.Sensors` (one seeded noise stream). The initial state
+    is left unknown (``x0 = None``), as for measured data.
+    """
+    sensors = Sensors(dict(TRACE_NOISE if noise is None else noise), seed)
     sim = Simulator("cvodes", dt_out=dt_sim)
-    out = {}
+    out = []
     for name, (sched, duration) in experiments.items():
-        tr = sim.simulate(sched, duration, initial_state(params), params)
-        idx = np.arange(0, len(tr.t_s), decimate)
-        d = {"t_s": tr.t_s[idx], "valve1": tr.valve1[idx].astype(float),
-             "valve2": tr.valve2[idx].astype(float)}
-        for c in ("theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n"):
-            d[c] = tr.y[c][idx] + noise.get(c, 0.0) * rng.standard_normal(idx.size)
-        out[name] = d
+        exp = sim.simulate(sched, duration, initial_state(params), params).to_experiment(name)
+        exp = exp.decimated(decimate)
+        exp.signals = sensors.measure(exp.signals)
+        exp.x0 = None
+        out.append(exp)
     return out
+
+
+def synthetic_traces(params, experiments, dt_sim=1e-4, decimate=50, noise=None, seed=0):
+    """Trace dict (as :func:`pam_casadi.data.load_traces` returns) of
+    :func:`synthetic_experiments`."""
+    exps = synthetic_experiments(params, experiments, dt_sim, decimate, noise, seed)
+    return {e.name: {k: np.asarray(v) for k, v in e.columns().items() if k != "experiment"}
+            for e in exps}
 
 
 def synthetic_steady_table(params, t_open=None, noise=None, seed=0, p_initial_kpa=548.0):

@@ -15,8 +15,8 @@ quantity is the least-squares fit to its own column, as the issue asks).
 import json
 
 import numpy as np
-from scipy.optimize import least_squares
 
+from identification import FitSettings, SteadyData, fit
 from pam_casadi.data import load_steady_table
 from pam_casadi.metrics import STEADY_FINAL_COLUMNS as COLUMNS, rmse_by_column  # noqa: F401
 from pam_casadi.params import datasheet_parameters
@@ -24,28 +24,50 @@ from pam_casadi.paths import data_file
 from pam_casadi.steady import predict_steady_table
 
 CANDIDATES = {
-    # name: (initial value, bounds, log-scaled)
+    # name: (initial value, bounds)
     "C_m3_per_s_pa": (1e-9, (1e-11, 1e-8)),
     "dead_volume_m3": (3e-4, (0.0, 5e-3)),
 }
+#: the one-parameter fits: tight tolerances, so the alternation's fixed point is exact
+SETTINGS = FitSettings(n_starts=1, tol=1e-12, max_nfev=200)
 
 
 def _fit_scalar(params, name, column, table, x0, bounds):
-    scale = x0 if x0 > 0 else 1.0
+    """``name`` fitted to ``column`` of ``table`` alone (:func:`identification.fit` with
+    one free parameter), from ``x0``; ``bounds`` are checked on the result."""
+    data = SteadyData(table, np.arange(len(table["t_open_s"])), columns=(column,))
+    res = fit([data], params.replace(**{name: x0}), [name], SETTINGS, progress=None,
+              scales={name: x0 if x0 > 0 else 1.0})
+    value = float(res.params[name])
+    if not bounds[0] <= value <= bounds[1]:
+        raise RuntimeError(f"fit of {name} to {column} left its range {bounds}: {value:.6g}")
+    return value
 
-    def res(z):
-        pr = predict_steady_table(table, params.replace(**{name: z[0] * scale}))
-        return pr[column] - table[column]
 
-    sol = least_squares(res, [x0 / scale], bounds=([bounds[0] / scale], [bounds[1] / scale]),
-                        x_scale="jac", xtol=1e-12, ftol=1e-12, diff_step=1e-6)
-    if not sol.success:
-        raise RuntimeError(f"fit of {name} to {column} did not converge: {sol.message}")
-    return float(sol.x[0] * scale)
+def _alternate(base, name, q0, bounds, table, max_rounds, progress):
+    """Alternate the fits of ``name`` (to p2) and K_S (to theta) to their fixed point."""
+    q, ks = q0, 0.0
+    for rnd in range(max_rounds):
+        q_new = _fit_scalar(base.replace(K_S_N=ks), name, "p2_final_kpa", table,
+                            q if q > 0 else q0, bounds)
+        ks_new = _fit_scalar(base.replace(**{name: q_new}), "K_S_N", "theta_final_deg",
+                             table, ks if ks > 0 else 1000.0, (0.0, 1e5))
+        done = abs(q_new - q) <= 1e-7 * abs(q_new) and abs(ks_new - ks) <= 1e-7 * abs(ks_new)
+        q, ks = q_new, ks_new
+        if progress:
+            progress(f"  [{name}] round {rnd + 1}: {name} = {q:.6g}, K_S_N = {ks:.6g}")
+        if done:
+            break
+    pr = predict_steady_table(table, base.replace(**{name: q, "K_S_N": ks}))
+    return {"values": {name: q, "K_S_N": ks}, "rmse": rmse_by_column(pr, table),
+            "rounds": rnd + 1}
 
 
 def calibrate(table=None, candidates=CANDIDATES, max_rounds=30, progress=print):
     """Fit each candidate flow quantity (to p2) and K_S (to theta); pick the best candidate.
+
+    Each one-parameter fit is :func:`identification.fit` on one column of the table
+    (:attr:`identification.SteadyData.columns`), starting from the datasheet parameters.
 
     Returns
     -------
@@ -55,23 +77,8 @@ def calibrate(table=None, candidates=CANDIDATES, max_rounds=30, progress=print):
     """
     table = table if table is not None else load_steady_table(data_file("table4_paper_model.csv"))
     base = datasheet_parameters()
-    report = {}
-    for name, (q0, bounds) in candidates.items():
-        q, ks = q0, 0.0
-        for rnd in range(max_rounds):
-            q_new = _fit_scalar(base.replace(K_S_N=ks), name, "p2_final_kpa", table,
-                                q if q > 0 else q0, bounds)
-            ks_new = _fit_scalar(base.replace(**{name: q_new}), "K_S_N", "theta_final_deg",
-                                 table, ks if ks > 0 else 1000.0, (0.0, 1e5))
-            done = abs(q_new - q) <= 1e-7 * abs(q_new) and abs(ks_new - ks) <= 1e-7 * abs(ks_new)
-            q, ks = q_new, ks_new
-            if progress:
-                progress(f"  [{name}] round {rnd + 1}: {name} = {q:.6g}, K_S_N = {ks:.6g}")
-            if done:
-                break
-        pr = predict_steady_table(table, base.replace(**{name: q, "K_S_N": ks}))
-        report[name] = {"values": {name: q, "K_S_N": ks}, "rmse": rmse_by_column(pr, table),
-                        "rounds": rnd + 1}
+    report = {name: _alternate(base, name, q0, bounds, table, max_rounds, progress)
+              for name, (q0, bounds) in candidates.items()}
     best = min(report, key=lambda n: report[n]["rmse"]["p2_final_kpa"])
     return {"quantity": best, "values": report[best]["values"], "rmse": report[best]["rmse"],
             "candidates": report,

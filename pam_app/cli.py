@@ -3,8 +3,9 @@ import argparse
 import sys
 from pathlib import Path
 
-
 from pam_casadi.errors import PamError
+
+from .argtypes import count, finite, gauge_kpa, nonnegative, positive
 
 EPILOG = """Units: pressures are gauge kPa in files and on screen, angles in degrees,
 contractions in % on screen. Every command takes --params FILE, a parameter JSON written
@@ -47,18 +48,17 @@ def _schedule_from_args(args):
 
 
 def cmd_simulate(args):
-    from pam_casadi.actuator import initial_state
+    from pam_casadi.actuator import check_state, initial_state
     from pam_casadi.data import TRACE_COLUMNS, write_csv
     from pam_casadi.io import check_writable
     from pam_casadi.simulate import Simulator
     params = _load_params(args)
-    if args.duration <= 0:
-        raise PamError(f"--duration must be positive, got {args.duration}")
     for out in (args.csv, args.plot):
         if out:
             check_writable(out, args.force)
     schedule = _schedule_from_args(args)
-    x0 = initial_state(params, args.p1_kpa, args.p2_kpa, args.theta_deg)
+    x0 = check_state(initial_state(params, args.p1_kpa, args.p2_kpa, args.theta_deg), params,
+                     "initial state (--theta-deg, --p1-kpa, --p2-kpa)")
     sim = Simulator(args.method, dt_out=args.dt)
     trace = sim.simulate(schedule, args.duration, x0, params)
     if args.csv:
@@ -83,7 +83,10 @@ def cmd_calibrate(args):
     import json
     from .calibrate import calibrate, write_calibration
     from pam_casadi.data import load_steady_table
+    from pam_casadi.io import check_writable
     from pam_casadi.paths import data_file
+    if args.out:
+        check_writable(args.out, args.force)  # refuse before the work, not after
     table = load_steady_table(args.table or data_file("table4_paper_model.csv"))
     res = calibrate(table)
     if args.out:
@@ -142,10 +145,21 @@ def cmd_predict(args):
     return 0
 
 
+def _check_targets(targets_deg, option):
+    """Targets must lie inside the OCP's angle bounds (where the arm can go)."""
+    from mpc.ocp import OcpSettings
+    lo, hi = OcpSettings().theta_bounds_deg
+    bad = [t for t in targets_deg if not lo < t < hi]
+    if bad:
+        raise PamError(f"{option}: target(s) {bad} deg outside the arm's range "
+                       f"({lo:g}, {hi:g}) deg")
+
+
 def cmd_schedule(args):
     from .mpc_jobs import schedule_command
     if args.target_deg is None:
         raise PamError("--target-deg is required")
+    _check_targets([args.target_deg], "--target-deg")
     schedule_command(_load_params(args), args.target_deg, args.from_deg, args.horizon, args.dt,
                      args.solver, args.rounding, args.max_switches, args.min_dwell, args.bonmin,
                      args.bonmin_time_limit, args.single_pulse, args.json, args.valve_csv,
@@ -159,6 +173,7 @@ def cmd_mpc(args):
     ctrl = _load_params(args)
     plant = load_parameters(args.plant_params) if args.plant_params else ctrl
     ref = parse_reference(args.reference, args.dwell)
+    _check_targets(list(ref.theta_deg), "--reference")
     mpc_command(ctrl, plant, ref, args.horizon, args.dt, args.solver, args.noise_deg,
                 args.noise_kpa, args.seed, args.json, args.csv, args.plot, args.force,
                 args.scheme, settle_band=args.settle_band)
@@ -166,58 +181,16 @@ def cmd_mpc(args):
 
 
 def cmd_synth(args):
-    import json
-    from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
-    from pam_casadi.effects import PlantEffects, parse_effect
-    from pam_casadi.io import check_writable
-    from .synth import experiment_set, synthesize, synthesize_steady
-    values = {}
-    if args.effects_json:
-        try:
-            with open(args.effects_json) as f:
-                d = json.load(f)
-        except (OSError, json.JSONDecodeError) as e:
-            raise PamError(f"{args.effects_json}: cannot read effects JSON: {e}") from None
-        if not isinstance(d, dict):
-            raise PamError(f"{args.effects_json}: expected an object NAME: value or [values]")
-        for k, v in d.items():
-            vals = v if isinstance(v, list) else [v]
-            name, vv = parse_effect(f"{k}=" + ",".join(str(x) for x in vals))
-            values[name] = vv
-    for spec in args.effect or []:
-        name, vv = parse_effect(spec)
-        values[name] = vv
-    effects = PlantEffects(values)
-    params = _load_params(args)
-    for out in (args.out, args.steady):
-        if out:
-            check_writable(out, args.force)
-    if args.steady and effects.needs_hysteresis_states:
-        raise PamError("a steady-state table of a plant with hysteresis is not available: "
-                       "its rest angle depends on the path (write traces only)")
-    exps = experiment_set(args.experiments, args.n_random, args.seed, args.duration)
-    print(f"synthesising {len(exps)} experiments with effects "
-          f"{values if values else 'none'} (seed {args.seed}) ...")
-    cols = synthesize(params, effects, exps, args.dt, args.noise_deg, args.noise_kpa,
-                      args.noise_n, args.seed)
-    write_csv(args.out, TRACE_COLUMNS, cols, force=args.force)
-    print(f"wrote {args.out}")
-    if args.steady:
-        table = synthesize_steady(params, effects, None, args.noise_deg, args.noise_kpa,
-                                  args.seed)
-        write_csv(args.steady, STEADY_COLUMNS, table, force=args.force)
-        print(f"wrote {args.steady}")
+    from .synth import read_effects, synth_command
+    synth_command(_load_params(args), read_effects(args.effects_json, args.effect),
+                  args.experiments, args.out, args.steady, n_random=args.n_random,
+                  duration=args.duration, dt=args.dt, noise_deg=args.noise_deg,
+                  noise_kpa=args.noise_kpa, noise_n=args.noise_n, seed=args.seed,
+                  force=args.force)
     return 0
 
 
-def build_parser():
-    ap = argparse.ArgumentParser(
-        prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
-        "actuator (two FESTO MAS-20 muscles, two on/off 3/3 valves), built in CasADi.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
-    sub.required = True
-
+def _parser_params(sub):
     p = sub.add_parser("params", help="print the parameter set (name, value, unit, source)",
                        description="Print the parameter set. With --json, print the parameter "
                        "file that every --params option reads.")
@@ -227,6 +200,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_params)
 
+
+def _parser_simulate(sub):
     p = sub.add_parser(
         "simulate", help="simulate one experiment and write its trace",
         description="Simulate one experiment from rest at theta = 0 with both muscles at "
@@ -236,21 +211,21 @@ def build_parser():
         epilog="Valve codes: -1 exhaust, 0 hold, +1 fill. A --valve-file has columns "
         "t_s,valve1,valve2; each row's codes hold from its t_s until the next row "
         "(both valves hold before the first row).")
-    p.add_argument("--t-open", type=float, default=0.5, metavar="S",
+    p.add_argument("--t-open", type=nonnegative, default=0.5, metavar="S",
                    help="valve opening time of the pulse [s] (default 0.5)")
     p.add_argument("--mode", choices=["exhaust", "fill"], default="exhaust",
                    help="pulse mode (default exhaust)")
     p.add_argument("--muscle", type=int, choices=[1, 2], default=2,
                    help="muscle whose valve pulses (default 2)")
     p.add_argument("--valve-file", metavar="CSV", help="any valve sequence instead of a pulse")
-    p.add_argument("--duration", type=float, default=2.0, metavar="S",
+    p.add_argument("--duration", type=positive, default=2.0, metavar="S",
                    help="simulated time [s] (default 2, the paper's)")
-    p.add_argument("--p1-kpa", type=float, default=548.0, help="initial gauge pressure, muscle 1")
-    p.add_argument("--p2-kpa", type=float, default=548.0, help="initial gauge pressure, muscle 2")
-    p.add_argument("--theta-deg", type=float, default=0.0, help="initial arm angle [deg]")
+    p.add_argument("--p1-kpa", type=gauge_kpa, default=548.0, help="initial gauge pressure, muscle 1")
+    p.add_argument("--p2-kpa", type=gauge_kpa, default=548.0, help="initial gauge pressure, muscle 2")
+    p.add_argument("--theta-deg", type=finite, default=0.0, help="initial arm angle [deg]")
     p.add_argument("--method", choices=["cvodes", "idas", "rk4"], default="cvodes",
                    help="integrator (default cvodes; rk4 is fixed-step 0.1 ms)")
-    p.add_argument("--dt", type=float, default=1e-3, metavar="S",
+    p.add_argument("--dt", type=positive, default=1e-3, metavar="S",
                    help="output sample period [s] (default 0.001)")
     p.add_argument("--experiment", default="sim", help="name in the CSV's experiment column")
     p.add_argument("--csv", metavar="OUT", help="write the trace CSV")
@@ -259,6 +234,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_simulate)
 
+
+def _parser_reproduce(sub):
     p = sub.add_parser(
         "reproduce", help="the paper's 15 experiments: tables, errors and figures",
         description="Simulate the 15 exhaust experiments of the paper's Tables 3 and 4, print "
@@ -271,6 +248,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_reproduce)
 
+
+def _parser_calibrate(sub):
     p = sub.add_parser(
         "calibrate", help="refit the effective conductance and K_S to a steady table",
         description="Fit the effective flow quantity (conductance or dead volume, whichever "
@@ -281,6 +260,8 @@ def build_parser():
     p.add_argument("--force", action="store_true", help="overwrite --out")
     p.set_defaults(func=cmd_calibrate)
 
+
+def _parser_identify(sub):
     p = sub.add_parser(
         "identify", help="refit parameters to measurements, validated on held-out data",
         description="Least-squares refit of named parameters (exact CasADi derivatives, "
@@ -304,22 +285,22 @@ def build_parser():
     p.add_argument("--holdout", metavar="SPEC",
                    help="held-out 1-based rows and/or experiment names, comma separated, or "
                    "even / odd / none (default: even rows of a steady table)")
-    p.add_argument("--kfold", type=int, metavar="K", help="also K-fold cross-validate traces "
+    p.add_argument("--kfold", type=count(2), metavar="K", help="also K-fold cross-validate traces "
                    "by experiment")
     p.add_argument("--sigma", metavar="COL=V,...", help="measurement std devs (the weights); "
                    "defaults theta 0.1 deg, pressures 1 kPa, k2 0.1 %%, forces 10 N")
-    p.add_argument("--steady-weight", type=float, default=1.0, metavar="W",
+    p.add_argument("--steady-weight", type=positive, default=1.0, metavar="W",
                    help="factor on the steady residuals when fitting both kinds (default 1)")
-    p.add_argument("--traces-weight", type=float, default=1.0, metavar="W",
+    p.add_argument("--traces-weight", type=positive, default=1.0, metavar="W",
                    help="factor on the trace residuals when fitting both kinds (default 1)")
-    p.add_argument("--starts", type=int, default=5, help="number of starts (default 5)")
+    p.add_argument("--starts", type=count(1), default=5, help="number of starts (default 5)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-nfev", type=int, default=60, help="evaluations per start")
-    p.add_argument("--decimate", type=int, default=1, help="use every N-th trace sample")
+    p.add_argument("--max-nfev", type=count(1), default=60, help="evaluations per start")
+    p.add_argument("--decimate", type=count(1), default=1, help="use every N-th trace sample")
     p.add_argument("--method", choices=["single", "multiple"], default="single",
                    help="single shooting (default) or multiple shooting of traces (IPOPT, "
                    "Gauss-Newton Hessian, nodes initialised from the data)")
-    p.add_argument("--ms-interval", type=float, default=0.1, metavar="S",
+    p.add_argument("--ms-interval", type=positive, default=0.1, metavar="S",
                    help="multiple-shooting interval [s] (default 0.1)")
     p.add_argument("--out", default="identified_params.json", metavar="JSON",
                    help="fitted parameter file (default ./identified_params.json); the report "
@@ -330,6 +311,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_identify)
 
+
+def _parser_predict(sub):
     p = sub.add_parser(
         "predict", help="model predictions for a steady table or traces, same columns",
         description="For each row of a steady-state table, the predicted final values from "
@@ -342,6 +325,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_predict)
 
+
+def _parser_schedule(sub):
     p = sub.add_parser(
         "schedule", help="open-loop valve schedule to a target angle (relaxed OCP + rounding)",
         description="Solve the relaxed valve-schedule OCP (direct multiple shooting, mode "
@@ -350,17 +335,17 @@ def build_parser():
         "rounding), optionally compare with bonmin's exact MINLP. --single-pulse instead "
         "finds the one exhaust opening time that settles at the target (the inverse of "
         "Table 3) and compares it with the measured table.")
-    p.add_argument("--target-deg", type=float, help="target arm angle [deg]")
-    p.add_argument("--from-deg", type=float, help="start at rest at this angle (default 0)")
-    p.add_argument("--horizon", type=float, default=1.0, metavar="S", help="default 1.0 s")
-    p.add_argument("--dt", type=float, default=0.02, metavar="S", help="control interval")
+    p.add_argument("--target-deg", type=finite, help="target arm angle [deg]")
+    p.add_argument("--from-deg", type=finite, help="start at rest at this angle (default 0)")
+    p.add_argument("--horizon", type=positive, default=1.0, metavar="S", help="default 1.0 s")
+    p.add_argument("--dt", type=positive, default=0.02, metavar="S", help="control interval")
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
     p.add_argument("--rounding", choices=["cia", "sur"], default="cia")
-    p.add_argument("--max-switches", type=int, help="CIA: most mode changes per valve")
-    p.add_argument("--min-dwell", type=int, default=1, help="CIA: minimum intervals per mode")
+    p.add_argument("--max-switches", type=count(0), help="CIA: most mode changes per valve")
+    p.add_argument("--min-dwell", type=count(1), default=1, help="CIA: minimum intervals per mode")
     p.add_argument("--bonmin", action="store_true", help="also solve the MINLP with bonmin "
                    "(short horizons) and report the integrality gap")
-    p.add_argument("--bonmin-time-limit", type=float, default=120.0, metavar="S")
+    p.add_argument("--bonmin-time-limit", type=positive, default=120.0, metavar="S")
     p.add_argument("--single-pulse", action="store_true",
                    help="one exhaust pulse: the opening time that reaches --target-deg")
     p.add_argument("--json", metavar="OUT", help="schedule, prediction, costs, statuses")
@@ -370,6 +355,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_schedule)
 
+
+def _parser_mpc(sub):
     p = sub.add_parser(
         "mpc", help="closed-loop MPC against a (mismatched) plant simulator",
         description="Run MPC at 1/dt Hz: noisy measurements; per sample one real-time "
@@ -380,17 +367,17 @@ def build_parser():
         "as a fallback.")
     p.add_argument("--reference", metavar="SPEC",
                    help="step targets in degrees, e.g. -10,-25,-5, or a CSV t_s,theta_deg")
-    p.add_argument("--dwell", type=float, default=2.0, metavar="S", help="time per step")
+    p.add_argument("--dwell", type=positive, default=2.0, metavar="S", help="time per step")
     p.add_argument("--plant-params", metavar="FILE", help="plant parameter JSON (mismatch)")
-    p.add_argument("--horizon", type=float, default=0.5, metavar="S")
-    p.add_argument("--dt", type=float, default=0.02, metavar="S")
+    p.add_argument("--horizon", type=positive, default=0.5, metavar="S")
+    p.add_argument("--dt", type=positive, default=0.02, metavar="S")
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
     p.add_argument("--scheme", choices=["nlp", "rti"], default="rti",
                    help="one real-time iteration per sample (default) or a full NLP solve")
-    p.add_argument("--noise-deg", type=float, default=0.05)
-    p.add_argument("--noise-kpa", type=float, default=1.0)
+    p.add_argument("--noise-deg", type=nonnegative, default=0.05)
+    p.add_argument("--noise-kpa", type=nonnegative, default=1.0)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--settle-band", type=float, default=0.5, metavar="DEG",
+    p.add_argument("--settle-band", type=positive, default=0.5, metavar="DEG",
                    help="band around each target for its settling time (default 0.5 deg)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--csv", metavar="OUT", help="closed-loop trace in the trace CSV columns")
@@ -399,6 +386,8 @@ def build_parser():
     _add_params(p)
     p.set_defaults(func=cmd_mpc)
 
+
+def _parser_diagnose(sub):
     p = sub.add_parser(
         "diagnose", help="where the model misses the data, which unmodelled effect causes "
         "it, and how far the gap shrinks once it is added",
@@ -422,15 +411,17 @@ def build_parser():
                    "or 1-based rows / even / odd (tables)")
     p.add_argument("--free", metavar="NAMES", help="baseline free parameters (default "
                    "R_m2s,k0,C_m3_per_s_pa,K_S_N for traces, without R_m2s for tables)")
-    p.add_argument("--jobs", type=int, metavar="N", help="worker processes (default: cores)")
-    p.add_argument("--decimate", type=int, default=10, metavar="N",
+    p.add_argument("--jobs", type=count(1), metavar="N", help="worker processes (default: cores)")
+    p.add_argument("--decimate", type=count(1), default=10, metavar="N",
                    help="fit every N-th trace sample (default 10: 10 ms at 1 ms data)")
-    p.add_argument("--max-effects", type=int, default=3, metavar="N",
+    p.add_argument("--max-effects", type=count(0), default=3, metavar="N",
                    help="most effects forward selection adds (default 3)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     _add_params(p)
     p.set_defaults(func=cmd_diagnose)
 
+
+def _parser_synth(sub):
     p = sub.add_parser(
         "synth", help="synthetic plant data with unmodelled effects switched on",
         description="Simulate experiments on a plant = the model plus unmodelled effects "
@@ -448,18 +439,20 @@ def build_parser():
                    default="paper", help="paper exhaust pulses (default), fills after "
                    "deflation, random sequences, all, or mix (10 for a diagnosis: 5 "
                    "pulses, 2 fills, 3 random)")
-    p.add_argument("--n-random", type=int, default=5)
-    p.add_argument("--duration", type=float, default=2.5, metavar="S")
-    p.add_argument("--dt", type=float, default=1e-3, metavar="S", help="sample period")
-    p.add_argument("--noise-deg", type=float, default=0.05)
-    p.add_argument("--noise-kpa", type=float, default=1.0)
-    p.add_argument("--noise-n", type=float, default=5.0)
+    p.add_argument("--n-random", type=count(1), default=5)
+    p.add_argument("--duration", type=positive, default=2.5, metavar="S")
+    p.add_argument("--dt", type=positive, default=1e-3, metavar="S", help="sample period")
+    p.add_argument("--noise-deg", type=nonnegative, default=0.05)
+    p.add_argument("--noise-kpa", type=nonnegative, default=1.0)
+    p.add_argument("--noise-n", type=nonnegative, default=5.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steady", metavar="CSV", help="also a steady-state table")
     p.add_argument("--force", action="store_true")
     _add_params(p)
     p.set_defaults(func=cmd_synth)
 
+
+def _parser_export_c(sub):
     p = sub.add_parser(
         "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",
         description="Generate plain C of the model with CasADi: pam_ode(x, u, p) -> dx/dt, "
@@ -471,11 +464,25 @@ def build_parser():
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
     p.add_argument("--baked", action="store_true",
                    help="bake the parameter values in as constants (no p input)")
-    p.add_argument("--substeps", type=int, default=1, metavar="N",
+    p.add_argument("--substeps", type=count(1), default=1, metavar="N",
                    help="RK4 sub-steps inside one pam_step call (default 1)")
     p.add_argument("--force", action="store_true", help="write into a non-empty --out")
     _add_params(p)
     p.set_defaults(func=cmd_export_c)
+
+
+PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate, _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose, _parser_synth, _parser_export_c]
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(
+        prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
+        "actuator (two FESTO MAS-20 muscles, two on/off 3/3 valves), built in CasADi.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for add in PARSERS:
+        add(sub)
     return ap
 
 
@@ -500,10 +507,9 @@ def main(argv=None):
     args = ap.parse_args(_join_negative_lists(argv))
     try:
         return args.func(args)
-    except PamError as e:
-        print(f"pam: error: {e}", file=sys.stderr)
-        return 2
-    except FileNotFoundError as e:
+    except (PamError, OSError, ValueError) as e:
+        # PamError: bad input or a failed solver, said as such; OSError: a file that
+        # cannot be read or written; ValueError: a value the library refused
         print(f"pam: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -8,11 +8,13 @@ from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from identification.datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
-from identification.fit import fit
+from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.model import ActuatorModel
+
+from identification import FitSettings, IdentifySettings, TraceData, identify as fit_model
+from identification.datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS
 from identification.problem import resolve_free
-from identification.report import (format_report, match_reference, steady_plot, steady_scores,
-                     trace_plot, trace_scores)
+from identification.report import match_reference, steady_plot, trace_plot
 
 
 def parse_holdout(spec, steady_path=None, n_rows=0, trace_path=None, experiments=()):
@@ -65,11 +67,33 @@ def _parse_sigma(spec):
     return out
 
 
+def _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed, max_nfev,
+              decimate, method, ms_interval, kfold):
+    fit_settings = FitSettings(n_starts=n_starts, seed=seed, max_nfev=max_nfev, method=method,
+                               ms_interval=ms_interval)
+    try:
+        return IdentifySettings(fit_settings, force_poly, _parse_sigma(sigma), steady_weight,
+                                traces_weight, decimate, kfold).validate()
+    except ValueError as e:
+        raise PamError(str(e)) from None
+
+
+def _reference(table):
+    """The paper's model (Table 4) aligned with ``table``, or None if it is unavailable."""
+    try:
+        return match_reference(table, load_steady_table(data_file("table4_paper_model.csv")))
+    except (DataError, FileNotFoundError):
+        return None
+
+
 def identify(nominal, steady=None, traces=None, free=None, force_poly="correction",
              holdout=None, kfold=None, sigma=None, steady_weight=1.0, traces_weight=1.0,
              n_starts=5, seed=0, max_nfev=60, decimate=1, out=None, report=None, plot=None,
              force=False, echo=print, method="single", ms_interval=0.1):
     """Fit, validate on held-out data, write the parameter JSON and report.
+
+    The file job around :func:`identification.identify`: the keywords are those of
+    ``pam identify`` (see ``pam identify --help``).
 
     Returns
     -------
@@ -81,76 +105,32 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
             check_writable(path, force)
     if steady is None and traces is None:
         steady = str(data_file("table3_measured.csv"))
-    sig = _parse_sigma(sigma)
-    free_names = resolve_free(free, force_poly)
+    settings = _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed,
+                         max_nfev, decimate, method, ms_interval, kfold)
+    resolve_free(free, force_poly)  # names checked before any file is read
     table = load_steady_table(steady, allow_missing=True) if steady else None
-    trace_dict = load_traces(traces) if traces else {}
+    experiments = experiments_from_traces(load_traces(traces)) if traces else []
     n_rows = len(table["t_open_s"]) if table else 0
-    hold_rows, hold_exps = parse_holdout(holdout, steady, n_rows, traces, list(trace_dict))
-    train_rows = np.setdiff1d(np.arange(n_rows), hold_rows)
-    datasets, held = [], {}
-    if table is not None:
-        if train_rows.size == 0:
-            raise PamError(f"{steady}: every row is held out; nothing left to fit")
-        sd = SteadyData(table, train_rows, {**STEADY_SIGMA, **{k: v for k, v in sig.items()
-                                                               if k in STEADY_SIGMA}},
-                        steady_weight)
-        datasets.append(sd)
-    if trace_dict:
-        td_all = TraceData.from_traces(trace_dict, nominal, traces, decimate)
-        td_all.sigma.update({k: v for k, v in sig.items() if k in TRACE_SIGMA})
-        td_all.weight = traces_weight
-        train_exps = [n for n in td_all.names() if n not in hold_exps]
-        if not train_exps:
-            raise PamError(f"{traces}: every experiment is held out; nothing left to fit")
-        datasets.append(td_all.subset(train_exps))
-        held["traces"] = td_all.subset(hold_exps) if hold_exps else None
-    n_val = len(train_rows)
-    echo(f"Fitting {len(free_names)} parameters ({', '.join(free_names)}) to "
-         + (f"{n_val} steady rows" if table is not None else "")
-         + (" and " if table is not None and trace_dict else "")
-         + (f"{len(datasets[-1].experiments)} trace experiments" if trace_dict else "")
-         + f", {n_starts} start(s) ...")
-    if method == "multiple" and not trace_dict:
+    hold_rows, hold_exps = parse_holdout(holdout, steady, n_rows, traces,
+                                         [e.name for e in experiments])
+    if table is not None and len(hold_rows) >= n_rows:
+        raise PamError(f"{steady}: every row is held out; nothing left to fit")
+    if experiments and len(set(hold_exps)) >= len(experiments):
+        raise PamError(f"{traces}: every experiment is held out; nothing left to fit")
+    if method == "multiple" and not experiments:
         raise PamError("--method multiple needs --traces (steady rows are single intervals)")
-    result = fit(datasets, nominal, free_names, n_starts=n_starts, seed=seed,
-                 max_nfev=max_nfev, progress=echo, method=method, ms_interval=ms_interval)
-    scores = {}
-    if table is not None:
-        ref = None
-        try:
-            ref = match_reference(table, load_steady_table(data_file("table4_paper_model.csv")))
-        except (DataError, FileNotFoundError):
-            pass
-        tr_sc, pred = steady_scores(table, result.params, train_rows, ref)
-        ho_sc, _ = steady_scores(table, result.params, hold_rows, ref)
-        scores["steady"] = {"train": tr_sc, "holdout": ho_sc}
-        if plot:
-            steady_plot(table, pred, train_rows, hold_rows, plot)
-    if trace_dict:
-        dx0 = result.extra.get("x0_offsets")
-        tr_sc, _ = trace_scores(datasets[-1], result.params, dx0)
-        ho = held.get("traces")
-        ho_sc = trace_scores(ho, result.params)[0] if ho is not None else None
-        scores["traces"] = {"train": tr_sc, "holdout": ho_sc,
-                            "holdout_experiments": hold_exps}
-        if kfold:
-            scores["traces"]["kfold"] = _kfold(td_all, nominal, free_names, kfold, seed,
-                                               max_nfev, echo)
-        if plot and table is None:
-            trace_plot(datasets[-1], ho, result.params, plot, dx0)
-    record = {"free": free_names, "force_poly": force_poly, "method": method,
-              "data": {"steady": str(steady) if steady else None,
-                       "traces": str(traces) if traces else None,
-                       "steady_train_rows": [int(r) + 1 for r in train_rows],
-                       "steady_holdout_rows": [int(r) + 1 for r in hold_rows],
-                       "trace_holdout_experiments": hold_exps,
-                       "sigma": {**(datasets[0].sigma if datasets else {})},
-                       "weights": {"steady": steady_weight, "traces": traces_weight}},
-              "fit": result.summary(), "uncertainty": result.uncertainty, "scores": scores}
+    result = fit_model(ActuatorModel(nominal), experiments, free, settings, steady=table,
+                       holdout=hold_exps, holdout_rows=hold_rows,
+                       reference=_reference(table) if table is not None else None,
+                       progress=echo)
+    if plot:
+        _plot(result, table, plot)
+    record = result.to_json()
+    record["data"] = {"steady": str(steady) if steady else None,
+                      "traces": str(traces) if traces else None, **record["data"]}
     params = result.params
     params.meta = {"identification": record}
-    text = format_report(result, scores)
+    text = result.report()
     echo("")
     echo(text)
     if out:
@@ -162,21 +142,13 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     return params, record
 
 
-def _kfold(td, nominal, free, k, seed, max_nfev, echo):
-    names = td.names()
-    if k < 2 or k > len(names):
-        raise PamError(f"--kfold {k}: needs 2 <= K <= number of experiments ({len(names)})")
-    folds = [names[i::k] for i in range(k)]
-    out = []
-    for i, fold in enumerate(folds):
-        echo(f"  fold {i + 1}/{k}: holding out {', '.join(fold)}")
-        train = td.subset([n for n in names if n not in fold])
-        res = fit([train], nominal, free, n_starts=1, seed=seed, max_nfev=max_nfev,
-                  progress=None)
-        out.append({"holdout": fold, "rmse": trace_scores(td.subset(fold), res.params)[0]["pooled"]})
-    mean = {c: float(np.mean([f["rmse"][c] for f in out if f["rmse"][c] is not None]))
-            if any(f["rmse"][c] is not None for f in out) else None for c in TRACE_SIGNALS}
-    return {"folds": out, "mean_holdout_rmse": mean}
+def _plot(result, table, path):
+    if table is not None:
+        steady_plot(table, result.steady_prediction, result.train_rows, result.holdout_rows,
+                    path)
+    else:
+        trace_plot(result.datasets[-1], result.held, result.params, path,
+                   result.fit.extra.get("x0_offsets"))
 
 
 def predict(params, steady=None, traces=None, out=None, force=False):
@@ -191,7 +163,7 @@ def predict(params, steady=None, traces=None, out=None, force=False):
         write_csv(out, STEADY_COLUMNS, pred, force=force)
         return pred
     trace_dict = load_traces(traces)
-    td = TraceData.from_traces(trace_dict, params, traces)
+    td = TraceData.from_traces(trace_dict)
     pred = td.predictions(params)
     cols = {c: [] for c in TRACE_COLUMNS}
     for e in td.experiments:

@@ -4,15 +4,17 @@ from pathlib import Path
 
 import numpy as np
 
+from pam_casadi.errors import PamError
+
 from pam_casadi import plots
 from pam_casadi.actuator import initial_state
-from .calibrate import COLUMNS, rmse_by_column
+from pam_casadi.metrics import STEADY_FINAL_COLUMNS as COLUMNS, rmse_by_column
 from pam_casadi.data import STEADY_COLUMNS, load_datasheet, load_steady_table, write_csv
 from pam_casadi.force import polynomial
 from pam_casadi.metrics import overshoot_percent
 from pam_casadi.params import P0_KPA, PAPER_F0_N, default_parameters, force_fit, volume_geometry
 from pam_casadi.paths import data_file
-from pam_casadi.schedule import ValveSchedule
+from pam_casadi.experiments import DEFLATE_FILL, FILL_START_S, deflate_then_fill, exhaust_pulse
 from pam_casadi.simulate import Simulator
 from pam_casadi.steady import predict_steady_table
 
@@ -21,7 +23,6 @@ PAPER_FIT = {"sse": 5.1884e5, "r_square": 0.9918, "adj_r_square": 0.9912, "rmse"
 PAPER_OVERSHOOT = {0.1: {"plant": 15.4, "paper_model": 13.6},
                    0.3: {"plant": 1.5, "paper_model": 3.3}}
 REFERENCE_VOLUME = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
-FILL_AFTER_DEFLATION = [(0.76, 0.28), (0.92, 0.16)]  # the paper's Figs. 17 and 18
 
 
 OUTPUT_FILES = {"summary.json", "steady_states_ours.csv", "fig04_force_surface.png",
@@ -59,7 +60,6 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     """
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not force and not _own_previous_run(out):
-        from pam_casadi.errors import PamError
         raise PamError(f"{out}: folder exists and holds files that pam reproduce did not "
                        "write; nothing overwritten (pass --force to replace its files, or "
                        "--out another folder)")
@@ -69,8 +69,20 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     t4 = load_steady_table(data_file("table4_paper_model.csv"))
     ds = load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
     summary = {"written_by": MARKER}
+    summary.update(_submodels(params, echo))
+    ours, steady = _steady_states(params, t3, t4, out, method, echo)
+    summary["steady"] = steady
+    summary["overshoot_percent"] = _dynamics(params, t3, t4, ours, out, method, echo)
+    plots.force_surface(ds, params.force_coefficients(), out / "fig04_force_surface.png")
+    with open(out / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2, default=float)
+    echo(f"\nWrote plots, steady_states_ours.csv and summary.json to {out}/")
+    return summary
 
-    # -- sub-models ------------------------------------------------------------------------
+
+def _submodels(params, echo):
+    """Print and return the force fit (eq. 3, Table 1), the volume law and the calibration."""
+    summary = {}
     fit = force_fit()
     f0 = float(polynomial(params["k0"], P0_KPA, params.force_coefficients()))
     echo("Static force, eq. (3), fitted to %d FESTO datasheet points (k/0.25, p/600 kPa scaled)"
@@ -100,7 +112,11 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
          f"(datasheet 2.6167e-9), K_S = {params['K_S_N']:.4g} N; supply "
          f"{(params['p_supply_pa'] - params['p_atm_pa']) / 1e3:g} kPa")
 
-    # -- steady states, Tables 3 and 4 -----------------------------------------------------
+    return summary
+
+
+def _steady_states(params, t3, t4, out, method, echo):
+    """The 15 exhaust experiments settled: Tables 3 / 4 / ours, RMSE, Fig. 7."""
     echo("Simulating the 15 exhaust experiments (muscle 2, both muscles at 548 kPa) ...")
     ours = predict_steady_table(t4, params, method=method)
     write_csv(out / "steady_states_ours.csv", STEADY_COLUMNS, ours, force=True)
@@ -124,7 +140,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     echo("Relative error vs measured (Fig. 7), mean |delta| [%]:  "
          + ", ".join(f"{labels[c]} ours {np.mean(np.abs(rel_ours[c])):.1f} / paper "
                      f"{np.mean(np.abs(rel_paper[c])):.1f}" for c in COLUMNS))
-    summary["steady"] = {"rmse_ours_vs_table4": rm_ours_t4, "rmse_ours_vs_table3": rm_ours_t3,
+    steady = {"rmse_ours_vs_table4": rm_ours_t4, "rmse_ours_vs_table3": rm_ours_t3,
                          "rmse_paper_vs_table3": rm_t4_t3,
                          "mean_abs_relative_error_percent": {
                              "ours": {c: float(np.mean(np.abs(rel_ours[c]))) for c in COLUMNS},
@@ -133,20 +149,24 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
         labels[c]: (rel_ours[c], rel_paper[c]) for c in COLUMNS},
         out / "fig07_relative_errors.png", "Relative errors of predicted steady states (Fig. 7)")
 
-    # -- dynamics ----------------------------------------------------------------------------
+    return ours, steady
+
+
+def _dynamics(params, t3, t4, ours, out, method, echo):
+    """Overshoot figures against the paper's, and the plots of Figs. 8-18."""
     sim = Simulator(method, dt_out=1e-3)
     traces = {}
     for i, t in enumerate(t4["t_open_s"]):
-        traces[t] = sim.simulate(ValveSchedule.pulse(t), 2.0, initial_state(params), params)
+        traces[t] = sim.simulate(exhaust_pulse(t)[0], 2.0, initial_state(params), params)
     echo("\nOvershoot of the position response beyond its final value ('amplitude reduction'):")
-    summary["overshoot_percent"] = {}
+    overshoot = {}
     for t, ref in PAPER_OVERSHOOT.items():
         i = int(np.argmin(np.abs(t4["t_open_s"] - t)))
         ov = overshoot_percent(traces[t4["t_open_s"][i]].t_s, traces[t4["t_open_s"][i]].y["theta_deg"],
                                ours["theta_final_deg"][i])
         echo(f"  T0 = {t} s: plant {ref['plant']} %, paper model {ref['paper_model']} %, "
              f"ours {ov:.1f} %")
-        summary["overshoot_percent"][str(t)] = {**ref, "ours": ov}
+        overshoot[str(t)] = {**ref, "ours": ov}
     five = [0.1, 0.3, 0.5, 0.7, 0.9]
     sel = {f"T0 = {t} s": traces[t4["t_open_s"][int(np.argmin(np.abs(t4['t_open_s'] - t)))]]
            for t in five}
@@ -164,13 +184,10 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     plots.response_family({k: v for k, v in sel.items()}, "p2_kpa", "p2 [kPa]",
                           out / "fig16_pressure_responses.png",
                           "Simulated muscle-2 pressure, five valve openings (Fig. 16)")
-    for fig_no, (t_def, t_inf) in zip((17, 18), FILL_AFTER_DEFLATION):
-        sched = ValveSchedule([0.0, t_def, 2.0, 2.0 + t_inf], [0, 0, 0, 0], [-1, 0, 1, 0])
-        tr = sim.simulate(sched, 4.0, initial_state(params), params)
+    for fig_no, (t_def, t_inf) in zip((17, 18), DEFLATE_FILL):
+        sched, duration = deflate_then_fill(t_def, t_inf)
+        tr = sim.simulate(sched, duration, initial_state(params), params)
         plots.trace_plot(tr, out / f"fig{fig_no}_deflate_{t_def}_inflate_{t_inf}.png",
-                         f"Exhaust muscle 2 for {t_def} s, then fill it for {t_inf} s at 2 s")
-    plots.force_surface(ds, params.force_coefficients(), out / "fig04_force_surface.png")
-    with open(out / "summary.json", "w") as f:
-        json.dump(summary, f, indent=2, default=float)
-    echo(f"\nWrote plots, steady_states_ours.csv and summary.json to {out}/")
-    return summary
+                         f"Exhaust muscle 2 for {t_def} s, then fill it for {t_inf} s at "
+                         f"{FILL_START_S:g} s")
+    return overshoot

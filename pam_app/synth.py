@@ -7,7 +7,10 @@ of ``pam simulate`` and, on request, a steady-state table (exhaust pulses, settl
 import numpy as np
 
 from pam_casadi.actuator import initial_state
+from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
+from pam_casadi.effects import PlantEffects, parse_effect
 from pam_casadi.errors import PamError
+from pam_casadi.io import check_writable
 from pam_casadi.experiment import columns_of
 from pam_casadi.experiments import exhaust_pulse, experiment_set  # noqa: F401 (re-exported)
 from pam_casadi.measurement import Sensors, pressure_reading_kpa
@@ -62,3 +65,54 @@ def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.
         rows["k2_final_percent"].append(r["k2_final_percent"])
         rows["theta_final_deg"].append(r["theta_final_deg"] + noise_deg * rng.standard_normal())
     return {k: np.array(v) for k, v in rows.items()}
+
+
+def read_effects(effects_json=None, specs=()):
+    """Effects from a JSON file ``{"NAME": value or [values]}`` and ``NAME=V[,V]`` specs
+    (later ones win); each checked against its physical range.
+
+    Returns
+    -------
+    PlantEffects
+    """
+    import json
+    values = {}
+    if effects_json:
+        try:
+            with open(effects_json) as f:
+                d = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            raise PamError(f"{effects_json}: cannot read effects JSON: {e}") from None
+        if not isinstance(d, dict):
+            raise PamError(f"{effects_json}: expected an object NAME: value or [values]")
+        for k, v in d.items():
+            vals = v if isinstance(v, list) else [v]
+            name, vv = parse_effect(f"{k}=" + ",".join(str(x) for x in vals))
+            values[name] = vv
+    for spec in specs or []:
+        name, vv = parse_effect(spec)
+        values[name] = vv
+    return PlantEffects(values)
+
+
+def synth_command(params, effects, kind, out, steady=None, n_random=5, duration=2.5, dt=1e-3,
+                  noise_deg=0.05, noise_kpa=1.0, noise_n=5.0, seed=0, force=False,
+                  echo=print):
+    """``pam synth``: write the plant's traces (and a steady table) with the given effects."""
+    for path in (out, steady):
+        if path:
+            check_writable(path, force)
+    if steady and effects.needs_hysteresis_states:
+        raise PamError("a steady-state table of a plant with hysteresis is not available: "
+                       "its rest angle depends on the path (write traces only)")
+    exps = experiment_set(kind, n_random, seed, duration)
+    echo(f"synthesising {len(exps)} experiments with effects "
+         f"{effects.values if effects.values else 'none'} (seed {seed}) ...")
+    cols = synthesize(params, effects, exps, dt, noise_deg, noise_kpa, noise_n, seed,
+                      progress=echo)
+    write_csv(out, TRACE_COLUMNS, cols, force=force)
+    echo(f"wrote {out}")
+    if steady:
+        table = synthesize_steady(params, effects, None, noise_deg, noise_kpa, seed)
+        write_csv(steady, STEADY_COLUMNS, table, force=force)
+        echo(f"wrote {steady}")

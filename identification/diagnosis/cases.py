@@ -19,8 +19,9 @@ import numpy as np
 from pam_casadi.errors import DataError, PamError, SolverError
 from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
 
-from ..datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
-from ..fit import fit
+from ..datasets import (STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData,
+                        rmse_or_none as rmse)
+from ..fit import FitSettings, fit
 
 #: The baseline's free parameters: the paper's model with its uncertain quantities (the
 #: damper R, the initial contraction, the effective valve conductance, the spring K_S);
@@ -33,6 +34,8 @@ BASELINE_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N"],
 #: looser than identification's defaults (their errors stay far below the sensor noise)
 TOLERANCES = (1e-7, 1e-5)
 FIT_TOL = 1e-8
+#: one start, that stopping tolerance, a start that uses up its evaluations kept
+FIT_SETTINGS = FitSettings(n_starts=1, tol=FIT_TOL, accept_max_nfev=True)
 
 
 @dataclass
@@ -64,15 +67,16 @@ class Evaluation:
 
 
 class TraceCase:
-    """Trace experiments split into training and held-out ones."""
+    """Trace experiments (:class:`~pam_casadi.experiment.Experiment`) split into training
+    and held-out ones; the fits use every ``decimate``-th sample, the sparse regression
+    all of them (:attr:`experiments`)."""
 
     kind = "traces"
 
-    def __init__(self, traces, nominal, holdout, path="<traces>", decimate=10, sigma=None):
+    def __init__(self, experiments, holdout, path="<traces>", decimate=10, sigma=None):
         self.path = path
-        self.raw = traces
-        self.all = TraceData.from_traces(traces, nominal, path, decimate)
-        self.all.tolerances = TOLERANCES
+        self.experiments = list(experiments)
+        self.all = TraceData.from_experiments(self.experiments, decimate, tolerances=TOLERANCES)
         if sigma:
             self.all.sigma.update(sigma)
         names = self.all.names()
@@ -87,8 +91,7 @@ class TraceCase:
                            f"experiment (train {self.train_names}, held out {self.holdout})")
         self.train = self.all.subset(self.train_names)
         self.hold = self.all.subset(self.holdout)
-        self.n_train = sum(int(np.isfinite(e.measured[c]).sum())
-                           for e in self.train.experiments for c in TRACE_SIGNALS)
+        self.n_train = self.train.n_measured()
 
     def signals(self):
         return self.all.signals()
@@ -98,15 +101,14 @@ class TraceCase:
 
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None):
-        return fit([self.train.variant(hysteresis)], start, list(free), n_starts=1,
-                   max_nfev=max_nfev, progress=None, nuisance_start=nuisance_start,
-                   tol=FIT_TOL, scales=scales, accept_max_nfev=True)
+        return fit([self.train.variant(hysteresis)], start, list(free),
+                   FIT_SETTINGS.replace(max_nfev=max_nfev), progress=None,
+                   nuisance_start=nuisance_start, scales=scales)
 
     def evaluate(self, params, hysteresis=False):
         hold = self.hold.variant(hysteresis)
         try:
-            st = fit([hold], params, [], n_starts=1, max_nfev=8, progress=None, tol=FIT_TOL,
-                     accept_max_nfev=True)
+            st = fit([hold], params, [], FIT_SETTINGS.replace(max_nfev=8), progress=None)
             dx0 = st.extra["x0_offsets"]
         except (SolverError, RuntimeError):  # the first samples then give the start
             dx0 = None
@@ -115,27 +117,26 @@ class TraceCase:
 
     def _evaluation(self, data, pred):
         cells, sse, n = [], 0.0, 0
-        sq = {c: [] for c in TRACE_SIGNALS}
+        pairs = {c: ([], []) for c in TRACE_SIGNALS}
         for e in data.experiments:
             resid, meas, prd = {}, {}, {}
-            for c in TRACE_SIGNALS:
-                m = e.measured[c]
-                if not np.isfinite(m).any():
-                    continue
-                r = (pred[e.name][c] - m)[1:]
+            for c in e.measured_signals():
+                m, y = e.signal(c)[1:], pred[e.name][c][1:]
+                r = y - m
                 ok = np.isfinite(r)
                 resid[c] = np.where(ok, r / data.sigma[c], np.nan)
                 sse += float(np.nansum(resid[c] ** 2))
                 n += int(ok.sum())
-                sq[c].append(r[ok] ** 2)
-                meas[c], prd[c] = m[1:], pred[e.name][c][1:]
+                pairs[c][0].append(y)
+                pairs[c][1].append(m)
+                meas[c], prd[c] = m, y
             v1, v2 = e.schedule.codes_at(e.t_s[1:])
             cells.append({"name": e.name, "t_s": e.t_s[1:], "resid": resid, "meas": meas,
                           "pred": prd, "valve1": v1, "valve2": v2,
                           "last_switch": float(e.schedule.t_s[-1])})
-        rmse = {c: float(np.sqrt(np.mean(np.concatenate(v)))) if v else None
-                for c, v in sq.items()}
-        return Evaluation(rmse, sse, n, cells)
+        rmse_ = {c: rmse(np.concatenate(y), np.concatenate(m)) if y else None
+                 for c, (y, m) in pairs.items()}
+        return Evaluation(rmse_, sse, n, cells)
 
 
 class SteadyCase:
@@ -166,17 +167,17 @@ class SteadyCase:
 
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None):
-        return fit([self.data], start, list(free), n_starts=1, max_nfev=max_nfev,
-                   progress=None, tol=FIT_TOL, scales=scales, accept_max_nfev=True)
+        return fit([self.data], start, list(free), FIT_SETTINGS.replace(max_nfev=max_nfev),
+                   progress=None, scales=scales)
 
     def evaluate(self, params, hysteresis=False):
         pred = predict_steady_table(self.table, params)
         rows = self.hold_rows
-        cells, sse, n, rmse = [], 0.0, 0, {}
+        cells, sse, n, rmse_ = [], 0.0, 0, {}
         for c in STEADY_OUTPUTS:
             r = pred[c][rows] - self.table[c][rows]
             ok = np.isfinite(r)
-            rmse[c] = float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else None
+            rmse_[c] = rmse(pred[c][rows], self.table[c][rows])
             sse += float(np.sum((r[ok] / self.sigma[c]) ** 2))
             n += int(ok.sum())
         for i in rows:
@@ -185,7 +186,7 @@ class SteadyCase:
                                     for c in STEADY_OUTPUTS},
                           "meas": {c: np.array([self.table[c][i]]) for c in STEADY_OUTPUTS},
                           "pred": {c: np.array([pred[c][i]]) for c in STEADY_OUTPUTS}})
-        return Evaluation(rmse, sse, n, cells)
+        return Evaluation(rmse_, sse, n, cells)
 
 
 def default_trace_holdout(names):

@@ -10,8 +10,7 @@ def _f(x, digits=3):
     return "-" if x is None else f"{x:.{digits}g}"
 
 
-def markdown(result):
-    """The report text of a diagnosis result (the JSON's content, for a person)."""
+def _baseline_lines(result):
     b = result["baseline"]
     lines = [f"# pam diagnose: {result['data']['path']}", "",
              f"Data: {result['data']['kind']}; training {result['split']['unit']}s "
@@ -30,15 +29,19 @@ def markdown(result):
     lines += ["", "| signal | region | share |", "| --- | --- | --- |"]
     lines += [f"| {d['signal']} | {d['region']} | {100 * d['share']:.1f} % |"
               for d in result["regions"][:6]]
-    lines += ["", "## Which effect", "",
-              f"**Verdict: {result['verdict']}**"
-              + (f" (selected in order: {', '.join(result['selected'])})"
-                 if len(result["selected"]) > 1 else ""), "",
-              *([f"Caveat: {result['verdict_caveat']}.", ""] if result.get("verdict_caveat")
-                else []),
-              "| rank | effect | added to | values | held-out improvement | training dBIC | "
-              "held-out dBIC | significant |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    return lines
+
+
+def _ranking_lines(result):
+    lines = ["", "## Which effect", "",
+             f"**Verdict: {result['verdict']}**"
+             + (f" (selected in order: {', '.join(result['selected'])})"
+                if len(result["selected"]) > 1 else ""), "",
+             *([f"Caveat: {result['verdict_caveat']}.", ""] if result.get("verdict_caveat")
+               else []),
+             "| rank | effect | added to | values | held-out improvement | training dBIC | "
+             "held-out dBIC | significant |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, r in enumerate(result["ranking"]):
         vals = ", ".join(f"{v:.4g}" for v in r["values"])
         if r.get("at_bound"):
@@ -55,21 +58,29 @@ def markdown(result):
     if result["scope"]["not_tested"]:
         lines += ["", "Not tested on these data: " + "; ".join(
             f"{k} ({v})" for k, v in result["scope"]["not_tested"].items()) + "."]
-    hf = result["how_far"]
-    if hf:
-        lines += ["", "## How far it shrinks", "",
-                  f"Model with {', '.join(hf['effects'])}.", "",
-                  "| signal | baseline | with the effect(s) | ratio |", "| --- | --- | --- | --- |"]
-        for s, v in hf["holdout_rmse_before"].items():
-            a = hf["holdout_rmse_after"].get(s)
-            if v is None or a is None:
-                continue
-            lines.append(f"| {s} [{UNITS[s]}] | {v:.3g} | {a:.3g} | x{v / a:.3g} |")
-        lines += ["", "| parameter | value | 95 % interval | unit |", "| --- | --- | --- | --- |"]
-        for n, p in hf["parameters"].items():
-            ci = p["ci95"]
-            ci_s = "not determined" if ci is None else f"[{ci[0]:.4g}, {ci[1]:.4g}]"
-            lines.append(f"| {n} | {p['value']:.4g} | {ci_s} | {p['unit']} |")
+    return lines
+
+
+def _how_far_lines(hf):
+    if not hf:
+        return []
+    lines = ["", "## How far it shrinks", "", f"Model with {', '.join(hf['effects'])}.", "",
+             "| signal | baseline | with the effect(s) | ratio |", "| --- | --- | --- | --- |"]
+    for s, v in hf["holdout_rmse_before"].items():
+        a = hf["holdout_rmse_after"].get(s)
+        if v is None or a is None:
+            continue
+        lines.append(f"| {s} [{UNITS[s]}] | {v:.3g} | {a:.3g} | x{v / a:.3g} |")
+    lines += ["", "| parameter | value | 95 % interval | unit |", "| --- | --- | --- | --- |"]
+    for n, p in hf["parameters"].items():
+        ci = p["ci95"]
+        ci_s = "not determined" if ci is None else f"[{ci[0]:.4g}, {ci[1]:.4g}]"
+        lines.append(f"| {n} | {p['value']:.4g} | {ci_s} | {p['unit']} |")
+    return lines
+
+
+def _sparse_and_trend_lines(result):
+    lines = []
     sr = result.get("sparse_regression")
     if sr and sr.get("baseline"):
         lines += ["", "## Sparse regression of the baseline's residual rates", ""]
@@ -85,7 +96,14 @@ def markdown(result):
         for t in result["trend"]:
             lines.append(f"- {t['model']}: {t['signal']} error slope {t['slope_per_s']:.3g} "
                          f"{t['unit']}/s, correlation {t['correlation']:.2f}")
-    lines += ["", f"Total time {result['timing']['total_s']:.1f} s."]
+    return lines
+
+
+def markdown(result):
+    """The report text of a diagnosis result (the JSON's content, for a person)."""
+    lines = (_baseline_lines(result) + _ranking_lines(result)
+             + _how_far_lines(result["how_far"]) + _sparse_and_trend_lines(result)
+             + ["", f"Total time {result['timing']['total_s']:.1f} s."])
     return "\n".join(lines) + "\n"
 
 

@@ -17,6 +17,8 @@ import numpy as np
 from scipy.signal import savgol_filter
 
 from pam_casadi.actuator import build_model, contraction_rates
+from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.measurement import Actuation, pressure_from_reading_pa
 
 #: feature -> the effects (or model terms) it points to
 HINTS = {
@@ -54,54 +56,68 @@ def _stlsq(a, b, threshold=0.1, iters=10):
     return coef, 1.0 - float(np.sum((b - pred) ** 2)) / ss
 
 
-def residual_rates(traces, params, guard_s=0.04, window_theta_s=0.08, window_p_s=0.04):
+def _uniform_step(e):
+    """Sample step of an experiment with angle and both pressures on a uniform grid of at
+    least 100 samples, else None."""
+    if not all(e.mask(c).all() for c in ("theta_deg", "p1_kpa", "p2_kpa")):
+        return None
+    t = e.t_s
+    if t.size < 100:
+        return None
+    dt = float(np.median(np.diff(t)))
+    return dt if np.ptp(np.diff(t)) <= 1e-6 * max(dt, 1e-9) else None
+
+
+def _experiment_rates(e, params, model, dt, guard_s, window_theta_s, window_p_s):
+    """Smoothed state, residual rates and features of one experiment (samples kept)."""
+    t, pa = e.t_s, params["p_atm_pa"]
+    wt = max(5, int(round(window_theta_s / dt)) | 1)
+    w = max(5, int(round(window_p_s / dt)) | 1)
+    theta = np.radians(e.signal("theta_deg"))
+    th, om, al = (savgol_filter(theta, wt, 3, deriv=k, delta=dt) for k in range(3))
+    # through the sensor edge: absolute pressures behind the smoothed readings
+    p_abs = [pressure_from_reading_pa(savgol_filter(e.signal(f"p{i}_kpa"), w, 3), params, i)
+             for i in (1, 2)]
+    dp1, dp2 = (savgol_filter(e.signal(f"p{i}_kpa"), w, 3, deriv=1, delta=dt) * 1e3
+                for i in (1, 2))
+    # through the actuation edge: what the valves did at each sample
+    actuation = Actuation.of(params)
+    u1, u2 = (np.asarray(v, float) for v in actuation.applied_codes(e.schedule, t))
+    x = np.vstack([th, om, p_abs[0], p_abs[1]])
+    f = np.array(model.ode.map(t.size)(x, np.vstack([u1, u2]),
+                                       np.tile(params.vector()[:, None], (1, t.size))))
+    sw = actuation.applied(e.schedule).t_s
+    keep = np.min(np.abs(t[:, None] - sw[None, :]), axis=1) > guard_s
+    keep &= (t > t[0] + guard_s) & (t < t[-1] - guard_s)
+    p1, p2 = p_abs[0] - pa, p_abs[1] - pa
+    vals = {"tau": params["J_kgm2"] * (al - f[1]), "dp1": dp1 - f[2], "dp2": dp2 - f[3],
+            "theta": th, "omega": om, "p1": p1, "p2": p2, "u1": u1, "u2": u2,
+            "kdot": contraction_rates(om, params)[1], "dp1_model": f[2], "dp2_model": f[3]}
+    return {k: v[keep] for k, v in vals.items()}
+
+
+def residual_rates(experiments, params, guard_s=0.04, window_theta_s=0.08, window_p_s=0.04):
     """Stacked features and residual rates of all experiments with angle and pressures.
 
-    The smoothing windows (cubic Savitzky-Golay) are long enough that the differentiated
-    sensor noise does not swamp the residuals, short against the arm's oscillation period
-    (about 0.3 s) and the pressure transients."""
+    ``experiments``: :class:`~pam_casadi.experiment.Experiment` objects (or the
+    ``{name: columns}`` of :func:`pam_casadi.data.load_traces`). The smoothing windows
+    (cubic Savitzky-Golay) are long enough that the differentiated sensor noise does not
+    swamp the residuals, short against the arm's oscillation period (about 0.3 s) and the
+    pressure transients. Pressures enter through the sensor edge, valve codes through the
+    actuation edge (:mod:`pam_casadi.measurement`).
+    """
+    if isinstance(experiments, dict):
+        experiments = experiments_from_traces(experiments)
     model = build_model()
-    pv = params.vector()
-    pa = params["p_atm_pa"]
-    rows = {k: [] for k in ("tau", "dp1", "dp2", "theta", "omega", "p1", "p2", "u1", "u2",
-                            "kdot", "dp1_model", "dp2_model")}
-    for tr in traces.values():
-        if not all(c in tr and np.isfinite(tr[c]).all() for c in ("theta_deg", "p1_kpa",
-                                                                   "p2_kpa")):
-            continue
-        t = tr["t_s"]
-        dt = float(np.median(np.diff(t)))
-        if t.size < 100 or np.ptp(np.diff(t)) > 1e-6 * max(dt, 1e-9):
-            continue  # needs a uniform grid
-        wt = max(5, int(round(window_theta_s / dt)) | 1)
-        w = max(5, int(round(window_p_s / dt)) | 1)
-        th = savgol_filter(np.radians(tr["theta_deg"]), wt, 3)
-        om = savgol_filter(np.radians(tr["theta_deg"]), wt, 3, deriv=1, delta=dt)
-        al = savgol_filter(np.radians(tr["theta_deg"]), wt, 3, deriv=2, delta=dt)
-        p1 = savgol_filter(tr["p1_kpa"], w, 3) * 1e3 - params["p1_sensor_offset_pa"]
-        p2 = savgol_filter(tr["p2_kpa"], w, 3) * 1e3 - params["p2_sensor_offset_pa"]
-        dp1 = savgol_filter(tr["p1_kpa"], w, 3, deriv=1, delta=dt) * 1e3
-        dp2 = savgol_filter(tr["p2_kpa"], w, 3, deriv=1, delta=dt) * 1e3
-        d = params["valve_delay_s"]
-        u1 = np.interp(t - d, t, tr["valve1"], left=0)
-        u2 = np.interp(t - d, t, tr["valve2"], left=0)
-        u1, u2 = np.round(u1), np.round(u2)
-        x = np.vstack([th, om, p1 + pa, p2 + pa])
-        f = np.array(model.ode.map(t.size)(x, np.vstack([u1, u2]), np.tile(pv[:, None],
-                                                                          (1, t.size))))
-        sw = t[np.flatnonzero(np.r_[True, (np.diff(tr["valve1"]) != 0)
-                                    | (np.diff(tr["valve2"]) != 0)])] + d
-        keep = np.min(np.abs(t[:, None] - sw[None, :]), axis=1) > guard_s
-        keep &= (t > t[0] + guard_s) & (t < t[-1] - guard_s)
-        vals = {"tau": params["J_kgm2"] * (al - f[1]), "dp1": dp1 - f[2], "dp2": dp2 - f[3],
-                "theta": th, "omega": om, "p1": p1, "p2": p2, "u1": u1, "u2": u2,
-                "kdot": contraction_rates(om, params)[1], "dp1_model": f[2],
-                "dp2_model": f[3]}
-        for k, v in vals.items():
-            rows[k].append(v[keep])
-    if not rows["tau"]:
+    parts = []
+    for e in experiments:
+        dt = _uniform_step(e)
+        if dt is not None:
+            parts.append(_experiment_rates(e, params, model, dt, guard_s, window_theta_s,
+                                           window_p_s))
+    if not parts:
         return None
-    return {k: np.concatenate(v) for k, v in rows.items()}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def _library(r):
@@ -119,7 +135,7 @@ def _library(r):
     return torque, press
 
 
-def sparse_regression(traces, params, threshold=0.1):
+def sparse_regression(experiments, params, threshold=0.1):
     """STLSQ of the residual torque [N m] and pressure rates [Pa/s] (see module docstring).
 
     Returns
@@ -128,7 +144,7 @@ def sparse_regression(traces, params, threshold=0.1):
         ``targets``: name -> ``{"terms": [{feature, coefficient, hint}], "r2"}``; None when
         no experiment has angle and both pressures on a uniform grid.
     """
-    r = residual_rates(traces, params)
+    r = residual_rates(experiments, params)
     if r is None or r["tau"].size < 20:
         return None
     torque, press = _library(r)

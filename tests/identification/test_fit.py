@@ -30,7 +30,7 @@ def test_recovers_R_from_traces(params):
     true = params.replace(R_m2s=0.0009, C_m3_per_s_pa=1.35e-9, K_S_N=900.0, force_scale=1.05)
     traces = synthetic_traces(true, paper_experiments(), seed=1)
     start = params.replace(R_m2s=0.0006, C_m3_per_s_pa=1.2e-9, K_S_N=1100.0)  # perturbed
-    res = fit([TraceData.from_traces(traces, start)], start,
+    res = fit([TraceData.from_traces(traces)], start,
               ["R_m2s", "C_m3_per_s_pa", "K_S_N", "force_scale"], n_starts=1, progress=None)
     for name in ("R_m2s", "C_m3_per_s_pa", "K_S_N", "force_scale"):
         ci = res.uncertainty["parameters"][name]["ci95"]
@@ -93,7 +93,7 @@ def test_multiple_shooting_agrees_with_single_shooting(params):
     true = params.replace(C_m3_per_s_pa=1.35e-9, K_S_N=900.0)
     traces = synthetic_traces(true, paper_experiments((0.5,), ()), decimate=200, seed=4)
     start = params.replace(C_m3_per_s_pa=0.9e-9, K_S_N=400.0)
-    data = [TraceData.from_traces(traces, start)]
+    data = [TraceData.from_traces(traces)]
     free = ["C_m3_per_s_pa", "K_S_N"]
     ms = fit(data, start, free, method="multiple", ms_interval=0.25, progress=None)
     ss = fit(data, start, free, n_starts=1, progress=None)

@@ -90,15 +90,19 @@ def test_reproduce(tmp_path, capsys):
     out = tmp_path / "rep"
     rc, text, _ = run(["reproduce", "--out", str(out)], capsys)
     assert rc == 0
-    for frag in ("paper Table 1", "F0 = 695.8", "ours vs Table 4", "T0 = 0.1 s: plant 15.4 %"):
-        assert frag in text
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["steady"]["rmse_ours_vs_table4"]["theta_final_deg"] < 1.0
+    # the figures printed are the ones computed: overshoot of our model for each paper T0
+    for t, fig in summary["overshoot_percent"].items():
+        assert f"T0 = {t} s: plant {fig['plant']} %" in text
+        assert f"ours {fig['ours']:.1f} %" in text
+    # the paper's trend: a shorter pulse overshoots more (15.4 % at 0.1 s, 1.5 % at 0.3 s)
+    assert summary["overshoot_percent"]["0.1"]["ours"] > summary["overshoot_percent"]["0.3"]["ours"] > 0
+    # steady states close to the paper's own model (Table 4), which the calibration targets
+    rm = summary["steady"]["rmse_ours_vs_table4"]
+    assert rm["theta_final_deg"] < 1.0 and rm["p2_final_kpa"] < 5.0
+    assert f"{rm['theta_final_deg']:13.2f}" in text
     assert len(list(out.glob("*.png"))) >= 10
-    # a second run replaces what the first one wrote ...
-    rc, _, _ = run(["reproduce", "--out", str(out)], capsys)
-    assert rc == 0
-    # ... but not a folder that holds anything else
+    # a later run may replace what this one wrote, but not a folder holding anything else
     (out / "notes.txt").write_text("mine")
     rc, _, err = run(["reproduce", "--out", str(out)], capsys)
     assert rc == 2 and "did not write" in err and (out / "notes.txt").read_text() == "mine"

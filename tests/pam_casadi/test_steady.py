@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pam_casadi import Simulator, ValveSchedule, initial_state
-from pam_app.calibrate import rmse_by_column
+from pam_casadi.metrics import rmse_by_column
 from pam_casadi.steady import predict_steady_table, settle, steady_after_schedule
 
 

@@ -1,5 +1,6 @@
-"""Bad input to ``pam diagnose``: clear messages, exit status 2, nothing overwritten; the
-paper's Table 3 runs."""
+"""Bad input to ``pam diagnose``: clear messages, exit status 2, nothing overwritten (fast);
+whole diagnoses through the CLI: Table 3, a table and traces of synthetic plants (marked
+``diagnosis``)."""
 import json
 
 import pytest
@@ -48,6 +49,7 @@ def test_existing_output_is_kept(small_traces, tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
 
 
+@pytest.mark.diagnosis
 def test_no_pressure_columns_reduce_the_scope(small_traces, tmp_path):
     path, cols = small_traces
     keep = [c for c in TRACE_COLUMNS if c not in ("p1_kpa", "p2_kpa")]
@@ -64,9 +66,18 @@ def test_no_pressure_columns_reduce_the_scope(small_traces, tmp_path):
     # only the testable candidates are ranked, on the signals there are
     assert {r["effect"] for r in res["ranking"]} == {"dead_volume", "coulomb_friction"}
     assert all(r["holdout_rmse"]["p1_kpa"] is None for r in res["ranking"])
-    assert res["verdict"] in ("dead_volume", "coulomb_friction", "none")
+    # the finding from the angle alone: the plant's dead volume is ranked first, with strong
+    # training evidence, and friction is not; but its refit uses up its evaluations, so
+    # it is not significant and no verdict is given
+    first, other = res["ranking"]
+    assert first["effect"] == "dead_volume" and first["train_delta_bic"] < -10
+    assert first["lr_p_value"] < 1e-3 and first["improvement"] > other["improvement"]
+    assert not first["converged"] and not first["significant"]
+    assert not other["significant"] and other["train_delta_bic"] > 0
+    assert res["verdict"] == "none" and res["how_far"] is None
 
 
+@pytest.mark.diagnosis
 def test_table3_runs_and_reports(tmp_path):
     out, rep, plots = tmp_path / "t3.json", tmp_path / "t3.md", tmp_path / "plots"
     assert main(["diagnose", str(data_file("table3_measured.csv")), "--json", str(out),
@@ -89,6 +100,7 @@ def test_table3_runs_and_reports(tmp_path):
                                                        "responses.png"]
 
 
+@pytest.mark.diagnosis
 def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
     from pam_app.synth import synthesize_steady
     from pam_casadi.data import STEADY_COLUMNS

@@ -16,7 +16,9 @@ import pytest
 from pam_app.trials import EFFECT_ORDER, trial_effect, write_plant
 from pam_casadi.effects import draw, key_quantities
 
-N_DEFAULT = 2  # trials diagnosed in the default suite; the rest are marked slow
+#: every test here runs whole diagnoses in subprocesses: ``pytest -m diagnosis``
+pytestmark = pytest.mark.diagnosis
+N_DEFAULT = 2  # trials diagnosed with -m diagnosis; the rest are also marked slow
 _write_plant = write_plant
 
 

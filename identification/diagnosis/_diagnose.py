@@ -1,0 +1,298 @@
+"""``diagnose(model, experiments)``: baseline, where, which, how far, without files.
+
+1. *baseline*: the nominal model refitted (:data:`.cases.BASELINE_FREE`) on the training
+   part; whole experiments (traces) or rows (steady tables) are held out.
+2. *where*: :mod:`.localize`.
+3. *which*: :mod:`.rank` (refit per candidate in parallel, forward selection) and
+   :mod:`.sindy` (sparse regression of the residual rates).
+4. *how far*: held-out RMSE before and after the selected effects, their parameters with
+   95 % intervals.
+
+``pam diagnose`` (``pam_app.diagnose``) reads the file, calls :func:`diagnose` and writes
+the JSON, report and plots of the :class:`DiagnosisReport`.
+"""
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pam_casadi.errors import PamError
+
+from . import localize, report, sindy
+from .candidates import CANDIDATES, applicable, parse_candidates
+from .cases import BASELINE_FREE, SteadyCase, TraceCase, default_trace_holdout
+from .rank import Model, effect_parameters, forward_selection
+
+CRITERIA = {"significant": "training BIC at least 10 lower, F test p < 0.001, "
+            "held-out BIC lower, no parameter on a bound of its range, fit converged",
+            "improvement": "baseline held-out weighted RMS / candidate's (relative to the "
+            "model it extends)"}
+
+
+@dataclass
+class DiagnosisSettings:
+    """What :func:`diagnose` tries and how (checked by :meth:`validate` on use).
+
+    Attributes
+    ----------
+    effects : list of str or None
+        Candidate effects (:data:`.candidates.CANDIDATES`); None: all.
+    free : list of str or None
+        The baseline's free parameters; None: :data:`.cases.BASELINE_FREE` of the data kind.
+    jobs : int or None
+        Worker processes of the candidate fits (>= 1; None: the cores).
+    max_effects : int
+        Most effects forward selection adds (>= 1).
+    decimate : int
+        Fit every ``decimate``-th trace sample (>= 1).
+    """
+
+    effects: list = None
+    free: list = None
+    jobs: int = None
+    max_effects: int = 3
+    decimate: int = 10
+
+    def validate(self):
+        """Raise ``ValueError`` naming the first setting out of its range; unknown effect
+        names raise :class:`~pam_casadi.errors.PamError`."""
+        checks = [("jobs", self.jobs is None or self.jobs >= 1),
+                  ("max_effects", self.max_effects >= 1), ("decimate", self.decimate >= 1)]
+        for name, ok in checks:
+            if not ok:
+                raise ValueError(f"DiagnosisSettings.{name} = {getattr(self, name)!r} is out "
+                                 "of range (see the DiagnosisSettings docstring)")
+        if self.effects is not None:
+            parse_candidates(",".join(self.effects))
+        return self
+
+
+@dataclass
+class DiagnosisReport:
+    """Result of :func:`diagnose`.
+
+    Attributes
+    ----------
+    result : dict
+        Every finding in JSON types (what ``pam diagnose --json`` writes).
+    baseline, final : rank.Model
+        The refitted nominal model and the model with the selected effects.
+    kind : {"traces", "steady"}
+    """
+
+    result: dict
+    baseline: object = field(repr=False)
+    final: object = field(repr=False)
+    kind: str = "traces"
+
+    @property
+    def verdict(self):
+        """The first effect selected, or ``"none"``."""
+        return self.result["verdict"]
+
+    @property
+    def selected(self):
+        return list(self.result["selected"])
+
+    def to_json(self):
+        return self.result
+
+    def markdown(self):
+        """The report text (:func:`.report.markdown`)."""
+        return report.markdown(self.result)
+
+    def write_plots(self, folder):
+        """``localization.png``, ``ranking.png``, ``responses.png`` into ``folder``."""
+        sel = self.result["selected"]
+        report.localization_plot(self.result, folder / "localization.png")
+        report.ranking_plot(self.result, folder / "ranking.png")
+        report.response_plot(self.baseline.eval, self.final.eval if sel else None,
+                             "with " + ", ".join(sel), folder / "responses.png", self.kind)
+
+
+def _case(experiments, steady, holdout, source, decimate):
+    """The training / held-out split of the data, and the scope notes it implies."""
+    if (experiments is None) == (steady is None):
+        raise PamError("give either experiments or a steady table")
+    if experiments is not None:
+        names = [e.name for e in experiments]
+        hold = default_trace_holdout(names) if holdout is None else list(holdout)
+        return TraceCase(experiments, hold, source, decimate), []
+    n_rows = len(steady["t_open_s"])
+    hold = list(range(1, n_rows, 2)) if holdout is None else list(holdout)
+    note = ("steady-state table: only settled final values, so only effects that change "
+            "where the arm comes to rest can be told apart")
+    return SteadyCase(steady, hold, source), [note]
+
+
+def _scope(case, settings, notes):
+    """Candidates the data can test, those they cannot, and the baseline's free set."""
+    signals = case.signals()
+    if not any(s.startswith("p") for s in signals):
+        notes.append("no pressure is measured: the diagnosis uses "
+                     + ", ".join(signals) + " only, and cannot test sensor offsets")
+    names = list(CANDIDATES) if settings.effects is None else list(settings.effects)
+    cands, skipped = applicable(names, case.kind, signals)
+    if not cands:
+        raise PamError("no candidate effect can be tested on these data: "
+                       + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
+    base_free = list(settings.free) if settings.free else list(BASELINE_FREE[case.kind])
+    clash = [n for c in cands for n in CANDIDATES[c].free if n in base_free]
+    if clash:
+        raise PamError(f"--free frees effect parameter(s) {sorted(set(clash))}: the baseline "
+                       "must leave every candidate's parameters off")
+    return signals, cands, skipped, base_free
+
+
+def _baseline(case, nominal, base_free, echo):
+    echo(f"  baseline: fitting {', '.join(base_free)} ...")
+    t0 = time.perf_counter()
+    res = case.fit_model(base_free, nominal, max_nfev=80)
+    ev = case.evaluate(res.params)
+    n_nuis = 3 * len(case.train_names) if case.kind == "traces" else 0
+    baseline = Model([], base_free, res, ev, case.n_train, n_nuis)
+    t_base = time.perf_counter() - t0
+    echo(f"  baseline: held-out weighted RMS {ev.rms:.3g} ({t_base:.1f} s)")
+    return baseline, t_base
+
+
+def _trends(evaluation, model_name):
+    """The held-out error trends of a steady table over the opening time."""
+    out = []
+    for s in ("p1_final_kpa", "theta_final_deg"):
+        tr = localize.error_trend_with_opening_time(evaluation, s)
+        if tr:
+            out.append({"model": model_name, **tr})
+    return out
+
+
+def _where(case, baseline):
+    """Localisation of the baseline's held-out error (shares, regions, oscillation)."""
+    if case.kind == "traces":
+        loc, regions = localize.localize_traces(baseline.eval, baseline.params)
+        osc, trend = localize.oscillation_summary(baseline.eval), []
+    else:
+        loc, regions = localize.localize_steady(baseline.eval)
+        osc, trend = None, _trends(baseline.eval, "baseline")
+    where = localize.describe(loc, regions, osc, trend[0] if trend else None)
+    return {"localization": loc, "regions": regions, "oscillation": osc, "where": where,
+            "trend": trend}
+
+
+def _sparse(case, baseline, sel):
+    """Sparse regression of the residual rates before (and after) the selected effects."""
+    if case.kind != "traces":
+        return None
+    final = sel["final"]
+    sparse = {"baseline": sindy.sparse_regression(case.experiments, baseline.params)}
+    if sel["selected"] and not final.hysteresis:
+        after = sindy.sparse_regression(case.experiments, final.params)
+        sparse["after_selected"] = after
+        sparse["unexplained"] = sindy.flag_unexplained(after)
+    elif sel["selected"]:
+        sparse["unexplained"] = []
+        sparse["note"] = "not repeated after the selection: the hysteresis states are not measured"
+    else:
+        sparse["unexplained"] = sindy.flag_unexplained(sparse["baseline"])
+    return sparse
+
+
+def _caveat(sparse, selected):
+    if not (sparse and sparse.get("unexplained")):
+        return None
+    return ("the sparse regression still explains "
+            + "; ".join(f"{u['target']} (R^2 {u['r2']:.2f}: {', '.join(u['terms'])})"
+                        for u in sparse["unexplained"])
+            + (" after the selected effects" if selected else "")
+            + ": structure the candidates do not cover, so the verdict may stand in "
+            "for an effect outside the library")
+
+
+def _how_far(case, baseline, sel, trend):
+    """Held-out RMSE before and after the selected effects, and their fitted values."""
+    if not sel["selected"]:
+        return None
+    final = sel["final"]
+    pnames = [n for e in sel["selected"] for n in CANDIDATES[e].free]
+    if case.kind == "steady":
+        trend += _trends(final.eval, "with " + ", ".join(sel["selected"]))
+    return {"effects": sel["selected"],
+            "holdout_rmse_before": baseline.eval.rmse,
+            "holdout_rmse_after": final.eval.rmse,
+            "improvement": baseline.eval.rms / final.eval.rms,
+            "parameters": effect_parameters(final.fit, pnames),
+            "values": {e: [float(v) for v in CANDIDATES[e].effect_values(final.params)]
+                       for e in sel["selected"]}}
+
+
+def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=None,
+             source="<experiments>", progress=print):
+    """Where ``model`` misses the data, which candidate effect explains it, how far.
+
+    Parameters
+    ----------
+    model : pam_casadi.model.ActuatorModel
+        The nominal model (its parameters start every fit).
+    experiments : list of Experiment, optional
+        Trace data; whole experiments are held out.
+    settings : DiagnosisSettings, optional
+    steady : dict, optional
+        A steady-state table instead (rows are held out).
+    holdout : list, optional
+        Held-out experiment names, or 0-based rows of ``steady``; default every third
+        experiment from the second, or the even rows (1-based).
+    source : str
+        What the data are called in messages and in ``result["data"]["path"]``.
+    progress : callable or None
+
+    Returns
+    -------
+    DiagnosisReport
+
+    Notes
+    -----
+    Over 60 lines only by this docstring and the one result dict it assembles; each step
+    is a function of its own above.
+    """
+    t_begin = time.perf_counter()
+    settings = (settings or DiagnosisSettings()).validate()
+    echo = progress or (lambda *a: None)
+    case, notes = _case(experiments, steady, holdout, source, settings.decimate)
+    signals, cands, skipped, base_free = _scope(case, settings, notes)
+    echo(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
+    baseline, t_base = _baseline(case, model.params, base_free, echo)
+    where = _where(case, baseline)
+    echo("  where: " + where["where"])
+    t0 = time.perf_counter()
+    echo(f"  which: {len(cands)} candidates on {settings.jobs or os.cpu_count()} "
+         "process(es): " + ", ".join(cands))
+    sel = forward_selection(case, baseline, cands, settings.jobs, settings.max_effects,
+                            progress)
+    t_rank = time.perf_counter() - t0
+    sparse = _sparse(case, baseline, sel)
+    caveat = _caveat(sparse, sel["selected"])
+    if caveat:
+        echo("  caveat: " + caveat)
+    how_far = _how_far(case, baseline, sel, where["trend"])
+    res = baseline.fit
+    result = {
+        "data": {"path": str(source), "kind": case.kind, "signals": signals},
+        "split": case.split(),
+        "scope": {"candidates": cands, "not_tested": skipped, "notes": notes},
+        "baseline": {"free": base_free, "holdout_rmse": baseline.eval.rmse,
+                     "holdout_rms_weighted": baseline.eval.rms,
+                     "train_rms_weighted": float(np.sqrt(baseline.sse / baseline.n_train)),
+                     "converged": res.status != 0,
+                     "params": effect_parameters(res, base_free)},
+        **where,
+        "ranking": sel["ranking"], "rounds": sel["rounds"], "selected": sel["selected"],
+        "failed": sel["failed"], "verdict": sel["selected"][0] if sel["selected"] else "none",
+        "verdict_caveat": caveat, "how_far": how_far, "sparse_regression": sparse,
+        "criteria": dict(CRITERIA),
+        "timing": {"baseline_s": t_base, "ranking_s": t_rank,
+                   "total_s": time.perf_counter() - t_begin},
+    }
+    sel_words = (f" (then {', '.join(sel['selected'][1:])})" if len(sel["selected"]) > 1 else "")
+    echo(f"  verdict: {result['verdict']}" + sel_words)
+    return DiagnosisReport(report.jsonable(result), baseline, sel["final"], case.kind)

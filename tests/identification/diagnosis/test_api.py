@@ -1,0 +1,69 @@
+"""Fast, direct tests of the diagnosis: the object API on Table 3, the significance test on
+known numbers, the sparse regression's edges on a simulated experiment."""
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from identification.diagnosis import DiagnosisSettings, diagnose
+from identification.diagnosis.cases import Evaluation
+from identification.diagnosis.rank import Model, compare
+from identification.diagnosis.sindy import residual_rates
+from pam_casadi.experiments import exhaust_pulse
+from pam_casadi.model import ActuatorModel
+from pam_casadi.simulate import Simulator
+
+
+def test_table3_object_api(params, table3):
+    rep = diagnose(ActuatorModel(params), steady=table3,
+                   settings=DiagnosisSettings(effects=["force_scale", "dead_volume"], jobs=1),
+                   progress=None)
+    assert rep.verdict == "dead_volume" and rep.result["ranking"][0]["significant"]
+    hf = rep.to_json()["how_far"]
+    assert hf["holdout_rmse_after"]["p1_final_kpa"] < hf["holdout_rmse_before"]["p1_final_kpa"] / 3
+    assert rep.to_json()["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
+    assert "**Verdict: dead_volume**" in rep.markdown()
+    with pytest.raises(ValueError, match="max_effects"):
+        DiagnosisSettings(max_effects=0).validate()
+
+
+def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=()):
+    fit = SimpleNamespace(cost=sse, params=params, status=status,
+                          uncertainty={"parameters": {}})
+    ev = Evaluation({"p1_final_kpa": float(np.sqrt(hold_sse / n_hold))}, hold_sse, n_hold, [])
+    return Model(list(effects), ["k0"] * k_free, fit, ev, n_train, 0)
+
+
+def test_compare_on_known_numbers(params):
+    base = _model(params, 100.0, 50, 3, 40.0, 10)
+    cand = _model(params.replace(dead_volume_m3=5e-5), 50.0, 50, 4, 10.0, 10,
+                  effects=["dead_volume"])
+    s = compare(base, cand, "dead_volume")
+    assert s["train_delta_bic"] == pytest.approx(np.log(50) - 50 * np.log(2))
+    assert s["lr_p_value"] == pytest.approx(stats.f.sf(46.0, 1, 46))
+    assert s["holdout_delta_bic"] == pytest.approx(np.log(10) - 10 * np.log(4))
+    assert s["improvement"] == pytest.approx(2.0) and s["significant"]
+    assert s["values"] == [5e-5] and s["added_parameters"] == 1
+    # the same gain with the dead volume on the edge of its range, or an unconverged fit
+    edge = _model(params.replace(dead_volume_m3=2e-3), 50.0, 50, 4, 10.0, 10)
+    assert compare(base, edge, "dead_volume")["at_bound"] == ["dead_volume_m3"]
+    assert not compare(base, edge, "dead_volume")["significant"]
+    stuck = _model(params.replace(dead_volume_m3=5e-5), 50.0, 50, 4, 10.0, 10, status=0)
+    assert not compare(base, stuck, "dead_volume")["significant"]
+
+
+def test_residual_rates_vanish_through_both_edges(params):
+    """A plant with a valve delay and sensor offsets, read by the model with the same
+    parameters: the residual rates are small; ignore the edges and they are not."""
+    plant = params.replace(valve_delay_s=0.02, p1_sensor_offset_pa=3e3,
+                           p2_sensor_offset_pa=-4e3)
+    sched, duration = exhaust_pulse(0.4, 1.5)
+    exp = Simulator("cvodes", dt_out=1e-3).simulate(sched, duration, params=plant) \
+        .to_experiment("e")
+    right = residual_rates([exp], plant)
+    wrong = residual_rates([exp], params)
+    rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
+    assert rms(right["dp2"]) < 1e-3 * rms(right["dp2_model"])
+    assert rms(right["tau"]) < 0.05 * rms(wrong["tau"])
+    assert rms(wrong["dp2"]) > 20 * rms(right["dp2"])
