@@ -108,6 +108,13 @@ def cmd_export_c(args):
     return 0
 
 
+def cmd_export_fmu(args):
+    from pam_casadi.fmu import export_fmu
+    export_fmu(args.out, _load_params(args), fmi=args.fmi, kind=args.kind,
+               cs_step_s=args.cs_step, force=args.force)  # says what it wrote
+    return 0
+
+
 def cmd_identify(args):
     from .identify import identify
     nominal = _load_params(args)
@@ -471,7 +478,30 @@ def _parser_export_c(sub):
     p.set_defaults(func=cmd_export_c)
 
 
-PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate, _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose, _parser_synth, _parser_export_c]
+def _parser_export_fmu(sub):
+    p = sub.add_parser(
+        "export-fmu", help="an FMU (FMI 2.0, Model Exchange and Co-Simulation) of the actuator",
+        description="Write a Functional Mock-up Unit of the actuator for Simulink, "
+        "OpenModelica, Dymola or FMPy: Integer inputs valve1, valve2 (-1/0/+1, others "
+        "rejected), outputs theta_deg, p1_kpa, p2_kpa, force1_n, force2_n, every model "
+        "parameter tunable with its unit, the binary for this platform built with gcc and "
+        "the C sources included.",
+        epilog="Co-Simulation integrates with fixed-step RK4 at --cs-step (default 0.1 ms, the "
+        "paper's step). The valve delay must be 0 in the parameter file (model it in the "
+        "importing tool).")
+    p.add_argument("--out", required=True, metavar="FILE.fmu")
+    p.add_argument("--fmi", choices=["2"], default="2", help="FMI version (2.0)")
+    p.add_argument("--kind", choices=["me", "cs", "both"], default="both",
+                   help="Model Exchange, Co-Simulation or both (default)")
+    p.add_argument("--cs-step", type=positive, default=1e-4, metavar="S",
+                   help="Co-Simulation RK4 step [s] (default 0.0001)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    _add_params(p)
+    p.set_defaults(func=cmd_export_fmu)
+
+
+PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate, _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose, _parser_synth, _parser_export_c,
+           _parser_export_fmu]
 
 
 def build_parser():

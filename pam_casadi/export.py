@@ -14,7 +14,7 @@
 sub-steps of ``dt / substeps``; the example calls it with dt = 0.1 ms, the paper's step, so
 it reproduces ``pam simulate --method rk4``.
 """
-import shutil
+import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -223,6 +223,30 @@ clean:
 """
 
 
+def generate_c(functions, basename):
+    """CasADi's C code of ``functions`` in one file, with its header.
+
+    Parameters
+    ----------
+    functions : list of casadi.Function
+    basename : str
+        The header is included as ``"<basename>.h"`` by the source.
+
+    Returns
+    -------
+    source, header : str
+        The text of ``<basename>.c`` and ``<basename>.h`` (doubles, CasADi's calling
+        convention, see :func:`export_c`).
+    """
+    gen = ca.CodeGenerator(f"{basename}.c", {"with_header": True, "casadi_real": "double"})
+    for f in functions:
+        gen.add(f)
+    with tempfile.TemporaryDirectory() as tmp:
+        gen.generate(tmp + "/")
+        return ((Path(tmp) / f"{basename}.c").read_text(),
+                (Path(tmp) / f"{basename}.h").read_text())
+
+
 def export_c(out_dir, params, baked=False, force=False, substeps=STEP_SUBSTEPS):
     """Write the C files, header, example and Makefile into ``out_dir``.
 
@@ -245,20 +269,11 @@ def export_c(out_dir, params, baked=False, force=False, substeps=STEP_SUBSTEPS):
         raise PamError(f"{out}: folder exists and is not empty; nothing written "
                        "(pass --force to replace its files)")
     out.mkdir(parents=True, exist_ok=True)
-    gen = ca.CodeGenerator(f"{BASENAME}.c", {"with_header": True, "casadi_real": "double"})
     if int(substeps) < 1:
         raise PamError(f"--substeps must be a positive integer, got {substeps}")
-    for f in model_functions(params, baked, int(substeps)):
-        gen.add(f)
-    tmp = out / ".gen"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    gen.generate(str(tmp) + "/")
-    header = (tmp / f"{BASENAME}.h").read_text()
+    source, header = generate_c(model_functions(params, baked, int(substeps)), BASENAME)
     (out / f"{BASENAME}.h").write_text(_doc_header(params, baked, int(substeps)) + header)
-    shutil.move(str(tmp / f"{BASENAME}.c"), out / f"{BASENAME}.c")
-    shutil.rmtree(tmp)
+    (out / f"{BASENAME}.c").write_text(source)
     (out / "example_main.c").write_text(EXAMPLE_MAIN)
     (out / "Makefile").write_text(MAKEFILE)
     return [out / n for n in (f"{BASENAME}.c", f"{BASENAME}.h", "example_main.c", "Makefile")]

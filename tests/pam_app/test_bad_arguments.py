@@ -53,6 +53,9 @@ BAD = {
               (["synth", "--out", "{new}", "--dt", "0"], "must be positive"),
               (["synth", "--out", "{new}", "--noise-kpa", "-1"], "must be >= 0"),
               (["synth", "--out", "{existing}"], "exists")],
+    "export-fmu": [(["export-fmu", "--out", "{existing}"], "exists"),
+                   (["export-fmu", "--out", "{new}", "--cs-step", "0"], "must be positive"),
+                   (["export-fmu", "--out", "{new}", "--kind", "all"], "invalid choice")],
     "export-c": [(["export-c", "--out", "{new}", "--substeps", "0"], ">= 1"),
                  (["export-c", "--out", "{mine}"], "")],
 }
