@@ -6,12 +6,16 @@ Usage: ``python benchmarks/bench_mpc.py [--skip-nlp] [--skip-dompc] [--out FILE]
 1. Closed loop, steps -10, -25, -5 deg (2 s each), 50 Hz, 0.5 s horizon, real-time
    iteration: each step's steady error and settling time, solve times (nominal plant).
 2. The same against plants with C, R and the force scale all 20 % off (up, then down).
-3. The same nominal loop with a full IPOPT solve per sample, and with do-mpc solving the
-   same relaxed problem (same discrete RK4 model, horizon, cost and bounds): per-step times
-   side by side, and the ratio.
+3. The same nominal loop with a full IPOPT solve per sample, and do-mpc solving the same
+   relaxed problem in each configuration its documentation recommends
+   (:mod:`benchmarks.peer_dompc`: continuous model with collocation, discrete RK4, the mode
+   constraint by elimination, IPOPT at our tolerance, with and without our IPOPT warm-start
+   options, with CasADi's JIT): per-step median / p95 / max of each, the ratio against the
+   fastest.
 4. One relaxed solve, IPOPT against FATROP.
-5. Open loop, 0.3 s to -10 deg: CIA schedule cost against bonmin's best MINLP solution, and
-   the time each takes.
+5. Open loop, 0.3 s to -10 deg: CIA schedule cost against bonmin's best MINLP solution in
+   each configuration of :data:`BONMIN_VARIANTS`, and the time each takes; the peer figure
+   is the fastest configuration that reaches the best cost found.
 """
 import argparse
 import json
@@ -19,16 +23,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mpc import (LoopSettings, OcpDescription, OcpSettings, Reference, RelaxedOCP,  # noqa: E402
-                 plan, run_closed_loop)
-from mpc.ocp import HOLD, X_SCALE  # noqa: E402
+from mpc import (LoopSettings, OcpSettings, Reference, RelaxedOCP, plan,  # noqa: E402
+                 run_closed_loop, solve_minlp)
+from mpc.rounding import weights_of  # noqa: E402
 from pam_casadi import default_parameters, initial_state  # noqa: E402
-from pam_casadi.model import ActuatorModel  # noqa: E402
-from pam_casadi.simulate import Simulator  # noqa: E402
 
 
 def loop_summary(res):
@@ -38,71 +39,62 @@ def loop_summary(res):
             "tracking_rmse_deg": res.tracking_rmse_deg}
 
 
-def dompc_loop(params, ref, settings, n_steps):
-    """do-mpc on the same relaxed problem: the dynamics, stage, terminal and air terms of
-    :class:`mpc.OcpDescription` (states scaled as in the NLP), switching as do-mpc's
-    ``rterm``; per-step solve times of ``n_steps`` samples against the nominal plant."""
-    import casadi as ca
-    import do_mpc
-    s = settings
-    problem = OcpDescription(params, s)
-    S = X_SCALE
-    m = do_mpc.model.Model("discrete")
-    x = m.set_variable("_x", "x", (4, 1))
-    w = m.set_variable("_u", "w", (6, 1))
-    r = m.set_variable("_tvp", "ref")
-    m.set_rhs("x", problem.step(x * S, w) / S)
-    m.set_expression("stage", problem.stage_residual(x * S, r) ** 2 + problem.air(x * S, w))
-    m.set_expression("term", ca.sumsqr(problem.terminal_residual(x * S, r)))
-    m.setup()
-    mpc = do_mpc.controller.MPC(m)
-    mpc.settings.n_horizon = s.n
-    mpc.settings.t_step = s.dt
-    mpc.settings.store_full_solution = False
-    mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
-    mpc.set_objective(lterm=m.aux["stage"], mterm=m.aux["term"])
-    mpc.set_rterm(w=s.r_switch)
-    mpc.bounds["lower", "_u", "w"] = np.zeros(6)
-    mpc.bounds["upper", "_u", "w"] = np.ones(6)
-    mpc.set_nl_cons("sum1", w[0] + w[1] + w[2] - 1, ub=0)
-    mpc.set_nl_cons("sum1n", 1 - w[0] - w[1] - w[2], ub=0)
-    mpc.set_nl_cons("sum2", w[3] + w[4] + w[5] - 1, ub=0)
-    mpc.set_nl_cons("sum2n", 1 - w[3] - w[4] - w[5], ub=0)
-    tvp = mpc.get_tvp_template()
-    state = {"t": 0.0}
+#: bonmin configurations a competent user would try on this nonconvex MINLP: its default
+#: NLP branch and bound, the same started from our rounded schedule (a feasible incumbent
+#: from the first node), and the hybrid outer-approximation / branch-and-bound algorithm
+BONMIN_VARIANTS = {
+    "B-BB (default)": ({}, False),
+    "B-BB, started at our CIA schedule": ({}, True),
+    "B-Hyb": ({"algorithm": "B-Hyb"}, False),
+}
 
-    def tvp_fun(t_now):
-        for k in range(s.n + 1):
-            tvp["_tvp", k, "ref"] = float(ref(state["t"]))
-        return tvp
 
-    mpc.set_tvp_fun(tvp_fun)
-    mpc.setup()
-    plant = Simulator(ActuatorModel(params), dt_out=s.dt)
-    plant.reset()
-    xk = plant.x
-    mpc.x0 = xk / X_SCALE
-    mpc.u0 = HOLD
-    mpc.set_initial_guess()
-    times = []
-    for k in range(n_steps):
-        state["t"] = k * s.dt
-        t0 = time.perf_counter()
-        u = np.array(mpc.make_step((xk / X_SCALE)[:, None])).ravel()
-        times.append(time.perf_counter() - t0)
-        c1 = [1, 0, -1][int(np.argmax(u[:3]))]
-        c2 = [1, 0, -1][int(np.argmax(u[3:]))]
-        plant.make_step((c1, c2))
-        xk = plant.x
-    ms = 1e3 * np.array(times)
-    return {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
-            "max": float(np.max(ms)), "steps_run": n_steps}
+def dompc_peer(params, ref, settings, n_steps, log):
+    """do-mpc in each documented configuration (:mod:`benchmarks.peer_dompc`), per-step
+    times, and the fastest variant's name."""
+    try:
+        import do_mpc  # noqa: F401
+    except ImportError:
+        return {"error": "do-mpc not installed (pip install -e '.[bench]')"}
+    from benchmarks.peer_dompc import VARIANTS, run_variants
+    variants = dict(VARIANTS)
+    out = {"variants": run_variants(params, settings, ref, n_steps, variants, log)}
+    timed = {k: v for k, v in out["variants"].items() if "median" in v}
+    if timed:
+        out["fastest"] = min(timed, key=lambda k: timed[k]["median"])
+    return out
+
+
+def bonmin_peer(params, settings, target_deg, log):
+    """Our CIA schedule against bonmin in each of :data:`BONMIN_VARIANTS`."""
+    ours = plan(params, target_deg, settings=settings, rounding="cia", progress=None)
+    t_ours = ours["times_s"]["relaxed"] + ours["times_s"]["rounding"]
+    ocp = RelaxedOCP(params, settings)
+    x0 = initial_state(params)
+    w_cia = weights_of(ours["valve1"], ours["valve2"])
+    runs = {}
+    for name, (options, warm) in BONMIN_VARIANTS.items():
+        log(f"   bonmin: {name} ...")
+        m = solve_minlp(ocp, x0, target_deg, time_limit=120.0, options=options,
+                        warm_w=w_cia if warm else None)
+        runs[name] = {"cost": m["cost"], "time_s": m["time_s"], "status": m["status"],
+                      "options": options, "warm_start": warm}
+    best_cost = min(r["cost"] for r in runs.values())
+    at_best = [n for n, r in runs.items() if r["cost"] <= best_cost * (1 + 5e-3)]
+    peer = min(at_best, key=lambda n: runs[n]["time_s"])
+    return {"ours": {"relaxed_cost": ours["cost"]["relaxed"], "cia_cost": ours["cost"]["integer"],
+                     "time_s": t_ours},
+            "bonmin": runs, "peer": peer,
+            "integrality_gap": (ours["cost"]["integer"] - best_cost) / abs(best_cost),
+            "speedup_vs_peer": runs[peer]["time_s"] / t_ours}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-nlp", action="store_true")
     ap.add_argument("--skip-dompc", action="store_true")
+    ap.add_argument("--dompc-steps", type=int, default=100,
+                    help="closed-loop samples per do-mpc variant (default 100)")
     ap.add_argument("--out")
     args = ap.parse_args(argv)
     params = default_parameters()
@@ -130,14 +122,12 @@ def main(argv=None):
                               scheme="nlp")
         out["nominal_nlp_ipopt"] = loop_summary(res)
     if not args.skip_dompc:
-        try:
-            import do_mpc  # noqa: F401
-            log("3. do-mpc on the same relaxed problem ...")
-            out["dompc_ms"] = dompc_loop(params, ref, settings, 100)
-            out["ratio_dompc_over_rti_median"] = (out["dompc_ms"]["median"]
-                                                  / out["nominal_rti"]["solve_time_ms"]["median"])
-        except ImportError:
-            out["dompc_ms"] = "do-mpc not installed (pip install -e '.[bench]')"
+        log("3. do-mpc on the same relaxed problem, each documented configuration ...")
+        out["dompc"] = dompc_peer(params, ref, settings, args.dompc_steps, log)
+        if "fastest" in out["dompc"]:
+            fastest = out["dompc"]["variants"][out["dompc"]["fastest"]]
+            out["ratio_fastest_dompc_over_rti_median"] = (
+                fastest["median"] / out["nominal_rti"]["solve_time_ms"]["median"])
     log("4. one relaxed solve, IPOPT vs FATROP ...")
     out["solver_comparison"] = {}
     for solver in ("ipopt", "fatrop"):
@@ -148,13 +138,8 @@ def main(argv=None):
         out["solver_comparison"][solver] = {"time_ms": 1e3 * (time.perf_counter() - t0),
                                             "status": sol.status, "success": sol.success,
                                             "iterations": sol.iterations, "cost": sol.cost}
-    log("5. CIA vs bonmin, 0.3 s open loop ...")
-    res = plan(params, -10.0, settings=OcpSettings(horizon_s=0.3), rounding="cia",
-               bonmin=True, progress=None)
-    out["cia_vs_bonmin"] = {"cost": res["cost"], "integrality_gap": res["integrality_gap"],
-                            "times_s": res["times_s"],
-                            "speedup_vs_bonmin": res["speedup_vs_bonmin"],
-                            "bonmin_status": res["status"]["bonmin"]}
+    log("5. CIA vs bonmin, 0.3 s open loop, each bonmin configuration ...")
+    out["cia_vs_bonmin"] = bonmin_peer(params, OcpSettings(horizon_s=0.3), -10.0, log)
     text = json.dumps(out, indent=2, default=float)
     print(text)
     if args.out:

@@ -25,6 +25,9 @@ from benchmarks.scipy_reference import ReferenceModel  # noqa: E402
 from pam_casadi import Simulator, ValveSchedule, default_parameters, initial_state  # noqa: E402
 
 
+SCIPY_METHODS = ("LSODA", "RK45", "DOP853")
+
+
 def timed(fn, repeat):
     times = []
     for _ in range(repeat):
@@ -52,7 +55,10 @@ def main(argv=None):
         grid = np.round(np.arange(0, t_end + dt_out / 2, dt_out), 12)
         key = f"dt_out={dt_out:g}"
         base_t = {}
-        for m in ("LSODA", "RK45"):
+        # the methods a competent solve_ivp user would try on a smooth, non-stiff problem at
+        # rtol 1e-8 (the high-order DOP853 is the usual pick for tight tolerances); the
+        # fastest of them is the baseline
+        for m in SCIPY_METHODS:
             base_t[m], xr = timed(lambda m=m: ref.simulate(sched.segments(t_end), x0, grid,
                                                            method=m, rtol=1e-8, atol=1e-6),
                                   max(3, args.repeat // 4))

@@ -96,6 +96,9 @@ class ReferenceModel:
     def simulate(self, segments, x0, t_eval, method="LSODA", rtol=1e-9, atol=1e-6):
         """Integrate piecewise-constant valve segments [(t_a, t_b, (v1, v2)), ...].
 
+        One ``solve_ivp`` call per segment, asked for the samples inside it and for the
+        segment's end (the next segment's start), as a competent user would write it.
+
         Returns the states at ``t_eval`` (4 x len(t_eval)).
         """
         x = np.asarray(x0, float)
@@ -103,13 +106,12 @@ class ReferenceModel:
         t_eval = np.asarray(t_eval)
         for a, b, u in segments:
             sel = (t_eval >= a) & (t_eval <= b)
+            times = np.unique(np.r_[t_eval[sel], b])
             sol = solve_ivp(self.rhs, (a, b), x, method=method, rtol=rtol, atol=atol,
-                            t_eval=t_eval[sel] if sel.any() else None, args=(u,))
+                            t_eval=times, args=(u,))
             if not sol.success:
                 raise RuntimeError(sol.message)
             if sel.any():
-                out[:, sel] = sol.y
-            x = solve_ivp(self.rhs, (a, b), x, method=method, rtol=rtol, atol=atol,
-                          args=(u,)).y[:, -1] if not sel.any() or t_eval[sel][-1] < b \
-                else sol.y[:, -1]
+                out[:, sel] = sol.y[:, np.searchsorted(times, t_eval[sel])]
+            x = sol.y[:, -1]
         return out

@@ -210,5 +210,6 @@ class Sensors:
         for k, v in readings.items():
             v = np.asarray(v, float)
             s = self.noise.get(k, 0.0)
-            out[k] = v + s * self.rng.standard_normal(v.shape) if s > 0 else v.copy()
+            noisy = v + s * self.rng.standard_normal(v.shape) if s > 0 else v.copy()
+            out[k] = float(noisy) if noisy.ndim == 0 else noisy
         return out

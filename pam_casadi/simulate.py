@@ -302,7 +302,7 @@ class Simulator:
         self._require_stepper()
         st = self._stepper
         y = np.array(self.model.outputs(st["x"], st["params"].vector())).ravel()
-        clean = dict(zip(OUTPUT_NAMES[:len(SIGNALS)], y[:len(SIGNALS)]))
+        clean = {k: float(v) for k, v in zip(OUTPUT_NAMES[:len(SIGNALS)], y[:len(SIGNALS)])}
         return self.sensors.measure(clean) if (noisy and self.sensors is not None) else clean
 
     def make_step(self, u, dt=None):
