@@ -1,0 +1,1 @@
+"""Tests of the independent test plant and the blind cases (benchmarks/)."""
