@@ -15,7 +15,7 @@ from pam_casadi.errors import PamError
 from .datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
 from .fit import FitSettings, fit
 from .problem import resolve_free
-from .report import format_report, steady_scores, trace_scores
+from .report import bounds_hit, format_report, steady_scores, trace_scores
 
 
 @dataclass
@@ -112,6 +112,8 @@ class Identification:
                          "sigma": dict(self.datasets[0].sigma),
                          "weights": {"steady": s.steady_weight, "traces": s.traces_weight}},
                 "fit": self.fit.summary(), "uncertainty": self.fit.uncertainty,
+                "on_bound": [{"parameter": n, "side": side, "bound": bd}
+                             for n, side, bd in bounds_hit(self.fit)],
                 "scores": self.scores}
 
     def to_frame(self):

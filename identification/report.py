@@ -50,6 +50,23 @@ def trace_scores(data, params, dx0=None):
     return {"per_experiment": out, "pooled": pooled}, pred
 
 
+def bounds_hit(result, rel=1e-6):
+    """``(name, "lower"/"upper", bound)`` of each fitted parameter on a bound of the
+    parameter table (within ``rel`` of the bound's span or value)."""
+    from pam_casadi.params import SPEC_BY_NAME
+    out = []
+    for n in result.free:
+        v = result.params[n]
+        lo, hi = SPEC_BY_NAME[n].bounds
+        tol = rel * max(abs(lo) if np.isfinite(lo) else 0, abs(hi) if np.isfinite(hi) else 0,
+                        (hi - lo) if np.isfinite(hi - lo) else 0, 1e-300)
+        if np.isfinite(lo) and v <= lo + tol:
+            out.append((n, "lower", lo))
+        elif np.isfinite(hi) and v >= hi - tol:
+            out.append((n, "upper", hi))
+    return out
+
+
 def format_report(result, scores, title="pam identify"):
     """Markdown text of the fit and its validation."""
     lines = [f"# {title}", ""]
@@ -66,6 +83,12 @@ def format_report(result, scores, title="pam identify"):
         else:
             lines.append(f"| {n} | (last iterate {v['value']:.4g}) | not determined by these "
                          "data | - |")
+    hits = bounds_hit(result)
+    if hits:
+        lines += ["", "**Failure of the model structure**: the fit put " + ", ".join(
+            f"{n} on its {side} bound {b:g}" for n, side, b in hits) + ". The data ask for "
+            "more than this parameter can give; its value and the fit built on it are not a "
+            "result (free a different set, or change the model)."]
     und = result.uncertainty["undetermined"]
     sv = result.uncertainty["singular_values_relative"]
     lines += ["", "Identifiability: relative singular values of the scaled Jacobian "

@@ -7,6 +7,13 @@ carried between samples (:class:`mpc.rounding.SumUpRounding`), or hold both valv
 the deadband around a constant target. If the solver fails, or returns anything not
 finite, both valves hold and the fallback is recorded; no NaN or out-of-range code is ever
 returned.
+
+Delay-aware: with a valve delay ``tau`` (``valve_delay_s`` of the controller's model) a
+command sent at ``t_k`` acts over ``[t_k + tau, t_{k+1} + tau]``, so the OCP is solved from
+the predicted state at ``t_k + tau``: the estimate propagated through the commands already
+sent and not yet acting (the :class:`pam_casadi.measurement.ValveLine` of the sent
+commands, the model with the estimated disturbances). Offset-free: the estimated
+disturbances (:mod:`mpc.disturbance`) are parameters of each solve.
 """
 import time
 from dataclasses import dataclass, field
@@ -15,6 +22,9 @@ import numpy as np
 
 from pam_casadi.actuator import code_to_weights
 from pam_casadi.errors import PamError
+from pam_casadi.measurement import Actuation, ValveLine
+
+from .disturbance import acting_segments
 
 from .ocp import HOLD, OcpSettings, RelaxedOCP
 from .rounding import RoundingSettings, SumUpRounding
@@ -109,6 +119,8 @@ class Controller:
         Samples held in the deadband; failed warm solves that a cold start rescued.
     solve_times_s : list of float
         Wall time of each :meth:`make_step` [s] (solves and rounding).
+    delay_s : float
+        The valve delay the prediction accounts for [s] (the model's ``valve_delay_s``).
     """
 
     def __init__(self, model, settings=None, rounding=None, scheme="rti"):
@@ -123,6 +135,7 @@ class Controller:
             from .rti import RtiOCP
             self.ocp = RtiOCP(model, self.settings)
         self.rounder = SumUpRounding(self.settings.dt)
+        self.delay_s = float(self.ocp.params["valve_delay_s"])
         self.reset()
 
     def reset(self):
@@ -132,24 +145,43 @@ class Controller:
         self.fallbacks, self.solve_times_s = [], []
         self.deadband_holds = self.cold_start_retries = 0
         self.solution = None
+        self.line, self._k = ValveLine(Actuation(self.delay_s)), 0
+        self._held_for = None  # the target the deadband holds for (hysteresis)
 
-    def _solve(self, x, ref):
+    def _solve(self, x, ref, d):
         """The OCP from the warm start, retried once from a cold start on failure."""
-        sol = self.ocp.solve(x, ref, self.w_prev, self.warm)
+        sol = self.ocp.solve(x, ref, self.w_prev, self.warm, d)
         if not _usable(sol) and self.warm is not None:
-            retried = self.ocp.solve(x, ref, self.w_prev, None)
+            retried = self.ocp.solve(x, ref, self.w_prev, None, d)
             if _usable(retried):
                 self.cold_start_retries += 1
                 return retried
         return sol
 
     def in_deadband(self, x, ref):
-        """Whether state ``x`` is inside the deadband of a constant reference ``ref``."""
+        """Whether state ``x`` is inside the deadband of a constant reference ``ref``: the
+        angle error below ``deadband_deg``, or below ``deadband_exit_deg`` while already
+        holding for the same target (hysteresis), and the speed below its limit."""
         r = self.rounding
-        return (r.deadband_deg > 0 and abs(np.degrees(x[0]) - ref[0]) < r.deadband_deg
-                and abs(np.degrees(x[1])) < r.deadband_speed_deg_s and np.all(ref == ref[0]))
+        band = (max(r.deadband_exit_deg, r.deadband_deg) if self._held_for == ref[0]
+                else r.deadband_deg)
+        inside = (r.deadband_deg > 0 and abs(np.degrees(x[0]) - ref[0]) < band
+                  and abs(np.degrees(x[1])) < r.deadband_speed_deg_s and np.all(ref == ref[0]))
+        self._held_for = ref[0] if inside else None
+        return inside
 
-    def make_step(self, x, reference, t=None):
+    def predict_arrival(self, x, disturbance=None):
+        """The state when this sample's command starts acting [SI]: ``x`` propagated over
+        the valve delay through the commands sent before and still in flight (``x`` itself
+        without a delay, or if the propagation is not finite)."""
+        if self.delay_s <= 0:
+            return np.asarray(x, float)
+        t_k = self._k * self.settings.dt
+        segs = acting_segments(self.line, t_k, t_k + self.delay_s)
+        x_a = self.ocp.problem.disturbances.propagate(x, segs, disturbance)
+        return x_a if np.all(np.isfinite(x_a)) else np.asarray(x, float)
+
+    def make_step(self, x, reference, t=None, disturbance=None):
         """Valve codes for this sample.
 
         Parameters
@@ -159,7 +191,10 @@ class Controller:
         reference : float or array_like
             theta_ref [deg], held or over the horizon's N+1 points.
         t : float, optional
-            Time [s], for the fallback record.
+            Time [s], for the fallback record (the controller counts its samples itself).
+        disturbance : dict or array_like, optional
+            Estimated disturbances (:attr:`mpc.ExtendedKalmanFilter.disturbance`); default
+            the model's own values.
 
         Returns
         -------
@@ -167,9 +202,10 @@ class Controller:
             Codes of valve 1 and valve 2 in {-1, 0, +1}.
         """
         t0 = time.perf_counter()
-        x = np.asarray(x, float)
+        d = self.ocp.problem.disturbances.of(disturbance)
+        x = self.predict_arrival(x, d)
         ref = self.ocp.reference(reference)
-        sol = self._solve(x, ref)
+        sol = self._solve(x, ref, d)
         self.solution = sol
         codes = (0, 0)
         if not _usable(sol):
@@ -185,6 +221,8 @@ class Controller:
             self.warm = self.ocp.shift(sol)
         self.solve_times_s.append(time.perf_counter() - t0)
         self.w_prev = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
+        self.line.send(self._k * self.settings.dt, codes)
+        self._k += 1
         return codes
 
 

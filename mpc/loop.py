@@ -2,9 +2,12 @@
 
 Every ``dt`` (default 20 ms, 50 Hz) the loop is
 
-    y_k = plant readings (noisy),  x_hat_k = Estimator(y_k, u_{k-1}),
-    u_k = Controller(x_hat_k, ref),  plant.make_step(u_k, dt),
+    y_k = plant readings (noisy),  (x_hat_k, d_hat_k) = estimator(y_k, u_{k-1}),
+    u_k = Controller(x_hat_k, ref, d_hat_k),  plant.make_step(u_k, dt),
 
+with the estimator chosen by :func:`mpc.estimator.make_estimator` (``ekf``, ``mhe`` or
+``none``, the default: the speed-only
+observer),
 with the plant a stepped :class:`pam_casadi.simulate.Simulator` of the plant's
 :class:`~pam_casadi.model.ActuatorModel` (CVODES, its sensors adding the noise, its valve
 line honouring the plant's valve delay: a command still in flight keeps acting across
@@ -23,7 +26,8 @@ from pam_casadi.model import ActuatorModel
 from pam_casadi.simulate import Simulator
 
 from .controller import Controller
-from .estimator import Estimator, EstimatorSettings
+from .disturbance import DISTURBANCE_NAMES, true_disturbance
+from .estimator import ESTIMATORS, make_estimator
 from .ocp import OcpSettings
 from .rounding import RoundingSettings
 
@@ -50,6 +54,11 @@ class LoopSettings:
     preview : bool
         Let the OCP see future reference changes (default: the current target is held
         over the horizon, so a step is not anticipated).
+    estimator : {"ekf", "mhe", "none"}
+        The state and disturbance estimator (:func:`mpc.estimator.make_estimator`).
+        Default ``none``: the EKF makes the loop offset-free on a mismatched plant, but on
+        the nominal plant the noise of its disturbance estimates still turns a small step
+        into a limit cycle (pulses of alternating sign), so it is not yet the default.
     """
 
     noise_deg: float = 0.05
@@ -58,8 +67,12 @@ class LoopSettings:
     settle_band_deg: float = 0.5
     speed_gain: float = 0.5
     preview: bool = False
+    estimator: str = "none"
 
     def validate(self):
+        if self.estimator not in ESTIMATORS:
+            raise PamError(f"unknown estimator {self.estimator!r}; choose one of "
+                           f"{', '.join(ESTIMATORS)}")
         for name in ("noise_deg", "noise_kpa", "settle_band_deg"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
@@ -82,7 +95,8 @@ class ClosedLoopResult:
         RMSE of theta against the reference over all samples [deg].
     steps : list of dict
         Per reference step: ``target_deg``, ``steady_error_deg`` (mean over the last
-        quarter of the step), ``settling_time_s`` (None if never settled).
+        quarter of the step), ``settling_time_s`` (None if never settled), ``settled``
+        (whether theta is inside the settle band from some sample to the step's end).
     switches : dict
         Valve code changes per valve.
     air_nl : float
@@ -93,8 +107,14 @@ class ClosedLoopResult:
         ``count`` and the ``events`` (time, reason) of failed solves.
     deadband_holds, cold_start_retries : int
     settings : dict
+    estimator : dict
+        ``kind``; ``disturbance``, the final disturbance estimates by name (None for
+        ``none``); ``truth``, the plant's values where known
+        (:func:`mpc.disturbance.true_disturbance`).
     log : dict
         The plant trace, :data:`LOG_COLUMNS` (one row per sample and the final state).
+    estimates : dict
+        ``t_s`` and the disturbance estimates per sample (empty for ``none``).
     """
 
     tracking_rmse_deg: float
@@ -106,12 +126,15 @@ class ClosedLoopResult:
     deadband_holds: int
     cold_start_retries: int
     settings: dict
+    estimator: dict = field(default_factory=dict)
     log: dict = field(default_factory=dict, repr=False)
+    estimates: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self):
         """The figures of merit as a dict (the ``pam mpc --json`` keys)."""
         d = asdict(self)
         d.pop("log")
+        d.pop("estimates")
         return d
 
     def to_json(self, **kwargs):
@@ -123,6 +146,47 @@ class ClosedLoopResult:
         return {k: np.asarray(v) for k, v in self.log.items()}
 
 
+class SimulatedPlant:
+    """The closed loop's plant: a stepped :class:`~pam_casadi.simulate.Simulator` of the
+    plant's model (CVODES, its sensors adding the noise, its valve line honouring the valve
+    delay), with the air drawn from the supply integrated by the trapezoid rule.
+
+    Any object with the same members can stand in for it in :func:`run_closed_loop`
+    (e.g. a separately written plant).
+
+    Attributes
+    ----------
+    params : ParameterSet or None
+        The plant's parameters (None where unknown: no truth for the estimates).
+    air_m3 : float
+        Air drawn from the supply so far [m3, normal].
+    """
+
+    def __init__(self, plant, dt, sensors=None):
+        self.model = plant if isinstance(plant, ActuatorModel) else ActuatorModel(plant)
+        self.params = self.model.params
+        self.sim = Simulator(self.model, dt_out=dt, sensors=sensors)
+        self.air_m3 = 0.0
+
+    def reset(self, x0=None):
+        """Start at state ``x0`` (default the set-up); the noisy readings."""
+        self.air_m3 = 0.0
+        return self.sim.reset(x0)
+
+    def clean_readings(self):
+        """The noise-free readings now (for the log)."""
+        return self.sim.readings(noisy=False)
+
+    def step(self, u, dt):
+        """Send ``u``, advance ``dt`` [s]; the noisy readings at the end."""
+        flow, pv = self.model.functions.supply_flow, self.model.p
+        w = np.r_[code_to_weights(u[0]), code_to_weights(u[1])]
+        q0 = float(flow(self.sim.x, w, pv))
+        y = self.sim.make_step(u, dt)
+        self.air_m3 += 0.5 * (q0 + float(flow(self.sim.x, w, pv))) * dt
+        return y
+
+
 def _record(log, t, codes, readings):
     log["t_s"].append(t)
     log["valve1"].append(codes[0])
@@ -132,13 +196,16 @@ def _record(log, t, codes, readings):
 
 
 def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loop=None,
-                    x0=None, progress=print, scheme="nlp", rounding=None):
+                    x0=None, progress=print, scheme="nlp", rounding=None, estimator=None):
     """Simulate the closed loop.
 
     Parameters
     ----------
-    ctrl_params, plant_params : ParameterSet or ActuatorModel
-        The controller's model and the plant.
+    ctrl_params : ParameterSet or ActuatorModel
+        The controller's model.
+    plant_params : ParameterSet, ActuatorModel or plant object
+        The plant: its parameters (simulated by :class:`SimulatedPlant`), or an object with
+        the members of :class:`SimulatedPlant`.
     reference : mpc.controller.Reference
     ocp_settings : OcpSettings, optional
     loop : LoopSettings, optional
@@ -146,6 +213,10 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
         Plant state at t = 0 (default the set-up state).
     scheme : {"nlp", "rti"}
     rounding : RoundingSettings, optional
+    estimator : object, optional
+        An estimator with ``make_step(readings, applied)``, ``kind`` and ``disturbance``
+        (e.g. an :class:`mpc.ExtendedKalmanFilter` with its own settings); default
+        :func:`mpc.estimator.make_estimator` of ``loop.estimator``.
 
     Returns
     -------
@@ -154,40 +225,50 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     s = (ocp_settings or OcpSettings()).validate()
     loop = (loop or LoopSettings()).validate()
     model = ctrl_params if isinstance(ctrl_params, ActuatorModel) else ActuatorModel(ctrl_params)
-    plant_model = (plant_params if isinstance(plant_params, ActuatorModel)
-                   else ActuatorModel(plant_params))
+    plant = plant_params if hasattr(plant_params, "step") else SimulatedPlant(
+        plant_params, s.dt, loop.sensors())
     ctrl = Controller(model, s, rounding or RoundingSettings(), scheme)
-    est = Estimator(model, EstimatorSettings(s.dt, loop.speed_gain, s.substeps))
-    plant = Simulator(plant_model, dt_out=s.dt, sensors=loop.sensors())
+    est = estimator or make_estimator(loop.estimator, model, s.dt, s.substeps, loop.speed_gain)
+    est.reset()
     y = plant.reset(x0)
-    flow, pv = plant_model.functions.supply_flow, plant_model.p
     log = {k: [] for k in LOG_COLUMNS}
-    n_steps, air, u = int(round(reference.duration / s.dt)), 0.0, None
+    estimates = {k: [] for k in ("t_s",) + DISTURBANCE_NAMES} if est.kind != "none" else {}
+    n_steps, u = int(round(reference.duration / s.dt)), None
     for k in range(n_steps):
         t = k * s.dt
         x_hat = est.make_step(y, u)
+        _record_estimate(estimates, t, est.disturbance)
         ref = reference.horizon(t, s.n, s.dt, loop.preview)
-        u = ctrl.make_step(x_hat, ref, t)
-        _record(log, t, u, plant.readings(noisy=False))
-        w = np.r_[code_to_weights(u[0]), code_to_weights(u[1])]
-        q0 = float(flow(plant.x, w, pv))
-        y = plant.make_step(u, s.dt)
-        air += 0.5 * (q0 + float(flow(plant.x, w, pv))) * s.dt  # trapezoid [m3 normal]
+        u = ctrl.make_step(x_hat, ref, t, est.disturbance)
+        _record(log, t, u, plant.clean_readings())
+        y = plant.step(u, s.dt)
         if progress and (k + 1) % 50 == 0:
-            progress(f"  t = {t + s.dt:5.2f} s: theta {np.degrees(plant.x[0]):7.2f} deg, ref "
+            progress(f"  t = {t + s.dt:5.2f} s: theta {log['theta_deg'][-1]:7.2f} deg, ref "
                      f"{ref[0]:7.2f}, solve {1e3 * ctrl.solve_times_s[-1]:.1f} ms")
-    _record(log, n_steps * s.dt, (0, 0), plant.readings(noisy=False))
+    _record(log, n_steps * s.dt, (0, 0), plant.clean_readings())
     metrics = loop_metrics(log, reference, loop.settle_band_deg)
     ms = 1e3 * np.array(ctrl.solve_times_s)
+    truth = (true_disturbance(model.params, plant.params) if plant.params is not None
+             else None)
     return ClosedLoopResult(
-        **metrics, air_nl=1e3 * air,
+        **metrics, air_nl=1e3 * plant.air_m3,
         solve_time_ms={"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
                        "max": float(np.max(ms))},
         fallbacks={"count": len(ctrl.fallbacks), "events": ctrl.fallbacks},
         deadband_holds=ctrl.deadband_holds, cold_start_retries=ctrl.cold_start_retries,
         settings={"dt": s.dt, "horizon_s": s.horizon_s, "solver": s.solver, "scheme": scheme,
-                  "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa, "seed": loop.seed},
-        log=log)
+                  "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa, "seed": loop.seed,
+                  "estimator": est.kind, "valve_delay_s": ctrl.delay_s},
+        estimator={"kind": est.kind, "disturbance": est.disturbance, "truth": truth},
+        log=log, estimates=estimates)
+
+
+def _record_estimate(estimates, t, disturbance):
+    if disturbance is None or not estimates:
+        return
+    estimates["t_s"].append(t)
+    for name in DISTURBANCE_NAMES:
+        estimates[name].append(disturbance[name])
 
 
 def step_metrics(t, theta, a, b, target, band):
@@ -195,7 +276,8 @@ def step_metrics(t, theta, a, b, target, band):
 
     The steady error is ``|mean(theta) - target|`` over the last quarter of the step [deg];
     the settling time [s after ``a``] is the first sample from which theta stays within
-    ``band`` of the target (0 if always inside, None if outside at the step's last sample).
+    ``band`` of the target (0 if always inside, None if outside at the step's last sample);
+    ``settled`` says whether it is not None.
     """
     sel = (t >= a - 1e-9) & (t < b - 1e-9)
     seg_t, seg = t[sel], theta[sel]
@@ -209,7 +291,7 @@ def step_metrics(t, theta, a, b, target, band):
         settle = float(seg_t[outside[-1] + 1] - a)
     return {"target_deg": target,
             "steady_error_deg": float(abs(np.mean(tail) - target)) if tail.size else None,
-            "settling_time_s": settle}
+            "settling_time_s": settle, "settled": settle is not None}
 
 
 def loop_metrics(log, reference, settle_band_deg=0.5):

@@ -28,8 +28,14 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def solve_minlp(ocp, x_init, theta_ref_deg, w_prev=None, time_limit=120.0, warm_w=None):
+def solve_minlp(ocp, x_init, theta_ref_deg, w_prev=None, time_limit=120.0, warm_w=None,
+                options=None, disturbance=None):
     """Best integer schedule found by bonmin for ``ocp``'s problem.
+
+    ``warm_w`` (6 x N weights, e.g. a rounded schedule) starts the search from its
+    simulation; ``options`` are further bonmin options (``{"algorithm": "B-Hyb"}``, node
+    selection, ...), merged over the defaults (B-BB, quiet, integer tolerance 1e-6);
+    ``disturbance`` the OCP's disturbances (default the model's own).
 
     Returns
     -------
@@ -47,14 +53,15 @@ def solve_minlp(ocp, x_init, theta_ref_deg, w_prev=None, time_limit=120.0, warm_
                        {"expand": True, "discrete": discrete, "print_time": False,
                         "bonmin": {"time_limit": time_limit, "algorithm": "B-BB",
                                    "print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
-                                   "integer_tolerance": 1e-6},
+                                   "integer_tolerance": 1e-6, **(options or {})},
                         })
     x_init = np.asarray(x_init, float)
     ref = ocp.reference(theta_ref_deg)
-    p = np.r_[x_init / X_SCALE, ref, w_prev]
+    dv = ocp.problem.disturbances.of(disturbance)
+    p = np.r_[x_init / X_SCALE, ref, w_prev, dv]
     lbx, ubx = ocp._lbx.copy(), ocp._ubx.copy()
     lbx[:4] = ubx[:4] = x_init / X_SCALE
-    x0 = ocp.initial_guess(x_init, warm_w)
+    x0 = ocp.initial_guess(x_init, warm_w, dv)
     t0 = time.perf_counter()
     with _quiet_stdout():  # bonmin's node log ignores its log-level options
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=ocp._lbg, ubg=ocp._ubg)

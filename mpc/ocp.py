@@ -15,6 +15,12 @@ Cost (theta in degrees, air in normal litres)::
 
 written once, as residuals and an air term, in :class:`OcpDescription`; the NLP here and
 the real-time iteration of :mod:`mpc.rti` are both built from it.
+
+Offset-free: the dynamics take the estimated disturbances ``d`` (load torque, the valves'
+flow scales, :mod:`mpc.disturbance`) as parameters, so the prediction is the disturbed
+model's and the cost's minimum (theta at the reference, at rest) is the steady state that
+cancels the disturbances: no separate target calculation is needed, since the cost holds
+no input or state reference other than the angle's.
 """
 import time
 from dataclasses import dataclass, field
@@ -26,7 +32,8 @@ from pam_casadi.actuator import build_model
 from pam_casadi.errors import PamError
 from pam_casadi.model import ActuatorModel
 from pam_casadi.params import ParameterSet
-from pam_casadi.simulate import rk4_step_function
+
+from .disturbance import DisturbanceModel
 
 X_SCALE = np.array([1.0, 10.0, 1e5, 1e5])  # theta rad, omega rad/s, p1, p2 Pa
 HOLD = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
@@ -174,8 +181,9 @@ class OcpDescription:
 
     and the air term ``a = r_air 1e3 dt q(x_k, w_k)`` (``q`` the supply flow [m3/s normal]
     of :func:`pam_casadi.actuator.build_model`, linear in ``w``; 1e3 dt q in normal litres).
-    Dynamics: ``x_{k+1} = F(x_k, w_k)``, RK4 with ``substeps`` steps of the relaxed smooth
-    model. Bounds: theta within ``theta_bounds_deg``, both pressures within
+    Dynamics: ``x_{k+1} = F(x_k, w_k, d)``, RK4 with ``substeps`` steps of the relaxed smooth
+    model with the disturbances ``d`` (:class:`mpc.disturbance.DisturbanceModel`, a parameter
+    of each solve; default the model's own values). Bounds: theta within ``theta_bounds_deg``, both pressures within
     ``p_atm + 1e3 p_bounds_kpa``, weights in [0, 1] summing to one per valve.
 
     Parameters
@@ -190,13 +198,18 @@ class OcpDescription:
         self.s = (settings or OcpSettings()).validate()
         s = self.s
         model = build_model(smooth=True)
-        pv = ca.DM(params.vector())
-        rk4 = rk4_step_function(s.substeps, smooth=True, relaxed=True)
+        #: the disturbance model (:mod:`mpc.disturbance`): its ``advance`` is the dynamics
+        self.disturbances = dm = DisturbanceModel(params, s.substeps)
         x, w, w_before = ca.SX.sym("x", 4), ca.SX.sym("w", 6), ca.SX.sym("w_before", 6)
+        d = ca.SX.sym("d", dm.n_d)
         ref = ca.SX.sym("ref_deg")
         deg = 180.0 / np.pi
-        #: one interval of the dynamics, ``(x [SI], w) -> x_next``
-        self.step = ca.Function("ocp_step", [x, w], [rk4(x, w, pv, s.dt)], ["x", "w"], ["x_next"])
+        #: one interval of the dynamics with disturbances, ``(x [SI], w, d) -> x_next``
+        self.step_d = ca.Function("ocp_step_d", [x, w, d], [dm.advance(x, w, d, s.dt)],
+                                  ["x", "w", "d"], ["x_next"])
+        #: one interval of the nominal dynamics (``d`` the model's own), ``(x, w) -> x_next``
+        self.step = ca.Function("ocp_step", [x, w], [self.step_d(x, w, dm.nominal)],
+                                ["x", "w"], ["x_next"])
         #: tracking residual of a stage, ``(x, ref) -> r_s``
         self.stage_residual = ca.Function(
             "ocp_stage_residual", [x, ref], [np.sqrt(s.dt * s.q_theta) * (x[0] * deg - ref)])
@@ -208,24 +221,27 @@ class OcpDescription:
         #: switching residuals, ``(w_k, w_{k-1}) -> r_w`` (6)
         self.switch_residual = ca.Function("ocp_switch_residual", [w, w_before],
                                            [np.sqrt(s.r_switch) * (w - w_before)])
-        #: air term of a stage, ``(x, w) -> a`` (linear in ``w``)
-        self.air = ca.Function("ocp_air", [x, w],
-                               [s.r_air * 1e3 * s.dt * model.supply_flow(x, w, pv)])
+        #: air term of a stage, ``(x, w, d) -> a`` (linear in ``w``)
+        self.air_d = ca.Function("ocp_air_d", [x, w, d], [
+            s.r_air * 1e3 * s.dt * model.supply_flow(x, w, dm.parameters(d))])
+        #: air term of a stage with the nominal ``d``, ``(x, w) -> a``
+        self.air = ca.Function("ocp_air", [x, w], [self.air_d(x, w, dm.nominal)])
         th_lo, th_hi = np.radians(s.theta_bounds_deg)
         p_lo, p_hi = (params["p_atm_pa"] + 1e3 * v for v in s.p_bounds_kpa)
         #: state bounds [SI] (theta, omega, p1, p2)
         self.x_lo = np.array([th_lo, -np.inf, p_lo, p_lo])
         self.x_hi = np.array([th_hi, np.inf, p_hi, p_hi])
 
-    def objective(self, xs, ws, ref, w_prev):
+    def objective(self, xs, ws, ref, w_prev, d=None):
         """The cost ``J`` (see the class) of states ``xs`` (N+1 of them, SI) and weights
-        ``ws`` (N); symbolic (CasADi) or numeric."""
+        ``ws`` (N) under disturbances ``d`` (default nominal); symbolic or numeric."""
         n = len(ws)
+        d = self.disturbances.nominal if d is None else d
         j = 0
         for k in range(n):
             j += ca.sumsqr(self.stage_residual(xs[k], ref[k]))
             j += ca.sumsqr(self.switch_residual(ws[k], w_prev if k == 0 else ws[k - 1]))
-            j += self.air(xs[k], ws[k])
+            j += self.air_d(xs[k], ws[k], d)
         return j + ca.sumsqr(self.terminal_residual(xs[n], ref[n]))
 
     def reference(self, theta_ref_deg):
@@ -235,11 +251,13 @@ class OcpDescription:
             raise PamError("the reference contains NaN")
         return ref
 
-    def simulate(self, x_init, w):
-        """States under weights ``w`` (6 x K) with the OCP's own discretisation (4 x K+1)."""
+    def simulate(self, x_init, w, d=None):
+        """States under weights ``w`` (6 x K) with the OCP's own discretisation (4 x K+1),
+        disturbances ``d`` (default nominal)."""
         xs = [np.asarray(x_init, float)]
+        dv = self.disturbances.of(d)
         for k in range(np.asarray(w).shape[1]):
-            xs.append(np.array(self.step(xs[-1], np.asarray(w)[:, k])).ravel())
+            xs.append(np.array(self.step_d(xs[-1], np.asarray(w)[:, k], dv)).ravel())
         return np.array(xs).T
 
 
@@ -262,17 +280,18 @@ class RelaxedOCP:
         x_init = ca.MX.sym("x_init", 4)         # scaled
         ref = ca.MX.sym("ref_deg", n + 1)
         w_prev = ca.MX.sym("w_prev", 6)
+        d = ca.MX.sym("d", self.problem.disturbances.n_d)
         xs = [ca.MX.sym(f"x{k}", 4) for k in range(n + 1)]
         ws = [ca.MX.sym(f"w{k}", 6) for k in range(n)]
         z, g = [], []
         for k in range(n):
             z += [xs[k], ws[k]]
-            g += [xs[k + 1] - self.problem.step(xs[k] * S, ws[k]) / S,
+            g += [xs[k + 1] - self.problem.step_d(xs[k] * S, ws[k], d) / S,
                   ws[k][0] + ws[k][1] + ws[k][2] - 1, ws[k][3] + ws[k][4] + ws[k][5] - 1]
         z.append(xs[n])
-        J = self.problem.objective([xk * S for xk in xs], ws, ref, w_prev)
+        J = self.problem.objective([xk * S for xk in xs], ws, ref, w_prev, d)
         self._z = ca.vertcat(*z)
-        self._p = ca.vertcat(x_init, ref, w_prev)
+        self._p = ca.vertcat(x_init, ref, w_prev, d)
         self._g = ca.vertcat(*g)
         self._lbg = self._ubg = np.zeros(self._g.shape[0])
         # bounds: x0 fixed through the bounds (updated per solve), weights in [0, 1]
@@ -321,28 +340,29 @@ class RelaxedOCP:
         """See :meth:`OcpDescription.reference`."""
         return self.problem.reference(theta_ref_deg)
 
-    def initial_guess(self, x_init, w=None):
+    def initial_guess(self, x_init, w=None, disturbance=None):
         """States from simulating the (default: holding) weights from ``x_init``."""
         n = self.s.n
         w = np.tile(HOLD[:, None], (1, n)) if w is None else np.asarray(w)
-        x = self.simulate(x_init, w)
+        x = self.simulate(x_init, w, disturbance)
         return self.pack(x, w)
 
-    def simulate(self, x_init, w):
+    def simulate(self, x_init, w, disturbance=None):
         """See :meth:`OcpDescription.simulate`."""
-        return self.problem.simulate(x_init, w)
+        return self.problem.simulate(x_init, w, disturbance)
 
-    def cost(self, x_init, theta_ref_deg, w, w_prev=HOLD):
+    def cost(self, x_init, theta_ref_deg, w, w_prev=HOLD, disturbance=None):
         """Cost of a given weight schedule (integer or relaxed), states by simulation.
 
         With the schedule fixed, the OCP has no freedom left, so this is the re-solve of the
         NLP with the integer schedule fixed.
         """
-        x = self.simulate(x_init, w)
-        p = np.r_[np.asarray(x_init) / X_SCALE, self.reference(theta_ref_deg), w_prev]
+        x = self.simulate(x_init, w, disturbance)
+        p = np.r_[np.asarray(x_init) / X_SCALE, self.reference(theta_ref_deg), w_prev,
+                  self.problem.disturbances.of(disturbance)]
         return float(self._cost_fn(self.pack(x, w), p)), x
 
-    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None):
+    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None, disturbance=None):
         """Solve the relaxed problem from state ``x_init`` (SI) towards the reference.
 
         Parameters
@@ -350,15 +370,18 @@ class RelaxedOCP:
         warm : dict or None
             ``{"x": decision vector, "lam_g": ..., "lam_x": ...}``, e.g. a shifted previous
             solution; default a simulation with both valves holding.
+        disturbance : dict or array_like, optional
+            The disturbances ``d`` of :mod:`mpc.disturbance` (default the model's own).
         """
         x_init = np.asarray(x_init, float)
         ref = self.reference(theta_ref_deg)
-        p = np.r_[x_init / X_SCALE, ref, w_prev]
+        dv = self.problem.disturbances.of(disturbance)
+        p = np.r_[x_init / X_SCALE, ref, w_prev, dv]
         lbx, ubx = self._lbx.copy(), self._ubx.copy()
         lbx[:4] = ubx[:4] = x_init / X_SCALE  # the initial state, fixed through its bounds
         args = {"p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
         if warm is None:
-            args["x0"] = self.initial_guess(x_init)
+            args["x0"] = self.initial_guess(x_init, None, dv)
         else:
             args["x0"] = warm["x"]
             for key in ("lam_g", "lam_x"):

@@ -81,16 +81,23 @@ class RoundingSettings:
         the deadband off).
     deadband_speed_deg_s : float
         Speed [deg/s] below which the deadband applies.
+    deadband_exit_deg : float
+        Hysteresis of the deadband: once holding, the valves stay held until the angle
+        error exceeds this [deg] (or the speed its limit, or the target changes); the larger
+        of it and ``deadband_deg`` is used. With an estimator that predicts through the valve delay and the
+        estimated disturbances, the predicted error of a held arm wanders by a few tenths
+        of a degree with the estimates' noise; without hysteresis the valves chatter on it.
     """
 
     method: str = "sur"
     deadband_deg: float = 0.15
     deadband_speed_deg_s: float = 2.0
+    deadband_exit_deg: float = 0.35
 
     def validate(self):
         if self.method != "sur":
             raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
-        for name in ("deadband_deg", "deadband_speed_deg_s"):
+        for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise PamError(f"{name} must be a finite number >= 0, got {v}")

@@ -72,14 +72,15 @@ class RtiOCP:
         """The description's terms and their Jacobians as CasADi functions of ``(x, u)``."""
         pr, n = self.problem, self.s.n
         x, u, ref = ca.SX.sym("x", 4), ca.SX.sym("u", 4), ca.SX.sym("ref")
+        d = ca.SX.sym("d", pr.disturbances.n_d)
         w = ca.mtimes(ca.DM(M), u) + ca.DM(H0)
-        xn = pr.step(x, w)
-        stage = ca.Function("rti_stage", [x, u],
+        xn = pr.step_d(x, w, d)
+        stage = ca.Function("rti_stage", [x, u, d],
                             [xn, ca.jacobian(xn, x), ca.jacobian(xn, u)])
         self._chain = stage.mapaccum("rti_chain", n, [0], [0])
-        rs, air = pr.stage_residual(x, ref), pr.air(x, w)
+        rs, air = pr.stage_residual(x, ref), pr.air_d(x, w, d)
         self._stage_terms = ca.Function(
-            "rti_stage_terms", [x, u, ref],
+            "rti_stage_terms", [x, u, ref, d],
             [rs, ca.jacobian(rs, x), air, ca.jacobian(air, x), ca.jacobian(air, u)]).map(n)
         rt = pr.terminal_residual(x, ref)
         self._terminal = ca.Function("rti_terminal", [x, ref], [rt, ca.jacobian(rt, x)])
@@ -99,17 +100,18 @@ class RtiOCP:
         """See :meth:`mpc.ocp.OcpDescription.reference`."""
         return self.problem.reference(theta_ref_deg)
 
-    def simulate(self, x_init, w):
+    def simulate(self, x_init, w, disturbance=None):
         """See :meth:`mpc.ocp.OcpDescription.simulate`."""
-        return self.problem.simulate(x_init, w)
+        return self.problem.simulate(x_init, w, disturbance)
 
     def shift(self, solution):
         """Warm start for the next sample: drop the first interval, repeat the last one."""
         u = solution.raw["u"]
         return {"u": np.c_[u[:, 1:], u[:, -1:]]}
 
-    def condensed_qp(self, x_init, theta_ref_deg, w_prev=HOLD, u_bar=None):
-        """The Gauss-Newton QP in ``du`` at the linearisation point ``u_bar`` (4 x N).
+    def condensed_qp(self, x_init, theta_ref_deg, w_prev=HOLD, u_bar=None, disturbance=None):
+        """The Gauss-Newton QP in ``du`` at the linearisation point ``u_bar`` (4 x N), with
+        the disturbances ``disturbance`` (default the model's own) in the dynamics.
 
         Returns
         -------
@@ -123,12 +125,13 @@ class RtiOCP:
         ref = self.reference(theta_ref_deg)
         u_bar = np.zeros((4, n)) if u_bar is None else np.asarray(u_bar, float)
         x_init = np.asarray(x_init, float)
-        xs, a_all, b_all = (np.array(v) for v in self._chain(x_init, u_bar))
+        dv = np.tile(self.problem.disturbances.of(disturbance)[:, None], (1, n))
+        xs, a_all, b_all = (np.array(v) for v in self._chain(x_init, u_bar, dv))
         if not np.all(np.isfinite(xs)):
             return None
         g = condense(a_all.reshape(4, n, 4).transpose(1, 0, 2),
                      b_all.reshape(4, n, 4).transpose(1, 0, 2))
-        jac, r0, c, air0 = self._linearised_cost(x_init, xs, u_bar, ref, w_prev, g)
+        jac, r0, c, air0 = self._linearised_cost(x_init, xs, u_bar, ref, w_prev, g, dv)
         e4 = self._e4
         jb = jac @ e4
         qp = {"h": 2.0 * jb.T @ jb + 1e-8 * np.eye(e4.shape[1]), "g": 2.0 * jb.T @ r0 + e4.T @ c,
@@ -136,14 +139,14 @@ class RtiOCP:
         return {"qp": qp, "jac": jac, "r0": r0, "c": c, "air0": air0, "g": g, "x_bar": xs,
                 "u_bar": u_bar}
 
-    def _linearised_cost(self, x_init, xs, u_bar, ref, w_prev, g):
+    def _linearised_cost(self, x_init, xs, u_bar, ref, w_prev, g, dv):
         """Residuals ``r0`` and their condensed Jacobian ``J`` (tracking k = 0..N-1,
         terminal, switching, in that order), the air term ``a0`` and its condensed gradient
         ``c``, all from the description's expressions (CasADi Jacobians)."""
         n = self.s.n
         x_k = np.c_[x_init, xs[:, :-1]]                    # states at k = 0..N-1
         rs, drs, air, dair_x, dair_u = (np.array(v) for v in
-                                        self._stage_terms(x_k, u_bar, ref[:n]))
+                                        self._stage_terms(x_k, u_bar, ref[:n], dv))
         gx = np.r_[np.zeros((1, 4, 4 * n)), g[:-1]]        # dx_k / du, k = 0..N-1
         rt, drt = (np.array(v) for v in self._terminal(xs[:, -1], ref[n]))
         rw = np.array(self._switching(u_bar.ravel(order="F"), w_prev))
@@ -177,14 +180,15 @@ class RtiOCP:
         return {"a": np.vstack(rows), "lba": np.minimum(np.concatenate(lba), 0.0),
                 "uba": np.maximum(np.concatenate(uba), 0.0), "lbx": lbx, "ubx": ubx}
 
-    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None):
+    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None, disturbance=None):
         """One real-time iteration from state ``x_init`` (SI): the QP of
         :meth:`condensed_qp` at the warm start's inputs (default all valves holding), full
-        step. Returns an :class:`~mpc.ocp.OcpSolution` (predicted states linearised)."""
+        step, with the disturbances ``disturbance`` (default the model's own). Returns an
+        :class:`~mpc.ocp.OcpSolution` (predicted states linearised)."""
         t0 = time.perf_counter()
         n = self.s.n
         lin = self.condensed_qp(x_init, theta_ref_deg, w_prev,
-                                None if warm is None else warm["u"])
+                                None if warm is None else warm["u"], disturbance)
         if lin is None:
             return self._fail("linearisation not finite", t0)
         sol = self._qp(**lin["qp"])
@@ -236,7 +240,8 @@ def condense(a, b):
     return g
 
 
-def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev=HOLD):
+def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev=HOLD,
+                       disturbance=None):
     """The relaxed OCP solved to convergence by Gauss-Newton SQP: RTI steps repeated.
 
     ``ocp`` is an :class:`RtiOCP` built with ``blocks=[1] * N`` (every interval free), so it
@@ -247,7 +252,7 @@ def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev
     t0 = time.perf_counter()
     warm, sol = None, None
     for it in range(1, max_iter + 1):
-        sol = ocp.solve(x_init, theta_ref_deg, w_prev, warm)
+        sol = ocp.solve(x_init, theta_ref_deg, w_prev, warm, disturbance)
         if not sol.success:
             break
         u_new = sol.raw["u"]

@@ -98,13 +98,24 @@ def cmd_calibrate(args):
 
 
 def cmd_export_c(args):
-    from pam_casadi.export import export_c
     params = _load_params(args)
-    files = export_c(args.out, params, baked=args.baked, force=args.force,
-                     substeps=args.substeps)
+    if args.mpc:
+        if args.baked or args.substeps != 1:
+            raise PamError("--baked and --substeps are options of the dynamics export, not "
+                           "of --mpc")
+        from mpc import OcpSettings
+        from mpc.export_c import export_mpc_c
+        files = export_mpc_c(args.out, params, OcpSettings(horizon_s=args.horizon, dt=args.dt),
+                             force=args.force)
+        example = "example_mpc"
+    else:
+        from pam_casadi.export import export_c
+        files = export_c(args.out, params, baked=args.baked, force=args.force,
+                         substeps=args.substeps)
+        example = "example_main"
     for f in files:
         print(f"wrote {f}")
-    print(f"build with: make -C {args.out}   (then {args.out}/example_main)")
+    print(f"build with: make -C {args.out}   (then {args.out}/{example})")
     return 0
 
 
@@ -116,11 +127,26 @@ def cmd_export_fmu(args):
 
 
 def cmd_identify(args):
-    from .identify import identify
-    nominal = _load_params(args)
+    from .identify import identify, identify_force_map, identify_pulses
+    from pam_casadi.params import default_parameters, load_parameters
+    measured = sum(bool(x) for x in (args.force_map, args.pulses))
+    if measured and (args.steady or args.traces or measured > 1):
+        raise PamError("give one of --force-map or --pulses, alone (not with --steady or "
+                       "--traces)")
+    # TODO(issue 11): the start from the 'measured' preset fails its first steady
+    # simulation; until that is solved the steady/trace default stays the calibrated set
+    nominal = load_parameters(args.params) if args.params else default_parameters(
+        "datasheet" if measured else "calibrated")
     out = args.out
     report = args.report or (str(Path(out).with_suffix(".md")) if out else None)
     plot = args.plot or (str(Path(out).with_suffix(".png")) if out else None)
+    if args.force_map:
+        identify_force_map(nominal, args.force_map, args.holdout, args.force_law, out, report,
+                           plot, args.force)
+        return 0
+    if args.pulses:
+        identify_pulses(nominal, args.pulses, args.volume_law, out, report, args.force)
+        return 0
     identify(nominal, steady=args.steady, traces=args.traces,
              free=args.free.split(",") if args.free else None, force_poly=args.force_poly,
              holdout=args.holdout, kfold=args.kfold, sigma=args.sigma,
@@ -145,9 +171,17 @@ def cmd_diagnose(args):
 
 
 def cmd_predict(args):
-    from .identify import predict
-    predict(_load_params(args), steady=args.steady, traces=args.traces, out=args.out,
-            force=args.force)
+    from .identify import predict, predict_force_map, predict_pulses
+    given = [x for x in (args.steady, args.traces, args.force_map, args.pulses) if x]
+    if len(given) != 1:
+        raise PamError("give exactly one of --steady, --traces, --force-map or --pulses")
+    if args.force_map:
+        predict_force_map(_load_params(args), args.force_map, args.out, args.force)
+    elif args.pulses:
+        predict_pulses(_load_params(args), args.pulses, args.out, args.force)
+    else:
+        predict(_load_params(args), steady=args.steady, traces=args.traces, out=args.out,
+                force=args.force)
     print(f"wrote {args.out}")
     return 0
 
@@ -183,7 +217,7 @@ def cmd_mpc(args):
     _check_targets(list(ref.theta_deg), "--reference")
     mpc_command(ctrl, plant, ref, args.horizon, args.dt, args.solver, args.noise_deg,
                 args.noise_kpa, args.seed, args.json, args.csv, args.plot, args.force,
-                args.scheme, settle_band=args.settle_band)
+                args.scheme, settle_band=args.settle_band, estimator=args.estimator)
     return 0
 
 
@@ -197,13 +231,42 @@ def cmd_synth(args):
     return 0
 
 
+def cmd_fleet(args):
+    from .fleet import run_fleet
+    if args.report:
+        from .fleet_report import write_report
+        if args.manifest:
+            raise PamError("--report DIR rebuilds the report only: give no MANIFEST")
+        write_report(args.report)
+        return 0
+    if not args.manifest or not args.out:
+        raise PamError("give MANIFEST.csv and --out DIR (or --report DIR)")
+    summary = run_fleet(args.manifest, args.out, args.job,
+                        args.free.split(",") if args.free else None, args.scheduler,
+                        args.workers)
+    print(f"pam fleet: {summary['ran']} run, {summary['skipped']} skipped (unchanged), "
+          f"{len(summary['failed'])} failed, {summary['wall_s']:.1f} s")
+    for rec in summary["failed"]:
+        print(f"  failed: row {rec['row']} ({rec['actuator']} {rec['date']}): "
+              f"{rec.get('error')}", file=sys.stderr)
+    return 1 if summary["failed"] else 0
+
+
+def cmd_synth_fleet(args):
+    from .synth_fleet import synth_fleet
+    synth_fleet(args.out, args.actuators, args.days, args.seed, force=args.force)
+    return 0
+
+
 def _parser_params(sub):
     p = sub.add_parser("params", help="print the parameter set (name, value, unit, source)",
                        description="Print the parameter set. With --json, print the parameter "
                        "file that every --params option reads.")
     p.add_argument("--json", action="store_true", help="print the JSON parameter file")
-    p.add_argument("--preset", choices=["calibrated", "datasheet"], default="calibrated",
-                   help="built-in set: calibrated to Table 4 (default) or datasheet values only")
+    p.add_argument("--preset", choices=["calibrated", "datasheet", "measured"],
+                   default="calibrated",
+                   help="built-in set: calibrated to Table 4 (default), datasheet values only, "
+                   "or datasheet with the force law measured on real muscles")
     _add_params(p)
     p.set_defaults(func=cmd_params)
 
@@ -282,6 +345,18 @@ def _parser_identify(sub):
         "simulated from its first sample with its own valve columns.")
     p.add_argument("--steady", metavar="CSV", help="steady-state table")
     p.add_argument("--traces", metavar="CSV", help="trace CSV (experiment,t_s,valve1,...)")
+    p.add_argument("--force-map", metavar="CSV", help="isometric force measurements "
+                   "(rest_length_m,contraction,pressure_kpa,force_n[,phase,test]): refit the "
+                   "static force law (eq. 3 and the braid law); --holdout length (default), "
+                   "contraction, none or rest lengths in m")
+    p.add_argument("--force-law", choices=["braid", "polynomial"], default="braid",
+                   help="with --force-map: the law the output file carries (default braid)")
+    p.add_argument("--pulses", metavar="CSV", help="pressure rise per inlet pulse "
+                   "(rest_length_m,contraction,pulse_ms,p_before_kpa,p_after_kpa): fit the "
+                   "inlet conductance, supply pressure, lost opening and volume law")
+    p.add_argument("--volume-law", choices=["geometric", "reference", "geometric+dead",
+                                            "reference+dead"],
+                   help="with --pulses: the volume law to keep (default: the best held out)")
     p.add_argument("--free", metavar="NAMES",
                    help="comma list of parameters to fit (vector names, see `pam params`); "
                    "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "
@@ -290,8 +365,9 @@ def _parser_identify(sub):
                    help="force surface: 2-parameter scale correction (default), all 21 "
                    "coefficients, or fixed")
     p.add_argument("--holdout", metavar="SPEC",
-                   help="held-out 1-based rows and/or experiment names, comma separated, or "
-                   "even / odd / none (default: even rows of a steady table)")
+                   help="held-out 1-based rows or ranges (11-15) and/or experiment names, "
+                   "comma separated, or even / odd / none (default: even rows of a steady "
+                   "table)")
     p.add_argument("--kfold", type=count(2), metavar="K", help="also K-fold cross-validate traces "
                    "by experiment")
     p.add_argument("--sigma", metavar="COL=V,...", help="measurement std devs (the weights); "
@@ -327,6 +403,10 @@ def _parser_predict(sub):
         "with its own valve sequence from its first sample. Output has the input's columns.")
     p.add_argument("--steady", metavar="CSV")
     p.add_argument("--traces", metavar="CSV")
+    p.add_argument("--force-map", metavar="CSV", help="force map: force_n = the model's "
+                   "static force (the file's force law)")
+    p.add_argument("--pulses", metavar="CSV", help="inlet pulses: p_after_kpa = the model's "
+                   "pressure after each pulse")
     p.add_argument("--out", required=True, metavar="CSV")
     p.add_argument("--force", action="store_true")
     _add_params(p)
@@ -381,6 +461,13 @@ def _parser_mpc(sub):
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
     p.add_argument("--scheme", choices=["nlp", "rti"], default="rti",
                    help="one real-time iteration per sample (default) or a full NLP solve")
+    p.add_argument("--estimator", choices=["ekf", "mhe", "none"], default="none",
+                   help="state and disturbance estimator: none (default: measured angle and "
+                   "pressures, observed speed, no disturbance estimate), an extended Kalman "
+                   "filter with load-torque and per-valve flow-scale states (offset-free on a "
+                   "mismatched plant; on the nominal plant its estimates' noise still makes "
+                   "small steps limit-cycle), or a moving-horizon estimator (too slow for "
+                   "50 Hz)")
     p.add_argument("--noise-deg", type=nonnegative, default=0.05)
     p.add_argument("--noise-kpa", type=nonnegative, default=1.0)
     p.add_argument("--seed", type=int, default=0)
@@ -465,7 +552,10 @@ def _parser_export_c(sub):
         description="Generate plain C of the model with CasADi: pam_ode(x, u, p) -> dx/dt, "
         "pam_step(x, u, p, dt) -> next state (RK4), their Jacobians w.r.t. x and u, and the "
         "same for the relaxed mode weights w. The header documents the order and units of "
-        "every input and output. `make -C DIR` builds libpam_model.so and example_main.",
+        "every input and output. `make -C DIR` builds libpam_model.so and example_main. "
+        "With --mpc: C99 of one step of the valve controller (pam_mpc_init, pam_mpc_step; "
+        "no malloc, libm only), the plant and example_mpc.c; `make -C DIR` builds "
+        "pam_mpc.o, libpam_mpc.so and example_mpc.",
         epilog="x = [theta rad, omega rad/s, p1 Pa abs, p2 Pa abs]; u = [valve1, valve2] in "
         "{-1, 0, +1}; w = [fill1, hold1, exhaust1, fill2, hold2, exhaust2].")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (new or empty)")
@@ -473,9 +563,62 @@ def _parser_export_c(sub):
                    help="bake the parameter values in as constants (no p input)")
     p.add_argument("--substeps", type=count(1), default=1, metavar="N",
                    help="RK4 sub-steps inside one pam_step call (default 1)")
+    p.add_argument("--mpc", action="store_true",
+                   help="export the valve controller instead: pam_mpc_init / pam_mpc_step "
+                   "(estimate, one RTI of the relaxed OCP, QP solver, sum-up rounding, "
+                   "deadband, hold fallback), the plant and example_mpc.c (closed loop)")
+    p.add_argument("--horizon", type=positive, default=0.5, metavar="S",
+                   help="with --mpc: prediction horizon [s] (default 0.5, as pam mpc)")
+    p.add_argument("--dt", type=positive, default=0.02, metavar="S",
+                   help="with --mpc: control interval [s] (default 0.02, 50 Hz)")
     p.add_argument("--force", action="store_true", help="write into a non-empty --out")
     _add_params(p)
     p.set_defaults(func=cmd_export_c)
+
+
+def _parser_fleet(sub):
+    p = sub.add_parser(
+        "fleet", help="refit or diagnose every actuator-day of a manifest on Dask, with "
+        "drift report",
+        description="For every row of MANIFEST.csv (columns actuator,date,data[,params]; "
+        "data a trace CSV or steady-state table, params an optional parameter file; "
+        "relative paths relative to the manifest) run the refit (--job identify) or the "
+        "full diagnosis (--job diagnose) as a Dask distributed task. Each result is "
+        "written to DIR/results/ as it finishes; a rerun skips rows whose inputs (data, "
+        "params, job, free set, code) are unchanged. Then DIR/fleet.csv, DIR/fleet.md and "
+        "DIR/plots/: parameters over time with 95 % intervals, trend tests, ranking.",
+        epilog="Exit status 1 when some rows failed (each is reported with its row and "
+        "error; the others still run), 2 for bad input.")
+    p.add_argument("manifest", nargs="?", metavar="MANIFEST.csv")
+    p.add_argument("--out", metavar="DIR", help="result folder")
+    p.add_argument("--job", choices=["identify", "diagnose"], default="identify")
+    p.add_argument("--free", metavar="NAMES", help="free parameters (default R_m2s,k0,"
+                   "C_m3_per_s_pa,K_S_N,dead_volume_m3,friction_nm,leak_C_m3_per_s_pa for "
+                   "traces; k0,C_m3_per_s_pa,K_S_N,dead_volume_m3 for tables)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="a running Dask scheduler (default: a LocalCluster on this machine)")
+    p.add_argument("--workers", type=count(1), metavar="N",
+                   help="LocalCluster worker processes (default: the cores)")
+    p.add_argument("--report", metavar="DIR",
+                   help="only rebuild the report of DIR from its result files")
+    p.set_defaults(func=cmd_fleet)
+
+
+def _parser_synth_fleet(sub):
+    p = sub.add_parser(
+        "synth-fleet", help="a synthetic fleet: actuators with their own parameters, daily "
+        "logs, some degrading",
+        description="Write DIR/manifest.csv, DIR/truth.json (which actuator drifts in "
+        "what, from when), DIR/params/ (each actuator's commissioning parameters) and "
+        "DIR/data/ (one short log a day: two exhaust pulses, a deflate-then-fill, a random "
+        "sequence, with sensor noise). Drifts: leakage growing, friction rising, a dead-"
+        "volume step after a tube change.")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--actuators", type=count(1), default=6, metavar="N")
+    p.add_argument("--days", type=count(3), default=5, metavar="D")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true", help="write into a non-empty DIR")
+    p.set_defaults(func=cmd_synth_fleet)
 
 
 def _parser_export_fmu(sub):
@@ -501,7 +644,7 @@ def _parser_export_fmu(sub):
 
 
 PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate, _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose, _parser_synth, _parser_export_c,
-           _parser_export_fmu]
+           _parser_export_fmu, _parser_fleet, _parser_synth_fleet]
 
 
 def build_parser():

@@ -22,7 +22,7 @@ def parse_holdout(spec, steady_path=None, n_rows=0, trace_path=None, experiments
 
     ``None``: the default, even rows of a steady table (T0 = 0.2, 0.4, ... for Table 3)
     and no experiment. ``"none"``: nothing held out. Otherwise a comma list of 1-based row
-    numbers, the words ``even``/``odd`` (rows), and experiment names.
+    numbers or ranges (``11-15``), the words ``even``/``odd`` (rows), and experiment names.
     """
     if spec is None:
         return np.arange(1, n_rows, 2), []
@@ -32,14 +32,19 @@ def parse_holdout(spec, steady_path=None, n_rows=0, trace_path=None, experiments
             continue
         if tok in ("even", "odd"):
             rows |= set(range(1 if tok == "even" else 0, n_rows, 2))
-        elif tok.isdigit():
-            k = int(tok)
+        elif tok.isdigit() or (tok.count("-") == 1 and all(x.strip().isdigit()
+                                                           for x in tok.split("-"))):
+            a, _, z = tok.partition("-")
+            first, last = int(a), int(z or a)
             if not steady_path:
-                raise PamError(f"--holdout names row {k}, but no --steady table is given")
-            if not 1 <= k <= n_rows:
-                raise DataError(steady_path, f"--holdout names row {k}, which does not exist "
-                                f"(the table has rows 1-{n_rows})")
-            rows.add(k - 1)
+                raise PamError(f"--holdout names row(s) {tok}, but no --steady table is given")
+            if first > last:
+                raise PamError(f"--holdout range {tok}: the first row is after the last")
+            for k in (first, last):
+                if not 1 <= k <= n_rows:
+                    raise DataError(steady_path, f"--holdout names row {k}, which does not "
+                                    f"exist (the table has rows 1-{n_rows})")
+            rows |= set(range(first - 1, last))
         else:
             if tok not in experiments:
                 where = trace_path or "--traces"
@@ -108,6 +113,11 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     settings = _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed,
                          max_nfev, decimate, method, ms_interval, kfold)
     resolve_free(free, force_poly)  # names checked before any file is read
+    if nominal["force_law_braid"] > 0.5 and force_poly == "correction":
+        # a measured law keeps its shape: the actuator's data determine at most a scale
+        free = [n for n in resolve_free(free, "none")] + ["force_scale"]
+        force_poly = "none"
+        settings.force_poly = "none"
     table = load_steady_table(steady, allow_missing=True) if steady else None
     experiments = experiments_from_traces(load_traces(traces)) if traces else []
     n_rows = len(table["t_open_s"]) if table else 0
@@ -123,23 +133,74 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
                        holdout=hold_exps, holdout_rows=hold_rows,
                        reference=_reference(table) if table is not None else None,
                        progress=echo)
+    extrapolation = None
+    if table is not None and n_rows >= 8:
+        extrapolation = _extrapolation_check(nominal, experiments, free, settings, table,
+                                             echo)
     if plot:
         _plot(result, table, plot)
     record = result.to_json()
+    if extrapolation is not None:
+        record["extrapolation"] = extrapolation
     record["data"] = {"steady": str(steady) if steady else None,
                       "traces": str(traces) if traces else None, **record["data"]}
     params = result.params
     params.meta = {"identification": record}
     text = result.report()
+    if extrapolation is not None:
+        text += _extrapolation_text(extrapolation)
     echo("")
     echo(text)
+    _write_outputs(params, text, out, report, force, echo)
+    return params, record
+
+
+def _write_outputs(params, text, out, report, force, echo):
+    """The fitted parameter file and the Markdown report (each refused if it exists)."""
     if out:
         params.save(out, force=force)
         echo(f"wrote {out}")
     if report:
         write_text_safely(report, text, force=force)
         echo(f"wrote {report}")
-    return params, record
+
+
+def extrapolation_rows(t_open):
+    """0-based rows of the longer openings held out by the extrapolation check: the
+    longest third (Table 3: the 5 longest of 15)."""
+    order = np.argsort(np.asarray(t_open, float), kind="stable")
+    n_fit = int(round(2 * len(order) / 3))
+    return np.sort(order[n_fit:])
+
+
+def _extrapolation_check(nominal, experiments, free, settings, table, echo):
+    """Fit the shorter openings only, predict the longer: held-out RMSE and bounds hit."""
+    from identification.report import bounds_hit
+    held = extrapolation_rows(table["t_open_s"])
+    echo(f"\nExtrapolation check: fitting the {len(table['t_open_s']) - len(held)} shortest "
+         f"openings, predicting the {len(held)} longest ...")
+    res = fit_model(ActuatorModel(nominal), experiments, free, settings, steady=table,
+                    holdout_rows=held, reference=_reference(table), progress=None)
+    sc = res.scores["steady"]["holdout"]
+    return {"holdout_rows": [int(r) + 1 for r in held], "rmse": sc["model"],
+            "reference_rmse": sc["reference"],
+            "on_bound": [{"parameter": n, "side": s, "bound": b}
+                         for n, s, b in bounds_hit(res.fit)],
+            "values": {n: res.params[n] for n in res.free}}
+
+
+def _extrapolation_text(ex):
+    f = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+    lines = ["", "## extrapolation: fitted on the shorter openings, predicting the longer", "",
+             f"Held-out rows {ex['holdout_rows']} (1-based).", "",
+             "| column | held-out RMSE | paper model, same rows |", "| --- | --- | --- |"]
+    for c, v in ex["rmse"].items():
+        lines.append(f"| {c} | {f(v)} | {f(ex['reference_rmse'].get(c))} |")
+    if ex["on_bound"]:
+        lines.append("\n**Failure of the model structure** in this fit: " + ", ".join(
+            f"{b['parameter']} on its {b['side']} bound {b['bound']:g}" for b in ex["on_bound"])
+            + ".")
+    return "\n".join(lines) + "\n"
 
 
 def _plot(result, table, path):
@@ -178,3 +239,88 @@ def predict(params, steady=None, traces=None, out=None, force=False):
     write_csv(out, TRACE_COLUMNS, {k: np.array(v, dtype=object) if k == "experiment"
                                    else np.array(v) for k, v in cols.items()}, force=force)
     return pred
+
+
+# -- measured muscle data: force maps and inlet pulses ------------------------------------
+
+def _with_columns(data, header, column, values):
+    out = {c: data[c] for c in header}
+    out[column] = np.asarray(values, float)
+    return out
+
+
+def identify_force_map(nominal, path, holdout="length", law="braid", out=None, report=None,
+                       plot=None, force=False, echo=print):
+    """``pam identify --force-map CSV``: refit both static force laws, validate by held-out
+    rest lengths (or contractions), write the parameter file carrying ``law``."""
+    from identification.force_map import force_map_plot, refit_force_map
+    from pam_casadi.data import load_force_map
+    for p in (out, report, plot):
+        if p:
+            check_writable(p, force)
+    data = load_force_map(path)
+    res = refit_force_map(data, nominal, holdout or "length", law)
+    text = res.report()
+    echo(text)
+    params = res.params
+    params.meta = {"identification": {"force_map": str(path), **res.to_json()}}
+    if plot:
+        from identification.force_map import datasheet_law
+        force_map_plot(data, {"datasheet": datasheet_law(), "polynomial": res.fits["polynomial"].params,
+                              "braid": res.fits["braid"].params}, plot)
+        echo(f"wrote {plot}")
+    _write_outputs(params, text, out, report, force, echo)
+    return params, res
+
+
+def identify_pulses(nominal, path, law=None, out=None, report=None, force=False, echo=print):
+    """``pam identify --pulses CSV``: the rig's inlet conductance, supply pressure, lost
+    opening and volume law from the rise per pulse, held out by contraction and length."""
+    from identification.pulses import format_report, refit_pulses
+    from pam_casadi.data import load_pulses
+    for p in (out, report):
+        if p:
+            check_writable(p, force)
+    data = load_pulses(path)
+    res = refit_pulses(data, nominal, law=law)
+    text = format_report(res)
+    echo(text)
+    fit = res["fit"]
+    params = fit.model.params
+    params.meta = {"pulse_rig": fit.model.to_json(),
+                   "identification": {"pulses": str(path), "chosen": res["chosen"],
+                                      "values": fit.values, "std_error": fit.std_error,
+                                      "on_bound": fit.on_bound, "rmse_kpa": fit.rmse_kpa,
+                                      "laws": {n: {b: r[b]["rmse_kpa"] for b in r}
+                                               for n, r in res["laws"].items()}}}
+    _write_outputs(params, text, out, report, force, echo)
+    return params, res
+
+
+def predict_force_map(params, path, out, force=False):
+    """The input's columns in its order, ``force_n`` = the model's static force."""
+    from identification.force_map import predict as predict_force
+    from pam_casadi.data import load_force_map
+    check_writable(out, force)
+    data = load_force_map(path)
+    f = predict_force(params, data)
+    write_csv(out, data["_header"], _with_columns(data, data["_header"], "force_n", f),
+              force=force)
+    return f
+
+
+def predict_pulses(params, path, out, force=False):
+    """The input's columns in its order, ``p_after_kpa`` = the model's pressure after each
+    pulse. The rig's volume law and lost opening come from the file's ``pulse_rig`` entry
+    (written by ``pam identify --pulses``; default: geometric law, no lost opening)."""
+    from identification.pulses import PulseModel
+    from pam_casadi.data import load_pulses
+    check_writable(out, force)
+    data = load_pulses(path)
+    rig = params.meta.get("pulse_rig", {}) if isinstance(params.meta, dict) else {}
+    model = PulseModel(params, rig.get("volume_law", "geometric"), float(rig.get("t_lost_s", 0.0)),
+                       float(rig.get("alpha0_rad", params["braid_alpha0_rad"])))
+    pa = model.predict(data)
+    write_csv(out, data["_header"], _with_columns(data, data["_header"], "p_after_kpa", pa),
+              force=force)
+    return pa

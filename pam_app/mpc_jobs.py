@@ -98,15 +98,16 @@ def parse_reference(spec, dwell):
 
 def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solver="ipopt",
                 noise_deg=0.05, noise_kpa=1.0, seed=0, json_out=None, csv_out=None, plot=None,
-                force=False, scheme="rti", echo=print, settle_band=0.5):
+                force=False, scheme="rti", echo=print, settle_band=0.5, estimator="ekf"):
     for p in (json_out, csv_out, plot):
         if p:
             check_writable(p, force)
     s = OcpSettings(horizon_s=horizon, dt=dt, solver=solver)
     loop = LoopSettings(noise_deg=noise_deg, noise_kpa=noise_kpa, seed=seed,
-                        settle_band_deg=settle_band)
+                        settle_band_deg=settle_band, estimator=estimator)
     echo(f"closed loop: {reference.duration:g} s at {1 / dt:g} Hz, horizon {horizon:g} s, "
-         f"{solver}, scheme {scheme}")
+         f"{solver}, scheme {scheme}, estimator {estimator}, valve delay "
+         f"{1e3 * ctrl_params['valve_delay_s']:g} ms in the prediction")
     result = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,
                              progress=echo)
     res, log = result.to_dict(), result.log
@@ -116,7 +117,12 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
          f"{res['air_nl']:.2f} NL; fallbacks {res['fallbacks']['count']}")
     for st in res["steps"]:
         echo(f"  step to {st['target_deg']:g} deg: steady error {st['steady_error_deg']:.3f} "
-             f"deg, settling time {st['settling_time_s']}")
+             f"deg, settling time {st['settling_time_s']}, settled {st['settled']}")
+    est = res["estimator"]
+    if est["disturbance"]:
+        echo("  final disturbance estimates: " + ", ".join(
+            f"{k} {v:.3f} (plant {(est['truth'] or {}).get(k, float('nan')):.3f})"
+            for k, v in est["disturbance"].items()))
     if json_out:
         write_text_safely(json_out, json.dumps(res, indent=2, default=float) + "\n", force=force)
         echo(f"wrote {json_out}")
@@ -126,23 +132,39 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
         write_csv(csv_out, TRACE_COLUMNS, cols, force=force)
         echo(f"wrote {csv_out}")
     if plot:
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        t = np.array(log["t_s"])
-        ax[0].plot(t, log["theta_deg"], label="plant")
-        ax[0].plot(t, reference(t), "k--", lw=0.8, label="reference")
-        ax[0].set_ylabel("theta [deg]")
-        ax[0].legend(fontsize=8)
-        ax[1].plot(t, log["p1_kpa"], label="p1")
-        ax[1].plot(t, log["p2_kpa"], label="p2")
-        ax[1].set_ylabel("p [kPa]")
-        ax[1].legend(fontsize=8)
-        ax[2].step(t, log["valve1"], where="post", label="valve1")
-        ax[2].step(t, np.array(log["valve2"]) - 0.05, where="post", label="valve2")
-        ax[2].set_yticks([-1, 0, 1], ["exhaust", "hold", "fill"])
-        ax[2].set_xlabel("t [s]")
-        for a in ax:
-            a.grid(alpha=0.3)
-        plots._save(fig, plot)
+        _mpc_plot(result, reference, plot)
         echo(f"wrote {plot}")
     return res, log
+
+
+def _mpc_plot(result, reference, path):
+    """Angle, pressures, valves and (with an estimator) the disturbance estimates against
+    the plant's values (its load torque and conductance relative to the controller's)."""
+    import matplotlib.pyplot as plt
+    log, est = result.log, result.estimates
+    fig, ax = plt.subplots(4 if est else 3, 1, figsize=(8, 9 if est else 7), sharex=True)
+    t = np.array(log["t_s"])
+    ax[0].plot(t, log["theta_deg"], label="plant")
+    ax[0].plot(t, reference(t), "k--", lw=0.8, label="reference")
+    ax[0].set_ylabel("theta [deg]")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, log["p1_kpa"], label="p1")
+    ax[1].plot(t, log["p2_kpa"], label="p2")
+    ax[1].set_ylabel("p [kPa]")
+    ax[1].legend(fontsize=8)
+    ax[2].step(t, log["valve1"], where="post", label="valve1")
+    ax[2].step(t, np.array(log["valve2"]) - 0.05, where="post", label="valve2")
+    ax[2].set_yticks([-1, 0, 1], ["exhaust", "hold", "fill"])
+    ax[2].set_xlabel("t [s]")
+    if est:
+        truth = result.estimator["truth"] or {}
+        for name in (k for k in est if k != "t_s"):
+            line, = ax[3].plot(est["t_s"], est[name], label=f"{name} (estimate)")
+            if name in truth:
+                ax[3].axhline(truth[name], ls="--", lw=0.8, color=line.get_color())
+        ax[3].set_ylabel("disturbance\n[N m] / [-]")
+        ax[3].legend(fontsize=7, title="dashed: plant", title_fontsize=7)
+        ax[3].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
+    plots._save(fig, path)

@@ -74,6 +74,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     summary["steady"] = steady
     summary["overshoot_percent"] = _dynamics(params, t3, t4, ours, out, method, echo)
     plots.force_surface(ds, params.force_coefficients(), out / "fig04_force_surface.png")
+    summary["measured_muscle_data"] = _measured_muscle_data(t3, out, method, echo)
     with open(out / "summary.json", "w") as f:
         json.dump(summary, f, indent=2, default=float)
     echo(f"\nWrote plots, steady_states_ours.csv and summary.json to {out}/")
@@ -191,3 +192,49 @@ def _dynamics(params, t3, t4, ours, out, method, echo):
                          f"Exhaust muscle 2 for {t_def} s, then fill it for {t_inf} s at "
                          f"{FILL_START_S:g} s")
     return overshoot
+
+
+def _measured_muscle_data(t3, out, method, echo):
+    """Section "measured muscle data": the force law and the inlet pulses refitted to the
+    built-in isometric tests of real 20 mm FESTO muscles (data/README.md), and the
+    'measured' preset (datasheet set with the measured force law) next to the calibrated
+    one on Table 3."""
+    from identification.force_map import datasheet_law, force_map_plot, refit_force_map
+    from identification.pulses import fit_pulses, usable_rows
+    from pam_casadi.data import load_force_map, load_pulses
+    from pam_casadi.params import default_parameters
+    echo("\nMeasured muscle data (isometric tests of 20 mm FESTO muscles, data/README.md)")
+    fm = load_force_map(data_file("festo20_plateaus.csv"))
+    res = refit_force_map(fm, default_parameters("datasheet"), "length", "braid")
+    echo("  Force map, each rest length held out in turn: RMSE [N] inflate / exhaust")
+    echo(f"  {'held out':14s}{'datasheet':>16s}{'eq.(3) refit':>16s}{'braid law':>16s}{'gain':>14s}")
+    for r in res.folds:
+        c = lambda d: f"{d['inflate']:.0f} / {d['exhaust']:.0f}"  # noqa: E731
+        g = r["ratio_braid"]
+        echo(f"  {r['held_out']:14s}{c(r['datasheet']):>16s}{c(r['polynomial']):>16s}"
+             f"{c(r['braid']):>16s}   x{g['inflate']:.2f} / x{g['exhaust']:.2f}")
+    force_map_plot(fm, {"datasheet": datasheet_law(), "polynomial": res.fits["polynomial"].params,
+                        "braid": res.fits["braid"].params},
+                   out / "fig_measured_force_map.png",
+                   "Measured (dots: inflate, open: exhaust) vs model force, per contraction")
+    pu = load_pulses(data_file("festo20_pulses.csv"))
+    rows = usable_rows(pu)
+    pulses = {}
+    echo("  Inlet pulses (rise per pulse, all usable pulses fitted):")
+    for law in ("geometric", "geometric+dead"):
+        pf = fit_pulses(pu, rows, law)
+        pulses[law] = {"values": pf.values, "rmse_kpa": pf.rmse_kpa, "on_bound": pf.on_bound}
+        echo(f"    {law:15s} RMSE {pf.rmse_kpa:.2f} kPa, C = {pf.values['C_m3_per_s_pa']:.3g} "
+             f"m3/(s Pa), supply {(pf.values['p_supply_pa'] - 101325) / 1e3:.0f} kPa, lost "
+             f"opening {1e3 * pf.values['t_lost_s']:.2f} ms"
+             + (f", dead volume {1e6 * pf.values['dead_volume_m3']:.1f} cm3"
+                if "dead_volume_m3" in pf.values else "")
+             + (f"; ON BOUND: {', '.join(pf.on_bound)}" if pf.on_bound else ""))
+    meas = default_parameters("measured")
+    pred = predict_steady_table(t3, meas, method=method)
+    rm = rmse_by_column(pred, t3)
+    echo("  Preset 'measured' (datasheet set, measured force law, nothing fitted to the "
+         "actuator) vs Table 3, RMSE: " + ", ".join(f"{c} {rm[c]:.2f}" for c in COLUMNS))
+    return {"force_map": {"folds": res.folds, "fit_rmse": res.overall,
+                          "braid": res.fits["braid"].values},
+            "pulses": pulses, "measured_preset_rmse_vs_table3": rm}

@@ -61,12 +61,14 @@ def contractions(theta, prm):
     return prm["k0"] - s, prm["k0"] + prm["k0_offset"] + s
 
 
-def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None):
+def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
 
     Fill: supply upstream, muscle downstream. Exhaust: muscle upstream, atmosphere
     downstream. Flow reverses if the pressures cross. A leak of conductance
     ``leak_C_m3_per_s_pa`` to the atmosphere is always open (0 by default).
+    ``flow_scale`` [-] multiplies the valve's flow (not the leak's): the valve's own
+    conductance is ``flow_scale C`` (``valve1_flow_scale`` / ``valve2_flow_scale``).
     """
     args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
     p_supply = prm["p_supply_pa"] if p_supply is None else p_supply
@@ -76,7 +78,7 @@ def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None):
     # conductance, so it is the exhaust flow scaled by C_leak / C (the critical ratio is
     # taken as the valve's)
     leak = prm["leak_C_m3_per_s_pa"] / prm["C_m3_per_s_pa"]
-    return w_fill * q_fill - (w_exhaust + leak) * q_exhaust
+    return flow_scale * (w_fill * q_fill - w_exhaust * q_exhaust) - leak * q_exhaust
 
 
 def supply_pressure(w, prm):
@@ -119,8 +121,8 @@ def rhs(x, w, prm, smooth=False):
     torque = (f2 - f1) * prm["r_m"]
     omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
     ps = supply_pressure(w, prm)
-    q1 = muscle_inflow(p1, w[0], w[2], prm, ps)
-    q2 = muscle_inflow(p2, w[3], w[5], prm, ps)
+    q1 = muscle_inflow(p1, w[0], w[2], prm, ps, prm["valve1_flow_scale"])
+    q2 = muscle_inflow(p2, w[3], w[5], prm, ps, prm["valve2_flow_scale"])
     p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
     p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
     dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)
@@ -220,8 +222,9 @@ def build_model(smooth=False, hysteresis=False):
         eps = 1e-6  # [m3/s]: softplus width, for optimisers (about 0.06 normal l/min)
         return eps * (ca.fmax(q / eps, 0) + ca.log1p(ca.exp(-ca.fabs(q / eps))))
 
-    drawn = sum(w[i] * positive(valve.signed_flow(prm["p_supply_pa"], x[j], *args))
-                for i, j in ((0, 2), (3, 3)))
+    drawn = sum(w[i] * prm[f"valve{v}_flow_scale"]
+                * positive(valve.signed_flow(prm["p_supply_pa"], x[j], *args))
+                for v, i, j in ((1, 0, 2), (2, 3, 3)))
     supply_flow = ca.Function("pam_supply_flow", [x, w, p], [drawn], ["x", "w", "p"], ["q"])
     return ModelFunctions(ode, ode_relaxed, outputs, static_torque, air_content, supply_flow,
                          smooth, n_x)

@@ -19,6 +19,12 @@ TRACE_OPTIONAL = {"force1_n", "force2_n"}
 VALVE_COLUMNS = ["t_s", "valve1", "valve2"]
 DATASHEET_COLUMNS = ["pressure_kpa", "contraction", "force_n"]
 VALVE_CODES = (-1, 0, 1)
+FORCE_MAP_COLUMNS = ["rest_length_m", "contraction", "pressure_kpa", "force_n"]
+#: optional force-map columns (kept, in the file's order, by ``pam predict``)
+FORCE_MAP_OPTIONAL = ["phase", "test", "step", "t_s"]
+PHASES = ("inflate", "exhaust")
+PULSE_COLUMNS = ["rest_length_m", "contraction", "pulse_ms", "p_before_kpa", "p_after_kpa"]
+PULSE_OPTIONAL = ["test", "force_before_n", "force_after_n"]
 
 
 def _read_rows(path, required, optional=(), text_columns=()):
@@ -226,3 +232,71 @@ def write_csv(path, columns, data, force=False, fmt="{:.10g}"):
                 cells.append(fmt.format(float(v)))
         lines.append(",".join(cells))
     return write_text_safely(path, "\n".join(lines) + "\n", force=force)
+
+
+def _check_isometric(path, cols):
+    for i, (l0, k) in enumerate(zip(cols["rest_length_m"], cols["contraction"]), start=1):
+        if not 0 < l0 <= 5:
+            raise DataError(path, f"rest length {l0:g} m is not in (0, 5] m", row=i,
+                            column="rest_length_m")
+        if not -0.1 <= k < 0.4:
+            raise DataError(path, f"contraction {k:g} is not a fraction in [-0.1, 0.4) "
+                            "(0.10 means 10 %)", row=i, column="contraction")
+
+
+def load_force_map(path):
+    """Isometric force measurements: ``rest_length_m``, ``contraction`` (fraction),
+    ``pressure_kpa`` (gauge), ``force_n``; optional ``phase`` (inflate / exhaust, empty =
+    unknown), ``test``, ``step``, ``t_s``.
+
+    Returns
+    -------
+    dict
+        Column -> array (``phase`` as strings), and ``"_header"``: the file's columns in
+        its order.
+    """
+    cols = _read_rows(path, FORCE_MAP_COLUMNS, optional=FORCE_MAP_OPTIONAL,
+                      text_columns=("phase",))
+    _require_present(path, cols, FORCE_MAP_COLUMNS)
+    _check_isometric(path, cols)
+    for i, v in enumerate(cols["pressure_kpa"], start=1):
+        if v < -101.325:
+            raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i,
+                            column="pressure_kpa")
+    if "phase" in cols:
+        for i, v in enumerate(cols["phase"], start=1):
+            if v not in PHASES + ("",):
+                raise DataError(path, f"phase '{v}' is not 'inflate' or 'exhaust'", row=i,
+                                column="phase")
+    with open(path, newline="") as f:
+        cols["_header"] = [c.strip() for c in next(csv.reader(f))]
+    return cols
+
+
+def load_pulses(path):
+    """Pressure rise per inlet pulse of an isometric muscle: ``rest_length_m``,
+    ``contraction``, ``pulse_ms`` (inlet opening command [ms]), ``p_before_kpa``,
+    ``p_after_kpa`` (gauge plateaus before and after the pulse); optional ``test``,
+    ``force_before_n``, ``force_after_n`` (may be empty). ``p_after_kpa`` may be empty
+    (to be predicted).
+
+    Returns
+    -------
+    dict
+        Column -> array, and ``"_header"``: the file's columns in its order.
+    """
+    cols = _read_rows(path, PULSE_COLUMNS, optional=PULSE_OPTIONAL)
+    _require_present(path, cols, PULSE_COLUMNS[:4])
+    _check_isometric(path, cols)
+    for i, v in enumerate(cols["pulse_ms"], start=1):
+        if not 0 < v <= 1000:
+            raise DataError(path, f"pulse of {v:g} ms is not in (0, 1000] ms", row=i,
+                            column="pulse_ms")
+    for c in ("p_before_kpa", "p_after_kpa"):
+        for i, v in enumerate(cols[c], start=1):
+            if v < -101.325:
+                raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i,
+                                column=c)
+    with open(path, newline="") as f:
+        cols["_header"] = [c.strip() for c in next(csv.reader(f))]
+    return cols

@@ -1,16 +1,40 @@
 """One muscle: static spring, pressure-dependent damper, and pressure dynamics."""
+import casadi as ca
 
 from . import force as force_mod
+from . import force_laws
 from .volume import volume, volume_rate
 
+#: Width of the smooth pull-only floor on the total tension [N].
+PULL_ONLY_WIDTH_N = 5.0
 
-def static_force(k, p_abs, prm, k_ref, smooth=False):
-    """Spring force of one muscle [N]: eq. (3), limited, plus the linear spring K_S.
 
-    ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k)`` with ``lim`` the
-    clip to ``[F_min, F_max]`` (hard, or smooth when ``smooth``), ``p_gauge`` in kPa, and
-    ``s0 = force_scale`` (1), ``s1 = force_scale_per_mpa`` (0): a low-dimensional correction
-    of the datasheet surface that identification can free.
+def pull_only(force, smooth=False, width=PULL_ONLY_WIDTH_N):
+    """A muscle only pulls: ``max(F, 0)`` (hard, for simulation) or the softplus
+    ``s log(1 + exp(F / s))`` with ``s = width`` [N] (smooth, for optimisers; within
+    ``s ln 2`` of the hard form at 0 and equal to it to machine precision beyond ~40 s)."""
+    if not smooth:
+        return ca.fmax(force, 0)
+    z = force / width
+    return width * (ca.fmax(z, 0) + ca.log1p(ca.exp(-ca.fabs(z))))
+
+
+def _limited_law(k, p_kpa, l0_m, prm, smooth):
+    raw = force_laws.raw_force(k, p_kpa, l0_m, prm)
+    limit = force_mod.smooth_limit if smooth else force_mod.hard_limit
+    scale = prm["force_scale"] + prm["force_scale_per_mpa"] * p_kpa / 1e3
+    return scale * limit(raw, prm["F_min_n"], prm["F_max_n"])
+
+
+def spring_force(k, p_abs, prm, k_ref, smooth=False):
+    """Spring force of one muscle before the pull-only floor [N].
+
+    ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k)`` with ``F`` the
+    static force law the parameter vector selects (eq. (3) or the braid law,
+    :mod:`pam_casadi.force_laws`), ``lim`` the clip to ``[F_min, F_max]`` (hard, or smooth
+    when ``smooth``), ``p_gauge`` in kPa, and ``s0 = force_scale`` (1),
+    ``s1 = force_scale_per_mpa`` (0): a low-dimensional correction that identification
+    can free.
 
     Parameters
     ----------
@@ -24,11 +48,20 @@ def static_force(k, p_abs, prm, k_ref, smooth=False):
         The muscle's initial contraction, where the K_S spring is relaxed [-].
     """
     p_kpa = (p_abs - prm["p_atm_pa"]) / 1e3
-    coeffs = [prm[n] for n in force_mod.COEFFICIENT_NAMES]
-    raw = force_mod.polynomial(k, p_kpa, coeffs)
-    limit = force_mod.smooth_limit if smooth else force_mod.hard_limit
-    scale = prm["force_scale"] + prm["force_scale_per_mpa"] * p_kpa / 1e3
-    return scale * limit(raw, prm["F_min_n"], prm["F_max_n"]) + prm["K_S_N"] * (k_ref - k)
+    return _limited_law(k, p_kpa, prm["l0_m"], prm, smooth) + prm["K_S_N"] * (k_ref - k)
+
+
+def static_force(k, p_abs, prm, k_ref, smooth=False):
+    """Static (zero-speed) tension of one muscle [N]: :func:`spring_force`, never negative
+    (:func:`pull_only`)."""
+    return pull_only(spring_force(k, p_abs, prm, k_ref, smooth), smooth)
+
+
+def isometric_force(k, p_kpa, l0_m, prm, smooth=False):
+    """Static force of a muscle of rest length ``l0_m`` [m] held at contraction ``k`` with
+    gauge pressure ``p_kpa`` [kPa] (an isometric test): the limited, scaled law, never
+    negative, without the actuator's mounting spring ``K_S``."""
+    return pull_only(_limited_law(k, p_kpa, l0_m, prm, smooth), smooth)
 
 
 def damper_force(k_dot, p_abs, prm):
@@ -40,8 +73,10 @@ def damper_force(k_dot, p_abs, prm):
 
 
 def tension(k, k_dot, p_abs, prm, k_ref, smooth=False):
-    """Total pulling force of one muscle [N]: spring plus damper, eq. (1)."""
-    return static_force(k, p_abs, prm, k_ref, smooth) + damper_force(k_dot, p_abs, prm)
+    """Total pulling force of one muscle [N]: spring plus damper, eq. (1), never negative
+    (a slack muscle carries no load; :func:`pull_only`, hard or smooth)."""
+    return pull_only(spring_force(k, p_abs, prm, k_ref, smooth)
+                     + damper_force(k_dot, p_abs, prm), smooth)
 
 
 def pressure_rate(p_abs, k, k_dot, q_in, prm):

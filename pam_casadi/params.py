@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 
 from . import force as force_mod
+from . import force_laws
 from .errors import DataError
 from .paths import data_file
 from .volume import VolumeGeometry, braid_angle_from_datasheet, D0_M
@@ -91,6 +92,12 @@ SPECS = [
               "0: horizontal arm, no load", (-50.0, 50.0)),
     ParamSpec("valve_delay_s", "s", "transport delay from a valve command to the valve "
               "moving (both valves)", "0: the paper's valves switch at once", (0.0, 0.2)),
+    ParamSpec("valve1_flow_scale", "-", "scale of valve 1's flow (its conductance relative to "
+              "C_m3_per_s_pa): q1 -> valve1_flow_scale q1, eq. (6)",
+              "1: both valves as the datasheet", (0.2, 5.0)),
+    ParamSpec("valve2_flow_scale", "-", "scale of valve 2's flow (its conductance relative to "
+              "C_m3_per_s_pa): q2 -> valve2_flow_scale q2, eq. (6)",
+              "1: both valves as the datasheet", (0.2, 5.0)),
     ParamSpec("p1_sensor_offset_pa", "Pa", "offset of muscle 1's pressure sensor "
               "(reads p1 + offset)", "0: ideal sensor", (-5e4, 5e4)),
     ParamSpec("p2_sensor_offset_pa", "Pa", "offset of muscle 2's pressure sensor",
@@ -101,6 +108,23 @@ SPECS = [
     ParamSpec("hysteresis_width", "-", "contraction change over which the hysteresis force "
               "builds up after a reversal (Dahl model)", "0.002 (0.2 % contraction)",
               (1e-4, 0.05)),
+    ParamSpec("force_law_braid", "-", "static force law: 0 = eq. (3) polynomial, 1 = braid "
+              "law (JSON key force_law: 'polynomial' / 'braid'; see pam_casadi.force_laws)",
+              "0 (polynomial) in the datasheet and calibrated presets"),
+    ParamSpec("braid_alpha0_rad", "rad", "braid law: rest braid angle",
+              "datasheet F(0, p); measured preset: fitted to data/festo20_plateaus.csv",
+              (0.2, 0.9)),
+    ParamSpec("braid_mu", "-", "braid law: contraction gain (Tondu-Lopez epsilon)",
+              "1 (ideal braid); measured preset: fitted", (0.5, 2.0)),
+    ParamSpec("braid_K_el_N", "N", "braid law: passive elastic force per unit contraction",
+              "0 (ideal braid); measured preset: fitted", (-2e4, 2e4)),
+    ParamSpec("braid_p_th_pa", "Pa", "braid law: threshold pressure before the braid "
+              "carries load", "0 (ideal braid); measured preset: fitted", (-2e5, 3e5)),
+    ParamSpec("braid_l_end_m", "m", "braid law: length near the end caps that does not "
+              "work, force x (1 - l_end / L0)", "0 (ideal braid); measured preset: fitted",
+              (-0.05, 0.08)),
+    ParamSpec("braid_g_per_mpa", "1/MPa", "braid law: pressure-dependent correction, "
+              "force x (1 + g p[MPa])", "0 (ideal braid); measured preset: fitted", (-1.0, 1.0)),
 ] + [
     ParamSpec(n, "m3", f"coefficient {c} of V = a k^3 + b k^2 + c k + d, eq. (9)",
               "ideal braid geometry, D0 = 20 mm, l0, braid angle from datasheet F(0, p)")
@@ -126,8 +150,12 @@ _JSON_SCALARS = {
     "load_torque_nm": "load_torque_nm", "friction_nm": "friction_nm",
     "friction_speed_rad_s": "friction_speed_rad_s", "leak_C_m3_per_s_pa": "leak_C_m3_per_s_pa",
     "supply_droop_pa": "supply_droop_pa", "valve_delay_s": "valve_delay_s",
+    "valve1_flow_scale": "valve1_flow_scale", "valve2_flow_scale": "valve2_flow_scale",
     "p1_sensor_offset_pa": "p1_sensor_offset_pa", "p2_sensor_offset_pa": "p2_sensor_offset_pa",
     "hysteresis_n": "hysteresis_n", "hysteresis_width": "hysteresis_width",
+    "braid_alpha0_rad": "braid_alpha0_rad", "braid_mu": "braid_mu",
+    "braid_K_el_N": "braid_K_el_N", "braid_l_end_m": "braid_l_end_m",
+    "braid_g_per_mpa": "braid_g_per_mpa",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -135,10 +163,16 @@ REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
 _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_scale",
                        "force_scale_per_mpa", "friction_nm", "friction_speed_rad_s",
                        "leak_C_m3_per_s_pa", "supply_droop_pa", "valve_delay_s",
+                       "valve1_flow_scale", "valve2_flow_scale",
                        "p1_sensor_offset_pa", "p2_sensor_offset_pa", "hysteresis_n",
-                       "hysteresis_width"}
+                       "hysteresis_width", "braid_alpha0_rad", "braid_mu", "braid_K_el_N",
+                       "braid_l_end_m", "braid_g_per_mpa"}
+#: keys of the force-law choice (optional; without them the file means eq. (3))
+_FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
-                      "hysteresis_width": 0.002}
+                      "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
+                      "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
+                      "braid_mu": 1.0}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -209,10 +243,13 @@ class ParameterSet:
             "coefficients": {n: self.values[n] for n in force_mod.COEFFICIENT_NAMES},
         }
         out["force_limits_n"] = [self.values["F_min_n"], self.values["F_max_n"]]
+        out["force_law"] = force_laws.law_name(self)
+        out["braid_p_th_kpa"] = self.values["braid_p_th_pa"] / 1e3
         out["units"] = {k: SPEC_BY_NAME[v].unit for k, v in _JSON_SCALARS.items()}
         out["units"].update({k: "kPa (gauge)" if k == "p_supply_kpa" else "kPa (absolute)"
                              for k in _JSON_KPA})
-        out.update(self.meta)
+        out["units"]["braid_p_th_kpa"] = "kPa (gauge)"
+        out.update({k: v for k, v in self.meta.items() if k not in _FORCE_LAW_KEYS})
         return out
 
     def to_json(self, indent=2):
@@ -277,15 +314,37 @@ def datasheet_parameters():
         "load_torque_nm": 0.0, "F_min_n": 0.0, "F_max_n": 1200.0,
         "force_scale": 1.0, "force_scale_per_mpa": 0.0, "friction_nm": 0.0,
         "friction_speed_rad_s": 0.05, "leak_C_m3_per_s_pa": 0.0, "supply_droop_pa": 0.0,
-        "valve_delay_s": 0.0, "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
+        "valve_delay_s": 0.0, "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
+        "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
         "hysteresis_n": 0.0, "hysteresis_width": 0.002,
     }
+    # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
+    vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
+                 "braid_p_th_pa": 0.0, "braid_l_end_m": 0.0, "braid_g_per_mpa": 0.0,
+                 "braid_alpha0_rad": volume_geometry(l0).alpha0_rad})
     vals.update(zip(_VOLUME_NAMES, volume_geometry(l0).coefficients))
     vals.update(zip(force_mod.COEFFICIENT_NAMES, force_fit().coefficients))
     return ParameterSet({n: float(vals[n]) for n in NAMES}, {"preset": "datasheet"})
 
 
 CALIBRATION_FILE = "calibration.json"
+#: The braid force law fitted to the built-in isometric measurements (data/README.md).
+MEASURED_FORCE_FILE = "force_law_measured.json"
+PRESETS = ("calibrated", "datasheet", "measured")
+
+
+def measured_force_parameters(base=None):
+    """``base`` (default the datasheet set) with the braid force law measured on real
+    20 mm FESTO muscles (``data/force_law_measured.json``, written by
+    ``pam identify --force-map data/festo20_plateaus.csv``) selected, and its force limit."""
+    base = base or datasheet_parameters()
+    with open(data_file(MEASURED_FORCE_FILE)) as f:
+        rec = json.load(f)
+    out = base.replace(force_law_braid=1.0, **rec["values"])
+    out.meta = {"preset": "measured", "force_law_source": {
+        "file": "data/" + MEASURED_FORCE_FILE, "source": rec["source"],
+        "fitted": sorted(rec["values"])}}
+    return out
 
 
 def default_parameters(preset="calibrated"):
@@ -293,16 +352,21 @@ def default_parameters(preset="calibrated"):
 
     Parameters
     ----------
-    preset : {"calibrated", "datasheet"}
-        ``"datasheet"``: paper and datasheet values only. ``"calibrated"`` (default): the
+    preset : {"calibrated", "datasheet", "measured"}
+        ``"datasheet"``: paper and datasheet values only. ``"measured"``: the datasheet
+        set with the braid force law fitted to measured FESTO muscles (the start of
+        ``pam identify``). ``"calibrated"`` (default): the
         same with the effective quantities fitted to Table 4 by ``pam calibrate``, read
         from ``data/calibration.json``.
     """
     base = datasheet_parameters()
     if preset == "datasheet":
         return base
+    if preset == "measured":
+        return measured_force_parameters(base)
     if preset != "calibrated":
-        raise ValueError(f"unknown preset {preset!r}: use 'calibrated' or 'datasheet'")
+        raise ValueError(f"unknown preset {preset!r}: use 'calibrated', 'datasheet' or "
+                         "'measured'")
     path = data_file(CALIBRATION_FILE)
     with open(path) as f:
         cal = json.load(f)
@@ -356,6 +420,12 @@ def parameters_from_json_dict(d, path="<json>"):
     if not isinstance(fl, list) or len(fl) != 2:
         raise DataError(path, "key 'force_limits_n' must be a list [min, max] (N)")
     vals["F_min_n"], vals["F_max_n"] = (_number(path, "force_limits_n", x) for x in fl)
+    law = d.get("force_law", "polynomial")
+    if law not in force_laws.LAWS:
+        raise DataError(path, f"key 'force_law' must be one of {list(force_laws.LAWS)}, "
+                        f"got {law!r}")
+    vals["force_law_braid"] = float(force_laws.LAWS.index(law))
+    vals["braid_p_th_pa"] = _number(path, "braid_p_th_kpa", d.get("braid_p_th_kpa", 0.0)) * 1e3
     checks = [("l0_m", vals["l0_m"] > 0), ("J_kgm2", vals["J_kgm2"] > 0),
               ("r_m", vals["r_m"] > 0), ("C_m3_per_s_pa", vals["C_m3_per_s_pa"] > 0),
               ("b_critical", 0 < vals["b_critical"] < 1), ("R_m2s", vals["R_m2s"] >= 0),
@@ -365,13 +435,15 @@ def parameters_from_json_dict(d, path="<json>"):
               ("force_limits_n", vals["F_max_n"] > vals["F_min_n"]),
               ("dead_volume_m3", vals["dead_volume_m3"] >= 0),
               ("valve_delay_s", vals["valve_delay_s"] >= 0),
+              ("valve1_flow_scale", vals["valve1_flow_scale"] > 0),
+              ("valve2_flow_scale", vals["valve2_flow_scale"] > 0),
               ("hysteresis_n", vals["hysteresis_n"] >= 0),
               ("hysteresis_width", vals["hysteresis_width"] > 0),
               ("T1_K", vals["T1_K"] > 0), ("T0_K", vals["T0_K"] > 0)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")
-    known = set(REQUIRED_JSON_KEYS) | {"units"}
+    known = set(REQUIRED_JSON_KEYS) | {"units"} | set(_FORCE_LAW_KEYS)
     meta = {k: v for k, v in d.items() if k not in known}
     return ParameterSet(vals, meta)
 

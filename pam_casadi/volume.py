@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 D0_M = 0.020  # [m] inner diameter of the MAS-20 (the "20" in its name)
+#: The public re-implementation's cubic ``[a, b, c, d]`` [m3] for a 0.25 m muscle.
+REFERENCE_COEFFICIENTS_M3 = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
 
 
 @dataclass

@@ -91,7 +91,7 @@ def test_solver_failure_falls_back_to_hold(params, monkeypatch):
     from mpc import ocp as ocp_mod
     from mpc.ocp import OcpSolution
 
-    def failing(self, x_init, ref, w_prev=None, warm=None):
+    def failing(self, x_init, ref, w_prev=None, warm=None, disturbance=None):
         n = self.s.n
         return OcpSolution(np.full((4, n + 1), np.nan), np.full((6, n), np.nan), np.inf,
                            "Maximum_Iterations_Exceeded", False, 0, 0.0)

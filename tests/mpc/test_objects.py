@@ -71,7 +71,7 @@ def test_controller_make_step_returns_valve_codes(model):
 
 
 def _failing(status, finite):
-    def solve(self, x_init, ref, w_prev=None, warm=None):
+    def solve(self, x_init, ref, w_prev=None, warm=None, disturbance=None):
         n = self.s.n
         w = np.full((6, n), np.nan if not finite else 0.5)
         return OcpSolution(np.zeros((4, n + 1)), w, 1.0, status, finite, 1, 0.0, {"u": None})
@@ -84,7 +84,7 @@ def test_controller_holds_on_a_failed_or_non_finite_solve(model, monkeypatch, fi
     ctrl = Controller(model, OcpSettings(horizon_s=0.1), scheme="rti")
     ctrl.rounder.memory[:] = 0.3
     if finite:  # "success" but NaN weights: never applied
-        def solve(self, x_init, ref, w_prev=None, warm=None):
+        def solve(self, x_init, ref, w_prev=None, warm=None, disturbance=None):
             n = self.s.n
             return OcpSolution(np.zeros((4, n + 1)), np.full((6, n), np.nan), 1.0, "odd",
                                True, 1, 0.0, {})
@@ -106,10 +106,10 @@ def test_controller_retries_a_failed_warm_solve_from_a_cold_start(model, monkeyp
     assert ctrl.warm is not None
     real = RtiOCP.solve
 
-    def warm_fails(self, x_init, ref, w_prev=None, warm=None):
+    def warm_fails(self, x_init, ref, w_prev=None, warm=None, disturbance=None):
         if warm is not None:
             return _failing("warm failed", False)(self, x_init, ref)
-        return real(self, x_init, ref, w_prev, warm)
+        return real(self, x_init, ref, w_prev, warm, disturbance)
 
     monkeypatch.setattr(RtiOCP, "solve", warm_fails)
     u = ctrl.make_step(x, -10.0)

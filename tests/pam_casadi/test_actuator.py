@@ -43,10 +43,12 @@ def test_relaxed_equals_integer_at_vertices(model, params, rng):
 
 
 def test_damper_only_dissipates(model, params, rng):
-    # the omega-dependent part of the torque is -R (P1 + P2) r^2 omega / l0 (hand formula),
-    # so its power is never positive
+    # while both muscles are taut the omega-dependent part of the torque is
+    # -R (P1 + P2) r^2 omega / l0 (hand formula); a slack muscle (a muscle only pulls)
+    # carries no damper force; either way the damper's power is never positive
     pv = params.vector()
     r, l0, big_r = params["r_m"], params["l0_m"], params["R_m2s"]
+    taut = 0
     for _ in range(50):
         x = initial_state(params, *rng.uniform(0, 600, 2), rng.uniform(-40, 40))
         omega = rng.normal(scale=3)
@@ -54,8 +56,13 @@ def test_damper_only_dissipates(model, params, rng):
         moving[1] = omega
         acc = lambda s: float(model.ode(s, [0, 0], pv)[1]) * params["J_kgm2"]  # noqa: E731
         t_damp = acc(moving) - acc(still)
-        assert t_damp == pytest.approx(-big_r * (x[2] + x[3]) * r ** 2 * omega / l0, rel=1e-9)
-        assert t_damp * omega <= 0
+        forces = [np.array(model.outputs(s, pv)).ravel()[3:5] for s in (moving, still)]
+        if np.all(np.concatenate(forces) > 0):
+            taut += 1
+            assert t_damp == pytest.approx(-big_r * (x[2] + x[3]) * r ** 2 * omega / l0,
+                                           rel=1e-9)
+        assert t_damp * omega <= 1e-12
+    assert taut >= 10  # the hand formula was checked on a fair share of the states
 
 
 def test_closed_valves_conserve_air(model, params, rng):

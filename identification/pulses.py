@@ -1,0 +1,301 @@
+"""Inlet conductance and volume law from the pressure rise per inlet pulse (isometric).
+
+One pulse is the model's own filling of a muscle held at fixed contraction: the pressure
+ODE :func:`pam_casadi.muscle.pressure_rate` (eq. 8, ``dV/dt = 0``) fed by the fill flow
+:func:`pam_casadi.actuator.muscle_inflow` (ISO 6358, eq. 6), integrated by RK4 over the
+effective opening ``pulse_ms - t_lost``, with the volume law and the sensor edge of the
+parameter vector. Nothing of the physics is written here.
+
+The rig (data/README.md) is not the paper's: its valve, its tubing, its compressor. What
+it can give the actuator model is the structure: which volume law holds across
+contractions, the flow form, and that a short pulse loses a fixed part of its opening to
+the valve's dead times (``t_lost``). Its conductance value is the rig valve's.
+
+Unknowns handled as fitted rig constants: the supply pressure (the README says it is not
+recorded; the saturated pulses at the end of every inflation pin it), the lost opening
+``t_lost`` (opening dead time minus closing dead time; 5 and 10 ms pulses separate it from
+C), and, for the "+ dead volume" laws, the tubing volume. The sensor reads 8.2 kPa at
+atmosphere (the README's ADC 35): that offset is the sensor edge's
+``p1_sensor_offset_pa`` and is taken off every reading. Pulses that did not open the valve
+(rise below 0.5 kPa far below supply, as the README warns) are left out and counted.
+"""
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import least_squares
+
+from pam_casadi.actuator import muscle_inflow
+from pam_casadi.errors import PamError
+from pam_casadi.metrics import rmse
+from pam_casadi.muscle import pressure_rate
+from pam_casadi.params import NAMES, default_parameters, symbols
+from pam_casadi.volume import D0_M, REFERENCE_COEFFICIENTS_M3, VolumeGeometry
+
+#: the rig's pressure reading at atmospheric pressure [kPa] (data README, ADC 35)
+RIG_SENSOR_OFFSET_KPA = 8.2
+VOLUME_LAWS = ("geometric", "reference", "geometric+dead", "reference+dead")
+RK4_STEPS = 6
+_VOLUME_NAMES = ["V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"]
+#: fitted rig constants: name, scale, bounds (SI)
+RIG_FREE = {"C_m3_per_s_pa": (1e-9, (1e-12, 1e-7)), "p_supply_pa": (7e5, (2e5, 1.2e6)),
+            "t_lost_s": (1e-3, (-5e-3, 4.9e-3)), "dead_volume_m3": (1e-5, (0.0, 2e-4)),
+            "b_critical": (0.433, (0.05, 0.95))}
+
+
+def volume_coefficients(law, l0_m, alpha0_rad):
+    """``[a, b, c, d]`` of eq. (9) [m3] for a muscle of rest length ``l0_m``.
+
+    ``geometric``: the ideal braided cylinder (:class:`pam_casadi.volume.VolumeGeometry`);
+    ``reference``: the public re-implementation's cubic for 0.25 m, scaled by l0 / 0.25.
+    """
+    if law.startswith("geometric"):
+        return VolumeGeometry(l0_m, D0_M, alpha0_rad).coefficients
+    if law.startswith("reference"):
+        return [c * l0_m / 0.25 for c in REFERENCE_COEFFICIENTS_M3]
+    raise PamError(f"unknown volume law {law!r}; use one of {list(VOLUME_LAWS)}")
+
+
+def _pulse_function():
+    """CasADi ``(p_before_read_kpa, k, t_open_s, p) -> p_after_read_kpa``."""
+    p, prm = symbols()
+    pb, k, t = ca.SX.sym("pb"), ca.SX.sym("k"), ca.SX.sym("t")
+    off = prm["p1_sensor_offset_pa"]
+    x = prm["p_atm_pa"] + pb * 1e3 - off
+    h = ca.fmax(t, 0) / RK4_STEPS
+
+    def f(pa):
+        return pressure_rate(pa, k, 0.0, muscle_inflow(pa, 1.0, 0.0, prm), prm)
+    for _ in range(RK4_STEPS):
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("pam_pulse", [pb, k, t, p], [(x - prm["p_atm_pa"] + off) / 1e3])
+
+
+_PULSE = []
+
+
+def pulse_function():
+    """The cached :func:`_pulse_function`."""
+    if not _PULSE:
+        _PULSE.append(_pulse_function())
+    return _PULSE[0]
+
+
+#: below this reading [kPa] the rubber is not yet expanded onto the braid and no
+#: braided-cylinder volume law holds (the first pulses rise 5-10 kPa more than any does)
+MIN_P_BEFORE_KPA = 100.0
+
+
+def usable_rows(data, min_rise_kpa=0.5, margin_kpa=100.0, min_p_before_kpa=MIN_P_BEFORE_KPA):
+    """Rows to fit: pulses from at least ``min_p_before_kpa``, except those that did not
+    open the valve (rise below ``min_rise_kpa`` while more than ``margin_kpa`` below the
+    highest plateau)."""
+    rise = data["p_after_kpa"] - data["p_before_kpa"]
+    top = np.nanmax(data["p_after_kpa"])
+    dud = (rise < min_rise_kpa) & (data["p_before_kpa"] < top - margin_kpa)
+    return np.flatnonzero(np.isfinite(data["p_after_kpa"]) & ~dud
+                          & (data["p_before_kpa"] >= min_p_before_kpa))
+
+
+@dataclass
+class PulseModel:
+    """The rig: a parameter set plus the volume law and the lost opening.
+
+    Attributes
+    ----------
+    params : ParameterSet
+        C, supply pressure, dead volume, sensor offset as fitted / fixed.
+    volume_law : str
+    t_lost_s : float
+    alpha0_rad : float
+        Braid angle for the geometric volume law.
+    """
+
+    params: object
+    volume_law: str
+    t_lost_s: float
+    alpha0_rad: float
+
+    def to_json(self):
+        return {"volume_law": self.volume_law, "t_lost_s": self.t_lost_s,
+                "alpha0_rad": self.alpha0_rad}
+
+    def predict(self, data, rows=None):
+        """Predicted ``p_after_kpa`` (readings) at the rows (all by default)."""
+        rows = np.arange(len(data["p_before_kpa"])) if rows is None else np.asarray(rows, int)
+        return _predict(self.params.vector(), self.volume_law, self.t_lost_s,
+                        self.alpha0_rad, data, rows)
+
+
+def _row_vectors(pv, law, alpha0, data, rows):
+    """Parameter vector per row: the volume law's coefficients for the row's rest length."""
+    pm = np.repeat(np.asarray(pv, float)[:, None], len(rows), axis=1)
+    idx = [NAMES.index(n) for n in _VOLUME_NAMES]
+    for j, r in enumerate(rows):
+        pm[idx, j] = volume_coefficients(law, data["rest_length_m"][r], alpha0)
+    return pm
+
+
+def _predict(pv, law, t_lost, alpha0, data, rows):
+    if len(rows) == 0:
+        return np.zeros(0)
+    f = pulse_function().map(len(rows))
+    t = data["pulse_ms"][rows] / 1e3 - t_lost
+    out = f(data["p_before_kpa"][rows], data["contraction"][rows], t,
+            _row_vectors(pv, law, alpha0, data, rows))
+    return np.array(out).ravel()
+
+
+@dataclass
+class PulseFit:
+    """One volume law fitted to pulses: the model, the values, bounds hit, RMSE of rise."""
+
+    model: PulseModel
+    values: dict
+    std_error: dict
+    on_bound: list
+    rmse_kpa: float
+    time_s: float
+
+
+def fit_pulses(data, rows, law="geometric+dead", start=None):
+    """Fit C, the supply pressure, ``t_lost`` (and the dead volume for ``+dead`` laws) to
+    the measured ``p_after_kpa`` of ``rows`` (0-based)."""
+    t0 = time.perf_counter()
+    start = start or default_parameters("datasheet")
+    base = start.replace(p1_sensor_offset_pa=RIG_SENSOR_OFFSET_KPA * 1e3, dead_volume_m3=0.0,
+                         leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0)
+    alpha0 = start["braid_alpha0_rad"] if "braid_alpha0_rad" in start.values else 0.44
+    free = ["C_m3_per_s_pa", "p_supply_pa", "t_lost_s"] + (
+        ["dead_volume_m3"] if law.endswith("+dead") else [])
+    rows = np.asarray(rows, int)
+    if len(rows) < 2 * len(free):
+        raise PamError(f"{len(rows)} pulses cannot determine {len(free)} rig constants")
+    z = ca.SX.sym("z", len(free))
+    scale = np.array([RIG_FREE[n][0] for n in free])
+    lo = np.array([RIG_FREE[n][1][0] for n in free]) / scale
+    hi = np.array([RIG_FREE[n][1][1] for n in free]) / scale
+    pm = _row_vectors(base.vector(), law, alpha0, data, rows)
+    sel = np.zeros((len(NAMES), len(free)))
+    for i, n in enumerate(free):
+        if n != "t_lost_s":
+            pm[NAMES.index(n), :] = 0.0
+            sel[NAMES.index(n), i] = scale[i]
+    zm = ca.MX.sym("z", len(free))
+    pmat = ca.DM(pm) + ca.mtimes(ca.DM(sel), zm) @ ca.DM.ones(1, len(rows))
+    it = free.index("t_lost_s")
+    tt = ca.DM(data["pulse_ms"][rows] / 1e3).T - zm[it] * scale[it]
+    fmap = pulse_function().map(len(rows))
+    y = fmap(ca.DM(data["p_before_kpa"][rows]).T, ca.DM(data["contraction"][rows]).T, tt,
+             pmat).T - ca.DM(data["p_after_kpa"][rows])
+    z = zm
+    rf = ca.Function("r", [z], [y])
+    jf = ca.Function("J", [z], [ca.jacobian(y, z)])
+    z0 = np.clip([start["C_m3_per_s_pa"] / 1e-9 * 0.3, 7.3e5 / 7e5, 1.0, 1.0, 1.0][:len(free)],
+                 lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+    sol = least_squares(lambda q: np.array(rf(q)).ravel(), z0, jac=lambda q: np.array(jf(q)),
+                        bounds=(lo, hi), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                        max_nfev=200)
+    vals = {n: float(v * s) for n, v, s in zip(free, sol.x, scale)}
+    jac = np.array(jf(sol.x)) / scale
+    dof = max(len(rows) - len(free), 1)
+    s2 = float(sol.fun @ sol.fun) / dof
+    try:
+        cov = s2 * np.linalg.inv(jac.T @ jac)
+        se = {n: float(np.sqrt(max(cov[i, i], 0))) for i, n in enumerate(free)}
+    except np.linalg.LinAlgError:
+        se = {n: None for n in free}
+    on_bound = [n for n, v, a, b in zip(free, sol.x, lo, hi) if min(v - a, b - v) < 1e-4 * (b - a)]
+    pset = base.replace(**{n: v for n, v in vals.items() if n != "t_lost_s"})
+    model = PulseModel(pset, law, vals["t_lost_s"], alpha0)
+    return PulseFit(model, vals, se, on_bound, float(np.sqrt(np.mean(sol.fun ** 2))),
+                    time.perf_counter() - t0)
+
+
+def rise_rmse(model, data, rows):
+    """RMSE [kPa] of the predicted pressure rise (= of p_after) over ``rows``."""
+    rows = np.asarray(rows, int)
+    return rmse(model.predict(data, rows), data["p_after_kpa"][rows])
+
+
+def _groups(data, rows, by):
+    l0, k = data["rest_length_m"][rows], data["contraction"][rows]
+    if by == "length":
+        return [(f"L0 = {a:g} m", rows[l0 == a]) for a in np.unique(l0)]
+    bands = [("k = 0", k == 0), ("0 < k < 10 %", (k > 0) & (k < 0.1)), ("k >= 10 %", k >= 0.1)]
+    return [(name, rows[s]) for name, s in bands if s.any()]
+
+
+def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None):
+    """Fit every volume law, cross-validate by contraction (three bands: k = 0, below and
+    above 10 %, each held out in turn) and by rest length (each in turn), and refit
+    the chosen law (``law``, default the best by contraction) on all usable pulses.
+
+    Returns
+    -------
+    dict
+        ``laws`` (per law: held-out RMSE by contraction and by rest length, folds with
+        bounds hit), ``chosen``, ``fit`` (:class:`PulseFit` on all rows), ``n_rows``,
+        ``n_left_out``, ``time_s``.
+    """
+    t0 = time.perf_counter()
+    rows = usable_rows(data)
+    out = {}
+    for name in laws:
+        rec = {}
+        for by in ("contraction", "length"):
+            folds, pred, meas = [], [], []
+            for label, held in _groups(data, rows, by):
+                train = np.setdiff1d(rows, held)
+                pf = fit_pulses(data, train, name, start)
+                pr = pf.model.predict(data, held)
+                pred.append(pr)
+                meas.append(data["p_after_kpa"][held])
+                folds.append({"held_out": label, "rmse_kpa": rmse(pr, meas[-1]),
+                              "on_bound": pf.on_bound, "values": pf.values})
+            rec[by] = {"rmse_kpa": rmse(np.concatenate(pred), np.concatenate(meas)),
+                       "folds": folds}
+        out[name] = rec
+    chosen = law or min(out, key=lambda n: out[n]["contraction"]["rmse_kpa"])
+    final = fit_pulses(data, rows, chosen, start)
+    return {"laws": out, "chosen": chosen, "fit": final, "n_rows": int(rows.size),
+            "n_left_out": int(len(data["p_before_kpa"]) - rows.size),
+            "time_s": time.perf_counter() - t0}
+
+
+def format_report(res):
+    """Markdown report of :func:`refit_pulses`."""
+    fit = res["fit"]
+    lines = ["# pam identify --pulses", "",
+             f"{res['n_rows']} pulses fitted ({res['n_left_out']} left out: no rise far below "
+             f"supply, or nothing measured after); {res['time_s']:.2f} s with every fold.", "",
+             "## Volume laws, held out (RMSE of the rise per pulse [kPa])", "",
+             "| volume law | by contraction | by rest length | worst rest length | bounds hit |",
+             "| --- | --- | --- | --- | --- |"]
+    for name, rec in res["laws"].items():
+        worst = max(rec["length"]["folds"], key=lambda f: f["rmse_kpa"])
+        hits = sorted({b for by in ("contraction", "length") for f in rec[by]["folds"]
+                       for b in f["on_bound"]})
+        lines.append(f"| {name}{' (chosen)' if name == res['chosen'] else ''} | "
+                     f"{rec['contraction']['rmse_kpa']:.2f} | {rec['length']['rmse_kpa']:.2f} | "
+                     f"{worst['rmse_kpa']:.2f} ({worst['held_out']}) | "
+                     f"{', '.join(hits) or 'none'} |")
+    lines += ["", f"Target: with a whole rest length held out, rise within 4 kPa RMSE and no "
+              f"fitted constant on a bound.", "",
+              f"## {res['chosen']}, fitted to all pulses (RMSE {fit.rmse_kpa:.2f} kPa)", "",
+              "| rig constant | value | std error |", "| --- | --- | --- |"]
+    units = {"C_m3_per_s_pa": "m3/(s Pa)", "p_supply_pa": "Pa", "t_lost_s": "s", "b_critical": "-",
+             "dead_volume_m3": "m3"}
+    for n, v in fit.values.items():
+        se = fit.std_error.get(n)
+        lines.append(f"| {n} [{units[n]}] | {v:.5g} | {'-' if se is None else f'{se:.3g}'} |")
+    if fit.on_bound:
+        lines.append(f"\n**Structure failure**: {', '.join(fit.on_bound)} on a bound.")
+    lines += ["", "The conductance is the rig valve's (not the paper's Matrix 821); what carries "
+              "over to the actuator is the volume law, the flow form and the lost opening."]
+    return "\n".join(lines) + "\n"
