@@ -1,0 +1,457 @@
+"""``pam fleet``: refit or diagnose every actuator-day of a manifest, as Dask tasks.
+
+A manifest (CSV, columns ``actuator,date,data[,params]``) lists one day's log per row: a
+trace CSV or steady-state table (``data``) and optionally the actuator's own parameter file
+(``params``: the start and every fixed value of its fit; default the built-in set).
+Relative paths are relative to the manifest's folder.
+
+Each row is one task on a Dask ``distributed`` cluster (a :class:`~distributed.LocalCluster`
+sized to the machine, or an existing scheduler): ``identify`` (a refit of the fleet's free
+set, :func:`identification.identify`) or ``diagnose`` (the full
+:func:`identification.diagnosis.diagnose`). The client reads each row's files, sends their
+bytes with the task (the workers need no shared file system) and writes the task's result
+file ``DIR/results/ACTUATOR__DATE.json`` atomically as soon as it comes back. Each result
+records the content hash of its inputs (data bytes, params bytes, job, free set, code
+version): a rerun skips every row whose result is ``ok`` with the same hash, so an
+interrupted run loses only the tasks in flight. A task that fails becomes a ``failed``
+result with its error; the others go on.
+"""
+import csv
+import datetime
+import hashlib
+import json
+import os
+import re
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+
+from pam_casadi.errors import DataError, PamError
+from pam_casadi.io import write_text_safely
+
+#: Manifest columns (``params`` optional).
+MANIFEST_COLUMNS = ["actuator", "date", "data"]
+MANIFEST_OPTIONAL = ["params"]
+JOBS = ("identify", "diagnose")
+#: The fleet's default free set on traces: the baseline of a diagnosis (R, k0, C, K_S) and
+#: the three effects that degrade an actuator in service (dead volume after a tube change,
+#: joint friction, leakage), so their drift is measured, not absorbed by the others.
+FLEET_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N", "dead_volume_m3",
+                         "friction_nm", "leak_C_m3_per_s_pa"],
+              # a steady table cannot show friction, leakage or damping
+              "steady": ["k0", "C_m3_per_s_pa", "K_S_N", "dead_volume_m3"]}
+#: Fit every DECIMATE-th trace sample (10 ms at 1 ms data; 5 ms data: every other).
+DECIMATE_TO_S = 0.01
+RESULT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class FleetRow:
+    """One manifest row (``line``: 1-based data row, header = row 0)."""
+
+    actuator: str
+    date: datetime.date
+    data: Path
+    params: Path = None
+    line: int = 0
+
+    @property
+    def key(self):
+        return f"{_safe(self.actuator)}__{self.date.isoformat()}"
+
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
+def load_manifest(path):
+    """Read and check a fleet manifest.
+
+    Returns
+    -------
+    list of FleetRow
+
+    Raises
+    ------
+    DataError
+        Naming the manifest, the row and the column: missing or unknown columns, empty
+        actuator, a date not ``YYYY-MM-DD``, a data or params file that does not exist, an
+        actuator and date listed twice, actuator names that clash once made file-safe.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = [r for r in csv.reader(f) if any(c.strip() for c in r)]
+    except FileNotFoundError:
+        raise DataError(path, "manifest not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DataError(path, f"cannot read manifest: {e}") from None
+    expected = ",".join(MANIFEST_COLUMNS + MANIFEST_OPTIONAL)
+    if not rows:
+        raise DataError(path, f"manifest is empty; expected a header {expected}")
+    header = [c.strip() for c in rows[0]]
+    missing = [c for c in MANIFEST_COLUMNS if c not in header]
+    unknown = [c for c in header if c not in MANIFEST_COLUMNS + MANIFEST_OPTIONAL]
+    dup = sorted({c for c in header if header.count(c) > 1})
+    if missing or unknown or dup:
+        what = "; ".join(s for s in (missing and f"missing column(s) {missing}",
+                                     unknown and f"unknown column(s) {unknown}",
+                                     dup and f"repeated column(s) {dup}") if s)
+        raise DataError(path, f"{what}; expected header {expected}", row=0)
+    if len(rows) < 2:
+        raise DataError(path, "no rows after the header")
+    base = path.resolve().parent
+    out, seen, keys = [], {}, {}
+    for i, r in enumerate(rows[1:], start=1):
+        if len(r) > len(header):
+            raise DataError(path, f"{len(r)} cells, the header has {len(header)}", row=i)
+        cell = dict(zip(header, [c.strip() for c in r] + [""] * (len(header) - len(r))))
+        if not cell["actuator"]:
+            raise DataError(path, "actuator is empty", row=i, column="actuator")
+        try:
+            date = datetime.date.fromisoformat(cell["date"])
+        except ValueError:
+            raise DataError(path, f"'{cell['date']}' is not a date YYYY-MM-DD", row=i,
+                            column="date") from None
+        files = {}
+        for col in ("data", "params"):
+            v = cell.get(col, "")
+            if not v:
+                if col == "data":
+                    raise DataError(path, "data file is empty", row=i, column="data")
+                files[col] = None
+                continue
+            p = Path(v) if Path(v).is_absolute() else base / v
+            if not p.is_file():
+                raise DataError(path, f"{col} file {v} not found (relative paths are relative "
+                                f"to the manifest's folder)", row=i, column=col)
+            files[col] = p
+        k = (cell["actuator"], date)
+        if k in seen:
+            raise DataError(path, f"actuator {k[0]} on {date} is listed twice (rows "
+                            f"{seen[k]} and {i})", row=i, column="date")
+        seen[k] = i
+        row = FleetRow(cell["actuator"], date, files["data"], files["params"], i)
+        if keys.get(_safe(row.actuator), row.actuator) != row.actuator:
+            raise DataError(path, f"actuator names '{keys[_safe(row.actuator)]}' and "
+                            f"'{row.actuator}' give the same result file name", row=i,
+                            column="actuator")
+        keys[_safe(row.actuator)] = row.actuator
+        out.append(row)
+    return out
+
+
+# -- hashing and skipping ---------------------------------------------------------------------
+def code_version():
+    """Content hash of the code that computes a result: the model package, identification
+    and this module (any change there redoes every row; the report and CLI do not count)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    files = [f for pkg in ("pam_casadi", "identification") for f in (root / pkg).rglob("*.py")]
+    for f in sorted(files) + [Path(__file__).resolve()]:
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def input_hash(data_bytes, params_bytes, job, free, version):
+    """Content hash of one task's inputs: data bytes, params bytes, job, free set, code."""
+    h = hashlib.sha256()
+    for part in (data_bytes, params_bytes or b"", job.encode(),
+                 ",".join(free or []).encode(), version.encode()):
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()
+
+
+def result_path(out, row):
+    return Path(out) / "results" / f"{row.key}.json"
+
+
+def read_result(path):
+    """A stored result record, or None if missing or unreadable (then it is redone)."""
+    try:
+        rec = json.loads(Path(path).read_text())
+        return rec if isinstance(rec, dict) and "status" in rec else None
+    except (OSError, ValueError):
+        return None
+
+
+def plan(rows, out, job, free, version=None):
+    """Tasks to run and rows already done: ``(todo, done)``, each a list of
+    ``(row, task dict)``; a row is done when its result is ``ok`` with the same hash."""
+    version = version or code_version()
+    todo, done = [], []
+    for row in rows:
+        data = row.data.read_bytes()
+        params = row.params.read_bytes() if row.params else None
+        h = input_hash(data, params, job, free, version)
+        task = {"actuator": row.actuator, "date": row.date.isoformat(), "row": row.line,
+                "job": job, "free": list(free) if free else None, "hash": h,
+                "data_name": str(row.data), "data": data,
+                "params_name": str(row.params) if row.params else None, "params": params,
+                "code_version": version}
+        old = read_result(result_path(out, row))
+        if old and old.get("status") == "ok" and old.get("hash") == h:
+            done.append((row, task))
+        else:
+            todo.append((row, task))
+    return todo, done
+
+
+# -- one task (runs on a worker) ----------------------------------------------------------------
+def _record(task, status, **extra):
+    return {"version": RESULT_VERSION, "actuator": task["actuator"], "date": task["date"],
+            "row": task["row"], "job": task["job"], "status": status, "hash": task["hash"],
+            "code_version": task["code_version"], "data": task["data_name"],
+            "params_file": task["params_name"], **extra}
+
+
+def _load_inputs(task, folder):
+    """The task's data and parameters from its bytes (errors name the original files)."""
+    from pam_app.diagnose import data_kind
+    from pam_casadi.data import load_steady_table, load_traces
+    from pam_casadi.experiment import experiments_from_traces
+    from pam_casadi.params import default_parameters, load_parameters
+    local = Path(folder) / Path(task["data_name"]).name
+    local.write_bytes(task["data"])
+    try:
+        kind = data_kind(local)
+        if kind == "traces":
+            data = experiments_from_traces(load_traces(local))
+        else:
+            data = load_steady_table(local, allow_missing=True)
+        params = default_parameters()
+        if task["params"] is not None:
+            pl = Path(folder) / ("params_" + Path(task["params_name"]).name)
+            pl.write_bytes(task["params"])
+            try:
+                params = load_parameters(pl)
+            except DataError as e:
+                raise PamError(str(e).replace(str(pl), task["params_name"])) from None
+    except DataError as e:
+        raise PamError(str(e).replace(str(local), task["data_name"])) from None
+    return kind, data, params
+
+
+def _param_table(frame):
+    out = {}
+    for name, v, se, lo, hi, det in zip(*(frame[k] for k in (
+            "parameter", "value", "std_error", "ci95_low", "ci95_high", "determined"))):
+        out[name] = {"value": v, "std_error": se if det else None,
+                     "ci95": [lo, hi] if det and lo is not None else None,
+                     "determined": bool(det)}
+    return out
+
+
+def _identify(kind, data, params, free, decimate):
+    from identification import FitSettings, IdentifySettings, identify
+    from identification.diagnosis.cases import default_trace_holdout
+    from identification.problem import FORCE_CORRECTION
+    from pam_casadi.model import ActuatorModel
+    free = list(free) if free else FLEET_FREE[kind]
+    poly = "correction" if set(free) & set(FORCE_CORRECTION) else "none"
+    settings = IdentifySettings(FitSettings(n_starts=1, tol=1e-8, max_nfev=100), poly,
+                                decimate=decimate)
+    model = ActuatorModel(params)
+    if kind == "traces":
+        hold = default_trace_holdout([e.name for e in data])
+        res = identify(model, data, free, settings, holdout=hold, progress=None)
+    else:
+        n = len(data["t_open_s"])
+        res = identify(model, (), free, settings, steady=data,
+                       holdout_rows=list(range(1, n, 2)), progress=None)
+    fit = res.fit
+    return {"verdict": "", "free": res.free, "parameters": _param_table(res.to_frame()),
+            "holdout_rmse": res.holdout_rmse(kind) or {},
+            "effects": _effect_sizes(res.params, res.free),
+            "fit": {"cost": fit.cost, "nfev": fit.nfev, "status": fit.status,
+                    "converged": fit.status != 0, "time_s": fit.time_s}}
+
+
+def _effect_sizes(params, names):
+    """Effect values (in each effect's units) of the fitted effect parameters."""
+    from pam_casadi.effects import EFFECTS
+    out = {}
+    for e in EFFECTS.values():
+        if e.n_values == 1 and e.params[0] in names:
+            out[e.name] = float(params[e.params[0]]) / e.to_si
+    return out
+
+
+def _diagnose(kind, data, params, free, decimate):
+    from identification.diagnosis import DiagnosisSettings, diagnose
+    from pam_casadi.model import ActuatorModel
+    settings = DiagnosisSettings(free=list(free) if free else None, jobs=1)
+    arg = {"experiments": data} if kind == "traces" else {"steady": data}
+    rep = diagnose(ActuatorModel(params), settings=settings, progress=None, **arg).to_json()
+    pars = {n: {"value": u["value"], "std_error": u["std_error"], "ci95": u["ci95"],
+                "determined": u["determined"]} for n, u in rep["baseline"]["params"].items()}
+    how = rep.get("how_far") or {}
+    for n, u in (how.get("parameters") or {}).items():
+        pars[n] = {"value": u["value"], "std_error": u["std_error"], "ci95": u["ci95"],
+                   "determined": u["determined"]}
+    effects = {f"{r['effect']}_improvement": r["improvement"] for r in rep["ranking"]}
+    for e, vals in (how.get("values") or {}).items():
+        effects[e] = vals[0] if len(vals) == 1 else vals
+    return {"verdict": rep["verdict"], "free": rep["baseline"]["free"], "parameters": pars,
+            "holdout_rmse": how.get("holdout_rmse_after") or rep["baseline"]["holdout_rmse"],
+            "holdout_rmse_baseline": rep["baseline"]["holdout_rmse"], "effects": effects,
+            "selected": rep["selected"], "fit": {"time_s": rep["timing"]["total_s"]}}
+
+
+def run_task(task):
+    """Run one manifest row (on a worker); always returns a result record, ``failed`` with
+    the error where anything went wrong."""
+    t0 = time.perf_counter()
+    try:
+        with tempfile.TemporaryDirectory(prefix="pam_fleet_") as tmp:
+            kind, data, params = _load_inputs(task, tmp)
+        decimate = 1
+        if kind == "traces" and data and data[0].t_s.size > 1:
+            dt = float(data[0].t_s[1] - data[0].t_s[0])
+            decimate = max(1, int(round(DECIMATE_TO_S / dt)))
+        job = _identify if task["job"] == "identify" else _diagnose
+        out = job(kind, data, params, task["free"], decimate)
+        return _record(task, "ok", kind=kind, decimate=decimate, **out,
+                       time_s=time.perf_counter() - t0)
+    except Exception as e:  # noqa: BLE001 -- a failing row must not stop the fleet
+        msg = str(e) if isinstance(e, PamError) else f"{type(e).__name__}: {e}"
+        return _record(task, "failed", error=msg,
+                       traceback=traceback.format_exc(limit=6),
+                       time_s=time.perf_counter() - t0)
+
+
+# -- the run -----------------------------------------------------------------------------------
+def _client(scheduler, workers):
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise PamError("pam fleet needs Dask distributed: pip install 'pam-casadi[fleet]'") \
+            from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError) as e:
+            raise PamError(f"--scheduler {scheduler}: cannot connect: {e}") from None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=40)
+    return Client(cluster), cluster
+
+
+class Progress:
+    """Tasks done / running / failed, and an ETA from the mean time per finished task."""
+
+    def __init__(self, total, n_workers, echo):
+        self.total, self.n_workers, self.echo = total, max(1, n_workers), echo
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+
+    def line(self):
+        fin = self.done + self.failed
+        left = self.total - fin
+        el = time.perf_counter() - self.t0
+        eta = f"{el / fin * left:.0f} s" if fin else "?"
+        running = min(left, self.n_workers)
+        return (f"  [{fin}/{self.total}] done {self.done}, running {running}, "
+                f"failed {self.failed}, elapsed {el:.0f} s, ETA {eta}")
+
+    def update(self, rec):
+        if rec["status"] == "ok":
+            self.done += 1
+        else:
+            self.failed += 1
+            self.echo(f"  FAILED row {rec['row']} ({rec['actuator']} {rec['date']}): "
+                      f"{rec.get('error', '')}")
+        self.echo(self.line())
+
+
+def _n_workers(client):
+    try:
+        return len(client.scheduler_info()["workers"])
+    except Exception:  # noqa: BLE001
+        return 1
+
+
+def run_fleet(manifest, out, job="identify", free=None, scheduler=None, workers=None,
+              echo=print, report=True):
+    """``pam fleet``: every manifest row as a task; results, then the report.
+
+    Parameters
+    ----------
+    manifest : str or Path
+    out : str or Path
+        Result folder (``results/`` inside it; ``fleet.csv``, ``fleet.md``, ``plots/``).
+    job : {"identify", "diagnose"}
+    free : list of str, optional
+        Free set (default :data:`FLEET_FREE` of the data kind; diagnose: the baseline's).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask scheduler; default a LocalCluster.
+    workers : int, optional
+        LocalCluster worker processes (default: the cores).
+
+    Returns
+    -------
+    dict
+        ``ran``, ``skipped``, ``failed`` (records), ``wall_s``.
+    """
+    if job not in JOBS:
+        raise PamError(f"--job must be one of {', '.join(JOBS)}")
+    if free:
+        from pam_casadi.params import NAMES
+        bad = [n for n in free if n not in NAMES]
+        if bad:
+            raise PamError(f"--free: unknown parameter name(s) {bad}; see `pam params`")
+    rows = load_manifest(manifest)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise PamError(f"{out}: exists and is not a folder")
+    (out / "results").mkdir(parents=True, exist_ok=True)
+    todo, done = plan(rows, out, job, free)
+    echo(f"pam fleet: {len(rows)} rows ({job}); {len(done)} already done, "
+         f"{len(todo)} to run")
+    t0 = time.perf_counter()
+    failed, ran = [], 0
+    if todo:
+        client, cluster = _client(scheduler, workers)
+        try:
+            nw = _n_workers(client)
+            echo(f"  cluster: {nw} worker(s) at {client.scheduler.address}")
+            prog = Progress(len(todo), nw, echo)
+            failed, ran = _gather(client, todo, out, prog)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    summary = {"ran": ran, "skipped": len(done), "failed": failed,
+               "wall_s": time.perf_counter() - t0}
+    if report:
+        from .fleet_report import write_report
+        write_report(out, echo=echo)
+    return summary
+
+
+def _gather(client, todo, out, prog):
+    from dask.distributed import as_completed
+    futures = {}
+    for row, task in todo:
+        fut = client.submit(run_task, task, key=f"pam-fleet-{row.key}-{task['hash'][:12]}",
+                            pure=False, retries=0)
+        futures[fut] = (row, task)
+    failed, ran = [], 0
+    for fut in as_completed(futures):
+        row, task = futures[fut]
+        try:
+            rec = fut.result()
+        except Exception as e:  # noqa: BLE001 -- a worker died or the task was lost
+            rec = _record(task, "failed", error=f"{type(e).__name__}: {e}")
+        write_text_safely(result_path(out, row), json.dumps(rec, indent=1, default=float)
+                          + "\n", force=True)
+        ran += 1
+        if rec["status"] != "ok":
+            failed.append(rec)
+        prog.update(rec)
+        fut.release()
+    return failed, ran
