@@ -53,6 +53,28 @@ def weights_of_inputs(u):
     return ca.mtimes(ca.DM(_M), u) + ca.DM(_H)
 
 
+def _model(params, problem, kind):
+    """The do-mpc model: states in SI, the four eliminated inputs, the reference as a
+    time-varying parameter; right-hand side the one model's ODE (continuous) or the
+    description's RK4 interval map (discrete); stage and terminal cost of the description
+    (do-mpc adds lterm once per interval at its start state, as the OCP's sum does)."""
+    import do_mpc
+    m = do_mpc.model.Model(kind)
+    x = m.set_variable("_x", "x", (4, 1))
+    u = m.set_variable("_u", "u", (4, 1))
+    r = m.set_variable("_tvp", "ref")
+    w = weights_of_inputs(u)
+    if kind == "continuous":
+        am = ActuatorModel(params, smooth=True)
+        m.set_rhs("x", am.functions.ode_relaxed(x, w, ca.DM(params.vector())))
+    else:
+        m.set_rhs("x", problem.step(x, w))
+    m.set_expression("stage", problem.stage_residual(x, r) ** 2 + problem.air(x, w))
+    m.set_expression("term", ca.sumsqr(problem.terminal_residual(x, r)))
+    m.setup()
+    return m
+
+
 def build(params, settings, kind="continuous", extra_opts=None, our_warm_start=False,
           reference=None):
     """A set-up ``do_mpc.controller.MPC`` for the relaxed problem (see the module text).
@@ -78,20 +100,7 @@ def build(params, settings, kind="continuous", extra_opts=None, our_warm_start=F
     import do_mpc
     s = settings
     problem = OcpDescription(params, s)
-    m = do_mpc.model.Model(kind)
-    x = m.set_variable("_x", "x", (4, 1))
-    u = m.set_variable("_u", "u", (4, 1))
-    r = m.set_variable("_tvp", "ref")
-    w = weights_of_inputs(u)
-    if kind == "continuous":
-        am = ActuatorModel(params, smooth=True)
-        m.set_rhs("x", am.functions.ode_relaxed(x, w, ca.DM(params.vector())))
-    else:
-        m.set_rhs("x", problem.step(x, w))
-    # do-mpc adds lterm once per interval at its start state, as the OCP's sum does
-    m.set_expression("stage", problem.stage_residual(x, r) ** 2 + problem.air(x, w))
-    m.set_expression("term", ca.sumsqr(problem.terminal_residual(x, r)))
-    m.setup()
+    m = _model(params, problem, kind)
     ctrl = do_mpc.controller.MPC(m)
     ctrl.settings.n_horizon = s.n
     ctrl.settings.t_step = s.dt

@@ -16,7 +16,6 @@ version): a rerun skips every row whose result is ``ok`` with the same hash, so 
 interrupted run loses only the tasks in flight. A task that fails becomes a ``failed``
 result with its error; the others go on.
 """
-import csv
 import datetime
 import hashlib
 import json
@@ -28,6 +27,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+from pam_casadi.data import read_columns
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import write_text_safely
 
@@ -81,33 +81,14 @@ def load_manifest(path):
         actuator and date listed twice, actuator names that clash once made file-safe.
     """
     path = Path(path)
-    try:
-        with open(path, newline="") as f:
-            rows = [r for r in csv.reader(f) if any(c.strip() for c in r)]
-    except FileNotFoundError:
-        raise DataError(path, "manifest not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise DataError(path, f"cannot read manifest: {e}") from None
-    expected = ",".join(MANIFEST_COLUMNS + MANIFEST_OPTIONAL)
-    if not rows:
-        raise DataError(path, f"manifest is empty; expected a header {expected}")
-    header = [c.strip() for c in rows[0]]
-    missing = [c for c in MANIFEST_COLUMNS if c not in header]
-    unknown = [c for c in header if c not in MANIFEST_COLUMNS + MANIFEST_OPTIONAL]
-    dup = sorted({c for c in header if header.count(c) > 1})
-    if missing or unknown or dup:
-        what = "; ".join(s for s in (missing and f"missing column(s) {missing}",
-                                     unknown and f"unknown column(s) {unknown}",
-                                     dup and f"repeated column(s) {dup}") if s)
-        raise DataError(path, f"{what}; expected header {expected}", row=0)
-    if len(rows) < 2:
-        raise DataError(path, "no rows after the header")
+    names = MANIFEST_COLUMNS + MANIFEST_OPTIONAL
+    table = read_columns(path, MANIFEST_COLUMNS, MANIFEST_OPTIONAL, text_columns=names)
+    header = [c for c in names if c in table]
+    rows = [None] + [[table[c][i] for c in header] for i in range(len(table["actuator"]))]
     base = path.resolve().parent
     out, seen, keys = [], {}, {}
     for i, r in enumerate(rows[1:], start=1):
-        if len(r) > len(header):
-            raise DataError(path, f"{len(r)} cells, the header has {len(header)}", row=i)
-        cell = dict(zip(header, [c.strip() for c in r] + [""] * (len(header) - len(r))))
+        cell = dict(zip(header, r))
         if not cell["actuator"]:
             raise DataError(path, "actuator is empty", row=i, column="actuator")
         try:

@@ -27,6 +27,19 @@ PULSE_COLUMNS = ["rest_length_m", "contraction", "pulse_ms", "p_before_kpa", "p_
 PULSE_OPTIONAL = ["test", "force_before_n", "force_after_n"]
 
 
+def read_columns(path, required, optional=(), text_columns=()):
+    """Any CSV table by its header: ``{column: array}``, numbers checked (finite; an empty
+    cell is NaN, "not measured"), ``text_columns`` kept as text.
+
+    Raises
+    ------
+    DataError
+        Naming the file, and the row and column where known: missing, unknown or repeated
+        columns, no rows, a row with the wrong number of fields, a cell that is no number.
+    """
+    return _read_rows(path, required, optional, text_columns)
+
+
 def _read_rows(path, required, optional=(), text_columns=()):
     path = Path(path)
     try:

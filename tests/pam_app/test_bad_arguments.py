@@ -58,7 +58,7 @@ BAD = {
                    (["export-fmu", "--out", "{new}", "--kind", "all"], "invalid choice")],
     "export-c": [(["export-c", "--out", "{new}", "--substeps", "0"], ">= 1"),
                  (["export-c", "--out", "{mine}"], "")],
-    "fleet": [(["fleet", "{missing}", "--out", "{new}"], "manifest not found"),
+    "fleet": [(["fleet", "{missing}", "--out", "{new}"], "file not found"),
               (["fleet", "{existing}", "--out", "{new}"], "missing column"),
               (["fleet", "{missing}", "--out", "{new}", "--workers", "0"], ">= 1"),
               (["fleet", "{missing}", "--out", "{new}", "--job", "fit"], "invalid choice"),

@@ -38,7 +38,7 @@ def _manifest(tmp_path, text, files=("a.csv", "p.json")):
      "not found"),
     ("actuator,date,data\nA,2026-01-01,a.csv\nA,2026-01-01,a.csv\n", "row 2, column 'date'",
      "listed twice"),
-    ("actuator,date,data\n", "m.csv", "no rows"),
+    ("actuator,date,data\n", "m.csv", "no data rows"),
 ])
 def test_bad_manifest_names_file_row_and_column(tmp_path, text, where, fragment):
     m = _manifest(tmp_path, text)
