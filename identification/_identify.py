@@ -26,7 +26,7 @@ class IdentifySettings:
     ----------
     fit : FitSettings
         Starts, evaluations, tolerance, single or multiple shooting.
-    force_poly : {"correction", "full", "none"}
+    force_poly : {"correction", "full", "scale", "none"}
         How the force surface is freed (:func:`.problem.resolve_free`).
     sigma : dict
         Column or signal -> measurement standard deviation, overriding
@@ -52,7 +52,7 @@ class IdentifySettings:
         self.fit.validate()
         known = set(STEADY_SIGMA) | set(TRACE_SIGMA)
         bad = [k for k, v in self.sigma.items() if k not in known or not v > 0]
-        checks = [("force_poly", self.force_poly in ("correction", "full", "none")),
+        checks = [("force_poly", self.force_poly in ("correction", "full", "scale", "none")),
                   ("sigma", not bad), ("steady_weight", self.steady_weight > 0),
                   ("traces_weight", self.traces_weight > 0), ("decimate", self.decimate >= 1),
                   ("kfold", self.kfold is None or self.kfold >= 2)]

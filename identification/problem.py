@@ -22,10 +22,12 @@ def resolve_free(names=None, force_poly="correction"):
     ----------
     names : list of str, optional
         Explicit names (vector names, see ``pam params``); default :data:`DEFAULT_FREE`.
-    force_poly : {"correction", "full", "none"}
+    force_poly : {"correction", "full", "scale", "none"}
         How the force surface is freed: the two-parameter correction ``force_scale`` +
         ``force_scale_per_mpa`` (default: well determined by a few experiments), all 21
-        coefficients of eq. (3) (needs force measurements over the surface), or not at all.
+        coefficients of eq. (3) (needs force measurements over the surface), only the scale
+        ``force_scale`` (a measured law keeps its shape; the actuator's data determine at
+        most its scale), or not at all.
     """
     free = list(DEFAULT_FREE if names is None else names)
     unknown = [n for n in free if n not in NAMES]
@@ -36,8 +38,10 @@ def resolve_free(names=None, force_poly="correction"):
         free += FORCE_CORRECTION
     elif force_poly == "full":
         free += COEFFICIENT_NAMES
+    elif force_poly == "scale":
+        free += ["force_scale"]
     elif force_poly != "none":
-        raise PamError("force_poly must be 'correction', 'full' or 'none'")
+        raise PamError("force_poly must be 'correction', 'full', 'scale' or 'none'")
     return list(dict.fromkeys(free))
 
 

@@ -30,6 +30,7 @@ from pam_casadi.actuator import muscle_inflow
 from pam_casadi.errors import PamError
 from pam_casadi.metrics import rmse
 from pam_casadi.muscle import pressure_rate
+from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
 from pam_casadi.params import NAMES, default_parameters, symbols
 from pam_casadi.volume import D0_M, REFERENCE_COEFFICIENTS_M3, VolumeGeometry
 
@@ -61,8 +62,7 @@ def _pulse_function():
     """CasADi ``(p_before_read_kpa, k, t_open_s, p) -> p_after_read_kpa``."""
     p, prm = symbols()
     pb, k, t = ca.SX.sym("pb"), ca.SX.sym("k"), ca.SX.sym("t")
-    off = prm["p1_sensor_offset_pa"]
-    x = prm["p_atm_pa"] + pb * 1e3 - off
+    x = pressure_from_reading_pa(pb, prm, 1)  # the rig's one inlet sensor, the sensor edge
     h = ca.fmax(t, 0) / RK4_STEPS
 
     def f(pa):
@@ -73,7 +73,7 @@ def _pulse_function():
         k3 = f(x + h / 2 * k2)
         k4 = f(x + h * k3)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("pam_pulse", [pb, k, t, p], [(x - prm["p_atm_pa"] + off) / 1e3])
+    return ca.Function("pam_pulse", [pb, k, t, p], [pressure_reading_kpa(x, prm, 1)])
 
 
 _PULSE = []
@@ -285,8 +285,8 @@ def format_report(res):
                      f"{rec['contraction']['rmse_kpa']:.2f} | {rec['length']['rmse_kpa']:.2f} | "
                      f"{worst['rmse_kpa']:.2f} ({worst['held_out']}) | "
                      f"{', '.join(hits) or 'none'} |")
-    lines += ["", f"Target: with a whole rest length held out, rise within 4 kPa RMSE and no "
-              f"fitted constant on a bound.", "",
+    lines += ["", "Target: with a whole rest length held out, rise within 4 kPa RMSE and no "
+              "fitted constant on a bound.", "",
               f"## {res['chosen']}, fitted to all pulses (RMSE {fit.rmse_kpa:.2f} kPa)", "",
               "| rig constant | value | std error |", "| --- | --- | --- |"]
     units = {"C_m3_per_s_pa": "m3/(s Pa)", "p_supply_pa": "Pa", "t_lost_s": "s", "b_critical": "-",

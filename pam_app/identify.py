@@ -94,7 +94,7 @@ def _reference(table):
 def identify(nominal, steady=None, traces=None, free=None, force_poly="correction",
              holdout=None, kfold=None, sigma=None, steady_weight=1.0, traces_weight=1.0,
              n_starts=5, seed=0, max_nfev=60, decimate=1, out=None, report=None, plot=None,
-             force=False, echo=print, method="single", ms_interval=0.1):
+             force=False, echo=print, method="single", ms_interval=0.1, select=False):
     """Fit, validate on held-out data, write the parameter JSON and report.
 
     The file job around :func:`identification.identify`: the keywords are those of
@@ -115,9 +115,9 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     resolve_free(free, force_poly)  # names checked before any file is read
     if nominal["force_law_braid"] > 0.5 and force_poly == "correction":
         # a measured law keeps its shape: the actuator's data determine at most a scale
-        free = [n for n in resolve_free(free, "none")] + ["force_scale"]
-        force_poly = "none"
-        settings.force_poly = "none"
+        # (force_poly "scale": the free set keeps force_scale; "none" used to strip it)
+        force_poly = "scale"
+        settings.force_poly = "scale"
     table = load_steady_table(steady, allow_missing=True) if steady else None
     experiments = experiments_from_traces(load_traces(traces)) if traces else []
     n_rows = len(table["t_open_s"]) if table else 0
@@ -129,6 +129,17 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
         raise PamError(f"{traces}: every experiment is held out; nothing left to fit")
     if method == "multiple" and not experiments:
         raise PamError("--method multiple needs --traces (steady rows are single intervals)")
+    selection = None
+    if select:
+        if table is None:
+            raise PamError("--select needs a --steady table (its rows make the folds)")
+        if free is not None:
+            raise PamError("give --select or --free, not both (--select chooses the free set)")
+        from identification.select import select_free_set
+        echo("Model selection: every candidate free set on every fold ...")
+        selection = select_free_set(ActuatorModel(nominal), table, settings, progress=echo)
+        echo(selection.report())
+        free = selection.free
     result = fit_model(ActuatorModel(nominal), experiments, free, settings, steady=table,
                        holdout=hold_exps, holdout_rows=hold_rows,
                        reference=_reference(table) if table is not None else None,
@@ -142,6 +153,8 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     record = result.to_json()
     if extrapolation is not None:
         record["extrapolation"] = extrapolation
+    if selection is not None:
+        record["selection"] = selection.to_json()
     record["data"] = {"steady": str(steady) if steady else None,
                       "traces": str(traces) if traces else None, **record["data"]}
     params = result.params
@@ -149,6 +162,8 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     text = result.report()
     if extrapolation is not None:
         text += _extrapolation_text(extrapolation)
+    if selection is not None:
+        text += "\n" + selection.report()
     echo("")
     echo(text)
     _write_outputs(params, text, out, report, force, echo)

@@ -221,11 +221,12 @@ def _measured_muscle_data(t3, out, method, echo):
     rows = usable_rows(pu)
     pulses = {}
     echo("  Inlet pulses (rise per pulse, all usable pulses fitted):")
+    p_atm = default_parameters("datasheet")["p_atm_pa"]  # the fits' start; not fitted
     for law in ("geometric", "geometric+dead"):
         pf = fit_pulses(pu, rows, law)
         pulses[law] = {"values": pf.values, "rmse_kpa": pf.rmse_kpa, "on_bound": pf.on_bound}
         echo(f"    {law:15s} RMSE {pf.rmse_kpa:.2f} kPa, C = {pf.values['C_m3_per_s_pa']:.3g} "
-             f"m3/(s Pa), supply {(pf.values['p_supply_pa'] - 101325) / 1e3:.0f} kPa, lost "
+             f"m3/(s Pa), supply {(pf.values['p_supply_pa'] - p_atm) / 1e3:.0f} kPa, lost "
              f"opening {1e3 * pf.values['t_lost_s']:.2f} ms"
              + (f", dead volume {1e6 * pf.values['dead_volume_m3']:.1f} cm3"
                 if "dead_volume_m3" in pf.values else "")

@@ -64,12 +64,28 @@ def isometric_force(k, p_kpa, l0_m, prm, smooth=False):
     return pull_only(_limited_law(k, p_kpa, l0_m, prm, smooth), smooth)
 
 
-def damper_force(k_dot, p_abs, prm):
-    """Damper force, eq. (5): ``F_D = -R P dk/dt`` [N], P absolute [Pa], dk/dt [1/s].
+#: Velocity scale of the smooth |dk/dt| in the quadratic damper [1/s].
+DAMPER_SMOOTH_RATE = 1e-3
 
-    It acts against the contraction velocity, so it only removes energy.
+
+def damper_force(k_dot, p_abs, prm):
+    """Damper force [N], P absolute [Pa], dk/dt [1/s]::
+
+        F_D = -P (1 + f [dk/dt < 0]) (R dk/dt + R_quad |dk/dt| dk/dt)
+
+    With ``R_quad = R_quad_m2s2 = 0`` and ``f = R_exhaust_factor = 0`` (the defaults)
+    this is the paper's eq. (5), ``F_D = -R P dk/dt``. ``R_quad``: the velocity-squared
+    loss of a turbulent restriction (the air the braid displaces through the muscle's port
+    and fittings); it makes the relative damping grow with the amplitude, which a linear
+    damper cannot (its relative overshoot is the same at every amplitude). ``f``: the
+    damping while the muscle extends differs from contracting (filling/exhausting
+    asymmetry). ``|dk/dt|`` is smooth, ``sqrt(dk/dt^2 + 1e-6)``. It always opposes the
+    contraction velocity (every factor is >= 0 within the bounds), so it only removes
+    energy.
     """
-    return -prm["R_m2s"] * p_abs * k_dot
+    speed = ca.sqrt(k_dot ** 2 + DAMPER_SMOOTH_RATE ** 2)
+    asym = 1 + prm["R_exhaust_factor"] * (k_dot < 0)
+    return -p_abs * asym * (prm["R_m2s"] * k_dot + prm["R_quad_m2s2"] * speed * k_dot)
 
 
 def tension(k, k_dot, p_abs, prm, k_ref, smooth=False):

@@ -137,6 +137,17 @@ SPECS = [
     ParamSpec("F_min_n", "N", "lower limit of the static force approximator", "paper (0 N)"),
     ParamSpec("F_max_n", "N", "upper limit of the static force approximator", "paper (1200 N)"),
 ]
+#: Amplitude-dependent damper (issue 11, point 5), appended so every earlier index stays.
+SPECS += [
+    ParamSpec("R_quad_m2s2", "m2 s2", "quadratic (velocity-squared) damping of each muscle, "
+              "F_D = -P (R dk/dt + R_quad |dk/dt| dk/dt): the turbulent pressure loss of "
+              "the air the braid pushes through its port and fittings",
+              "0: the paper's linear eq. (5)", (0.0, 1.0)),
+    ParamSpec("R_exhaust_factor", "-", "damping while the muscle extends (dk/dt < 0, its "
+              "volume grows: exhausting side) relative to contracting: R -> R (1 + f) for "
+              "dk/dt < 0 (filling/exhausting asymmetry, paper Figs. 17-18)",
+              "0: symmetric, eq. (5)", (-0.9, 10.0)),
+]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
 
@@ -156,6 +167,7 @@ _JSON_SCALARS = {
     "braid_alpha0_rad": "braid_alpha0_rad", "braid_mu": "braid_mu",
     "braid_K_el_N": "braid_K_el_N", "braid_l_end_m": "braid_l_end_m",
     "braid_g_per_mpa": "braid_g_per_mpa",
+    "R_quad_m2s2": "R_quad_m2s2", "R_exhaust_factor": "R_exhaust_factor",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -166,7 +178,8 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "valve1_flow_scale", "valve2_flow_scale",
                        "p1_sensor_offset_pa", "p2_sensor_offset_pa", "hysteresis_n",
                        "hysteresis_width", "braid_alpha0_rad", "braid_mu", "braid_K_el_N",
-                       "braid_l_end_m", "braid_g_per_mpa"}
+                       "braid_l_end_m", "braid_g_per_mpa", "R_quad_m2s2",
+                       "R_exhaust_factor"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
@@ -317,6 +330,7 @@ def datasheet_parameters():
         "valve_delay_s": 0.0, "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
         "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
         "hysteresis_n": 0.0, "hysteresis_width": 0.002,
+        "R_quad_m2s2": 0.0, "R_exhaust_factor": 0.0,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -344,6 +358,28 @@ def measured_force_parameters(base=None):
     out.meta = {"preset": "measured", "force_law_source": {
         "file": "data/" + MEASURED_FORCE_FILE, "source": rec["source"],
         "fitted": sorted(rec["values"])}}
+    return out
+
+
+def measured_start_parameters():
+    """The start of ``pam identify --start measured``: the measured braid force law
+    (:func:`measured_force_parameters`) on the calibrated set's actuator quantities (the
+    valve's effective conductance and the mounting spring fitted to Table 4,
+    ``data/calibration.json``) instead of the datasheet's.
+
+    Why not the ``measured`` preset itself: with the datasheet conductance (2.6e-9, 2.2x
+    the effective 1.19e-9) muscle 2 exhausts in Table 3's longer openings to below the
+    braid law's threshold pressure (77 kPa), where the measured law's passive term
+    ``-K_el k`` makes its tension negative; the pull-only floor then leaves both muscles
+    slack at rest, the settling torque is flat (zero on an interval of angles) and the
+    rest angle's sensitivity (implicit function theorem) does not exist: the first
+    Jacobian of the fit fails. With the effective conductance and mounting spring the
+    muscles stay taut on every row of Table 3.
+    """
+    out = measured_force_parameters(default_parameters("calibrated"))
+    out.meta = {**out.meta, "preset": "measured-start",
+                "actuator_quantities": {"file": "data/" + CALIBRATION_FILE,
+                                        "values": ["C_m3_per_s_pa", "K_S_N"]}}
     return out
 
 

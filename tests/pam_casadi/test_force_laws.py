@@ -80,3 +80,22 @@ def test_smooth_pull_only_is_smooth_and_close():
     x = initial_state(prm, 0.0, 0.0, -40.0)
     y = np.array(smooth_model.outputs(x, prm.vector())).ravel()
     assert min(y[3], y[4]) > 0
+
+
+def test_measured_start_keeps_both_muscles_taut_on_table3():
+    """The start of ``pam identify --start measured``: every Table 3 row settles with a
+    finite sensitivity (the measured preset's datasheet conductance empties muscle 2 below
+    the braid threshold on the long openings, which leaves the rest angle undetermined)."""
+    import numpy as np
+    from pam_casadi.data import load_steady_table
+    from pam_casadi.params import measured_start_parameters
+    from pam_casadi.paths import data_file
+    from pam_casadi.steady import steady_inputs, steady_row_jacobian
+    t = load_steady_table(data_file("table3_measured.csv"))
+    prm = measured_start_parameters()
+    assert prm["force_law_braid"] == 1.0
+    y0, u, tt = steady_inputs(t["t_open_s"], t["p1_initial_kpa"], t["p2_initial_kpa"])
+    jac = steady_row_jacobian()
+    for i in range(tt.shape[1]):
+        j = np.array(jac(y0[:, i], u[:, i], tt[0, i], prm.vector()))
+        assert np.all(np.isfinite(j))

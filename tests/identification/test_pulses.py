@@ -1,0 +1,93 @@
+"""pam identify / predict --pulses: rig constants from the rise per inlet pulse."""
+import csv
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from identification.pulses import RIG_SENSOR_OFFSET_KPA, fit_pulses, volume_coefficients
+from pam_app.cli import main
+from pam_app.identify import parse_holdout
+from pam_casadi.data import load_pulses
+from pam_casadi.errors import DataError
+from pam_casadi.paths import data_file
+
+PA = 101325.0
+
+
+def _independent_rise(p_before_read, k, l0, ms, c, p_sup, v_dead, t_lost, b=0.433):
+    """Isothermal fill through an ISO 6358 orifice, written here apart from the model."""
+    coeffs = volume_coefficients("geometric", l0, 0.44)
+    vol = np.polyval(coeffs, k) + v_dead
+
+    def rhs(_, y):
+        r = y[0] / p_sup
+        phi = 1.0 if r <= b else np.sqrt(max(1 - ((r - b) / (1 - b)) ** 2, 0.0))
+        return [PA * c * p_sup * phi / vol]
+    p0 = PA + (p_before_read - RIG_SENSOR_OFFSET_KPA) * 1e3
+    sol = solve_ivp(rhs, (0, ms / 1e3 - t_lost), [p0], rtol=1e-10, atol=1e-6)
+    return (sol.y[0, -1] - PA) / 1e3 + RIG_SENSOR_OFFSET_KPA
+
+
+def test_recovers_known_rig_constants():
+    rng = np.random.default_rng(3)
+    true = dict(c=5e-9, p_sup=PA + 6.1e5, v_dead=2.5e-5, t_lost=1.5e-3)
+    rows = []
+    for l0, k in ((0.12, 0.0), (0.12, 0.1), (0.23, 0.05), (0.4, 0.0), (0.4, 0.15)):
+        for ms in (5.0, 10.0):
+            for pb in rng.uniform(100, 560, 6):
+                rows.append((l0, k, ms, pb, _independent_rise(pb, k, l0, ms, **true)))
+    data = {n: np.array([r[i] for r in rows]) for i, n in enumerate(
+        ["rest_length_m", "contraction", "pulse_ms", "p_before_kpa", "p_after_kpa"])}
+    pf = fit_pulses(data, np.arange(len(rows)), "geometric+dead")
+    assert pf.values["C_m3_per_s_pa"] == pytest.approx(true["c"], rel=0.01)
+    assert pf.values["p_supply_pa"] == pytest.approx(true["p_sup"], rel=0.002)
+    assert pf.values["dead_volume_m3"] == pytest.approx(true["v_dead"], rel=0.03)
+    assert pf.values["t_lost_s"] == pytest.approx(true["t_lost"], abs=1e-4)
+    assert pf.rmse_kpa < 0.05 and not pf.on_bound
+
+
+def test_cli_pulses_identify_and_predict(tmp_path, capsys):
+    with open(data_file("festo20_pulses.csv")) as fh:
+        rows = list(csv.reader(fh))
+    src = tmp_path / "pulses.csv"
+    with open(src, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows[:1] + rows[1::4])
+    out = tmp_path / "rig.json"
+    assert main(["identify", "--pulses", str(src), "--volume-law", "geometric+dead",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "by rest length" in text and "geometric+dead" in text
+    pred = tmp_path / "pred.csv"
+    assert main(["predict", "--params", str(out), "--pulses", str(src), "--out",
+                 str(pred)]) == 0
+    got = load_pulses(pred)
+    given = load_pulses(src)
+    assert got["_header"] == given["_header"]
+    np.testing.assert_array_equal(got["p_before_kpa"], given["p_before_kpa"])
+    rise_err = (got["p_after_kpa"] - given["p_after_kpa"])
+    assert np.sqrt(np.mean(rise_err ** 2)) < 10  # the fit predicts its own data
+    from pam_casadi.params import load_parameters
+    prm = load_parameters(out)
+    supply_read = (prm["p_supply_pa"] - prm["p_atm_pa"]) / 1e3 + RIG_SENSOR_OFFSET_KPA
+    below = given["p_before_kpa"] < supply_read
+    assert below.sum() > 100
+    # below supply an open inlet only fills (above it the flow reverses, as eq. (6) says)
+    assert np.all(got["p_after_kpa"][below] > given["p_before_kpa"][below])
+
+
+def test_pulse_file_errors_name_row_and_column(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("rest_length_m,contraction,pulse_ms,p_before_kpa,p_after_kpa\n"
+                   "0.2,0.05,10,300,320\n0.2,0.05,-5,300,320\n")
+    with pytest.raises(DataError, match="pulse_ms"):
+        load_pulses(bad)
+
+
+def test_holdout_row_ranges():
+    rows, exps = parse_holdout("11-15", "t.csv", 15)
+    assert list(rows) == [10, 11, 12, 13, 14] and exps == []
+    rows, _ = parse_holdout("2,11-12", "t.csv", 15)
+    assert list(rows) == [1, 10, 11]
+    with pytest.raises(DataError, match="16"):
+        parse_holdout("14-16", "t.csv", 15)
