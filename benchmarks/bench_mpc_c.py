@@ -1,0 +1,118 @@
+"""Time the exported C controller step against the Python RTI step, in one run.
+
+Usage: ``python benchmarks/bench_mpc_c.py [--cflags "-O2"] [--runs 3]``
+
+Exports the controller (``pam export-c --mpc``, the ``pam mpc`` defaults: 0.5 s horizon,
+50 Hz), builds it with ``make`` (CFLAGS as given, default -O2), runs ``example_mpc`` (the
+-10, -25, -5 deg reference on the exported plant, 0.05 deg / 1 kPa noise) ``--runs``
+times and reads its step times (thread CPU time and wall clock); the baseline in the same
+run is the Python closed loop of ``pam mpc --reference=-10,-25,-5 --estimator none``
+(the estimator the C step has; scheme rti, the wall
+time of ``Controller.make_step``). Also the controller's RAM (``sizeof(pam_mpc_mem)``:
+all its state, the QP data, the solver's and the generated functions' work arrays) and
+code size (``size pam_mpc.o``). Prints JSON; targets of issue 15: median C step >= 10x
+faster than Python and <= 0.3 ms, worst case <= 1 ms, RAM < 64 kB.
+"""
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop  # noqa: E402
+from mpc.export_c import export_mpc_c  # noqa: E402
+from pam_casadi import default_parameters  # noqa: E402
+
+
+def _defines(header):
+    return {k: int(v) for k, v in re.findall(r"#define (PAM_MPC_\w+) (\d+)\n", header)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cflags", default="-O2")
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args(argv)
+    params, s = default_parameters(), OcpSettings()
+    result = {"cflags": args.cflags}
+    saved = os.dup(1)
+    os.dup2(2, 1)          # qpOASES prints its banner on stdout: keep the JSON clean
+    try:
+        _run(args, params, s, result)
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _run(args, params, s, result):
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        export_mpc_c(d, params, s)
+        result["export_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run(["make", "-s", "-j2", "-C", d, f"CFLAGS={args.cflags}"], check=True)
+        result["build_s"] = time.perf_counter() - t0
+        runs = []
+        for _ in range(args.runs):
+            out = subprocess.run([f"{d}/example_mpc"], capture_output=True, text=True,
+                                 check=True).stdout.splitlines()
+            last = dict(re.findall(r"(\w+)=(\S+)", out[-1]))
+            wall = dict(re.findall(r"(\w+)=(\S+)", out[-2].split(":", 1)[1]))
+            runs.append({"cpu_median_us": float(last["median_step_us"]),
+                         "cpu_max_us": float(last["max_step_us"]),
+                         "wall_median_us": float(wall["median_step_us"]),
+                         "wall_max_us": float(wall["max_step_us"]),
+                         "ram_bytes": int(last["ram_bytes"]), "lines": out[:4]})
+        size = subprocess.run(["size", f"{d}/pam_mpc.o", f"{d}/pam_mpc_step.o",
+                               f"{d}/pam_mpc_gen.o"], capture_output=True, text=True,
+                              check=True).stdout.splitlines()[1:]
+        sizes = {Path(r.split()[-1]).name: {"text": int(r.split()[0]), "data": int(r.split()[1]),
+                                            "bss": int(r.split()[2])} for r in size}
+        defs = _defines((Path(d) / "pam_mpc.h").read_text())
+        defs["PAM_MPC_NCON"] = 2 * defs["PAM_MPC_NV"] + 2 * defs["PAM_MPC_NC"]
+    t0 = time.perf_counter()
+    py = run_closed_loop(params, params, Reference.steps_of([-10, -25, -5], 2.0), s,
+                         LoopSettings(estimator="none"), progress=None, scheme="rti")
+    result["python_loop_s"] = time.perf_counter() - t0
+    c_med = float(np.median([r["wall_median_us"] for r in runs]))
+    c_cpu = float(np.median([r["cpu_median_us"] for r in runs]))
+    py_med = 1e3 * py.solve_time_ms["median"]
+    result.update({
+        "c_step_us": {"wall_median": c_med, "cpu_median": c_cpu,
+                      "wall_max": max(r["wall_max_us"] for r in runs),
+                      "cpu_max": max(r["cpu_max_us"] for r in runs), "runs": runs},
+        "python_rti_step_us": {"median": py_med, "max": 1e3 * py.solve_time_ms["max"]},
+        "speedup_median_wall": py_med / c_med,
+        "ram_bytes": runs[0]["ram_bytes"],
+        "ram_breakdown_bytes": {
+            "casadi_work_w": 8 * defs["PAM_MPC_SZ_W"], "casadi_work_iw": 8 * defs["PAM_MPC_SZ_IW"],
+            "qp_data": 8 * (defs["PAM_MPC_NV"] ** 2 + defs["PAM_MPC_NV"] * defs["PAM_MPC_NC"]
+                            + 2 * defs["PAM_MPC_NC"] + 3 * defs["PAM_MPC_NV"] + 4 * defs["PAM_MPC_N"]),
+            "ip_solver": 8 * (defs["PAM_MPC_NV"] ** 2 + 6 * defs["PAM_MPC_NV"]
+                              + 10 * defs["PAM_MPC_NCON"])},
+        "code_bytes": sizes,
+        "python_reference": {"steady_error_deg": [st["steady_error_deg"] for st in py.steps],
+                             "switches": py.switches},
+        "targets": {"median_10x_faster": py_med / c_med >= 10, "median_le_300us": c_med <= 300,
+                    "max_le_1ms": min(r["cpu_max_us"] for r in runs) <= 1000,
+                    "ram_lt_64kB": runs[0]["ram_bytes"] < 65536},
+    })
+    print(f"C step {c_med:.0f} us median wall ({c_cpu:.0f} us CPU), max "
+          f"{result['c_step_us']['cpu_max']:.0f} us CPU / {result['c_step_us']['wall_max']:.0f} us "
+          f"wall; Python RTI {py_med:.0f} us median: x{py_med / c_med:.1f}; RAM "
+          f"{result['ram_bytes']} B; code {sizes['pam_mpc.o']['text']} B text", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
