@@ -14,10 +14,19 @@ the predicted state at ``t_k + tau``: the estimate propagated through the comman
 sent and not yet acting (the :class:`pam_casadi.measurement.ValveLine` of the sent
 commands, the model with the estimated disturbances). Offset-free: the estimated
 disturbances (:mod:`mpc.disturbance`) are parameters of each solve.
+
+Hold decision: without a disturbance estimate (the ``none`` estimator) both valves hold
+while the angle error and speed are inside the deadband (:meth:`Controller.in_deadband`);
+with one (EKF, MHE) the hold is decided on the model's prediction of the held arm
+(:meth:`Controller.hold_predicted`, ``RoundingSettings.predictive_hold``): the held arm
+rings (closed chambers are a spring) and the smallest correction is a whole valve sample,
+so the controller holds while the held arm is predicted to stay within half that quantum
+of the target, and solves the OCP only when it is not.
 """
 import time
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from pam_casadi.actuator import code_to_weights
@@ -136,6 +145,7 @@ class Controller:
             self.ocp = RtiOCP(model, self.settings)
         self.rounder = SumUpRounding(self.settings.dt)
         self.delay_s = float(self.ocp.params["valve_delay_s"])
+        self._hold_fn = _hold_prediction_function(self.ocp.problem, self.settings.n)
         self.reset()
 
     def reset(self):
@@ -167,6 +177,27 @@ class Controller:
                 else r.deadband_deg)
         inside = (r.deadband_deg > 0 and abs(np.degrees(x[0]) - ref[0]) < band
                   and abs(np.degrees(x[1])) < r.deadband_speed_deg_s and np.all(ref == ref[0]))
+        self._held_for = ref[0] if inside else None
+        return inside
+
+    def hold_prediction(self, x, disturbance=None):
+        """Angles [deg] at the horizon's N+1 points with both valves held from ``x`` [SI]
+        (the OCP's discretisation, disturbances ``disturbance``, default nominal)."""
+        d = self.ocp.problem.disturbances.of(disturbance)
+        return np.degrees(np.array(self._hold_fn(np.asarray(x, float), d, HOLD)).ravel())
+
+    def hold_predicted(self, x, ref, disturbance=None):
+        """Whether holding both valves from ``x`` keeps the predicted angle within the hold
+        band of a constant reference ``ref`` over the whole horizon: ``hold_band_deg``, or
+        ``deadband_exit_deg`` while already holding for the same target (hysteresis); see
+        ``RoundingSettings.predictive_hold``."""
+        r = self.rounding
+        band = (max(r.deadband_exit_deg, r.hold_band_deg) if self._held_for == ref[0]
+                else r.hold_band_deg)
+        inside = bool(r.hold_band_deg > 0 and np.all(ref == ref[0]))
+        if inside:
+            th = self.hold_prediction(x, disturbance)
+            inside = bool(np.all(np.isfinite(th)) and np.max(np.abs(th - ref[0])) < band)
         self._held_for = ref[0] if inside else None
         return inside
 
@@ -205,25 +236,65 @@ class Controller:
         d = self.ocp.problem.disturbances.of(disturbance)
         x = self.predict_arrival(x, d)
         ref = self.ocp.reference(reference)
+        codes = (0, 0)
+        predictive = self.rounding.predictive_hold and disturbance is not None
+        if predictive and self.hold_predicted(x, ref, d):
+            self.solution, self.warm = None, None   # the plan is to hold: no solve needed
+            self.rounder.reset()
+            self.deadband_holds += 1
+            return self._send(codes, t0)
         sol = self._solve(x, ref, d)
         self.solution = sol
-        codes = (0, 0)
         if not _usable(sol):
             self.fallbacks.append({"t_s": t, "reason": sol.status})
             self.warm = None
             self.rounder.reset()
-        elif self.in_deadband(x, ref):
+        elif not predictive and self.in_deadband(x, ref):
             self.warm = self.ocp.shift(sol)
             self.rounder.reset()
             self.deadband_holds += 1
         else:
-            codes = self.rounder.make_step(sol.w[:, 0])
+            w0 = (cancel_opposed(sol.w[:, 0]) if predictive and self.rounding.cancel_opposed
+                  else sol.w[:, 0])
+            codes = self.rounder.make_step(w0)
             self.warm = self.ocp.shift(sol)
+        return self._send(codes, t0)
+
+    def _send(self, codes, t0):
+        """Record the time and the command sent; the codes."""
         self.solve_times_s.append(time.perf_counter() - t0)
         self.w_prev = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
         self.line.send(self._k * self.settings.dt, codes)
         self._k += 1
         return codes
+
+
+def cancel_opposed(w):
+    """Relaxed weights ``w`` (6: fill, hold, exhaust of each valve) with the part common
+    to fill and exhaust of a valve moved to hold: ``m = min(fill, exhaust)``, ``fill -= m``,
+    ``exhaust -= m``, ``hold += 2 m`` (see ``RoundingSettings.cancel_opposed``)."""
+    w = np.array(w, float)
+    for v in (0, 3):
+        m = min(w[v], w[v + 2])
+        w[v] -= m
+        w[v + 2] -= m
+        w[v + 1] += 2 * m
+    return w
+
+
+def _hold_prediction_function(problem, n):
+    """``(x[4], d[3], w_first[6]) -> theta[N+1]`` [rad]: the OCP's dynamics
+    (``problem.step_d``) with weights ``w_first`` over the first interval and both valves
+    held after it, unrolled over ``n`` intervals (built once; :meth:`Controller.hold_prediction`
+    uses ``w_first`` = hold)."""
+    x, d, w0 = ca.SX.sym("x", 4), ca.SX.sym("d", problem.disturbances.n_d), ca.SX.sym("w0", 6)
+    hold = ca.DM(HOLD)
+    xs, th = x, [x[0]]
+    for k in range(n):
+        xs = problem.step_d(xs, w0 if k == 0 else hold, d)
+        th.append(xs[0])
+    return ca.Function("pam_hold_prediction", [x, d, w0], [ca.vertcat(*th)],
+                       ["x", "d", "w_first"], ["theta"])
 
 
 def _usable(sol):

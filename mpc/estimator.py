@@ -134,9 +134,13 @@ class EkfSettings:
     q_pressure_kpa : float
         Process noise of each pressure [kPa/sqrt(s)]: unmodelled flow.
     q_torque_nm : float
-        Random-walk intensity of the load-torque disturbance [N m/sqrt(s)].
+        Random-walk intensity of the load-torque disturbance [N m/sqrt(s)]. With 0.15 the
+        estimate follows a load change within about a second while its noise stays near
+        0.05 N m: disturbances of a horizontal arm (loads, friction) change slowly.
     q_flow_scale : float
-        Random-walk intensity of each valve's flow scale [1/sqrt(s)].
+        Random-walk intensity of each valve's flow scale [1/sqrt(s)]; 0.05 likewise (a
+        conductance drifts over days, not within a second: the estimate's noise, not its
+        speed, limits the offset-free loop).
     p0_omega_deg_s, p0_torque_nm, p0_flow_scale : float
         Initial standard deviations of speed [deg/s], load torque [N m], flow scale [-]
         (angle and pressures start at their reading's noise).
@@ -151,8 +155,8 @@ class EkfSettings:
     q_theta_deg: float = 0.02
     q_omega_deg_s: float = 2.0
     q_pressure_kpa: float = 1.0
-    q_torque_nm: float = 0.3
-    q_flow_scale: float = 0.1
+    q_torque_nm: float = 0.15
+    q_flow_scale: float = 0.05
     p0_omega_deg_s: float = 5.0
     p0_torque_nm: float = 3.0
     p0_flow_scale: float = 0.3

@@ -5,9 +5,8 @@ Every ``dt`` (default 20 ms, 50 Hz) the loop is
     y_k = plant readings (noisy),  (x_hat_k, d_hat_k) = estimator(y_k, u_{k-1}),
     u_k = Controller(x_hat_k, ref, d_hat_k),  plant.make_step(u_k, dt),
 
-with the estimator chosen by :func:`mpc.estimator.make_estimator` (``ekf``, ``mhe`` or
-``none``, the default: the speed-only
-observer),
+with the estimator chosen by :func:`mpc.estimator.make_estimator` (``ekf``, the default,
+``mhe`` or ``none``: the speed-only observer),
 with the plant a stepped :class:`pam_casadi.simulate.Simulator` of the plant's
 :class:`~pam_casadi.model.ActuatorModel` (CVODES, its sensors adding the noise, its valve
 line honouring the plant's valve delay: a command still in flight keeps acting across
@@ -56,9 +55,11 @@ class LoopSettings:
         over the horizon, so a step is not anticipated).
     estimator : {"ekf", "mhe", "none"}
         The state and disturbance estimator (:func:`mpc.estimator.make_estimator`).
-        Default ``none``: the EKF makes the loop offset-free on a mismatched plant, but on
-        the nominal plant the noise of its disturbance estimates still turns a small step
-        into a limit cycle (pulses of alternating sign), so it is not yet the default.
+        Default ``ekf``: offset-free on a mismatched plant; with its disturbance estimate
+        the controller decides holds on the predicted held arm and cancels opposed
+        fill/exhaust weights before rounding (``RoundingSettings.predictive_hold``,
+        ``cancel_opposed``), which removes the limit cycle the EKF's clean estimate used
+        to fall into on the nominal plant. ``none`` keeps the instantaneous deadband.
     """
 
     noise_deg: float = 0.05
@@ -67,7 +68,7 @@ class LoopSettings:
     settle_band_deg: float = 0.5
     speed_gain: float = 0.5
     preview: bool = False
-    estimator: str = "none"
+    estimator: str = "ekf"
 
     def validate(self):
         if self.estimator not in ESTIMATORS:

@@ -87,17 +87,47 @@ class RoundingSettings:
         of it and ``deadband_deg`` is used. With an estimator that predicts through the valve delay and the
         estimated disturbances, the predicted error of a held arm wanders by a few tenths
         of a degree with the estimates' noise; without hysteresis the valves chatter on it.
+    predictive_hold : bool
+        With a disturbance estimate (an estimator other than ``none``), decide the hold
+        on the model's prediction of the held arm instead of the instantaneous error and
+        speed: hold while the angle predicted over the horizon with both valves held (from
+        the state at the command's arrival, with the estimated disturbances) stays within
+        ``hold_band_deg`` of a constant target (``deadband_exit_deg`` once holding). The
+        held arm is a lightly damped oscillator (the closed chambers' stiffness): a check
+        of the instantaneous speed holds it at the turning point of a swing and lets the
+        swing grow into a limit cycle; the prediction sees the swing. A held sample needs
+        no OCP solve (the next solve starts from the all-hold plan).
+    hold_band_deg : float
+        Entry band of the predictive hold [deg]: half the valves' quantum. The smallest
+        correction is one sample of one valve (20 ms); on the nominal model at the
+        co-contraction of the steps it moves the arm's rest angle by 0.2-0.55 deg
+        (fill 0.2-0.27, exhaust 0.42-0.59), so an error below about half of that cannot be
+        reduced by any pulse: correcting it overshoots to the other side and the loop
+        limit-cycles on the quantum.
+    cancel_opposed : bool
+        With the predictive hold: before sum-up rounding, move the part of a valve's
+        relaxed weights common to fill and exhaust to hold (``m = min(fill, exhaust)``).
+        The relaxed OCP mixes fill and exhaust of one valve to emulate a proportional
+        valve; rounded sample by sample that mix becomes direct fill-exhaust reversals of
+        an on/off valve (two switches and a quantum of air each, whose effects largely
+        cancel): on the tuning plants they were 60-75 % of all switches. Cancelling keeps
+        the net direction of the valve's action and the larger part of it (it is not
+        flow-exact: fill and exhaust flows differ).
     """
 
     method: str = "sur"
     deadband_deg: float = 0.15
     deadband_speed_deg_s: float = 2.0
     deadband_exit_deg: float = 0.35
+    predictive_hold: bool = True
+    hold_band_deg: float = 0.25
+    cancel_opposed: bool = True
 
     def validate(self):
         if self.method != "sur":
             raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
-        for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg"):
+        for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg",
+                     "hold_band_deg"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise PamError(f"{name} must be a finite number >= 0, got {v}")

@@ -133,10 +133,16 @@ def cmd_identify(args):
     if measured and (args.steady or args.traces or measured > 1):
         raise PamError("give one of --force-map or --pulses, alone (not with --steady or "
                        "--traces)")
-    # TODO(issue 11): the start from the 'measured' preset fails its first steady
-    # simulation; until that is solved the steady/trace default stays the calibrated set
-    nominal = load_parameters(args.params) if args.params else default_parameters(
-        "datasheet" if measured else "calibrated")
+    # the steady/trace default stays the calibrated set: from the measured force law
+    # (--start measured) Table 3's extrapolation target is not met (README, issue 11)
+    from pam_casadi.params import measured_start_parameters
+    if args.params:
+        nominal = load_parameters(args.params)
+    elif measured:
+        nominal = default_parameters("datasheet")
+    else:
+        nominal = measured_start_parameters() if args.start == "measured" \
+            else default_parameters("calibrated")
     out = args.out
     report = args.report or (str(Path(out).with_suffix(".md")) if out else None)
     plot = args.plot or (str(Path(out).with_suffix(".png")) if out else None)
@@ -153,7 +159,7 @@ def cmd_identify(args):
              steady_weight=args.steady_weight, traces_weight=args.traces_weight,
              n_starts=args.starts, seed=args.seed, max_nfev=args.max_nfev,
              decimate=args.decimate, out=out, report=report, plot=plot, force=args.force,
-             method=args.method, ms_interval=args.ms_interval)
+             method=args.method, ms_interval=args.ms_interval, select=args.select)
     return 0
 
 
@@ -361,9 +367,18 @@ def _parser_identify(sub):
                    help="comma list of parameters to fit (vector names, see `pam params`); "
                    "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "
                    "the force surface as --force-poly says")
-    p.add_argument("--force-poly", choices=["correction", "full", "none"], default="correction",
+    p.add_argument("--force-poly", choices=["correction", "full", "scale", "none"],
+                   default="correction",
                    help="force surface: 2-parameter scale correction (default), all 21 "
-                   "coefficients, or fixed")
+                   "coefficients, its scale only, or fixed (a braid law in the file: scale)")
+    p.add_argument("--select", action="store_true",
+                   help="choose the free set by cross-validated model selection (row folds "
+                   "and an extrapolation fold, one-standard-error rule) and report the "
+                   "candidates' scores")
+    p.add_argument("--start", choices=["calibrated", "measured"], default="calibrated",
+                   help="without --params: start from the calibrated set (default) or the "
+                   "measured braid force law on the calibrated actuator quantities "
+                   "(its scale free)")
     p.add_argument("--holdout", metavar="SPEC",
                    help="held-out 1-based rows or ranges (11-15) and/or experiment names, "
                    "comma separated, or even / odd / none (default: even rows of a steady "
@@ -461,13 +476,13 @@ def _parser_mpc(sub):
     p.add_argument("--solver", choices=["ipopt", "fatrop"], default="ipopt")
     p.add_argument("--scheme", choices=["nlp", "rti"], default="rti",
                    help="one real-time iteration per sample (default) or a full NLP solve")
-    p.add_argument("--estimator", choices=["ekf", "mhe", "none"], default="none",
-                   help="state and disturbance estimator: none (default: measured angle and "
-                   "pressures, observed speed, no disturbance estimate), an extended Kalman "
-                   "filter with load-torque and per-valve flow-scale states (offset-free on a "
-                   "mismatched plant; on the nominal plant its estimates' noise still makes "
-                   "small steps limit-cycle), or a moving-horizon estimator (too slow for "
-                   "50 Hz)")
+    p.add_argument("--estimator", choices=["ekf", "mhe", "none"], default="ekf",
+                   help="state and disturbance estimator: ekf (default: an extended Kalman "
+                   "filter with load-torque and per-valve flow-scale states, offset-free on a "
+                   "mismatched plant; holds are decided on the predicted held arm), mhe (a "
+                   "moving-horizon estimator, too slow for 50 Hz), or none (measured angle and "
+                   "pressures, observed speed, no disturbance estimate, instantaneous "
+                   "deadband)")
     p.add_argument("--noise-deg", type=nonnegative, default=0.05)
     p.add_argument("--noise-kpa", type=nonnegative, default=1.0)
     p.add_argument("--seed", type=int, default=0)

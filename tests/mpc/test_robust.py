@@ -41,26 +41,21 @@ SEEDS = range(8)
 
 @pytest.mark.parametrize("kind", ["ekf", pytest.param("mhe", marks=pytest.mark.slow)])
 def test_estimates_converge_to_a_load_torque_and_conductance_bias(params, kind):
-    """From the nominal guess (0 N m, flow scales 1), over eight noise realisations: the
-    estimates averaged over 0.1 s (5 samples) and over the realisations are within 5 % of
-    the plant's values from 1 s on (converged, unbiased), and every realisation's raw
-    estimate within 10 % (its noise).
-
-    Per realisation the 0.1 s average exceeds 5 % in some seeds (up to 6.5 % on valve 1's
-    flow scale): the issue's "within 5 % in under 1 s" holds on average, not for every
-    noise draw (the README says so)."""
+    """From the nominal guess (0 N m, flow scales 1), in each of eight noise realisations:
+    every disturbance estimate, averaged over 0.1 s (5 samples), is within 5 % of the
+    plant's value from 1 s on (1.5 s of noisy data, valves working), and each raw sample
+    within 10 % (the estimates' noise)."""
     plant = params.replace(**BIASED)
     truth = np.array([BIASED[n] for n in DISTURBANCE_NAMES])
-    runs = []
     for seed in SEEDS if kind == "ekf" else SEEDS[:2]:
         est = (ExtendedKalmanFilter(params) if kind == "ekf"
                else MovingHorizonEstimator(params, MheSettings()))
         d = _estimate_open_loop(est, plant, EXCITE[:75], seed=seed)
         assert np.max(np.abs(d[0] / truth - 1)) > 0.2   # the start is wrong: convergence needed
         assert np.max(np.abs(d[49:] / truth - 1)) < 0.10
-        runs.append(np.array([d[k - 4:k + 1].mean(axis=0) for k in range(49, 75)]))
-    mean = np.mean(runs, axis=0)                        # t = 1.0 .. 1.5 s
-    assert np.max(np.abs(mean / truth - 1)) < 0.05, np.max(np.abs(mean / truth - 1), axis=0)
+        mean = np.array([d[k - 4:k + 1].mean(axis=0) for k in range(49, 75)])  # t = 1.0-1.5 s
+        assert np.max(np.abs(mean / truth - 1)) < 0.05, (seed, np.max(np.abs(mean / truth - 1),
+                                                                      axis=0))
 
 
 def test_ekf_innovation_is_white_on_the_nominal_plant(params):
@@ -244,3 +239,63 @@ def test_deadband_hysteresis_keeps_holding_until_the_exit_band(params):
     assert not ctrl.in_deadband(model.initial_state(theta_deg=-10.3), ref - 1.0)
     fresh = Controller(params, OcpSettings(horizon_s=0.1), r)
     assert not fresh.in_deadband(model.initial_state(theta_deg=-10.3), ref)
+
+
+def test_cancel_opposed_keeps_the_net_direction_and_the_weight_sum():
+    from mpc.controller import cancel_opposed
+    w = np.array([0.5, 0.2, 0.3, 0.1, 0.9, 0.0])
+    c = cancel_opposed(w)
+    np.testing.assert_allclose(c, [0.2, 0.8, 0.0, 0.1, 0.9, 0.0])
+    np.testing.assert_allclose(c[:3].sum(), 1.0)
+    assert c[0] * c[2] == 0 and c[3] * c[5] == 0
+    np.testing.assert_allclose(c[0] - c[2], w[0] - w[2])   # net fill minus exhaust kept
+
+
+def test_predictive_hold_sees_a_swing_that_the_instantaneous_deadband_misses(params):
+    """At rest 0.1 deg off the target the predictive hold holds; 0.3 deg off it does not
+    enter the hold, but keeps holding while already holding for that target (inside the
+    0.35 deg exit band); passing the target at a speed
+    of 1.5 deg/s (below the deadband's 2 deg/s) the instantaneous deadband holds, the
+    prediction of the held arm swinging out of the band does not."""
+    ctrl = Controller(params, OcpSettings(), scheme="rti")
+    sim = Simulator(ActuatorModel(params), dt_out=0.02)
+    sim.reset()
+    for u in [(1, -1)] * 8 + [(0, 0)] * 100:        # a move, then held until at rest
+        sim.make_step(u)
+    rest = sim.x.copy()
+    th = np.degrees(rest[0])
+    d = ctrl.ocp.problem.disturbances.nominal
+    assert abs(np.degrees(rest[1])) < 0.05
+    assert ctrl.hold_predicted(rest, np.full(ctrl.settings.n + 1, th + 0.1), d)
+    far = np.full(ctrl.settings.n + 1, th + 0.3)
+    assert not ctrl.hold_predicted(rest, far, d)      # a new target: 0.3 deg is no entry
+    ctrl._held_for = far[0]                           # already holding for it: the exit band
+    assert ctrl.hold_predicted(rest, far, d)
+    moving = rest.copy()
+    moving[1] = np.radians(1.5)
+    moving[2] *= 1.02                                 # a pressure off its rest value: a swing
+    ref = np.full(ctrl.settings.n + 1, th)
+    swing = ctrl.hold_prediction(moving, d)
+    assert np.max(np.abs(swing - th)) > 0.25
+    assert not ctrl.hold_predicted(moving, ref, d)
+    fresh = Controller(params, OcpSettings(), scheme="rti")
+    assert fresh.in_deadband(moving, ref)
+
+
+def test_ekf_default_settles_the_nominal_steps_without_a_limit_cycle(params):
+    """The default loop (EKF) on the nominal plant, the CLI's steps and seed: every step
+    within 0.5 deg and settled (within 1 deg) in under 1 s, and no more valve switches than
+    1.5x those of the ``none`` estimator."""
+    assert LoopSettings().estimator == "ekf"
+    out = {}
+    for kind in ("ekf", "none"):
+        out[kind] = run_closed_loop(params, params, Reference.steps_of([-10.0, -25.0, -5.0], 2.0),
+                                    OcpSettings(), LoopSettings(estimator=kind, seed=0,
+                                                                settle_band_deg=1.0),
+                                    progress=None, scheme="rti")
+    ekf = out["ekf"]
+    for st in ekf.steps:
+        assert st["steady_error_deg"] < 0.5, ekf.steps
+        assert st["settled"] and st["settling_time_s"] < 1.0, ekf.steps
+    assert ekf.fallbacks["count"] == 0
+    assert sum(ekf.switches.values()) <= 1.5 * sum(out["none"].switches.values())
