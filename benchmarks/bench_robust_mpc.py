@@ -146,13 +146,53 @@ class _IndependentAdapter:
         return self.plant.step(u, dt)
 
 
+def markdown(result):
+    """The README's table of a finished run (its JSON): one row per plant, then the worst."""
+    n_sw = result["nominal"]["switches"]
+    lines = ["| plant | delay [ms] | friction [N m] | dead vol. [cm3] | C, K_S, F x | steady "
+             "error [deg] | settling (1 deg) [s] | switches (x nominal) | median / max [ms] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    base = default_parameters()
+
+    def row(name, r, ch):
+        st = r["steps"]
+        err = "/".join(f"{s['steady_error_deg']:.2f}" for s in st)
+        sett = "/".join("-" if s["settling_time_s"] is None else f"{s['settling_time_s']:.2f}"
+                        for s in st)
+        if ch:
+            mism = (f"{1e3 * ch['valve_delay_s']:.1f} | {ch['friction_nm']:.2f} | "
+                    f"{1e6 * ch['dead_volume_m3']:.0f} | "
+                    + ", ".join(f"{ch[k] / base[k]:.2f}" for k in ("C_m3_per_s_pa", "K_S_N",
+                                                                     "force_scale")))
+        else:
+            mism = "0 | 0 | 0 | 1, 1, 1"
+        t = r["solve_time_ms"]
+        return (f"| {name} | {mism} | {err} | {sett} | {r['switches']} "
+                f"({r['switches'] / n_sw:.2f}) | {t['median']:.1f} / {t['max']:.1f} |")
+
+    lines.append(row("nominal", result["nominal"], None))
+    lines += [row(str(i + 1), r, r["changes"]) for i, r in enumerate(result["plants"])]
+    w = result["worst"]
+    lines += ["", f"Worst case: steady error {w['steady_error_deg']:.2f} deg, settling "
+              f"{w['settling_time_s']:.2f} s, switches {w['switch_ratio']:.2f}x nominal, median "
+              f"{w['solve_median_ms']:.1f} ms, max {w['solve_max_ms']:.1f} ms, fallbacks "
+              f"{w['fallbacks']}; plants meeting every target: {w['plants_meeting_all']} of "
+              f"{len(result['plants'])}."]
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--estimator", choices=["ekf", "mhe", "none"], default="ekf")
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--skip-independent", action="store_true")
     ap.add_argument("--out", metavar="JSON")
+    ap.add_argument("--markdown", metavar="JSON", help="print the README table of a finished "
+                    "run's JSON and stop")
     a = ap.parse_args(argv)
+    if a.markdown:
+        print(markdown(json.loads(Path(a.markdown).read_text())))
+        return
     nominal = default_parameters()
     print(f"estimator {a.estimator}; plants seed {SEED}; OPENBLAS_NUM_THREADS="
           f"{os.environ.get('OPENBLAS_NUM_THREADS')}")
