@@ -75,8 +75,8 @@ def main():
     for name, r in fd.items():
         print(f"{name:26s} {r['time_s']:6.2f} s  cost {r['cost']:9.4g}  ({r['nfev']} evaluations)",
               file=sys.stderr)
-    print(f"exact derivatives {t_exact:.2f} s, cost {exact.cost:.4g}; best finite "
-          f"differences ({best}) x{out['speedup_vs_best']:.1f} slower", file=sys.stderr)
+    print(f"exact derivatives {t_exact:.2f} s, cost {exact.cost:.4g}; the best finite "
+          f"differences ({best}) take {out['speedup_vs_best']:.2f}x that time", file=sys.stderr)
     print(json.dumps(out, indent=2))
 
 
