@@ -227,7 +227,8 @@ def _solve_from(pb, k, z0, settings):
         converged = sol.status > 0 or (settings.accept_max_nfev and sol.status == 0)
         return {"start": k, "cost": float(2 * sol.cost), "status": int(sol.status),
                 "message": sol.message, "nfev": int(sol.nfev), "z": sol.x,
-                "converged": bool(converged), "time_s": time.perf_counter() - t0}
+                "converged": bool(converged), "time_s": time.perf_counter() - t0,
+                "at_z": (sol.fun, sol.jac)}  # r and J at z: the solver's last evaluation
     except RuntimeError as e:  # CasADi integrator or rootfinder failure
         return {"start": k, "cost": np.inf, "status": -10, "converged": False,
                 "message": "simulation failed: " + str(e).splitlines()[-1][:200],
@@ -239,6 +240,10 @@ def _run_starts(pb, starts, settings, progress):
     for k, z0 in enumerate(starts):
         rec = _solve_from(pb, k, z0, settings)
         results.append(rec)
+        keep = min((r for r in results if "at_z" in r), key=lambda r: r["cost"], default=None)
+        for r in results:  # only the best start's r and J are kept (memory)
+            if r is not keep:
+                r.pop("at_z", None)
         if progress:
             progress(f"  start {k + 1}/{len(starts)}: cost {rec['cost']:.6g} "
                      f"({rec['message'][:60]}, {rec['nfev']} evaluations, "
@@ -273,7 +278,8 @@ def _delay_moved(pb, z, datasets, nominal):
 def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
     """Package the optimum: fitted set, uncertainty, nuisance offsets per experiment."""
     z, n_model = best["z"], pb.n_model
-    r, jac = pb.rfun(z), pb.jfun(z)
+    # the solver's own r and J at z when it kept them (the same numbers, not recomputed)
+    r, jac = best["at_z"] if "at_z" in best else (pb.rfun(z), pb.jfun(z))
     unc = analyze(jac, r, pb.free.names + pb.nuisance,
                   np.r_[pb.free.scale, np.ones(pb.n_total - n_model)],
                   np.r_[z[:n_model] * pb.free.scale, z[n_model:]])
@@ -281,7 +287,7 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
     unc["nuisance"] = {n: unc["parameters"].pop(n) for n in pb.nuisance}
     unc["undetermined"] = [n for n in unc["undetermined"] if n not in pb.nuisance]
     unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
-    starts = [{k: v for k, v in rec.items() if k != "z"} for rec in results]
+    starts = [{k: v for k, v in rec.items() if k not in ("z", "at_z")} for rec in results]
     x0_offsets = {}
     for ds in datasets:
         names = ds.nuisance_names()

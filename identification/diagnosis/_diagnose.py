@@ -20,8 +20,10 @@ import numpy as np
 from pam_casadi.errors import PamError
 
 from . import localize, report, sindy
+from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
-from .cases import BASELINE_FREE, SteadyCase, TraceCase, default_trace_holdout
+from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERANCES,
+                    TOLERANCES, SteadyCase, TraceCase, default_trace_holdout)
 from .rank import Model, effect_parameters, forward_selection
 
 CRITERIA = {"significant": "training BIC at least 10 lower, F test p < 0.001, "
@@ -46,6 +48,13 @@ class DiagnosisSettings:
         Most effects forward selection adds (>= 1).
     decimate : int
         Fit every ``decimate``-th trace sample (>= 1).
+    tolerances : (float, float)
+        CVODES (reltol, abstol) of the trace fits (:data:`.cases.TOLERANCES`).
+    fit_tol : float
+        Stopping tolerance of the trace fits' trust region (:data:`.cases.FIT_TOL`).
+    blas_threads : int or None
+        BLAS threads while diagnosing (one: the Jacobians are thin, see :mod:`._blas`);
+        None leaves them as they are.
     """
 
     effects: list = None
@@ -53,12 +62,25 @@ class DiagnosisSettings:
     jobs: int = None
     max_effects: int = 3
     decimate: int = 10
+    tolerances: tuple = TOLERANCES
+    fit_tol: float = FIT_TOL
+    blas_threads: int = 1
+
+    @classmethod
+    def reference(cls, **changes):
+        """The settings used before the speed work (tighter CVODES tolerances and stop,
+        default BLAS threads): the benchmark's comparison."""
+        return cls(tolerances=REFERENCE_TOLERANCES, fit_tol=REFERENCE_FIT_TOL,
+                   blas_threads=None, **changes)
 
     def validate(self):
         """Raise ``ValueError`` naming the first setting out of its range; unknown effect
         names raise :class:`~pam_casadi.errors.PamError`."""
         checks = [("jobs", self.jobs is None or self.jobs >= 1),
-                  ("max_effects", self.max_effects >= 1), ("decimate", self.decimate >= 1)]
+                  ("max_effects", self.max_effects >= 1), ("decimate", self.decimate >= 1),
+                  ("tolerances", len(self.tolerances) == 2 and min(self.tolerances) > 0),
+                  ("fit_tol", self.fit_tol > 0),
+                  ("blas_threads", self.blas_threads is None or self.blas_threads >= 1)]
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"DiagnosisSettings.{name} = {getattr(self, name)!r} is out "
@@ -111,14 +133,15 @@ class DiagnosisReport:
                              "with " + ", ".join(sel), folder / "responses.png", self.kind)
 
 
-def _case(experiments, steady, holdout, source, decimate):
+def _case(experiments, steady, holdout, source, settings):
     """The training / held-out split of the data, and the scope notes it implies."""
     if (experiments is None) == (steady is None):
         raise PamError("give either experiments or a steady table")
     if experiments is not None:
         names = [e.name for e in experiments]
         hold = default_trace_holdout(names) if holdout is None else list(holdout)
-        return TraceCase(experiments, hold, source, decimate), []
+        return TraceCase(experiments, hold, source, settings.decimate,
+                         tolerances=settings.tolerances, fit_tol=settings.fit_tol), []
     n_rows = len(steady["t_open_s"])
     hold = list(range(1, n_rows, 2)) if holdout is None else list(holdout)
     note = ("steady-state table: only settled final values, so only effects that change "
@@ -145,16 +168,43 @@ def _scope(case, settings, notes):
     return signals, cands, skipped, base_free
 
 
-def _baseline(case, nominal, base_free, echo):
-    echo(f"  baseline: fitting {', '.join(base_free)} ...")
-    t0 = time.perf_counter()
+class _Clock:
+    """Elapsed time of a diagnosis, the time of each stage, and progress lines that say
+    both (``[  12.3 s] stage: ...``)."""
+
+    def __init__(self, progress):
+        self.t0 = self.t_last = time.perf_counter()
+        self.progress = progress
+        self.stages = {}
+
+    def elapsed(self):
+        return time.perf_counter() - self.t0
+
+    def echo(self, text):
+        if self.progress:
+            self.progress(f"  [{self.elapsed():6.1f} s] {text}")
+
+    def stage(self, name):
+        """Close the stage running since the last call under ``name``; its seconds."""
+        now = time.perf_counter()
+        self.stages[name] = self.stages.get(name, 0.0) + now - self.t_last
+        self.t_last = now
+        return self.stages[name]
+
+
+def _baseline(case, nominal, base_free, clock):
+    clock.echo(f"baseline: fitting {', '.join(base_free)} on {len(case.split()['train'])} "
+               "training unit(s) ...")
     res = case.fit_model(base_free, nominal, max_nfev=80)
+    t_fit = clock.stage("baseline_fit")
+    clock.echo(f"baseline: fitted ({res.nfev} evaluations, {t_fit:.1f} s); held-out "
+               "initial states ...")
     ev = case.evaluate(res.params)
     n_nuis = 3 * len(case.train_names) if case.kind == "traces" else 0
     baseline = Model([], base_free, res, ev, case.n_train, n_nuis)
-    t_base = time.perf_counter() - t0
-    echo(f"  baseline: held-out weighted RMS {ev.rms:.3g} ({t_base:.1f} s)")
-    return baseline, t_base
+    t_ev = clock.stage("baseline_holdout")
+    clock.echo(f"baseline: held-out weighted RMS {ev.rms:.3g} ({t_ev:.1f} s)")
+    return baseline, t_fit + t_ev
 
 
 def _trends(evaluation, model_name):
@@ -255,26 +305,32 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
     Over 60 lines only by this docstring and the one result dict it assembles; each step
     is a function of its own above.
     """
-    t_begin = time.perf_counter()
     settings = (settings or DiagnosisSettings()).validate()
-    echo = progress or (lambda *a: None)
-    case, notes = _case(experiments, steady, holdout, source, settings.decimate)
+    clock = _Clock(progress)
+    case, notes = _case(experiments, steady, holdout, source, settings)
     signals, cands, skipped, base_free = _scope(case, settings, notes)
-    echo(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
-    baseline, t_base = _baseline(case, model.params, base_free, echo)
-    where = _where(case, baseline)
-    echo("  where: " + where["where"])
-    t0 = time.perf_counter()
-    echo(f"  which: {len(cands)} candidates on {settings.jobs or os.cpu_count()} "
-         "process(es): " + ", ".join(cands))
-    sel = forward_selection(case, baseline, cands, settings.jobs, settings.max_effects,
-                            progress)
-    t_rank = time.perf_counter() - t0
-    sparse = _sparse(case, baseline, sel)
-    caveat = _caveat(sparse, sel["selected"])
-    if caveat:
-        echo("  caveat: " + caveat)
-    how_far = _how_far(case, baseline, sel, where["trend"])
+    if progress:
+        progress(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
+    clock.stage("setup")
+    with single_thread(settings.blas_threads):
+        baseline, t_base = _baseline(case, model.params, base_free, clock)
+        where = _where(case, baseline)
+        clock.stage("where")
+        clock.echo("where: " + where["where"])
+        jobs = min(settings.jobs or os.cpu_count() or 1, len(cands))
+        clock.echo(f"which: {len(cands)} candidates on {jobs} process(es): " + ", ".join(cands))
+        sel = forward_selection(case, baseline, cands, jobs, settings.max_effects,
+                                progress and clock.progress, clock.t0,
+                                settings.blas_threads)
+        t_rank = clock.stage("ranking")
+        if case.kind == "traces":
+            clock.echo("sparse regression of the residual rates ...")
+        sparse = _sparse(case, baseline, sel)
+        t_sparse = clock.stage("sparse_regression")
+        caveat = _caveat(sparse, sel["selected"])
+        if caveat:
+            clock.echo("caveat: " + caveat)
+        how_far = _how_far(case, baseline, sel, where["trend"])
     res = baseline.fit
     result = {
         "data": {"path": str(source), "kind": case.kind, "signals": signals},
@@ -290,9 +346,14 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
         "failed": sel["failed"], "verdict": sel["selected"][0] if sel["selected"] else "none",
         "verdict_caveat": caveat, "how_far": how_far, "sparse_regression": sparse,
         "criteria": dict(CRITERIA),
-        "timing": {"baseline_s": t_base, "ranking_s": t_rank,
-                   "total_s": time.perf_counter() - t_begin},
     }
+    clock.stage("how_far")
+    stages = dict(clock.stages)
+    stages["rounds"] = list(sel["round_times_s"])
+    result["timing"] = {"baseline_s": t_base, "ranking_s": t_rank, "sparse_s": t_sparse,
+                        "total_s": clock.elapsed(), "jobs": jobs,
+                        "candidate_fits_s": sel["fit_times_s"],
+                        "stages_s": stages}
     sel_words = (f" (then {', '.join(sel['selected'][1:])})" if len(sel["selected"]) > 1 else "")
-    echo(f"  verdict: {result['verdict']}" + sel_words)
+    clock.echo(f"verdict: {result['verdict']}" + sel_words + f" ({clock.elapsed():.1f} s in all)")
     return DiagnosisReport(report.jsonable(result), baseline, sel["final"], case.kind)

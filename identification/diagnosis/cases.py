@@ -30,10 +30,17 @@ BASELINE_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N"],
                  "steady": ["k0", "C_m3_per_s_pa", "K_S_N"]}
 
 
-#: CVODES tolerances of the diagnosis' simulations and the fits' stopping tolerance:
-#: looser than identification's defaults (their errors stay far below the sensor noise)
-TOLERANCES = (1e-7, 1e-5)
-FIT_TOL = 1e-8
+#: CVODES tolerances of the diagnosis' simulations and the fits' stopping tolerance
+#: (``xtol``, ``ftol``, ``gtol`` of the trust region): looser than identification's
+#: defaults. A ranking needs BIC, F and held-out differences: a relative cost change of
+#: 1e-5 at the last step is a BIC change of ~0.1 on ~10^4 residuals (the margin is 10),
+#: and simulation errors of these tolerances stay far below the sensor noise (at most
+#: 0.01 sigma on the benchmark plant). ``REFERENCE_*``: the tighter values used before
+#: (``DiagnosisSettings.reference()``, the benchmark's comparison).
+TOLERANCES = (1e-6, 1e-4)
+FIT_TOL = 1e-5
+REFERENCE_TOLERANCES = (1e-7, 1e-5)
+REFERENCE_FIT_TOL = 1e-8
 #: one start, that stopping tolerance, a start that uses up its evaluations kept
 FIT_SETTINGS = FitSettings(n_starts=1, tol=FIT_TOL, accept_max_nfev=True)
 
@@ -59,6 +66,7 @@ class Evaluation:
     sse: float
     n: int
     cells: list
+    x0_offsets: dict = None  # held-out experiment -> its fitted initial-state offsets
 
     @property
     def rms(self):
@@ -73,10 +81,13 @@ class TraceCase:
 
     kind = "traces"
 
-    def __init__(self, experiments, holdout, path="<traces>", decimate=10, sigma=None):
+    def __init__(self, experiments, holdout, path="<traces>", decimate=10, sigma=None,
+                 tolerances=TOLERANCES, fit_tol=FIT_TOL):
         self.path = path
         self.experiments = list(experiments)
-        self.all = TraceData.from_experiments(self.experiments, decimate, tolerances=TOLERANCES)
+        self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
+        self.all = TraceData.from_experiments(self.experiments, decimate,
+                                              tolerances=tuple(tolerances))
         if sigma:
             self.all.sigma.update(sigma)
         names = self.all.names()
@@ -102,18 +113,27 @@ class TraceCase:
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None):
         return fit([self.train.variant(hysteresis)], start, list(free),
-                   FIT_SETTINGS.replace(max_nfev=max_nfev), progress=None,
+                   self.fit_settings.replace(max_nfev=max_nfev), progress=None,
                    nuisance_start=nuisance_start, scales=scales)
 
-    def evaluate(self, params, hysteresis=False):
+    def evaluate(self, params, hysteresis=False, start=None):
+        """Held-out residuals of ``params``, each held-out initial state fitted first
+        (from ``start``, an :class:`Evaluation` whose offsets are near, e.g. the model's
+        that this one extends; default the first samples)."""
         hold = self.hold.variant(hysteresis)
+        x0 = start.x0_offsets if start is not None and start.x0_offsets else None
+        nuis = (np.concatenate([x0[n] for n in hold.names()])
+                if x0 and all(n in x0 for n in hold.names()) else None)
         try:
-            st = fit([hold], params, [], FIT_SETTINGS.replace(max_nfev=8), progress=None)
+            st = fit([hold], params, [], self.fit_settings.replace(max_nfev=8), progress=None,
+                     nuisance_start=nuis)
             dx0 = st.extra["x0_offsets"]
         except (SolverError, RuntimeError):  # the first samples then give the start
             dx0 = None
         pred = hold.predictions(params, dx0)
-        return self._evaluation(hold, pred)
+        ev = self._evaluation(hold, pred)
+        ev.x0_offsets = dx0
+        return ev
 
     def _evaluation(self, data, pred):
         cells, sse, n = [], 0.0, 0
@@ -144,9 +164,12 @@ class SteadyCase:
 
     kind = "steady"
 
-    def __init__(self, table, holdout_rows, path="<table>", sigma=None):
+    def __init__(self, table, holdout_rows, path="<table>", sigma=None,
+                 fit_tol=REFERENCE_FIT_TOL):
+        # the steady fits are cheap (one rootfinder per row): they keep the tight stop
         self.path = path
         self.table = table
+        self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
         n = len(table["t_open_s"])
         self.hold_rows = np.array(sorted(holdout_rows), int)
         self.train_rows = np.setdiff1d(np.arange(n), self.hold_rows)
@@ -167,10 +190,10 @@ class SteadyCase:
 
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None):
-        return fit([self.data], start, list(free), FIT_SETTINGS.replace(max_nfev=max_nfev),
-                   progress=None, scales=scales)
+        return fit([self.data], start, list(free),
+                   self.fit_settings.replace(max_nfev=max_nfev), progress=None, scales=scales)
 
-    def evaluate(self, params, hysteresis=False):
+    def evaluate(self, params, hysteresis=False, start=None):
         pred = predict_steady_table(self.table, params)
         rows = self.hold_rows
         cells, sse, n, rmse_ = [], 0.0, 0, {}

@@ -26,21 +26,37 @@ from scipy import stats
 from pam_casadi.errors import SolverError
 from pam_casadi.params import SPEC_BY_NAME
 
+from ._blas import set_threads
 from .candidates import CANDIDATES, scales_of
 
 BIC_MARGIN = 10.0
 LR_ALPHA = 1e-3
 
 
-def _fit_task(case, free, start, hysteresis, nuisance_start, scales):
+def _fit_task(case, free, start, hysteresis, nuisance_start, scales, eval_start=None):
     """Fit and evaluate one model; runs in a worker process."""
     t0 = time.perf_counter()
     try:
         res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales)
     except (SolverError, RuntimeError) as e:
         return {"ok": False, "error": str(e)[:300], "time_s": time.perf_counter() - t0}
-    ev = case.evaluate(res.params, hysteresis)
+    ev = case.evaluate(res.params, hysteresis, start=eval_start)
     return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
+
+
+_WORKER_CASE = []  # the case of this worker process (set once, by _init_worker)
+
+
+def _init_worker(case, blas_threads):
+    """Worker start: keep the case (sent once, not with every task), set the BLAS
+    threads (None: as inherited)."""
+    if blas_threads is not None:
+        set_threads(blas_threads)
+    _WORKER_CASE[:] = [case]
+
+
+def _pooled_task(task):
+    return _fit_task(_WORKER_CASE[0], *task)
 
 
 def bic(sse, n, k):
@@ -119,36 +135,67 @@ def _at_bound(name, value, off):
                for b in (lo, hi))
 
 
-def _pool(jobs):
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+class CandidatePool:
+    """Worker processes for the candidate fits, started once for every round.
+
+    ``jobs`` processes (forked where the platform can: they inherit the built CVODES
+    integrators of the baseline fit), each given the case once at its start; with
+    ``jobs <= 1`` the fits run in this process. A context manager.
+    """
+
+    def __init__(self, case, jobs, blas_threads=1):
+        self.case, self.jobs, self._ex = case, max(1, int(jobs)), None
+        self.blas_threads = blas_threads
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+    def _executor(self):
+        if self._ex is None:
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            self._ex = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx,
+                                           initializer=_init_worker,
+                                           initargs=(self.case, self.blas_threads))
+        return self._ex
+
+    def run(self, tasks, echo, label, t_begin=None):
+        """Run ``tasks`` (name -> arguments of :func:`_fit_task` after the case), in
+        their order (longest expected first), reporting each as it finishes."""
+        out, n, t_begin = {}, len(tasks), t_begin or time.perf_counter()
+        if self.jobs <= 1 or n == 1:
+            for name, t in tasks.items():
+                out[name] = _fit_task(self.case, *t)
+                _report(echo, label, len(out), n, name, out[name], t_begin)
+            return out
+        ex = self._executor()
+        futs = {ex.submit(_pooled_task, t): name for name, t in tasks.items()}
+        for fu in as_completed(futs):
+            name = futs[fu]
+            out[name] = fu.result()
+            _report(echo, label, len(out), n, name, out[name], t_begin)
+        return out
 
 
 def fit_many(case, tasks, jobs, echo, label):
-    """Run ``tasks`` (name -> (free, start, hysteresis, nuisance_start)) in parallel."""
-    out = {}
-    if jobs <= 1 or len(tasks) == 1:
-        for i, (name, t) in enumerate(tasks.items()):
-            out[name] = _fit_task(case, *t)
-            _report(echo, label, i + 1, len(tasks), name, out[name])
-        return out
-    with _pool(min(jobs, len(tasks))) as ex:
-        futs = {ex.submit(_fit_task, case, *t): name for name, t in tasks.items()}
-        for i, fu in enumerate(as_completed(futs)):
-            name = futs[fu]
-            out[name] = fu.result()
-            _report(echo, label, i + 1, len(tasks), name, out[name])
-    return out
+    """Run ``tasks`` (name -> (free, start, hysteresis, nuisance_start, scales)) on a
+    pool of their own."""
+    with CandidatePool(case, min(jobs, len(tasks))) as pool:
+        return pool.run(tasks, echo, label)
 
 
-def _report(echo, label, i, n, name, r):
+def _report(echo, label, i, n, name, r, t_begin):
     if not echo:
         return
+    head = f"  [{time.perf_counter() - t_begin:6.1f} s] {label} [{i}/{n}, {n - i} left] {name}"
     if r["ok"]:
-        echo(f"  {label} [{i}/{n}] {name}: held-out weighted RMS {r['eval'].rms:.3g} "
-             f"({r['time_s']:.1f} s)")
+        echo(f"{head}: held-out weighted RMS {r['eval'].rms:.3g} (fit {r['time_s']:.1f} s)")
     else:
-        echo(f"  {label} [{i}/{n}] {name}: fit failed ({r['error'][:80]})")
+        echo(f"{head}: fit failed ({r['error'][:80]})")
 
 
 def _start_params(base_params, effect_names):
@@ -158,59 +205,87 @@ def _start_params(base_params, effect_names):
     return base_params.replace(**changes)
 
 
-def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo=print):
+def _expected_cost(effect, last_time):
+    """Sort key of a candidate fit, longest first: its previous round's time, else its
+    size (parameters it adds, the hysteresis states)."""
+    cd = CANDIDATES[effect]
+    return -(last_time.get(effect) or (len(cd.free) + 2 * cd.hysteresis) * 1e-3)
+
+
+def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo=print,
+                      t_begin=None, blas_threads=1):
     """Rank ``candidates`` on top of ``baseline``; add the best significant one and rank
     the rest again, until none is significant (or ``max_effects`` are in).
+
+    The candidate fits of every round run on one :class:`CandidatePool`; each starts from
+    the model it extends (its parameters, initial-state offsets and held-out offsets).
 
     Returns
     -------
     dict
         ``ranking`` (best first: the selected effects in order, then the rest by their
         last round's held-out BIC), ``rounds`` (every candidate's scores per round),
-        ``selected`` (names), ``final`` (the :class:`Model` with them), ``failed``.
+        ``selected`` (names), ``final`` (the :class:`Model` with them), ``failed``,
+        ``round_times_s`` (wall time of each round), ``fit_times_s`` (per round, each
+        candidate's fit and held-out evaluation time in its worker).
     """
     jobs = jobs or os.cpu_count() or 1
     echo = echo or None
+    t_begin = t_begin or time.perf_counter()
     current, selected, rounds, last, failed = baseline, [], [], {}, {}
-    remaining = list(candidates)
-    while remaining and len(selected) < max_effects:
-        tasks = {}
-        nuis = current.fit.extra.get("x0_offsets")
-        nuis_vec = (np.concatenate([nuis[e] for e in nuis]) if nuis else None)
-        for e in remaining:
-            free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
-            hyst = current.hysteresis or CANDIDATES[e].hysteresis
-            tasks[e] = (free, _start_params(current.params, [e]), hyst, nuis_vec,
-                        scales_of(current.effects + [e]))
-        label = f"round {len(rounds) + 1}"
-        res = fit_many(case, tasks, jobs, echo, label)
-        scores = {}
-        for e, r in res.items():
-            if not r["ok"]:
-                failed[e] = r["error"]
-                continue
-            m = Model(current.effects + [e], tasks[e][0], r["fit"], r["eval"], current.n_train,
-                      current.k - len(current.free))
-            scores[e] = (compare(current, m, e), m)
-        order = sorted(scores, key=lambda e: scores[e][0]["holdout_delta_bic"])
-        rounds.append([scores[e][0] for e in order])
-        for e in order:
-            last[e] = scores[e][0]
-        best = next((e for e in order if scores[e][0]["significant"]), None)
-        if best is None:
-            break
-        if echo:
-            s = scores[best][0]
-            echo(f"  {label}: adding {best} (held-out weighted RMS x{1 / s['improvement']:.3g}, "
-                 f"training BIC {s['train_delta_bic']:+.1f})")
-        selected.append(best)
-        current = scores[best][1]
-        remaining.remove(best)
-        last[best] = scores[best][0]
+    remaining, times, round_times, fit_times = list(candidates), {}, [], []
+    with CandidatePool(case, min(jobs, len(remaining)), blas_threads) as pool:
+        while remaining and len(selected) < max_effects:
+            t_round = time.perf_counter()
+            tasks = {}
+            nuis = current.fit.extra.get("x0_offsets")
+            nuis_vec = (np.concatenate([nuis[e] for e in nuis]) if nuis else None)
+            for e in sorted(remaining, key=lambda e: _expected_cost(e, times)):
+                free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
+                hyst = current.hysteresis or CANDIDATES[e].hysteresis
+                tasks[e] = (free, _start_params(current.params, [e]), hyst, nuis_vec,
+                            scales_of(current.effects + [e]), current.eval)
+            label = f"round {len(rounds) + 1}"
+            if echo:
+                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: fitting "
+                     f"{len(tasks)} candidate(s) on top of "
+                     f"{' + '.join(['baseline'] + current.effects)}, {pool.jobs} process(es)")
+            res = pool.run(tasks, echo, label, t_begin)
+            scores = {}
+            for e in tasks:  # in a fixed order, whichever finished first
+                r = res[e]
+                times[e] = r["time_s"]
+                if not r["ok"]:
+                    failed[e] = r["error"]
+                    continue
+                m = Model(current.effects + [e], tasks[e][0], r["fit"], r["eval"],
+                          current.n_train, current.k - len(current.free))
+                scores[e] = (compare(current, m, e), m)
+            order = sorted(scores, key=lambda e: scores[e][0]["holdout_delta_bic"])
+            rounds.append([scores[e][0] for e in order])
+            round_times.append(time.perf_counter() - t_round)
+            fit_times.append({e: res[e]["time_s"] for e in tasks})
+            for e in order:
+                last[e] = scores[e][0]
+            best = next((e for e in order if scores[e][0]["significant"]), None)
+            if best is None:
+                if echo:
+                    echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: no further "
+                         f"effect significant ({round_times[-1]:.1f} s)")
+                break
+            if echo:
+                sc = scores[best][0]
+                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: adding {best} "
+                     f"(held-out weighted RMS x{1 / sc['improvement']:.3g}, training BIC "
+                     f"{sc['train_delta_bic']:+.1f}; {round_times[-1]:.1f} s)")
+            selected.append(best)
+            current = scores[best][1]
+            remaining.remove(best)
+            last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected),
                   key=lambda e: last[e]["holdout_delta_bic"])
     for e in selected:  # the values in the model with every selected effect
         last[e]["final_values"] = [float(v) for v in CANDIDATES[e].effect_values(current.params)]
     ranking = [last[e] for e in selected] + [last[e] for e in rest]
     return {"ranking": ranking, "rounds": rounds, "selected": selected, "final": current,
-            "failed": failed}
+            "failed": failed, "round_times_s": round_times, "fit_times_s": fit_times}
