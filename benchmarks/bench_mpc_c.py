@@ -6,12 +6,12 @@ Exports the controller (``pam export-c --mpc``, the ``pam mpc`` defaults: 0.5 s 
 50 Hz), builds it with ``make`` (CFLAGS as given, default -O2), runs ``example_mpc`` (the
 -10, -25, -5 deg reference on the exported plant, 0.05 deg / 1 kPa noise) ``--runs``
 times and reads its step times (thread CPU time and wall clock); the baseline in the same
-run is the Python closed loop of ``pam mpc --reference=-10,-25,-5 --estimator none``
-(the estimator the C step has; scheme rti, the wall
-time of ``Controller.make_step``). Also the controller's RAM (``sizeof(pam_mpc_mem)``:
-all its state, the QP data, the solver's and the generated functions' work arrays) and
-code size (``size pam_mpc.o``). Prints JSON; targets of issue 15: median C step >= 10x
-faster than Python and <= 0.3 ms, worst case <= 1 ms, RAM < 64 kB.
+run is the Python closed loop of ``pam mpc --reference=-10,-25,-5 --estimator none`` (the
+estimator the C step has; scheme rti, the wall time of ``Controller.make_step``). Also the
+controller's RAM (``sizeof(pam_mpc_mem)``: all its state, the QP data, the condensing
+matrices, the solver's and the generated stage functions' work arrays, with a breakdown)
+and code size (``size pam_mpc.o``: text, data and bss). Prints JSON; targets of issue 15:
+median C step >= 10x faster than Python and <= 0.3 ms, worst case <= 1 ms, RAM < 64 kB.
 """
 import argparse
 import json
@@ -34,6 +34,17 @@ from pam_casadi import default_parameters  # noqa: E402
 
 def _defines(header):
     return {k: int(v) for k, v in re.findall(r"#define (PAM_MPC_\w+) (\d+)\n", header)}
+
+
+def _ram_breakdown(d):
+    """Bytes of the parts of ``pam_mpc_mem`` (doubles and ints; padding not counted)."""
+    nv, n, ncon = d["PAM_MPC_NV"], d["PAM_MPC_N"], d["PAM_MPC_NCON"]
+    return {"casadi_work": 8 * (d["PAM_MPC_SZ_W"] + d["PAM_MPC_SZ_IW"] + d["PAM_MPC_SZ_ARG"]
+                                + d["PAM_MPC_SZ_RES"]),
+            "condensing_g": 8 * (d["PAM_MPC_NGS"] + 4 * nv),
+            "qp_data": 8 * (nv * nv + 3 * nv + d["PAM_MPC_NSUM"] + 6 * n + 4 * n),
+            "ip_solver": 8 * (nv * nv + 6 * nv + 9 * ncon) + 4 * (ncon + nv) + nv,
+            "controller_state": 8 * (2 * 4 * n + 20)}
 
 
 def main(argv=None):
@@ -80,7 +91,7 @@ def _run(args, params, s, result):
         sizes = {Path(r.split()[-1]).name: {"text": int(r.split()[0]), "data": int(r.split()[1]),
                                             "bss": int(r.split()[2])} for r in size}
         defs = _defines((Path(d) / "pam_mpc.h").read_text())
-        defs["PAM_MPC_NCON"] = 2 * defs["PAM_MPC_NV"] + 2 * defs["PAM_MPC_NC"]
+        defs["PAM_MPC_NCON"] = 2 * defs["PAM_MPC_NV"] + defs["PAM_MPC_NSUM"] + defs["PAM_MPC_NXROW"]
     t0 = time.perf_counter()
     py = run_closed_loop(params, params, Reference.steps_of([-10, -25, -5], 2.0), s,
                          LoopSettings(estimator="none"), progress=None, scheme="rti")
@@ -95,12 +106,7 @@ def _run(args, params, s, result):
         "python_rti_step_us": {"median": py_med, "max": 1e3 * py.solve_time_ms["max"]},
         "speedup_median_wall": py_med / c_med,
         "ram_bytes": runs[0]["ram_bytes"],
-        "ram_breakdown_bytes": {
-            "casadi_work_w": 8 * defs["PAM_MPC_SZ_W"], "casadi_work_iw": 8 * defs["PAM_MPC_SZ_IW"],
-            "qp_data": 8 * (defs["PAM_MPC_NV"] ** 2 + defs["PAM_MPC_NV"] * defs["PAM_MPC_NC"]
-                            + 2 * defs["PAM_MPC_NC"] + 3 * defs["PAM_MPC_NV"] + 4 * defs["PAM_MPC_N"]),
-            "ip_solver": 8 * (defs["PAM_MPC_NV"] ** 2 + 6 * defs["PAM_MPC_NV"]
-                              + 10 * defs["PAM_MPC_NCON"])},
+        "ram_breakdown_bytes": _ram_breakdown(defs),
         "code_bytes": sizes,
         "python_reference": {"steady_error_deg": [st["steady_error_deg"] for st in py.steps],
                              "switches": py.switches},

@@ -3,12 +3,14 @@
 ``export_mpc_c(out_dir, params, settings)`` (``pam export-c --mpc``) writes a folder that
 builds with any C99 compiler and libm only:
 
-* ``pam_mpc_gen.c/.h`` (CasADi code generation): ``pam_mpc_qp``, the condensed
-  Gauss-Newton QP of one real-time iteration, and ``pam_mpc_estimate``, the state estimate
-  of the default ``none`` estimator;
-* ``pam_mpc.c/.h`` (written here, fixed text): ``pam_mpc_init``, ``pam_mpc_step``; the
-  dense QP solver; sum-up rounding with memory; the deadband with its exit band; the
-  cold-start retry and the fallback to holding; all memory in one struct;
+* ``pam_mpc_gen.c/.h`` (CasADi code generation, SX, small work arrays): the stage terms
+  of :func:`stage_functions` (RK4 step with its Jacobians, tracking and terminal residuals,
+  air-term gradients, the switching gradient) and ``pam_mpc_estimate``, the state estimate
+  of the ``none`` estimator;
+* ``pam_mpc.c/.h``, ``pam_mpc_data.h`` (written here): ``pam_mpc_init``,
+  ``pam_mpc_step``; the condensing; the dense QP solver; sum-up rounding with memory; the
+  deadband with its exit band; the cold-start retry and the fallback to holding; all
+  memory in one struct (under 64 kB for the default 25-interval horizon);
 * ``pam_model.c/.h``: the plant (the ``pam export-c`` dynamics, ``pam_step`` RK4, and the
   sensor outputs ``pam_outputs``) for ``example_mpc.c``, the closed loop on the -10, -25,
   -5 deg steps (2 s each, 50 Hz), noise from a fixed-seed PRNG written in the example;
@@ -16,13 +18,19 @@ builds with any C99 compiler and libm only:
 
 One implementation of the QP
 ----------------------------
-:func:`qp_function` builds the QP of :meth:`mpc.rti.RtiOCP.condensed_qp` as one CasADi
-``Function`` ``(x0, ref, w_prev, u_bar, d) -> (h, g, a, lba, uba, lbx, ubx, x_bar)``
-from the same :class:`mpc.ocp.OcpDescription` terms (dynamics ``step_d``, residuals,
-air term, bounds), the same move blocking and the same switching Jacobian as
-:class:`~mpc.rti.RtiOCP`; the tests require it to equal ``condensed_qp`` to rounding
-(1e-12) and the C step to give the Python RTI step's solution to 1e-6. The Python
-closed loop itself keeps its numpy assembly and qpOASES, so ``pam mpc`` is unchanged.
+The QP is :meth:`mpc.rti.RtiOCP.condensed_qp`'s: the per-interval terms are the same
+:class:`mpc.ocp.OcpDescription` expressions (dynamics ``step_d``, residuals, air term,
+bounds), generated as SX functions; the condensing is hand-written C over static arrays
+sized by the horizon and the move blocking, the same recursion as :func:`mpc.rti.condense`
+in the block variables (``G_k = A_k G_{k-1} + B_k E_k``; only the nonzero columns, those
+of blocks up to ``owner[k]``, are touched), the Gauss-Newton Hessian and gradient summed
+residual by residual (``h += 2 J_k' J_k``, ``g += 2 J_k' r_k``, ``J_k = dr_k/dx G_{k-1}``)
+plus the constant switching Hessian (:func:`switching_hessian`). Only the theta, p1, p2
+rows of the ``G_k`` are kept (the state bounds' rows; :func:`condensing_layout`), no
+dense constraint matrix. The tests require the C QP to equal ``condensed_qp`` to 1e-9
+(scaled) and the C step to give the Python RTI step's solution to 1e-6 over 200 random
+cases. The Python closed loop keeps its numpy assembly and qpOASES, so ``pam mpc`` is
+unchanged.
 
 The QP solver, and why
 ----------------------
@@ -38,16 +46,20 @@ primal-dual interior-point method (Mehrotra predictor-corrector, Cholesky of the
 dependency, its iteration count bounded (``PAM_MPC_QP_MAX_ITER``), so the worst case
 time is bounded too. It first solves without the state-bound rows (they are almost never
 active: the angle bounds are +-60 deg, the pressure bounds outside what the valves can
-reach) and, only if that solution violates one of them, again with all rows; a solution
-of the smaller problem feasible for the larger one is its optimum (convex QP), so this is
-the same QP. A QP that does not converge, or any non-finite number, is a failure: the
-controller retries from a cold start and then holds, as :class:`mpc.Controller` does.
+reach) and, while the solution violates some of them, again with the violated ones added
+(at most ``PAM_MPC_NXROW`` of the 150 sides, 5 passes; beyond that the QP counts as
+failed); a solution of the smaller problem feasible for the larger one is its optimum
+(convex QP), so this is the same QP. A QP that does not converge, or any non-finite
+number, is a failure: the controller retries from a cold start and then holds, as
+:class:`mpc.Controller` does.
 
 What the C step does not do (see the README section "Running the controller on
-hardware"): no EKF or MHE (the default ``none`` estimator only: angle and pressures as
-measured, the speed from the one-step prediction plus the angle innovation), no valve
-delay compensation (refused if the parameters hold ``valve_delay_s > 0``), held references
-only (no preview).
+hardware"): it is ``pam mpc --estimator none`` (scheme rti), not the default robust
+controller of issue 16: no EKF or MHE (angle and pressures as measured, the speed from the
+one-step prediction plus the angle innovation; the disturbances are the model's nominal
+ones), so no predictive hold and no cancellation of opposed weights (the Python controller
+uses both only with an EKF's disturbance estimate), no valve delay compensation (refused if
+the parameters hold ``valve_delay_s > 0``), held references only (no preview).
 """
 from pathlib import Path
 
@@ -68,8 +80,16 @@ from .rti import H0, M, RtiOCP
 GEN = "pam_mpc_gen"
 
 
-def qp_function(rti):
-    """The condensed Gauss-Newton QP of one real-time iteration as a CasADi Function.
+STATE_ROWS = (0, 2, 3)   # the bounded states: theta, p1, p2 (omega is free)
+
+
+def stage_functions(rti):
+    """The stage terms of one real-time iteration as small CasADi SX Functions.
+
+    The condensing itself (``G_k = A_k G_{k-1} + B_k E_k``, the Gauss-Newton Hessian
+    ``2 J'J`` and gradient, the bounds) is the hand-written C of ``pam_mpc.c``; these are
+    the :class:`mpc.ocp.OcpDescription` terms it evaluates per interval, the same
+    expressions as :class:`~mpc.rti.RtiOCP`'s (tests: the C QP equals ``condensed_qp``).
 
     Parameters
     ----------
@@ -77,84 +97,60 @@ def qp_function(rti):
 
     Returns
     -------
-    casadi.Function
-        ``(x0[4], ref[N+1] deg, w_prev[6], u_bar[4 x N], d[n_d]) -> (h[nv x nv], g[nv],
-        a[nc x nv], lba[nc], uba[nc], lbx[nv], ubx[nv], x_bar[4 x N])``, all dense, the
-        ``conic`` arguments of :meth:`RtiOCP.condensed_qp` (``qp``) over the block
-        variables (``nv = 4 nb``, ``nc = 2 nb + 3 N``) and the states along ``u_bar``.
+    list of casadi.Function
+        ``pam_mpc_stage(x, u, d) -> (x_next, A, B)`` (RK4 of ``step_d`` with its Jacobians,
+        reverse mode, common subexpressions eliminated), ``pam_mpc_terms(x, u, ref, d) ->
+        (r, dr/dx, da/dx, da/du)`` (tracking residual, air-term gradients),
+        ``pam_mpc_terminal(x, ref) -> (r_N, dr_N/dx)``, ``pam_mpc_sw_grad(u_bar[4N],
+        w_prev[6]) -> 2 J_sw' r_sw`` (the switching residual's gradient term in the block
+        variables; its Hessian, a constant, is ``H_SW`` of :func:`switching_hessian`). All
+        outputs dense, column-major; inputs as :meth:`RtiOCP.condensed_qp` (``ref`` deg).
     """
     pr, n = rti.problem, rti.s.n
-    nb = len(rti.blocks)
-    nv = 4 * nb
-    owner = rti._owner
     x, u, ref_s = ca.SX.sym("x", 4), ca.SX.sym("u", 4), ca.SX.sym("ref")
     d = ca.SX.sym("d", pr.disturbances.n_d)
     w = ca.mtimes(ca.DM(M), u) + ca.DM(H0)
     xn = pr.step_d(x, w, d)
-    # the stage Jacobian by reverse mode (4 adjoint sweeps instead of 8 forward ones: 40 %
-    # fewer operations), common subexpressions eliminated; the same derivatives as
-    # RtiOCP's to rounding (test_qp_function_is_the_condensed_qp)
+    # reverse mode: 4 adjoint sweeps instead of 8 forward ones (40 % fewer operations)
     jac = ca.horzcat(*[ca.gradient(xn[i], ca.vertcat(x, u)) for i in range(4)]).T
-    stage = ca.Function("pam_mpc_stage", [x, u, d], [xn, jac[:, :4], jac[:, 4:]],
+    dense = ca.densify
+    stage = ca.Function("pam_mpc_stage", [x, u, d], [xn, dense(jac[:, :4]), dense(jac[:, 4:])],
                         {"cse": True})
-    chain = stage.mapaccum("pam_mpc_chain", n, [0], [0])
     rs, air = pr.stage_residual(x, ref_s), pr.air_d(x, w, d)
-    terms = ca.Function("pam_mpc_stage_terms", [x, u, ref_s, d],
-                        [rs, ca.jacobian(rs, x), ca.jacobian(air, x),
-                         ca.jacobian(air, u)]).map(n)
+    terms = ca.Function("pam_mpc_terms", [x, u, ref_s, d],
+                        [dense(rs), dense(ca.jacobian(rs, x)), dense(ca.jacobian(air, x)),
+                         dense(ca.jacobian(air, u))], {"cse": True})
     rt = pr.terminal_residual(x, ref_s)
-    term = ca.Function("pam_mpc_terminal", [x, ref_s], [rt, ca.jacobian(rt, x)])
-
-    x0, ref, w_prev = ca.MX.sym("x0", 4), ca.MX.sym("ref", n + 1), ca.MX.sym("w_prev", 6)
-    u_bar, dd = ca.MX.sym("u_bar", 4, n), ca.MX.sym("d", pr.disturbances.n_d)
-    d_n = ca.repmat(dd, 1, n)
-    xs, a_all, b_all = chain(x0, u_bar, d_n)
-    # condensing in the block variables: G_k = dx_{k+1}/du_b = A_k G_{k-1} + B_k E_k
-    g_rows = []
-    for k in range(n):
-        o = owner[k]
-        bk = ca.horzcat(ca.MX(4, 4 * o), b_all[:, 4 * k:4 * k + 4], ca.MX(4, nv - 4 * o - 4))
-        g_rows.append(bk if k == 0 else ca.mtimes(a_all[:, 4 * k:4 * k + 4], g_rows[-1]) + bk)
-    rs_all, drs, dax, dau = terms(ca.horzcat(x0, xs[:, :-1]), u_bar, ref[:n].T, d_n)
-    jrows, cx = [ca.MX(1, nv)], ca.MX(1, nv)       # dx_0 = 0: the first row is zero
-    for k in range(1, n):
-        jrows.append(ca.mtimes(drs[:, 4 * k:4 * k + 4], g_rows[k - 1]))
-        cx = cx + ca.mtimes(dax[:, 4 * k:4 * k + 4], g_rows[k - 1])
-    rt0, drt = term(xs[:, -1], ref[n])
-    jrows.append(ca.mtimes(drt, g_rows[-1]))
-    jv, r0v = ca.vertcat(*jrows), ca.vertcat(rs_all.T, rt0)
-    # the switching residuals are linear in u: constant Jacobian (sparse constants)
+    term = ca.Function("pam_mpc_terminal", [x, ref_s], [dense(rt), dense(ca.jacobian(rt, x))],
+                       {"cse": True})
+    u_s, w_prev = ca.SX.sym("u_bar", 4 * n), ca.SX.sym("w_prev", 6)
     jsw = rti._switching_jac @ rti._e4
-    rw = rti._switching(ca.vec(u_bar), w_prev)
-    h_const = ca.sparsify(ca.DM(2.0 * jsw.T @ jsw + 1e-8 * np.eye(nv)))
-    h = 2.0 * ca.mtimes(jv.T, jv) + h_const
-    g = (2.0 * ca.mtimes(jv.T, r0v) + ca.mtimes(ca.sparsify(ca.DM(2.0 * jsw.T)), rw)
-         + ca.mtimes(ca.sparsify(ca.DM(rti._e4.T)), ca.vec(dau)) + cx.T)
-    lbx, ubx, sums = [], [], []
-    for b in range(nb):          # every interval of a block must satisfy them
-        ks = np.flatnonzero(owner == b)
-        lo, hi = -u_bar[:, ks[0]], 1 - u_bar[:, ks[0]]
-        s1, s2 = 1 - u_bar[0, ks[0]] - u_bar[1, ks[0]], 1 - u_bar[2, ks[0]] - u_bar[3, ks[0]]
-        for k in ks[1:]:
-            lo, hi = ca.fmax(lo, -u_bar[:, k]), ca.fmin(hi, 1 - u_bar[:, k])
-            s1 = ca.fmin(s1, 1 - u_bar[0, k] - u_bar[1, k])
-            s2 = ca.fmin(s2, 1 - u_bar[2, k] - u_bar[3, k])
-        lbx.append(lo)
-        ubx.append(hi)
-        sums += [s1, s2]
-    sel = ca.sparsify(ca.DM(np.kron(np.eye(2 * nb), [[1.0, 1.0]])))
-    a_mat = ca.vertcat(sel, *[ca.vertcat(*[g_rows[k][i, :] for k in range(n)])
-                              for i in (0, 2, 3)])
-    x_lo, x_hi = pr.x_lo, pr.x_hi
-    lba = ca.vertcat(ca.DM.ones(2 * nb) * -np.inf,
-                     *[ca.fmin(x_lo[i] - xs[i, :].T, 0) for i in (0, 2, 3)])
-    uba = ca.vertcat(ca.fmax(ca.vertcat(*sums), 0),
-                     *[ca.fmax(x_hi[i] - xs[i, :].T, 0) for i in (0, 2, 3)])
-    return ca.Function("pam_mpc_qp", [x0, ref, w_prev, u_bar, dd],
-                       [ca.densify(h), ca.densify(g), ca.densify(a_mat), lba, uba,
-                        ca.vertcat(*lbx), ca.vertcat(*ubx), xs],
-                       ["x0", "ref", "w_prev", "u_bar", "d"],
-                       ["h", "g", "a", "lba", "uba", "lbx", "ubx", "x_bar"])
+    g_sw = ca.mtimes(ca.sparsify(ca.DM(2.0 * jsw.T)), rti._switching(u_s, w_prev))
+    sw = ca.Function("pam_mpc_sw_grad", [u_s, w_prev], [dense(g_sw)], {"cse": True})
+    return [stage, terms, term, sw]
+
+
+def switching_hessian(rti):
+    """The constant part of the QP Hessian: ``2 J_sw' J_sw + 1e-8 I`` (block variables)."""
+    jsw = rti._switching_jac @ rti._e4
+    return 2.0 * jsw.T @ jsw + 1e-8 * np.eye(jsw.shape[1])
+
+
+def condensing_layout(rti):
+    """Where the C keeps the state-bound rows of the condensing matrices.
+
+    ``G_k`` (``dx_{k+1}/du``, 4 x 4nb) is zero beyond the columns of block ``owner[k]``;
+    ``pam_mpc.c`` stores its rows theta, p1, p2 (``STATE_ROWS``) compactly, 3 x
+    ``ncol[k]`` column-major from offset ``goff[k]``.
+
+    Returns
+    -------
+    ncol, goff : numpy.ndarray of int
+        Nonzero columns and offsets per interval; ``goff[-1] + 3 ncol[-1]`` doubles in all.
+    """
+    ncol = 4 * (np.asarray(rti._owner) + 1)
+    goff = np.r_[0, np.cumsum(3 * ncol)[:-1]]
+    return ncol, goff
 
 
 def estimate_function(params, settings=None):
@@ -182,30 +178,59 @@ def estimate_function(params, settings=None):
 
 
 def controller_parts(params, settings=None, rounding=None, estimator=None):
-    """What the export is made of: the :class:`RtiOCP`, the QP and estimate Functions."""
+    """What the export is made of: the :class:`RtiOCP`, the stage Functions
+    (:func:`stage_functions`) and the estimate Function."""
     settings = (settings or OcpSettings()).validate()
     est = estimator or EstimatorSettings(settings.dt, 0.5, settings.substeps)
     if abs(est.dt - settings.dt) > 1e-15:
         raise PamError(f"the estimator's dt ({est.dt}) must be the OCP's ({settings.dt})")
     rti = RtiOCP(params, settings)
-    return rti, qp_function(rti), estimate_function(params, est)
+    return rti, stage_functions(rti), estimate_function(params, est)
 
 
 def _c_array(values):
     return "{" + ", ".join(repr(float(v)) for v in np.asarray(values, float).ravel()) + "}"
 
 
-def _sizes(rti, fqp, fest):
+def _sizes(rti, funcs, fest):
     n, nb = rti.s.n, len(rti.blocks)
+    fs = [*funcs, fest]
+    ncol, goff = condensing_layout(rti)
     return {"N": n, "NB": nb, "NV": 4 * nb, "NC": 2 * nb + 3 * n, "NSUM": 2 * nb,
-            "SZ_ARG": max(fqp.sz_arg(), fest.sz_arg()), "SZ_RES": max(fqp.sz_res(), fest.sz_res()),
-            "SZ_IW": max(fqp.sz_iw(), fest.sz_iw(), 1), "SZ_W": max(fqp.sz_w(), fest.sz_w(), 1)}
+            "NR": funcs[1].size1_out(0), "NRT": funcs[2].size1_out(0),
+            "NGS": int(goff[-1] + 3 * ncol[-1]),
+            "SZ_ARG": max(f.sz_arg() for f in fs), "SZ_RES": max(f.sz_res() for f in fs),
+            "SZ_IW": max(max(f.sz_iw() for f in fs), 1),
+            "SZ_W": max(max(f.sz_w() for f in fs), 1)}
+
+
+def _int_array(values):
+    return "{" + ", ".join(str(int(v)) for v in np.asarray(values).ravel()) + "}"
+
+
+def _data_header(rti):
+    """``pam_mpc_data.h``: the constants of the condensing (included by pam_mpc.c only)."""
+    ncol, goff = condensing_layout(rti)
+    pr = rti.problem
+    lo = [pr.x_lo[i] for i in STATE_ROWS]
+    hi = [pr.x_hi[i] for i in STATE_ROWS]
+    return f"""/* pam_mpc_data.h: constants of pam_mpc.c (generated by `pam export-c --mpc`) */
+static const int OWNER[PAM_MPC_N] = {_int_array(rti._owner)};
+static const int NCOL[PAM_MPC_N] = {_int_array(ncol)};
+static const int GOFF[PAM_MPC_N] = {_int_array(goff)};
+static const int STATE_ROW[3] = {_int_array(STATE_ROWS)};
+static const double X_LO[3] = {_c_array(lo)};
+static const double X_HI[3] = {_c_array(hi)};
+/* 2 J_sw' J_sw + 1e-8 I, column-major (the constant part of the Hessian) */
+static const double H_SW[PAM_MPC_NV * PAM_MPC_NV] = {_c_array(switching_hessian(rti))};
+"""
 
 
 def _header(params, rti, sizes, rounding, est):
+    """The text of ``pam_mpc.h`` (long: it is one template, the documented header with the
+    sizes, the settings and the memory struct filled in)."""
     s = rti.s
     z = sizes
-    owner = ", ".join(str(int(v)) for v in rti._owner)
     return f"""/* pam_mpc.h: the valve controller of the PAM actuator, one sample per call
  * (generated by `pam export-c --mpc`; C99, no dynamic memory, libm only).
  *
@@ -220,8 +245,9 @@ def _header(params, rti, sizes, rounding, est):
  * off; speed = one-step model prediction + {est.speed_gain:g} * angle innovation / dt), one
  * real-time iteration of the relaxed OCP (horizon {s.horizon_s:g} s = {s.n} intervals, move
  * blocking into {z['NB']} blocks, condensed Gauss-Newton QP of {z['NV']} variables and
- * {z['NC']} rows, dense interior-point solver), sum-up rounding of the first interval with
- * memory, the hold deadband ({rounding.deadband_deg:g} deg, exit {rounding.deadband_exit_deg:g} deg,
+ * {z['NC']} rows condensed in place, dense interior-point solver), sum-up rounding of the
+ * first interval with memory, the hold deadband ({rounding.deadband_deg:g} deg,
+ * exit {rounding.deadband_exit_deg:g} deg,
  * speed below {rounding.deadband_speed_deg_s:g} deg/s) and the fallback to holding when the QP fails
  * (after one retry from a cold start). The reference is held over the horizon.
  * Return value of pam_mpc_step: PAM_MPC_OK, PAM_MPC_DEADBAND (both valves held near the
@@ -240,7 +266,11 @@ def _header(params, rti, sizes, rounding, est):
 #define PAM_MPC_NV {z['NV']}
 #define PAM_MPC_NC {z['NC']}
 #define PAM_MPC_NSUM {z['NSUM']}
-#define PAM_MPC_NCON (2 * PAM_MPC_NV + 2 * PAM_MPC_NC)
+#define PAM_MPC_NR {z['NR']}
+#define PAM_MPC_NRT {z['NRT']}
+#define PAM_MPC_NGS {z['NGS']}
+#define PAM_MPC_NXROW 16
+#define PAM_MPC_NCON (2 * PAM_MPC_NV + PAM_MPC_NSUM + PAM_MPC_NXROW)
 #define PAM_MPC_SZ_ARG {z['SZ_ARG']}
 #define PAM_MPC_SZ_RES {z['SZ_RES']}
 #define PAM_MPC_SZ_IW {z['SZ_IW']}
@@ -249,8 +279,6 @@ def _header(params, rti, sizes, rounding, est):
 #define PAM_MPC_DEADBAND_DEG {rounding.deadband_deg!r}
 #define PAM_MPC_DEADBAND_EXIT_DEG {rounding.deadband_exit_deg!r}
 #define PAM_MPC_DEADBAND_SPEED_DEG_S {rounding.deadband_speed_deg_s!r}
-/* the block of each interval (move blocking) */
-#define PAM_MPC_OWNER_INIT {{{owner}}}
 /* the disturbances the prediction uses: load torque [N m], valve flow scales [-] */
 #define PAM_MPC_D_INIT {_c_array(rti.problem.disturbances.nominal)}
 #define PAM_MPC_ND {rti.problem.disturbances.n_d}
@@ -274,16 +302,21 @@ typedef struct {{
   long n_full_qp;             /* QPs that needed the state-bound rows */
   int qp_iterations;          /* interior-point iterations of the last QP (both passes) */
   double u_sol[4 * PAM_MPC_N];   /* the last relaxed solution (inputs per interval) */
-  /* QP data: outputs of pam_mpc_qp (column-major) */
-  double h[PAM_MPC_NV * PAM_MPC_NV], g[PAM_MPC_NV], a[PAM_MPC_NC * PAM_MPC_NV];
-  double lba[PAM_MPC_NC], uba[PAM_MPC_NC], lbx[PAM_MPC_NV], ubx[PAM_MPC_NV];
+  /* QP data of the condensing (hand-written, pam_mpc.c; column-major) */
+  double h[PAM_MPC_NV * PAM_MPC_NV], g[PAM_MPC_NV], lbx[PAM_MPC_NV], ubx[PAM_MPC_NV];
+  double ub_sum[PAM_MPC_NSUM];   /* fill + exhaust <= ub_sum, per block and valve */
+  double gk[4 * PAM_MPC_NV];     /* G_k = dx_(k+1)/du of the interval being condensed */
+  double gs[PAM_MPC_NGS];        /* rows theta, p1, p2 of every G_k (nonzero columns) */
+  double lbs[3 * PAM_MPC_N], ubs[3 * PAM_MPC_N];  /* their bounds (theta, p1, p2 major) */
   double x_bar[4 * PAM_MPC_N];
+  int xrow[PAM_MPC_NXROW];       /* state-bound rows taken into the QP: 2 row + side */
+  int n_xrow;
   /* interior-point work */
   double k[PAM_MPC_NV * PAM_MPC_NV], du[PAM_MPC_NV], rd[PAM_MPC_NV], rhs[PAM_MPC_NV];
   double dx[PAM_MPC_NV], dxa[PAM_MPC_NV];
   double s[PAM_MPC_NCON], z[PAM_MPC_NCON], rp[PAM_MPC_NCON], ds[PAM_MPC_NCON];
   double dz[PAM_MPC_NCON], dsa[PAM_MPC_NCON], dza[PAM_MPC_NCON], bnd[PAM_MPC_NCON];
-  int con_row[PAM_MPC_NCON];  /* >= 0: row of a; < 0: box bound of variable -1-row */
+  int con_row[PAM_MPC_NCON];  /* < 0: box of variable -1-row; < NSUM: sum row; else G row */
   double con_scale[PAM_MPC_NCON];  /* sign and scaling of each one-sided constraint */
   signed char fixed[PAM_MPC_NV];
   int nz_idx[PAM_MPC_NV];
@@ -305,16 +338,24 @@ int pam_mpc_control(pam_mpc_mem* mem, const double x[4], double reference_deg, d
  * Returns 0 on success. */
 int pam_mpc_rti(pam_mpc_mem* mem, const double x[4], double reference_deg,
                 const double w_prev[6], const double* u_bar, double* u_new);
+/* The condensed QP at u_bar (NULL: holding), as pam_mpc_rti builds it; 0 on success. */
+int pam_mpc_qp_data(pam_mpc_mem* mem, const double x[4], double reference_deg,
+                    const double w_prev[6], const double* u_bar);
+/* That QP written out dense (the arguments of mpc/rti.py's conic; for tests and tools):
+ * h[NV x NV], g[NV], a[NC x NV], lba, uba[NC], lbx, ubx[NV] */
+void pam_mpc_qp_dense(const pam_mpc_mem* mem, double* h, double* g, double* a, double* lba,
+                      double* uba, double* lbx, double* ubx);
 /* sizeof(pam_mpc_mem) [bytes] */
 long pam_mpc_mem_size(void);
 #endif
 """
 
 
-RUNTIME = r'''/* pam_mpc.c: the controller step around the generated QP (see pam_mpc.h).
+RUNTIME = r'''/* pam_mpc.c: the controller step (see pam_mpc.h).
  * Mirrors mpc/controller.py (Controller.make_step, scheme "rti"), mpc/rti.py
- * (RtiOCP.solve) and mpc/rounding.py (SumUpRounding); the QP is pam_mpc_qp of
- * pam_mpc_gen.c, solved by the dense interior-point method below. */
+ * (RtiOCP.condensed_qp and solve) and mpc/rounding.py (SumUpRounding): the QP is
+ * condensed here from the stage functions of pam_mpc_gen.c and solved by the dense
+ * interior-point method below. No dynamic memory: everything lives in pam_mpc_mem. */
 #include <math.h>
 #include <string.h>
 #ifdef PAM_MPC_TRACE
@@ -327,9 +368,11 @@ RUNTIME = r'''/* pam_mpc.c: the controller step around the generated QP (see pam
 #define N PAM_MPC_N
 #define BIG 1e20
 
-static const int OWNER[N] = PAM_MPC_OWNER_INIT;
+#define NSUM PAM_MPC_NSUM
+#include "pam_mpc_data.h"
 static const double D_NOM[PAM_MPC_ND] = PAM_MPC_D_INIT;
 static const double PI = 3.14159265358979323846;
+static const double ZERO[4 * N] = {0.0};  /* u_bar = NULL: all valves holding */
 
 long pam_mpc_mem_size(void) { return (long)sizeof(pam_mpc_mem); }
 
@@ -380,13 +423,70 @@ static void chol_solve(const double* k, int n, double* b) {
   }
 }
 
-/* value of constraint i at x: sign * (row of a or variable) */
-static double con_value(const pam_mpc_mem* m, int i, const double* x) {
-  int r = m->con_row[i], j;
+/* The QP's general rows (mpc/rti.py's "a", never stored dense): row r < NSUM is
+ * fill + exhaust of block r / 2, valve r % 2 (variables 2r, 2r + 1); row NSUM + q is row
+ * STATE_ROW[q / N] of G_(q % N), its first NCOL[q % N] columns kept in gs. */
+static const double* g_row(const pam_mpc_mem* m, int r, int* n) {
+  int q = r - NSUM, k = q % N;
+  *n = NCOL[k];
+  return m->gs + GOFF[k] + q / N;  /* stride 3 */
+}
+
+static double row_dot(const pam_mpc_mem* m, int r, const double* x) {
+  const double* c;
   double v = 0;
+  int j, n;
+  if (r < NSUM) return x[2 * r] + x[2 * r + 1];
+  c = g_row(m, r, &n);
+  for (j = 0; j < n; ++j) v += c[3 * j] * x[j];
+  return v;
+}
+
+static void row_axpy(const pam_mpc_mem* m, int r, double t, double* y) {
+  const double* c;
+  int j, n;
+  if (r < NSUM) {
+    y[2 * r] += t;
+    y[2 * r + 1] += t;
+    return;
+  }
+  c = g_row(m, r, &n);
+  for (j = 0; j < n; ++j) y[j] += t * c[3 * j];
+}
+
+/* k += t c c' (lower triangle only) */
+static void row_outer(pam_mpc_mem* m, int r, double t) {
+  const double* c;
+  int i, j, n;
+  if (r < NSUM) {
+    m->k[2 * r + NV * 2 * r] += t;
+    m->k[2 * r + 1 + NV * 2 * r] += t;
+    m->k[2 * r + 1 + NV * (2 * r + 1)] += t;
+    return;
+  }
+  c = g_row(m, r, &n);
+  for (j = 0; j < n; ++j) {
+    double tj = t * c[3 * j];
+    if (tj == 0.0) continue;
+    for (i = j; i < n; ++i) m->k[i + NV * j] += tj * c[3 * i];
+  }
+}
+
+static double row_max(const pam_mpc_mem* m, int r) {
+  const double* c;
+  double v = 1.0;
+  int j, n;
+  if (r < NSUM) return 1.0;
+  c = g_row(m, r, &n);
+  for (j = 0; j < n; ++j) if (fabs(c[3 * j]) > v) v = fabs(c[3 * j]);
+  return v;
+}
+
+/* value of constraint i at x: sign * (row or variable) */
+static double con_value(const pam_mpc_mem* m, int i, const double* x) {
+  int r = m->con_row[i];
   if (r < 0) return m->con_scale[i] * x[-1 - r];
-  for (j = 0; j < NV; ++j) v += m->a[r + NC * j] * x[j];
-  return m->con_scale[i] * v;
+  return m->con_scale[i] * row_dot(m, r, x);
 }
 
 /* the step (dx, ds, dz) for the complementarity right-hand side rc (in ds on entry) */
@@ -397,7 +497,7 @@ static void ip_direction(pam_mpc_mem* m, int nc, double* dx, double* ds, double*
     double t = (ds[i] - m->z[i] * m->rp[i]) / m->s[i] * m->con_scale[i];
     int r = m->con_row[i];
     if (r < 0) { m->rhs[-1 - r] += t; continue; }
-    for (j = 0; j < NV; ++j) m->rhs[j] += m->a[r + NC * j] * t;
+    row_axpy(m, r, t, m->rhs);
   }
   for (j = 0; j < NV; ++j) if (m->fixed[j]) m->rhs[j] = 0.0;
   memcpy(dx, m->rhs, sizeof(double) * NV);
@@ -416,20 +516,16 @@ static double max_step(int nc, const double* v, const double* dv) {
   return a;
 }
 
-/* k = h + C' (Z/S) C + shift I, fixed variables eliminated */
+/* k = h + C' (Z/S) C + shift I, fixed variables eliminated (lower triangle) */
 static int build_k(pam_mpc_mem* m, int nc, double shift) {
   int i, j, l;
   memcpy(m->k, m->h, sizeof(double) * NV * NV);
   for (j = 0; j < NV; ++j) m->k[j * (NV + 1)] += shift;
   for (i = 0; i < nc; ++i) {
-    int r = m->con_row[i], nnz = 0, p, q;
+    int r = m->con_row[i];
     double t = m->z[i] / m->s[i] * m->con_scale[i] * m->con_scale[i];
     if (r < 0) { m->k[(-1 - r) * (NV + 1)] += t; continue; }
-    for (j = 0; j < NV; ++j) if (m->a[r + NC * j] != 0.0) m->nz_idx[nnz++] = j;
-    for (p = 0; p < nnz; ++p)
-      for (q = 0; q < nnz; ++q)
-        m->k[m->nz_idx[p] + NV * m->nz_idx[q]] +=
-            t * m->a[r + NC * m->nz_idx[p]] * m->a[r + NC * m->nz_idx[q]];
+    row_outer(m, r, t);
   }
   for (j = 0; j < NV; ++j) {
     if (!m->fixed[j]) continue;
@@ -439,9 +535,10 @@ static int build_k(pam_mpc_mem* m, int nc, double shift) {
   return 0;
 }
 
-/* min 1/2 du'h du + g'du, lbx <= du <= ubx, lba <= a du <= uba over the first nrows rows
- * of a; primal-dual interior point (Mehrotra). 0 on success, du in m->du. */
-static int qp_solve(pam_mpc_mem* m, int nrows) {
+/* min 1/2 du'h du + g'du, lbx <= du <= ubx, the fill + exhaust rows and the first nxrow
+ * state-bound sides of xrow; primal-dual interior point (Mehrotra). 0 on success, du in
+ * m->du. */
+static int qp_solve(pam_mpc_mem* m, int nxrow) {
   int i, j, l, it, nc = 0;
   double gmax = 0;
   for (j = 0; j < NV; ++j) {
@@ -453,11 +550,16 @@ static int qp_solve(pam_mpc_mem* m, int nrows) {
     if (m->ubx[j] < BIG) { m->con_row[nc] = -1 - j; m->con_scale[nc] = -1; m->bnd[nc++] = -m->ubx[j]; }
   }
   if (!isfinite(gmax)) return 2;
-  for (i = 0; i < nrows; ++i) {
-    double sc = 1.0;  /* rows scaled to a largest coefficient of 1 (pressure rows: Pa) */
-    for (j = 0; j < NV; ++j) if (fabs(m->a[i + NC * j]) > sc) sc = fabs(m->a[i + NC * j]);
-    if (m->lba[i] > -BIG) { m->con_row[nc] = i; m->con_scale[nc] = 1 / sc; m->bnd[nc++] = m->lba[i] / sc; }
-    if (m->uba[i] < BIG) { m->con_row[nc] = i; m->con_scale[nc] = -1 / sc; m->bnd[nc++] = -m->uba[i] / sc; }
+  for (i = 0; i < NSUM; ++i) {  /* fill + exhaust <= ub_sum */
+    m->con_row[nc] = i; m->con_scale[nc] = -1; m->bnd[nc++] = -m->ub_sum[i];
+  }
+  for (i = 0; i < nxrow; ++i) {  /* the state-bound sides taken in, scaled to a largest
+                                    coefficient of 1 (pressure rows: Pa) */
+    int r = m->xrow[i] / 2, q = r - NSUM;
+    double sc = row_max(m, r);
+    m->con_row[nc] = r;
+    if (m->xrow[i] % 2 == 0) { m->con_scale[nc] = 1 / sc; m->bnd[nc++] = m->lbs[q] / sc; }
+    else { m->con_scale[nc] = -1 / sc; m->bnd[nc++] = -m->ubs[q] / sc; }
   }
   for (i = 0; i < nc; ++i) {
     double r = con_value(m, i, m->du) - m->bnd[i];
@@ -479,7 +581,7 @@ static int qp_solve(pam_mpc_mem* m, int nrows) {
       if (fabs(m->rp[i]) > res_p) res_p = fabs(m->rp[i]);
       mu += m->s[i] * m->z[i];
       if (r < 0) { m->rd[-1 - r] -= t; continue; }
-      for (j = 0; j < NV; ++j) m->rd[j] -= m->a[r + NC * j] * t;
+      row_axpy(m, r, -t, m->rd);
     }
     for (j = 0; j < NV; ++j) if (!m->fixed[j] && fabs(m->rd[j]) > res_d) res_d = fabs(m->rd[j]);
     mu = nc > 0 ? mu / nc : 0.0;
@@ -536,48 +638,175 @@ static int qp_solve(pam_mpc_mem* m, int nrows) {
   return 1;
 }
 
+/* h += s c c' over the first n variables (lower triangle), g += s r c */
+static void add_residual(pam_mpc_mem* m, const double* c, int n, double r, double s) {
+  int i, j;
+  for (j = 0; j < n; ++j) {
+    double sj = s * c[j];
+    m->g[j] += sj * r;
+    if (sj == 0.0) continue;
+    for (i = j; i < n; ++i) m->h[i + NV * j] += sj * c[i];
+  }
+}
+
+/* the Gauss-Newton terms of residuals r[nr] with Jacobian dr (nr x 4) at x_k: J = dr G */
+static void add_residuals(pam_mpc_mem* m, const double* r, const double* dr, int nr, int n) {
+  double c[NV];
+  int q, i, j;
+  for (q = 0; q < nr; ++q) {
+    for (j = 0; j < n; ++j) {
+      double v = 0;
+      for (i = 0; i < 4; ++i) v += dr[q + nr * i] * m->gk[i + 4 * j];
+      c[j] = v;
+    }
+    add_residual(m, c, n, r[q], 2.0);
+  }
+}
+
+static int call(int (*f)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int),
+                pam_mpc_mem* m, const double* a0, const double* a1, const double* a2,
+                const double* a3, double* r0, double* r1, double* r2, double* r3) {
+  m->arg[0] = a0; m->arg[1] = a1; m->arg[2] = a2; m->arg[3] = a3;
+  m->res[0] = r0; m->res[1] = r1; m->res[2] = r2; m->res[3] = r3;
+  return f(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* One interval of the condensing: the cost terms at x_k (G_(k-1) in gk), then x_(k+1)
+ * and G_k = A_k G_(k-1) + B_k E_k in gk, its state rows into gs. Returns 0 on success. */
+static int condense_interval(pam_mpc_mem* m, int k, double* x, const double* uk,
+                             const double* ref) {
+  double r[PAM_MPC_NR], dr[4 * PAM_MPC_NR], dax[4], dau[4], xn[4], a[16], b[16], col[4];
+  int n = k > 0 ? NCOL[k - 1] : 0, o = OWNER[k], i, j, l;
+  if (call(pam_mpc_terms, m, x, uk, ref, D_NOM, r, dr, dax, dau)) return 1;
+  add_residuals(m, r, dr, PAM_MPC_NR, n);
+  for (j = 0; j < n; ++j)
+    for (i = 0; i < 4; ++i) m->g[j] += dax[i] * m->gk[i + 4 * j];
+  for (i = 0; i < 4; ++i) m->g[4 * o + i] += dau[i];
+  if (call(pam_mpc_stage, m, x, uk, D_NOM, 0, xn, a, b, 0)) return 1;
+  for (j = 0; j < n; ++j) {
+    for (i = 0; i < 4; ++i) {
+      double v = 0;
+      for (l = 0; l < 4; ++l) v += a[i + 4 * l] * m->gk[l + 4 * j];
+      col[i] = v;
+    }
+    memcpy(m->gk + 4 * j, col, sizeof col);
+  }
+  for (j = 0; j < 4; ++j)
+    for (i = 0; i < 4; ++i) m->gk[i + 4 * (4 * o + j)] += b[i + 4 * j];
+  for (j = 0; j < NCOL[k]; ++j)
+    for (i = 0; i < 3; ++i) m->gs[GOFF[k] + i + 3 * j] = m->gk[STATE_ROW[i] + 4 * j];
+  for (i = 0; i < 4; ++i) {
+    if (!isfinite(xn[i])) return 1;
+    x[i] = m->x_bar[4 * k + i] = xn[i];
+  }
+  return 0;
+}
+
+/* the bounds of the QP: inputs in [0, 1] and fill + exhaust <= 1 for every interval of a
+ * block, the state bounds along x_bar (a bound violated there relaxed to it) */
+static void qp_bounds(pam_mpc_mem* m, const double* u_bar) {
+  int k, i;
+  for (i = 0; i < NV; ++i) { m->lbx[i] = -INFINITY; m->ubx[i] = INFINITY; }
+  for (i = 0; i < NSUM; ++i) m->ub_sum[i] = INFINITY;
+  for (k = 0; k < N; ++k) {
+    const double* u = u_bar + 4 * k;
+    int o = OWNER[k];
+    for (i = 0; i < 4; ++i) {
+      if (-u[i] > m->lbx[4 * o + i]) m->lbx[4 * o + i] = -u[i];
+      if (1 - u[i] < m->ubx[4 * o + i]) m->ubx[4 * o + i] = 1 - u[i];
+    }
+    for (i = 0; i < 2; ++i) {
+      double v = 1 - u[2 * i] - u[2 * i + 1];
+      if (v < m->ub_sum[2 * o + i]) m->ub_sum[2 * o + i] = v;
+    }
+    for (i = 0; i < 3; ++i) {
+      double lo = X_LO[i] - m->x_bar[4 * k + STATE_ROW[i]];
+      double hi = X_HI[i] - m->x_bar[4 * k + STATE_ROW[i]];
+      m->lbs[i * N + k] = lo < 0 ? lo : 0;
+      m->ubs[i * N + k] = hi > 0 ? hi : 0;
+    }
+  }
+  for (i = 0; i < NSUM; ++i) if (m->ub_sum[i] < 0) m->ub_sum[i] = 0;
+}
+
+int pam_mpc_qp_data(pam_mpc_mem* m, const double x0[4], double reference_deg,
+                    const double w_prev[6], const double* u_bar) {
+  double x[4], r[PAM_MPC_NRT], dr[4 * PAM_MPC_NRT], gsw[NV];
+  int k, i, j;
+  if (!u_bar) u_bar = ZERO;
+  memset(m->h, 0, sizeof m->h);
+  memset(m->g, 0, sizeof m->g);
+  memset(m->gk, 0, sizeof m->gk);
+  memcpy(x, x0, sizeof x);
+  for (k = 0; k < N; ++k)
+    if (condense_interval(m, k, x, u_bar + 4 * k, &reference_deg)) return 4;
+  if (call(pam_mpc_terminal, m, x, &reference_deg, 0, 0, r, dr, 0, 0)) return 4;
+  add_residuals(m, r, dr, PAM_MPC_NRT, NCOL[N - 1]);
+  if (call(pam_mpc_sw_grad, m, u_bar, w_prev, 0, 0, gsw, 0, 0, 0)) return 4;
+  for (j = 0; j < NV; ++j) {
+    m->g[j] += gsw[j];
+    for (i = j; i < NV; ++i) {
+      m->h[i + NV * j] += H_SW[i + NV * j];
+      m->h[j + NV * i] = m->h[i + NV * j];
+    }
+  }
+  qp_bounds(m, u_bar);
+  return 0;
+}
+
+void pam_mpc_qp_dense(const pam_mpc_mem* m, double* h, double* g, double* a, double* lba,
+                      double* uba, double* lbx, double* ubx) {
+  double e[NV];
+  int r, j;
+  memcpy(h, m->h, sizeof m->h);
+  memcpy(g, m->g, sizeof m->g);
+  memcpy(lbx, m->lbx, sizeof m->lbx);
+  memcpy(ubx, m->ubx, sizeof m->ubx);
+  for (r = 0; r < NC; ++r) {
+    for (j = 0; j < NV; ++j) {
+      memset(e, 0, sizeof e);
+      e[j] = 1.0;
+      a[r + NC * j] = row_dot(m, r, e);
+    }
+    lba[r] = r < NSUM ? -INFINITY : m->lbs[r - NSUM];
+    uba[r] = r < NSUM ? m->ub_sum[r] : m->ubs[r - NSUM];
+  }
+}
+
+/* the state-bound sides the solution du violates, taken into xrow; -1 when full */
+static int add_violated(pam_mpc_mem* m) {
+  int r, added = 0;
+  for (r = NSUM; r < NC; ++r) {
+    double v = row_dot(m, r, m->du), tol = 1e-9 * row_max(m, r);
+    int side = v < m->lbs[r - NSUM] - tol ? 0 : (v > m->ubs[r - NSUM] + tol ? 1 : -1), i;
+    if (side < 0) continue;
+    for (i = 0; i < m->n_xrow; ++i) if (m->xrow[i] == 2 * r + side) break;
+    if (i < m->n_xrow) continue;  /* taken in already: the solver's tolerance */
+    if (m->n_xrow == PAM_MPC_NXROW) return -1;
+    m->xrow[m->n_xrow++] = 2 * r + side;
+    added++;
+  }
+  return added;
+}
+
 int pam_mpc_rti(pam_mpc_mem* m, const double x[4], double reference_deg,
                 const double w_prev[6], const double* u_bar, double* u_new) {
-  double ref[N + 1], zero[4 * N];
-  int k, i, rc;
-  for (k = 0; k <= N; ++k) ref[k] = reference_deg;
-  if (!u_bar) {
-    memset(zero, 0, sizeof zero);
-    u_bar = zero;
+  int k, i, rc, pass, its = 0;
+  if (!u_bar) u_bar = ZERO;
+  if (pam_mpc_qp_data(m, x, reference_deg, w_prev, u_bar)) return 4;
+  /* the state-bound rows only where the solution without them violates one: a solution
+   * of the smaller QP feasible for the whole one is its optimum (convex) */
+  m->n_xrow = 0;
+  for (pass = 0;; ++pass) {
+    rc = qp_solve(m, m->n_xrow);
+    its += m->qp_iterations;
+    if (rc) break;
+    rc = add_violated(m);
+    if (rc == 0) break;
+    if (rc < 0 || pass == 4) { rc = 7; break; }
+    if (pass == 0) m->n_full_qp++;
   }
-  m->arg[0] = x;
-  m->arg[1] = ref;
-  m->arg[2] = w_prev;
-  m->arg[3] = u_bar;
-  m->arg[4] = D_NOM;
-  m->res[0] = m->h;
-  m->res[1] = m->g;
-  m->res[2] = m->a;
-  m->res[3] = m->lba;
-  m->res[4] = m->uba;
-  m->res[5] = m->lbx;
-  m->res[6] = m->ubx;
-  m->res[7] = m->x_bar;
-  if (pam_mpc_qp(m->arg, m->res, m->iw, m->w, 0)) return 4;
-  for (i = 0; i < 4 * N; ++i) if (!isfinite(m->x_bar[i])) return 5;
-  /* the state-bound rows only if the solution without them violates one */
-  rc = qp_solve(m, PAM_MPC_NSUM);
-  if (rc == 0) {
-    for (i = PAM_MPC_NSUM; i < NC; ++i) {
-      double v = 0;
-      int j;
-      for (j = 0; j < NV; ++j) v += m->a[i + NC * j] * m->du[j];
-      double tol = 1e-9;
-      for (j = 0; j < NV; ++j) if (fabs(m->a[i + NC * j]) * 1e-9 > tol) tol = fabs(m->a[i + NC * j]) * 1e-9;
-      if (v < m->lba[i] - tol || v > m->uba[i] + tol) break;
-    }
-    if (i < NC) {
-      int it1 = m->qp_iterations;
-      m->n_full_qp++;
-      rc = qp_solve(m, NC);
-      m->qp_iterations += it1;
-    }
-  }
+  m->qp_iterations = its;
   if (rc) return rc;
   for (k = 0; k < N; ++k)
     for (i = 0; i < 4; ++i) {
@@ -832,7 +1061,7 @@ ALL_CFLAGS = $(CFLAGS) -std=c99 -fPIC
 
 all: libpam_mpc.so example_mpc pam_mpc.o
 
-pam_mpc_step.o: pam_mpc.c pam_mpc.h pam_mpc_gen.h
+pam_mpc_step.o: pam_mpc.c pam_mpc.h pam_mpc_data.h pam_mpc_gen.h
 \t$(CC) $(ALL_CFLAGS) -c -o $@ pam_mpc.c
 
 pam_mpc_gen.o: pam_mpc_gen.c pam_mpc_gen.h
@@ -857,8 +1086,8 @@ clean:
 .PHONY: all clean
 """
 
-FILES = ("pam_mpc.h", "pam_mpc.c", f"{GEN}.h", f"{GEN}.c", "pam_model.h", "pam_model.c",
-         "example_mpc.c", "Makefile")
+FILES = ("pam_mpc.h", "pam_mpc_data.h", "pam_mpc.c", f"{GEN}.h", f"{GEN}.c", "pam_model.h",
+         "pam_model.c", "example_mpc.c", "Makefile")
 
 
 def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
@@ -892,13 +1121,14 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
         raise PamError(f"{out}: folder exists and is not empty; nothing written "
                        "(pass --force to replace its files)")
     est = EstimatorSettings(settings.dt, 0.5, settings.substeps)
-    rti, fqp, fest = controller_parts(params, settings, rounding, est)
-    sizes = _sizes(rti, fqp, fest)
+    rti, funcs, fest = controller_parts(params, settings, rounding, est)
+    sizes = _sizes(rti, funcs, fest)
     out.mkdir(parents=True, exist_ok=True)
-    src, hdr = generate_c([fqp, fest], GEN)
+    src, hdr = generate_c([*funcs, fest], GEN)
     (out / f"{GEN}.c").write_text(src)
     (out / f"{GEN}.h").write_text(hdr)
     (out / "pam_mpc.h").write_text(_header(params, rti, sizes, rounding, est))
+    (out / "pam_mpc_data.h").write_text(_data_header(rti))
     (out / "pam_mpc.c").write_text(RUNTIME)
     outputs = build_model().outputs
     plant = [f for f in model_functions(params) if f.name() == "pam_step"] + [outputs]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from mpc import Controller, LoopSettings, OcpSettings, Reference, RtiOCP, run_closed_loop
-from mpc.export_c import export_mpc_c, qp_function
+from mpc.export_c import export_mpc_c
 from mpc.loop import SimulatedPlant
 from pam_app.cli import main
 from pam_casadi.errors import PamError
@@ -59,6 +59,8 @@ def lib(exported):
     so.pam_mpc_mem_size.restype = ctypes.c_long
     so.pam_mpc_rti.argtypes = [ctypes.c_void_p, _D, ctypes.c_double, _D, _D, _D]
     so.pam_mpc_control.argtypes = [ctypes.c_void_p, _D, ctypes.c_double, _D]
+    so.pam_mpc_qp_data.argtypes = [ctypes.c_void_p, _D, ctypes.c_double, _D, _D]
+    so.pam_mpc_qp_dense.argtypes = [ctypes.c_void_p] + [_D] * 7
     return so
 
 
@@ -86,20 +88,39 @@ def random_case(params, rng, n):
     return x, ref, w_prev, u_bar
 
 
-def test_qp_function_is_the_condensed_qp(params, rti, rng):
-    """The code-generated QP is RtiOCP.condensed_qp's (to rounding)."""
-    f = qp_function(rti)
-    n = rti.s.n
-    for _ in range(5):
+@needs_cc
+def test_c_qp_is_the_condensed_qp(params, rti, lib, rng):
+    """The hand-written condensing of pam_mpc.c (over the generated stage functions) gives
+    RtiOCP.condensed_qp's QP, 200 random cases, to 1e-9 (relative to each array's
+    largest entry)."""
+    n, nv = rti.s.n, 4 * len(rti.blocks)
+    nc = 2 * len(rti.blocks) + 3 * n
+    mem = ctypes.create_string_buffer(lib.pam_mpc_mem_size())
+    lib.pam_mpc_init(mem)
+    out = {k: np.zeros(sz) for k, sz in (("h", nv * nv), ("g", nv), ("a", nc * nv),
+                                         ("lba", nc), ("uba", nc), ("lbx", nv), ("ubx", nv))}
+    worst = 0.0
+    for i in range(200):
         x, ref, w_prev, u_bar = random_case(params, rng, n)
-        u_bar = np.zeros((4, n)) if u_bar is None else u_bar
         lin = rti.condensed_qp(x, ref, w_prev, u_bar)
-        out = f(x, np.full(n + 1, ref), w_prev, u_bar, rti.problem.disturbances.nominal)
-        for k, key in enumerate(("h", "g", "a", "lba", "uba", "lbx", "ubx")):
-            a, b = np.array(out[k]).ravel(), np.asarray(lin["qp"][key]).ravel()
+        ub = None if u_bar is None else u_bar.ravel(order="F")
+        assert lib.pam_mpc_qp_data(mem, _p(x), ref, _p(w_prev), _p(ub)) == 0, i
+        lib.pam_mpc_qp_dense(mem, *(_p(out[k]) for k in ("h", "g", "a", "lba", "uba", "lbx",
+                                                        "ubx")))
+        for key, a in out.items():
+            b = np.asarray(lin["qp"][key], float).ravel(order="F")
             fin = np.isfinite(b)
-            np.testing.assert_array_equal(np.isfinite(a), fin)
-            np.testing.assert_allclose(a[fin], b[fin], rtol=1e-11, atol=1e-11, err_msg=key)
+            np.testing.assert_array_equal(np.isfinite(a), fin, err_msg=key)
+            scale = max(1.0, float(np.max(np.abs(b[fin]), initial=0.0)))
+            err = float(np.max(np.abs(a[fin] - b[fin]), initial=0.0)) / scale
+            worst = max(worst, err)
+            assert err <= 1e-9, (i, key, err)
+    print(f"max scaled |QP_C - QP_Python| over 200 cases: {worst:.3g}")
+
+
+def test_mem_under_64_kB(lib):
+    """All the controller's memory (state, QP data, solver and generated-code work)."""
+    assert lib.pam_mpc_mem_size() < 65536
 
 
 @needs_cc
