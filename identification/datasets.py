@@ -143,6 +143,11 @@ class SteadyData:
         return len(self.rows)
 
 
+#: trace maps already built (see :meth:`TraceData._trace_function`), oldest first
+_TRACE_FUNCTIONS = {}
+_TRACE_CACHE_SIZE = 256
+
+
 @dataclass
 class TraceData:
     """Experiments (:class:`~pam_casadi.experiment.Experiment`), each simulated with its own
@@ -246,9 +251,18 @@ class TraceData:
                 for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
 
     def _trace_function(self, e, delay_ref):
-        return trace_function(e.schedule, e.t_s, None, delay_ref=delay_ref,
-                              hysteresis=self.hysteresis, reltol=self.tolerances[0],
-                              abstol=self.tolerances[1])
+        """The experiment's map ``(x0, p) -> Y``, built once per experiment, delay and
+        tolerances (a diagnosis refits the same experiments for every candidate effect)."""
+        key = (e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
+               e.schedule.valve2.tobytes(), e.t_s.tobytes(), float(delay_ref),
+               bool(self.hysteresis), tuple(self.tolerances))
+        if key not in _TRACE_FUNCTIONS:
+            if len(_TRACE_FUNCTIONS) >= _TRACE_CACHE_SIZE:
+                _TRACE_FUNCTIONS.pop(next(iter(_TRACE_FUNCTIONS)))
+            _TRACE_FUNCTIONS[key] = trace_function(
+                e.schedule, e.t_s, None, delay_ref=delay_ref, hysteresis=self.hysteresis,
+                reltol=self.tolerances[0], abstol=self.tolerances[1])
+        return _TRACE_FUNCTIONS[key]
 
     def residual(self, p, p_atm_pa=None, dx0=None, delay_ref=0.0):
         """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
@@ -276,11 +290,14 @@ class TraceData:
         r, labels = self.residual(problem.full_vector(z), None, zn,
                                   problem.nominal["valve_delay_s"])
         rf = ca.Function("r_traces", [z, zn], [r])
-        jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, z), ca.jacobian(r, zn)])
+        # one Jacobian in (z, zn): each integrator's forward sensitivities in one sweep
+        # (two separate Jacobians integrate every experiment's nominal solution twice)
+        jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, ca.vertcat(z, zn))])
+        n_z = z.numel()
 
         def jac(zz, nn):
-            a, b = jf(zz, nn)
-            return np.array(a), np.array(b)
+            j = np.array(jf(zz, nn))
+            return j[:, :n_z], j[:, n_z:]
 
         return (lambda zz, nn: np.array(rf(zz, nn)).ravel(), jac, labels)
 
