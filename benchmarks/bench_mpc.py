@@ -4,7 +4,9 @@ Usage: ``python benchmarks/bench_mpc.py [--skip-nlp] [--skip-dompc] [--out FILE]
 (do-mpc comes with ``pip install -e ".[bench]"``).
 
 1. Closed loop, steps -10, -25, -5 deg (2 s each), 50 Hz, 0.5 s horizon, real-time
-   iteration: each step's steady error and settling time, solve times (nominal plant).
+   iteration: each step's steady error and settling time, solve times (nominal plant), with
+   the default EKF and with the speed-only estimator (a solve at every sample: the
+   reference of the per-step peer ratio).
 2. The same against plants with C, R and the force scale all 20 % off (up, then down).
 3. The same nominal loop with a full IPOPT solve per sample, and do-mpc solving the same
    relaxed problem in each configuration its documentation recommends
@@ -106,6 +108,12 @@ def main(argv=None):
     res = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
                           scheme="rti")
     out["nominal_rti"] = loop_summary(res)
+    # the peer comparison needs a solve at every sample: the default loop skips the solve
+    # on samples its predictive hold keeps, so the same loop with the speed-only estimator
+    # (which solves every sample, then applies the deadband) is the per-solve reference
+    res = run_closed_loop(params, params, ref, settings, LoopSettings(estimator="none"),
+                          progress=None, scheme="rti")
+    out["nominal_rti_every_sample"] = loop_summary(res)
     out["mismatch_rti"] = {}
     for factor in (1.2, 0.8):
         plant = params.replace(C_m3_per_s_pa=factor * params["C_m3_per_s_pa"],
@@ -127,7 +135,8 @@ def main(argv=None):
         if "fastest" in out["dompc"]:
             fastest = out["dompc"]["variants"][out["dompc"]["fastest"]]
             out["ratio_fastest_dompc_over_rti_median"] = (
-                fastest["median"] / out["nominal_rti"]["solve_time_ms"]["median"])
+                fastest["median"]
+                / out["nominal_rti_every_sample"]["solve_time_ms"]["median"])
     log("4. one relaxed solve, IPOPT vs FATROP ...")
     out["solver_comparison"] = {}
     for solver in ("ipopt", "fatrop"):
