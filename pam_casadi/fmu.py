@@ -61,6 +61,8 @@ from .simulate import rk4_step_function
 MODEL_IDENTIFIER = "pam_actuator"
 FMI_DIR = Path(__file__).resolve().parent / "fmi"
 FMI_HEADERS = ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"]
+#: the Modelica Association's FMI 2.0 headers and their licence, as published (third party)
+FMI_VENDOR = FMI_DIR / "vendor"
 WRAPPER = "pam_fmu.c"
 GENERATED = "pam_fmu_model"
 KINDS = ("me", "cs", "both")
@@ -474,8 +476,8 @@ def _write_tree(folder, params, kind, cs_step_s):
         (folder / sub).mkdir(parents=True)
     texts = {f"{GENERATED}.c": source, f"{GENERATED}.h": header, WRAPPER: wrapper,
              "pam_fmu_config.h": config_header(variables, functions, kind, guid),
-             "LICENSE_FMI_HEADERS.txt": (FMI_DIR / "LICENSE.txt").read_text()}
-    texts.update({h: (FMI_DIR / h).read_text() for h in FMI_HEADERS})
+             "LICENSE_FMI_HEADERS.txt": (FMI_VENDOR / "LICENSE.txt").read_text()}
+    texts.update({h: (FMI_VENDOR / h).read_text() for h in FMI_HEADERS})
     for name, text in texts.items():
         (src / name).write_text(text)
     (folder / "modelDescription.xml").write_text(
