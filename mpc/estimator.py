@@ -17,7 +17,8 @@ import numpy as np
 
 from pam_casadi.actuator import code_to_weights
 from pam_casadi.errors import PamError
-from pam_casadi.measurement import OFFSET_NAMES, Actuation, ValveLine, state_from_readings
+from pam_casadi.measurement import (Actuation, ValveLine, pressure_reading_kpa,
+                                    state_from_readings)
 from pam_casadi.simulate import rk4_step_function
 
 from .disturbance import DisturbanceModel, acting_segments
@@ -233,9 +234,9 @@ class ExtendedKalmanFilter:
         s = self.settings
         self._h = np.zeros((3, 7))
         self._h[0, 0], self._h[1, 2], self._h[2, 3] = np.degrees(1.0), 1e-3, 1e-3
-        # y = H z + y0: the readings of pressure p are (p - p_atm + offset) / 1e3 [kPa]
-        self._y0 = np.array([0.0] + [(self.params[k] - self.params["p_atm_pa"]) / 1e3
-                                     for k in OFFSET_NAMES])
+        # y = H z + y0: the sensor edge is affine in the state (a reading is
+        # pressure_reading_kpa(p)), so its offset y0 is the reading of p = 0
+        self._y0 = np.array([0.0] + [pressure_reading_kpa(0.0, self.params, m) for m in (1, 2)])
         self.R = np.diag([s.noise_deg ** 2, s.noise_kpa ** 2, s.noise_kpa ** 2])
         q = np.array([np.radians(s.q_theta_deg), np.radians(s.q_omega_deg_s),
                       1e3 * s.q_pressure_kpa, 1e3 * s.q_pressure_kpa, s.q_torque_nm,
