@@ -19,7 +19,7 @@ The *hysteresis variant* (``build_model(hysteresis=True)``, for the unmodelled-e
 library) adds one state per muscle, the hysteresis force ``z_i`` [N] of a Dahl model,
 rate-independent (it depends on the contraction path, not on time)::
 
-    F_i -> F_i - z_i,      dz_i/dt = (H dk_i/dt - |dk_i/dt| z_i) / delta,
+    F_i -> max(F_i - z_i, 0),  dz_i/dt = (H dk_i/dt - |dk_i/dt| z_i) / delta,
 
 so ``z_i`` tends to ``H sign(dk_i/dt)`` within a contraction change ``delta`` after each
 reversal (``H = hysteresis_n``, ``delta = hysteresis_width``); with ``H = 0`` it stays 0.
@@ -113,11 +113,10 @@ def rhs(x, w, prm, smooth=False):
     theta, omega, p1, p2 = x[0], x[1], x[2], x[3]
     k1, k2 = contractions(theta, prm)
     k1_dot, k2_dot = contraction_rates(omega, prm)
-    f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth)
-    f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth)
     hysteresis = x.numel() == 6
-    if hysteresis:
-        f1, f2 = f1 - x[4], f2 - x[5]
+    z1, z2 = (x[4], x[5]) if hysteresis else (0.0, 0.0)
+    f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth, z1)
+    f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth, z2)
     torque = (f2 - f1) * prm["r_m"]
     omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
     ps = supply_pressure(w, prm)

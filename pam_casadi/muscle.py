@@ -88,11 +88,12 @@ def damper_force(k_dot, p_abs, prm):
     return -p_abs * asym * (prm["R_m2s"] * k_dot + prm["R_quad_m2s2"] * speed * k_dot)
 
 
-def tension(k, k_dot, p_abs, prm, k_ref, smooth=False):
-    """Total pulling force of one muscle [N]: spring plus damper, eq. (1), never negative
-    (a slack muscle carries no load; :func:`pull_only`, hard or smooth)."""
+def tension(k, k_dot, p_abs, prm, k_ref, smooth=False, hysteresis_force=0.0):
+    """Total pulling force of one muscle [N]: spring plus damper, eq. (1), less the
+    hysteresis force ``z`` [N] of the hysteresis variant, never negative (a slack muscle
+    carries no load; :func:`pull_only`, hard or smooth)."""
     return pull_only(spring_force(k, p_abs, prm, k_ref, smooth)
-                     + damper_force(k_dot, p_abs, prm), smooth)
+                     + damper_force(k_dot, p_abs, prm) - hysteresis_force, smooth)
 
 
 def pressure_rate(p_abs, k, k_dot, q_in, prm):

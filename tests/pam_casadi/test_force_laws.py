@@ -99,3 +99,17 @@ def test_measured_start_keeps_both_muscles_taut_on_table3():
     for i in range(tt.shape[1]):
         j = np.array(jac(y0[:, i], u[:, i], tt[0, i], prm.vector()))
         assert np.all(np.isfinite(j))
+
+
+def test_hysteresis_variant_only_pulls(params):
+    """The hysteresis force is taken off before the pull-only floor: a slack muscle with a
+    hysteresis force left over still carries no negative tension."""
+    model = build_model(False, True)
+    pa = params["p_atm_pa"]
+    # muscle 1 nearly empty and extended, its hysteresis force pulling it below zero
+    x = np.array([np.radians(20.0), 0.0, pa + 5e3, pa + 500e3, 300.0, 0.0])
+    y = np.array(model.outputs(x, params.replace(hysteresis_n=300.0).vector())).ravel()
+    assert y[3] == 0.0 and y[4] > 0.0
+    x[4] = 0.0
+    y0 = np.array(model.outputs(x, params.vector())).ravel()
+    assert y0[3] >= 0.0
