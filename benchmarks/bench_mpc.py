@@ -92,6 +92,7 @@ def bonmin_peer(params, settings, target_deg, log):
 
 
 def main(argv=None):
+    """Long on purpose: one section per README figure, in the order the README quotes them."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-nlp", action="store_true")
     ap.add_argument("--skip-dompc", action="store_true")

@@ -222,6 +222,9 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     Returns
     -------
     ClosedLoopResult
+
+    Long on purpose: most of it is this docstring and the one loop of estimator,
+    controller and plant; the metrics are :func:`loop_metrics`.
     """
     s = (ocp_settings or OcpSettings()).validate()
     loop = (loop or LoopSettings()).validate()

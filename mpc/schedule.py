@@ -31,6 +31,9 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
         ``t_s``, ``valve1``, ``valve2``, ``predicted`` (t_s, theta_deg, p1_kpa, p2_kpa),
         ``cost`` (relaxed, integer, bonmin), ``status``, ``integrality_gap`` (if bonmin),
         ``times_s``.
+
+    Long on purpose: the relaxed solve with its fallback, the rounding and the result
+    record are one sequence; the bonmin reference is :func:`_bonmin_reference`.
     """
     settings = settings or OcpSettings(horizon_s=1.0)
     ocp = RelaxedOCP(params, settings)

@@ -338,6 +338,7 @@ def _parser_calibrate(sub):
 
 
 def _parser_identify(sub):
+    """Long on purpose: argparse declarations, one per option."""
     p = sub.add_parser(
         "identify", help="refit parameters to measurements, validated on held-out data",
         description="Least-squares refit of named parameters (exact CasADi derivatives, "

@@ -104,6 +104,9 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
     -------
     (ParameterSet, dict)
         The fitted parameters and the identification record stored in the JSON.
+
+    Long on purpose: the keyword adapter between the CLI's options and the object API
+    (files in, settings built, outputs written); no logic of its own.
     """
     for path in (out, report, plot):
         if path:

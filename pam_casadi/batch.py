@@ -109,6 +109,8 @@ def simulate_batch(schedules, params_list, t_end, dt=1e-3, x0s=None, substeps=1,
     Returns
     -------
     BatchResult
+
+    Long on purpose: mostly this docstring; the body builds the inputs of one mapped call.
     """
     schedules = list(schedules)
     n = len(schedules)

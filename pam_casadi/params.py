@@ -420,7 +420,10 @@ def _number(path, key, value):
 
 
 def parameters_from_json_dict(d, path="<json>"):
-    """Parse the agreed JSON schema into a :class:`ParameterSet`; errors name the key."""
+    """Parse the agreed JSON schema into a :class:`ParameterSet`; errors name the key.
+
+    Long on purpose: one check per key of the file format, each with its own message.
+    """
     if not isinstance(d, dict):
         raise DataError(path, "the parameter file must hold one JSON object")
     missing = [k for k in REQUIRED_JSON_KEYS if k not in d and k not in _OPTIONAL_JSON_KEYS]

@@ -228,6 +228,9 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
         ``selected`` (names), ``final`` (the :class:`Model` with them), ``failed``,
         ``round_times_s`` (wall time of each round), ``fit_times_s`` (per round, each
         candidate's fit and held-out evaluation time in its worker).
+
+    Long on purpose: the selection loop (rank, accept, refit the rest) reads best as one
+    piece; its steps (fits, comparison, reporting) are the functions above.
     """
     jobs = jobs or os.cpu_count() or 1
     echo = echo or None
