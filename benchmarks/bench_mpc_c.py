@@ -6,8 +6,9 @@ Exports the controller (``pam export-c --mpc``, the ``pam mpc`` defaults: 0.5 s 
 50 Hz), builds it with ``make`` (CFLAGS as given, default -O2), runs ``example_mpc`` (the
 -10, -25, -5 deg reference on the exported plant, 0.05 deg / 1 kPa noise) ``--runs``
 times and reads its step times (thread CPU time and wall clock); the baseline in the same
-run is the Python closed loop of ``pam mpc --reference=-10,-25,-5 --estimator none`` (the
-estimator the C step has; scheme rti, the wall time of ``Controller.make_step``). Also the
+run is the Python closed loop of ``pam mpc --reference=-10,-25,-5`` (the default EKF, as
+the C step; scheme rti): the wall time of ``Controller.make_step`` (the RTI step) and of
+that plus the filter's ``make_step`` (what the C step does). Also the
 controller's RAM (``sizeof(pam_mpc_mem)``: all its state, the QP data, the condensing
 matrices, the solver's and the generated stage functions' work arrays, with a breakdown)
 and code size (``size pam_mpc.o``: text, data and bss). Prints JSON; targets of issue 15:
@@ -28,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop  # noqa: E402
+from mpc.estimator import EkfSettings, ExtendedKalmanFilter  # noqa: E402
 from mpc.export_c import export_mpc_c  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 
@@ -44,7 +46,33 @@ def _ram_breakdown(d):
             "condensing_g": 8 * (d["PAM_MPC_NGS"] + 4 * nv),
             "qp_data": 8 * (nv * nv + 3 * nv + d["PAM_MPC_NSUM"] + 6 * n + 4 * n),
             "ip_solver": 8 * (nv * nv + 6 * nv + 9 * ncon) + 4 * (ncon + nv) + nv,
-            "controller_state": 8 * (2 * 4 * n + 20)}
+            "controller_state": 8 * (2 * 4 * n + 23) + 2 * d["PAM_MPC_LINE"],
+            "ekf": 8 * (7 + 49) * 2 + 8 * 49}
+
+
+class _TimedFilter:
+    """The loop's estimator with the wall time of each ``make_step`` recorded."""
+
+    def __init__(self, inner):
+        self.inner, self.times_s = inner, []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self):
+        self.inner.reset()
+        self.times_s = []
+
+    def make_step(self, readings, applied=None):
+        t0 = time.perf_counter()
+        x = self.inner.make_step(readings, applied)
+        self.times_s.append(time.perf_counter() - t0)
+        return x
+
+
+def py_solve_s(result):
+    """The controller's per-sample wall times [s] of a closed-loop result."""
+    return result.solve_times_s
 
 
 def main(argv=None):
@@ -86,25 +114,29 @@ def _run(args, params, s, result):
                          "wall_max_us": float(wall["max_step_us"]),
                          "ram_bytes": int(last["ram_bytes"]), "lines": out[:4]})
         size = subprocess.run(["size", f"{d}/pam_mpc.o", f"{d}/pam_mpc_step.o",
-                               f"{d}/pam_mpc_gen.o"], capture_output=True, text=True,
+                               f"{d}/pam_mpc_ekf.o", f"{d}/pam_mpc_gen.o"], capture_output=True, text=True,
                               check=True).stdout.splitlines()[1:]
         sizes = {Path(r.split()[-1]).name: {"text": int(r.split()[0]), "data": int(r.split()[1]),
                                             "bss": int(r.split()[2])} for r in size}
         defs = _defines((Path(d) / "pam_mpc.h").read_text())
         defs["PAM_MPC_NCON"] = 2 * defs["PAM_MPC_NV"] + defs["PAM_MPC_NSUM"] + defs["PAM_MPC_NXROW"]
     t0 = time.perf_counter()
+    est = _TimedFilter(ExtendedKalmanFilter(params, EkfSettings(dt=s.dt)))
     py = run_closed_loop(params, params, Reference.steps_of([-10, -25, -5], 2.0), s,
-                         LoopSettings(estimator="none"), progress=None, scheme="rti")
+                         LoopSettings(), progress=None, scheme="rti", estimator=est)
     result["python_loop_s"] = time.perf_counter() - t0
     c_med = float(np.median([r["wall_median_us"] for r in runs]))
     c_cpu = float(np.median([r["cpu_median_us"] for r in runs]))
     py_med = 1e3 * py.solve_time_ms["median"]
+    py_full = float(np.median(1e6 * (np.array(est.times_s) + np.array(py_solve_s(py)))))
     result.update({
         "c_step_us": {"wall_median": c_med, "cpu_median": c_cpu,
                       "wall_max": max(r["wall_max_us"] for r in runs),
                       "cpu_max": max(r["cpu_max_us"] for r in runs), "runs": runs},
         "python_rti_step_us": {"median": py_med, "max": 1e3 * py.solve_time_ms["max"]},
+        "python_rti_plus_ekf_step_us": {"median": py_full},
         "speedup_median_wall": py_med / c_med,
+        "speedup_median_wall_with_ekf": py_full / c_med,
         "ram_bytes": runs[0]["ram_bytes"],
         "ram_breakdown_bytes": _ram_breakdown(defs),
         "code_bytes": sizes,
@@ -116,7 +148,8 @@ def _run(args, params, s, result):
     })
     print(f"C step {c_med:.0f} us median wall ({c_cpu:.0f} us CPU), max "
           f"{result['c_step_us']['cpu_max']:.0f} us CPU / {result['c_step_us']['wall_max']:.0f} us "
-          f"wall; Python RTI {py_med:.0f} us median: x{py_med / c_med:.1f}; RAM "
+          f"wall; Python RTI {py_med:.0f} us median: x{py_med / c_med:.1f} (with the EKF "
+          f"{py_full:.0f} us: x{py_full / c_med:.1f}); RAM "
           f"{result['ram_bytes']} B; code {sizes['pam_mpc.o']['text']} B text", file=sys.stderr)
 
 

@@ -5,8 +5,10 @@ builds with any C99 compiler and libm only:
 
 * ``pam_mpc_gen.c/.h`` (CasADi code generation, SX, small work arrays): the stage terms
   of :func:`stage_functions` (RK4 step with its Jacobians, tracking and terminal residuals,
-  air-term gradients, the switching gradient) and ``pam_mpc_estimate``, the state estimate
-  of the ``none`` estimator;
+  air-term gradients, the switching gradient), ``pam_mpc_advance`` (the model with
+  disturbances over any interval), the filter's RK4 step with its Jacobian and
+  ``pam_mpc_estimate``, the state estimate of the ``none`` estimator;
+* ``pam_mpc_ekf.c``: the extended Kalman filter's covariance algebra;
 * ``pam_mpc.c/.h``, ``pam_mpc_data.h`` (written here): ``pam_mpc_init``,
   ``pam_mpc_step``; the condensing; the dense QP solver; sum-up rounding with memory; the
   deadband with its exit band; the cold-start retry and the fallback to holding; all
@@ -53,13 +55,24 @@ failed); a solution of the smaller problem feasible for the larger one is its op
 number, is a failure: the controller retries from a cold start and then holds, as
 :class:`mpc.Controller` does.
 
-What the C step does not do (see the README section "Running the controller on
-hardware"): it is ``pam mpc --estimator none`` (scheme rti), not the default robust
-controller of issue 16: no EKF or MHE (angle and pressures as measured, the speed from the
-one-step prediction plus the angle innovation; the disturbances are the model's nominal
-ones), so no predictive hold and no cancellation of opposed weights (the Python controller
-uses both only with an EKF's disturbance estimate), no valve delay compensation (refused if
-the parameters hold ``valve_delay_s > 0``), held references only (no preview).
+The controller it is
+------------------
+By default (``estimator="ekf"``) the step is :class:`mpc.Controller`'s with the default
+:class:`mpc.ExtendedKalmanFilter` of ``pam mpc``: the filter of the angle, speed, pressures,
+load torque and both valves' flow scales (``pam_mpc_ekf.c``, :mod:`mpc.export_c_ekf`), the
+estimated disturbances in the QP (offset-free), the state predicted through the valve
+delay with the commands in flight (``valve_delay_s`` of the exported set; the last
+commands kept in a ring buffer), the predictive hold (both valves held while the held
+arm is predicted to stay within ``hold_band_deg``), fill and exhaust of one valve
+cancelled before sum-up rounding. ``estimator="none"`` gives the controller of
+``pam mpc --estimator none`` (speed-only estimate, angle-and-speed deadband). The tests
+require the C filter to equal the Python one (1e-9), the whole C step to give the Python
+filter + controller's valve codes sample by sample on a plant unlike the model with a
+13 ms delay, and the C closed loop to reproduce ``run_closed_loop``.
+
+Not done (see the README section "Running the controller on hardware"): the MHE, reference
+preview (the reference is held over the horizon), parameters at run time (they are baked
+in at export).
 """
 from pathlib import Path
 
@@ -70,9 +83,11 @@ from pam_casadi.actuator import build_model, code_to_weights
 from pam_casadi.errors import PamError
 from pam_casadi.export import _doc_header, generate_c, model_functions
 from pam_casadi.measurement import state_from_readings
+from pam_casadi.params import NAMES
 from pam_casadi.simulate import rk4_step_function
 
 from .estimator import EstimatorSettings
+from .export_c_ekf import EKF_RUNTIME, advance_function, ekf_defines, ekf_functions, make_filter
 from .ocp import OcpSettings
 from .rounding import RoundingSettings
 from .rti import H0, M, RtiOCP
@@ -177,15 +192,20 @@ def estimate_function(params, settings=None):
                        ["y", "x_prev", "codes"], ["x_first", "x_hat"])
 
 
-def controller_parts(params, settings=None, rounding=None, estimator=None):
-    """What the export is made of: the :class:`RtiOCP`, the stage Functions
-    (:func:`stage_functions`) and the estimate Function."""
+def controller_parts(params, settings=None, rounding=None, estimator=None, ekf=None):
+    """What the export is made of: the :class:`RtiOCP`, the generated Functions (the stage
+    terms of :func:`stage_functions`, ``pam_mpc_advance``, the filter's parts of
+    :func:`mpc.export_c_ekf.ekf_functions` with an ``ekf``) and the ``none`` estimate
+    Function."""
     settings = (settings or OcpSettings()).validate()
     est = estimator or EstimatorSettings(settings.dt, 0.5, settings.substeps)
     if abs(est.dt - settings.dt) > 1e-15:
         raise PamError(f"the estimator's dt ({est.dt}) must be the OCP's ({settings.dt})")
     rti = RtiOCP(params, settings)
-    return rti, stage_functions(rti), estimate_function(params, est)
+    funcs = stage_functions(rti) + [advance_function(rti.problem)]
+    if ekf is not None:
+        funcs += ekf_functions(ekf)
+    return rti, funcs, estimate_function(params, est)
 
 
 def _c_array(values):
@@ -197,7 +217,7 @@ def _sizes(rti, funcs, fest):
     fs = [*funcs, fest]
     ncol, goff = condensing_layout(rti)
     return {"N": n, "NB": nb, "NV": 4 * nb, "NC": 2 * nb + 3 * n, "NSUM": 2 * nb,
-            "NR": funcs[1].size1_out(0), "NRT": funcs[2].size1_out(0),
+            "NR": funcs[1].size1_out(0), "NRT": funcs[2].size1_out(0),  # stage_functions' order
             "NGS": int(goff[-1] + 3 * ncol[-1]),
             "SZ_ARG": max(f.sz_arg() for f in fs), "SZ_RES": max(f.sz_res() for f in fs),
             "SZ_IW": max(max(f.sz_iw() for f in fs), 1),
@@ -226,11 +246,31 @@ static const double H_SW[PAM_MPC_NV * PAM_MPC_NV] = {_c_array(switching_hessian(
 """
 
 
-def _header(params, rti, sizes, rounding, est):
+def _header(params, rti, sizes, rounding, est, ekf=None):
     """The text of ``pam_mpc.h`` (long: it is one template, the documented header with the
     sizes, the settings and the memory struct filled in)."""
     s = rti.s
     z = sizes
+    delay = float(params["valve_delay_s"])
+    n_delay = int(np.ceil(delay / s.dt - 1e-9))
+    line, maxseg = n_delay + 3, n_delay + 2
+    if ekf is None:
+        est_text = (f"the state estimate (angle and pressures as measured, sensor offsets "
+                    f"taken off;\n * speed = one-step model prediction + {est.speed_gain:g} * "
+                    "angle innovation / dt),")
+        hold_text = (f"sum-up rounding of the first interval with memory, the hold deadband\n * "
+                     f"({rounding.deadband_deg:g} deg, exit {rounding.deadband_exit_deg:g} deg, "
+                     f"speed below {rounding.deadband_speed_deg_s:g} deg/s)")
+        ekf_defines_text = ""
+    else:
+        est_text = ("the extended Kalman filter (angle, speed, pressures, load torque,\n * both "
+                    "valves' flow scales; pam_mpc_ekf.c), the estimated disturbances\n * in the "
+                    "prediction (offset-free),")
+        hold_text = (f"the predictive hold (both valves held while the held arm is predicted\n * "
+                     f"to stay within {rounding.hold_band_deg:g} deg of the target, "
+                     f"{rounding.deadband_exit_deg:g} deg once holding),\n * fill and exhaust of "
+                     "one valve cancelled, sum-up rounding of the first interval with memory")
+        ekf_defines_text = ekf_defines(ekf)
     return f"""/* pam_mpc.h: the valve controller of the PAM actuator, one sample per call
  * (generated by `pam export-c --mpc`; C99, no dynamic memory, libm only).
  *
@@ -241,19 +281,18 @@ def _header(params, rti, sizes, rounding, est):
  *     status = pam_mpc_step(&mem, y, theta_ref_deg, u);
  *     u[0], u[1]: valve 1 (muscle 1), valve 2 (muscle 2): +1 fill, 0 hold, -1 exhaust
  *
- * One call = the state estimate (angle and pressures as measured, sensor offsets taken
- * off; speed = one-step model prediction + {est.speed_gain:g} * angle innovation / dt), one
- * real-time iteration of the relaxed OCP (horizon {s.horizon_s:g} s = {s.n} intervals, move
+ * One call = {est_text}
+ * one real-time iteration of the relaxed OCP (horizon {s.horizon_s:g} s = {s.n} intervals, move
  * blocking into {z['NB']} blocks, condensed Gauss-Newton QP of {z['NV']} variables and
- * {z['NC']} rows condensed in place, dense interior-point solver), sum-up rounding of the
- * first interval with memory, the hold deadband ({rounding.deadband_deg:g} deg,
- * exit {rounding.deadband_exit_deg:g} deg,
- * speed below {rounding.deadband_speed_deg_s:g} deg/s) and the fallback to holding when the QP fails
+ * {z['NC']} rows condensed in place, dense interior-point solver) from the state predicted
+ * through the valve delay ({delay:g} s) with the commands in flight,
+ * {hold_text}
+ * and the fallback to holding when the QP fails
  * (after one retry from a cold start). The reference is held over the horizon.
  * Return value of pam_mpc_step: PAM_MPC_OK, PAM_MPC_DEADBAND (both valves held near the
  * target), PAM_MPC_RETRIED (the warm QP failed, the cold one did not), PAM_MPC_FALLBACK
  * (QP failed: both valves hold), PAM_MPC_BAD_INPUT (a reading not finite: both hold,
- * estimate kept).
+ * the estimate kept, or with the filter its prediction).
  * Model: the parameter set exported (see PAM_MPC_PARAMS); timings and sizes: README.
  */
 #ifndef PAM_MPC_H
@@ -279,7 +318,19 @@ def _header(params, rti, sizes, rounding, est):
 #define PAM_MPC_DEADBAND_DEG {rounding.deadband_deg!r}
 #define PAM_MPC_DEADBAND_EXIT_DEG {rounding.deadband_exit_deg!r}
 #define PAM_MPC_DEADBAND_SPEED_DEG_S {rounding.deadband_speed_deg_s!r}
-/* the disturbances the prediction uses: load torque [N m], valve flow scales [-] */
+#define PAM_MPC_HOLD_BAND_DEG {rounding.hold_band_deg!r}
+#define PAM_MPC_PREDICTIVE_HOLD {int(rounding.predictive_hold)}
+#define PAM_MPC_CANCEL_OPPOSED {int(rounding.cancel_opposed)}
+/* the estimator: 1 the extended Kalman filter with disturbance states, 0 the speed-only
+ * estimate (mpc/estimator.py, Estimator) */
+#define PAM_MPC_EKF {int(ekf is not None)}
+/* the valve delay [s]: commands act PAM_MPC_DELAY_S after they are sent; the last
+ * PAM_MPC_LINE commands are kept (the valve line); at most PAM_MPC_MAXSEG valve segments
+ * per prediction through the delay */
+#define PAM_MPC_DELAY_S {delay!r}
+#define PAM_MPC_LINE {line}
+#define PAM_MPC_MAXSEG {maxseg}
+{ekf_defines_text}/* the disturbances' nominal values: load torque [N m], valve flow scales [-] */
 #define PAM_MPC_D_INIT {_c_array(rti.problem.disturbances.nominal)}
 #define PAM_MPC_ND {rti.problem.disturbances.n_d}
 
@@ -297,6 +348,12 @@ typedef struct {{
   double sur[6];              /* sum-up rounding memory [s] */
   double held_for;            /* target the deadband holds for (hysteresis) */
   int holding;
+  double d[PAM_MPC_ND];       /* disturbances of the prediction: the estimate, or nominal */
+  long n_sent;                /* commands sent (= samples) */
+  signed char line[2 * PAM_MPC_LINE];  /* the last commands sent (ring buffer) */
+  /* the filter (PAM_MPC_EKF): z = [theta, omega, p1, p2, T_L, s1, s2], covariance of
+   * z / ZSCALE (column-major), their prior, work */
+  double ekf_z[7], ekf_p[49], ekf_zp[7], ekf_pp[49], ekf_tmp[49];
   /* records (read freely) */
   long n_steps, n_fallbacks, n_deadband_holds, n_cold_retries;
   long n_full_qp;             /* QPs that needed the state-bound rows */
@@ -331,8 +388,27 @@ typedef struct {{
 void pam_mpc_init(pam_mpc_mem* mem);
 /* One sample: readings y[3] (deg, kPa, kPa), held reference [deg] -> valve codes u[2]. */
 int pam_mpc_step(pam_mpc_mem* mem, const double y[3], double reference_deg, double u[2]);
-/* The controller part alone, from a state estimate x[4] [rad, rad/s, Pa abs, Pa abs]. */
+/* The controller part alone, from a state estimate x[4] [rad, rad/s, Pa abs, Pa abs] and
+ * disturbance estimates d[PAM_MPC_ND] (load torque [N m], flow scales of valves 1, 2 [-];
+ * d = NULL: the model's own and the speed-and-angle deadband instead of the predictive
+ * hold, as mpc.Controller.make_step without a disturbance). */
+int pam_mpc_control_d(pam_mpc_mem* mem, const double x[4], const double* d,
+                      double reference_deg, double u[2]);
+/* pam_mpc_control_d(mem, x, NULL, reference_deg, u) */
 int pam_mpc_control(pam_mpc_mem* mem, const double x[4], double reference_deg, double u[2]);
+/* The filter's update with readings y[3] (NULL: the prior only); z, P in mem->ekf_z, ekf_p.
+ * 1 if the prediction failed (the estimate restarts from the readings). */
+int pam_mpc_ekf_update(pam_mpc_mem* mem, const double* y);
+/* Tell the controller that the valves were commanded u[2] at this sample instead of by
+ * pam_mpc_step (a manual override, an interlock): the filter and the delay line use it. */
+void pam_mpc_sent(pam_mpc_mem* mem, const double u[2]);
+/* The filter's state z[7] and scaled covariance p[49] (column-major; see PAM_MPC_EKF_ZSCALE). */
+void pam_mpc_filter_state(const pam_mpc_mem* mem, double z[7], double p[49]);
+/* The disturbances pam_mpc_rti and pam_mpc_qp_data predict with (NULL: nominal). */
+void pam_mpc_set_disturbance(pam_mpc_mem* mem, const double* d);
+/* What the valves do over [t0, t1] (s since the first sample) after the commands sent:
+ * up to PAM_MPC_MAXSEG segments of mode weights w[6] and length h [s]; their number. */
+int pam_mpc_segments(const pam_mpc_mem* mem, double t0, double t1, double w[][6], double* h);
 /* One real-time iteration from x[4] with previous weights w_prev[6] at the inputs u_bar
  * (4 x N column-major, NULL: all valves holding); u_new: the relaxed solution (4 x N).
  * Returns 0 on success. */
@@ -373,6 +449,7 @@ RUNTIME = r'''/* pam_mpc.c: the controller step (see pam_mpc.h).
 static const double D_NOM[PAM_MPC_ND] = PAM_MPC_D_INIT;
 static const double PI = 3.14159265358979323846;
 static const double ZERO[4 * N] = {0.0};  /* u_bar = NULL: all valves holding */
+static const double HOLD[6] = {0.0, 1.0, 0.0, 0.0, 1.0, 0.0};
 
 long pam_mpc_mem_size(void) { return (long)sizeof(pam_mpc_mem); }
 
@@ -389,6 +466,7 @@ static void weights_of(const double codes[2], double w[6]) {
 void pam_mpc_init(pam_mpc_mem* mem) {
   memset(mem, 0, sizeof *mem);
   weights_of(mem->codes, mem->w_prev);
+  memcpy(mem->d, D_NOM, sizeof mem->d);
 }
 
 /* Cholesky of the n x n column-major k in place (lower); 0 on success */
@@ -539,7 +617,7 @@ static int build_k(pam_mpc_mem* m, int nc, double shift) {
  * state-bound sides of xrow; primal-dual interior point (Mehrotra). 0 on success, du in
  * m->du. */
 static int qp_solve(pam_mpc_mem* m, int nxrow) {
-  int i, j, l, it, nc = 0;
+  int i, j, l, it, nc = 0, stalled;
   double gmax = 0;
   for (j = 0; j < NV; ++j) {
     m->fixed[j] = m->ubx[j] - m->lbx[j] < 1e-12;
@@ -566,6 +644,7 @@ static int qp_solve(pam_mpc_mem* m, int nxrow) {
     m->s[i] = r > 0.1 ? r : 0.1;
     m->z[i] = 1.0;
   }
+  double mu_prev = BIG;
   for (it = 0; it < PAM_MPC_QP_MAX_ITER; ++it) {
     double mu = 0, res_d = 0, res_p = 0, a_aff, mu_aff = 0, sigma, alpha;
     /* residuals: rd = h du + g - C'z, rp = C du - b - s */
@@ -619,9 +698,15 @@ static int qp_solve(pam_mpc_mem* m, int nxrow) {
     for (i = 0; i < nc; ++i) mu_aff += (m->s[i] + a_aff * m->dsa[i]) * (m->z[i] + a_aff * m->dza[i]);
     mu_aff /= nc > 0 ? nc : 1;
     sigma = mu > 0 ? pow(mu_aff / mu, 3) : 0.0;
+    /* Mehrotra's corrector can cycle on degenerate QPs (seen: mu alternating near 1e-3
+     * with converged residuals); after a step that did not halve mu, take the first-order
+     * centred step instead (sigma >= 0.3), which makes steady progress */
+    stalled = mu > 0.5 * mu_prev;
+    mu_prev = mu;
+    if (stalled && sigma < 0.3) sigma = 0.3;
     /* corrector */
     for (i = 0; i < nc; ++i)
-      m->ds[i] = -m->s[i] * m->z[i] - m->dsa[i] * m->dza[i] + sigma * mu;
+      m->ds[i] = -m->s[i] * m->z[i] - (stalled ? 0.0 : m->dsa[i] * m->dza[i]) + sigma * mu;
     ip_direction(m, nc, m->dx, m->ds, m->dz);
     alpha = max_step(nc, m->s, m->ds);
     {
@@ -677,12 +762,12 @@ static int condense_interval(pam_mpc_mem* m, int k, double* x, const double* uk,
                              const double* ref) {
   double r[PAM_MPC_NR], dr[4 * PAM_MPC_NR], dax[4], dau[4], xn[4], a[16], b[16], col[4];
   int n = k > 0 ? NCOL[k - 1] : 0, o = OWNER[k], i, j, l;
-  if (call(pam_mpc_terms, m, x, uk, ref, D_NOM, r, dr, dax, dau)) return 1;
+  if (call(pam_mpc_terms, m, x, uk, ref, m->d, r, dr, dax, dau)) return 1;
   add_residuals(m, r, dr, PAM_MPC_NR, n);
   for (j = 0; j < n; ++j)
     for (i = 0; i < 4; ++i) m->g[j] += dax[i] * m->gk[i + 4 * j];
   for (i = 0; i < 4; ++i) m->g[4 * o + i] += dau[i];
-  if (call(pam_mpc_stage, m, x, uk, D_NOM, 0, xn, a, b, 0)) return 1;
+  if (call(pam_mpc_stage, m, x, uk, m->d, 0, xn, a, b, 0)) return 1;
   for (j = 0; j < n; ++j) {
     for (i = 0; i < 4; ++i) {
       double v = 0;
@@ -840,17 +925,133 @@ static int in_deadband(pam_mpc_mem* m, const double x[4], double ref) {
   return inside;
 }
 
+static int advance(pam_mpc_mem* m, const double x[4], const double w[6], const double* d,
+                   double h, double xn[4]) {
+  m->arg[0] = x; m->arg[1] = w; m->arg[2] = d; m->arg[3] = &h;
+  m->res[0] = xn;
+  return pam_mpc_advance(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* Whether holding both valves from x keeps the predicted angle within the hold band of
+ * ref over the horizon (Controller.hold_predicted): PAM_MPC_HOLD_BAND_DEG, or the exit
+ * band while already holding for the same target. */
+static int hold_predicted(pam_mpc_mem* m, const double x[4], double ref) {
+  double band = PAM_MPC_HOLD_BAND_DEG, xs[4], xn[4];
+  int inside = PAM_MPC_HOLD_BAND_DEG > 0, k;
+  if (m->holding && m->held_for == ref && PAM_MPC_DEADBAND_EXIT_DEG > band)
+    band = PAM_MPC_DEADBAND_EXIT_DEG;
+  memcpy(xs, x, sizeof xs);
+  for (k = 0; inside && k <= N; ++k) {
+    double th = xs[0] * (180.0 / PI);
+    if (!isfinite(th) || !(fabs(th - ref) < band)) inside = 0;
+    if (inside && k < N) {
+      if (advance(m, xs, HOLD, m->d, PAM_MPC_DT, xn)) inside = 0;
+      memcpy(xs, xn, sizeof xs);
+    }
+  }
+  m->holding = inside;
+  m->held_for = ref;
+  return inside;
+}
+
+int pam_mpc_segments(const pam_mpc_mem* m, double t0, double t1, double w[][6], double* h) {
+  double cur[2] = {0.0, 0.0}, te = t1 - t0, start = 0.0;
+  int n = 0;
+  long j = m->n_sent - PAM_MPC_LINE;
+  if (te <= 1e-12) return 0;
+  for (j = j < 0 ? 0 : j; j < m->n_sent; ++j) {
+    double ta = j * PAM_MPC_DT + PAM_MPC_DELAY_S;
+    const signed char* c = m->line + 2 * (j % PAM_MPC_LINE);
+    if (ta <= t0 + 1e-12) {
+      cur[0] = c[0];
+      cur[1] = c[1];
+    } else if (ta < t1 - 1e-12) {
+      if (ta - t0 - start > 1e-12 && n < PAM_MPC_MAXSEG) {
+        weights_of(cur, w[n]);
+        h[n++] = ta - t0 - start;
+      }
+      start = ta - t0;
+      cur[0] = c[0];
+      cur[1] = c[1];
+    }
+  }
+  if (te - start > 1e-12 && n < PAM_MPC_MAXSEG) {
+    weights_of(cur, w[n]);
+    h[n++] = te - start;
+  }
+  return n;
+}
+
+/* The state when this sample's command starts acting (Controller.predict_arrival): x
+ * propagated over the valve delay through the commands in flight; x if not finite. */
+static void predict_arrival(pam_mpc_mem* m, const double x[4], double xa[4]) {
+  double seg_w[PAM_MPC_MAXSEG][6], seg_h[PAM_MPC_MAXSEG], xn[4], t_k = m->n_sent * PAM_MPC_DT;
+  int ns, s, i, ok = 1;
+  memcpy(xa, x, sizeof(double) * 4);
+  if (!(PAM_MPC_DELAY_S > 0)) return;
+  ns = pam_mpc_segments(m, t_k, t_k + PAM_MPC_DELAY_S, seg_w, seg_h);
+  for (s = 0; s < ns && ok; ++s) {
+    ok = !advance(m, xa, seg_w[s], m->d, seg_h[s], xn);
+    memcpy(xa, xn, sizeof xn);
+  }
+  for (i = 0; i < 4; ++i) ok = ok && isfinite(xa[i]);
+  if (!ok) memcpy(xa, x, sizeof(double) * 4);
+}
+
 static void shift_warm(pam_mpc_mem* m) {
   memmove(m->u_warm, m->u_sol + 4, sizeof(double) * 4 * (N - 1));
   memcpy(m->u_warm + 4 * (N - 1), m->u_sol + 4 * (N - 1), sizeof(double) * 4);
   m->has_warm = 1;
 }
 
-int pam_mpc_control(pam_mpc_mem* m, const double x[4], double reference_deg, double u[2]) {
+/* fill and exhaust of a valve at once: the common part moved to hold (cancel_opposed) */
+static void cancel_opposed(double w[6]) {
+  int v;
+  for (v = 0; v < 6; v += 3) {
+    double c = w[v] < w[v + 2] ? w[v] : w[v + 2];
+    w[v] -= c;
+    w[v + 2] -= c;
+    w[v + 1] += 2 * c;
+  }
+}
+
+/* record the command sent at this sample (the valve line of the delay) */
+static void send(pam_mpc_mem* m, const double u[2]) {
+  m->codes[0] = u[0];
+  m->codes[1] = u[1];
+  weights_of(m->codes, m->w_prev);
+  m->line[2 * (m->n_sent % PAM_MPC_LINE)] = (signed char)u[0];
+  m->line[2 * (m->n_sent % PAM_MPC_LINE) + 1] = (signed char)u[1];
+  m->n_sent++;
+  m->n_steps++;
+}
+
+void pam_mpc_sent(pam_mpc_mem* m, const double u[2]) { send(m, u); }
+
+void pam_mpc_filter_state(const pam_mpc_mem* m, double z[7], double p[49]) {
+  memcpy(z, m->ekf_z, sizeof m->ekf_z);
+  memcpy(p, m->ekf_p, sizeof m->ekf_p);
+}
+
+void pam_mpc_set_disturbance(pam_mpc_mem* m, const double* d) {
+  memcpy(m->d, d ? d : D_NOM, sizeof m->d);
+}
+
+int pam_mpc_control_d(pam_mpc_mem* m, const double x_est[4], const double* d,
+                      double reference_deg, double u[2]) {
   static const double CODES[3] = {1.0, 0.0, -1.0};
-  int rc, status = PAM_MPC_OK, v;
-  double w[6];
+  int rc, status = PAM_MPC_OK, v, predictive = PAM_MPC_PREDICTIVE_HOLD && d != 0;
+  double w[6], x[4];
   u[0] = u[1] = 0.0;
+  pam_mpc_set_disturbance(m, d);
+  predict_arrival(m, x_est, x);
+  if (predictive && hold_predicted(m, x, reference_deg)) {
+    m->has_warm = 0;   /* the plan is to hold: no QP needed */
+    memset(m->sur, 0, sizeof m->sur);
+    m->n_deadband_holds++;
+    send(m, u);
+    return PAM_MPC_DEADBAND;
+  }
   rc = pam_mpc_rti(m, x, reference_deg, m->w_prev, m->has_warm ? m->u_warm : 0, m->u_sol);
   if (rc && m->has_warm) {
     rc = pam_mpc_rti(m, x, reference_deg, m->w_prev, 0, m->u_sol);
@@ -864,13 +1065,14 @@ int pam_mpc_control(pam_mpc_mem* m, const double x[4], double reference_deg, dou
     m->has_warm = 0;
     memset(m->sur, 0, sizeof m->sur);
     status = PAM_MPC_FALLBACK;
-  } else if (in_deadband(m, x, reference_deg)) {
+  } else if (!predictive && in_deadband(m, x, reference_deg)) {
     shift_warm(m);
     memset(m->sur, 0, sizeof m->sur);
     m->n_deadband_holds++;
     status = PAM_MPC_DEADBAND;
   } else {
     first_weights(m->u_sol, w);
+    if (predictive && PAM_MPC_CANCEL_OPPOSED) cancel_opposed(w);
     for (v = 0; v < 2; ++v) {  /* sum-up rounding: acc += a dt, m = argmax, acc_m -= dt */
       double* acc = m->sur + 3 * v;
       int i, best = 0;
@@ -881,31 +1083,42 @@ int pam_mpc_control(pam_mpc_mem* m, const double x[4], double reference_deg, dou
     }
     shift_warm(m);
   }
-  m->codes[0] = u[0];
-  m->codes[1] = u[1];
-  weights_of(m->codes, m->w_prev);
-  m->n_steps++;
+  send(m, u);
   return status;
 }
 
+int pam_mpc_control(pam_mpc_mem* m, const double x[4], double reference_deg, double u[2]) {
+  return pam_mpc_control_d(m, x, 0, reference_deg, u);
+}
+
 int pam_mpc_step(pam_mpc_mem* m, const double y[3], double reference_deg, double u[2]) {
-  double x_first[4], x_hat[4];
   if (!isfinite(y[0]) || !isfinite(y[1]) || !isfinite(y[2]) || !isfinite(reference_deg)) {
     u[0] = u[1] = 0.0;
-    m->codes[0] = m->codes[1] = 0.0;
-    weights_of(m->codes, m->w_prev);
+#if PAM_MPC_EKF
+    if (m->has_est) pam_mpc_ekf_update(m, 0);   /* the prior: no readings to correct it */
+#endif
+    send(m, u);
     m->n_fallbacks++;
     return PAM_MPC_BAD_INPUT;
   }
-  m->arg[0] = y;
-  m->arg[1] = m->x_est;
-  m->arg[2] = m->codes;
-  m->res[0] = x_first;
-  m->res[1] = x_hat;
-  if (pam_mpc_estimate(m->arg, m->res, m->iw, m->w, 0)) return PAM_MPC_BAD_INPUT;
-  memcpy(m->x_est, m->has_est ? x_hat : x_first, sizeof m->x_est);
-  m->has_est = 1;
-  return pam_mpc_control(m, m->x_est, reference_deg, u);
+#if PAM_MPC_EKF
+  pam_mpc_ekf_update(m, y);
+  memcpy(m->x_est, m->ekf_z, sizeof m->x_est);
+  return pam_mpc_control_d(m, m->x_est, m->ekf_z + 4, reference_deg, u);
+#else
+  {
+    double x_first[4], x_hat[4];
+    m->arg[0] = y;
+    m->arg[1] = m->x_est;
+    m->arg[2] = m->codes;
+    m->res[0] = x_first;
+    m->res[1] = x_hat;
+    if (pam_mpc_estimate(m->arg, m->res, m->iw, m->w, 0)) return PAM_MPC_BAD_INPUT;
+    memcpy(m->x_est, m->has_est ? x_hat : x_first, sizeof m->x_est);
+    m->has_est = 1;
+    return pam_mpc_control_d(m, m->x_est, 0, reference_deg, u);
+  }
+#endif
 }
 '''
 
@@ -917,6 +1130,12 @@ EXAMPLE = r'''/* example_mpc: the exported controller in closed loop on the expo
  * Reference: -10, -25, -5 deg, 2 s each; the controller runs every PAM_MPC_DT s.
  *
  *   example_mpc [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE.csv]
+ *               [--plant NAME=VALUE ...]
+ *
+ * --plant sets a parameter of the plant only (names and units: pam_model.h), to try the
+ * controller on a plant unlike its model, e.g. --plant load_torque_nm=0.5
+ * --plant C_m3_per_s_pa=3e-8 --plant valve_delay_s=0.01 (the plant's valves act
+ * valve_delay_s after each command, to the plant's 0.1 ms step).
  *
  * Prints per reference step: target_deg=... steady_error_deg=... switches=...
  * (steady error: |mean(theta) - target| over the step's last quarter, noise-free angle;
@@ -977,14 +1196,28 @@ int main(int argc, char** argv) {
   static casadi_real w[4096];
   FILE* ft = NULL;
   casadi_int n_arg, n_res, n_iw, n_w;
+  static const char* const names[PAM_NP] = PAM_PARAM_NAMES;
+  double delay = 0.0, ua[2];
+  int q_delay = -1;
   rng_state = 0x9E3779B97F4A7C15ULL;
   for (i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--noise-deg") && i + 1 < argc) noise_deg = atof(argv[++i]);
     else if (!strcmp(argv[i], "--noise-kpa") && i + 1 < argc) noise_kpa = atof(argv[++i]);
     else if (!strcmp(argv[i], "--seed") && i + 1 < argc) rng_state += 0x2545F4914F6CDD1DULL * (uint64_t)atol(argv[++i]);
     else if (!strcmp(argv[i], "--trace") && i + 1 < argc) trace = argv[++i];
-    else { fprintf(stderr, "usage: %s [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE]\n", argv[0]); return 2; }
+    else if (!strcmp(argv[i], "--plant") && i + 1 < argc) {
+      const char* arg_i = argv[++i];
+      const char* eq = strchr(arg_i, '=');
+      int q, found = -1;
+      for (q = 0; eq && q < PAM_NP; ++q)
+        if ((size_t)(eq - arg_i) == strlen(names[q]) && !strncmp(arg_i, names[q], eq - arg_i)) found = q;
+      if (found < 0) { fprintf(stderr, "--plant %s: not NAME=VALUE of a parameter in pam_model.h\n", arg_i); return 2; }
+      p[found] = atof(eq + 1);
+    }
+    else { fprintf(stderr, "usage: %s [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE] [--plant NAME=VALUE]\n", argv[0]); return 2; }
   }
+  for (i = 0; i < PAM_NP; ++i) if (!strcmp(names[i], "valve_delay_s")) q_delay = i;
+  if (q_delay >= 0) delay = p[q_delay];
   pam_step_work(&n_arg, &n_res, &n_iw, &n_w);
   if (n_iw > 64 || n_w > 4096) { fprintf(stderr, "plant work too large\n"); return 1; }
   pam_outputs_work(&n_arg, &n_res, &n_iw, &n_w);
@@ -1015,8 +1248,11 @@ int main(int argc, char** argv) {
     c2[k] = u[1];
     if (ft) fprintf(ft, "%.4f,%d,%d,%.10f,%.10f,%.10f,%d,%.2f,%d\n", k * PAM_MPC_DT, (int)u[0],
                     (int)u[1], out[0], out[1], out[2], status, times[k], mem.qp_iterations);
-    for (j = 0; j < n_sub; ++j) { /* the plant over one sample */
-      arg[0] = x; arg[1] = u; arg[2] = p; arg[3] = &dt_plant; res[0] = xn;
+    for (j = 0; j < n_sub; ++j) { /* the plant over one sample, the valves delay commands */
+      long c = (long)floor((k * PAM_MPC_DT + (j + 0.5) * PLANT_DT - delay) / PAM_MPC_DT);
+      ua[0] = c < 0 ? 0.0 : c1[c];
+      ua[1] = c < 0 ? 0.0 : c2[c];
+      arg[0] = x; arg[1] = ua; arg[2] = p; arg[3] = &dt_plant; res[0] = xn;
       if (pam_step(arg, res, iw, w, 0)) { fprintf(stderr, "pam_step failed\n"); return 1; }
       memcpy(x, xn, sizeof x);
     }
@@ -1050,19 +1286,23 @@ int main(int argc, char** argv) {
 }
 '''
 
-MAKEFILE = """# Builds pam_mpc.o (the controller: pam_mpc.c + pam_mpc_gen.c in one relocatable
-# object, for a firmware build), libpam_mpc.so (the same, for tests and tools) and
-# example_mpc (closed loop on the exported plant pam_model.c). Honours CC and CFLAGS:
+MAKEFILE = """# Builds pam_mpc.o (the controller: pam_mpc.c, pam_mpc_ekf.c and pam_mpc_gen.c in one
+# relocatable object, for a firmware build), libpam_mpc.so (the same, for tests and tools)
+# and example_mpc (closed loop on the exported plant pam_model.c). Honours CC and CFLAGS:
 #   make CC=arm-none-eabi-gcc CFLAGS="-O2 -mcpu=cortex-m7" pam_mpc.o
 CC ?= cc
 LD ?= ld
 CFLAGS ?= -O2
 ALL_CFLAGS = $(CFLAGS) -std=c99 -fPIC
+CTRL = pam_mpc_step.o pam_mpc_ekf.o pam_mpc_gen.o
 
 all: libpam_mpc.so example_mpc pam_mpc.o
 
 pam_mpc_step.o: pam_mpc.c pam_mpc.h pam_mpc_data.h pam_mpc_gen.h
 \t$(CC) $(ALL_CFLAGS) -c -o $@ pam_mpc.c
+
+pam_mpc_ekf.o: pam_mpc_ekf.c pam_mpc.h pam_mpc_gen.h
+\t$(CC) $(ALL_CFLAGS) -c -o $@ pam_mpc_ekf.c
 
 pam_mpc_gen.o: pam_mpc_gen.c pam_mpc_gen.h
 \t$(CC) $(ALL_CFLAGS) -c -o $@ pam_mpc_gen.c
@@ -1070,15 +1310,14 @@ pam_mpc_gen.o: pam_mpc_gen.c pam_mpc_gen.h
 pam_model.o: pam_model.c pam_model.h
 \t$(CC) $(ALL_CFLAGS) -c -o $@ pam_model.c
 
-pam_mpc.o: pam_mpc_step.o pam_mpc_gen.o
-\t$(LD) -r -o $@ pam_mpc_step.o pam_mpc_gen.o
+pam_mpc.o: $(CTRL)
+\t$(LD) -r -o $@ $(CTRL)
 
-libpam_mpc.so: pam_mpc_step.o pam_mpc_gen.o
-\t$(CC) $(ALL_CFLAGS) -shared -o $@ pam_mpc_step.o pam_mpc_gen.o -lm
+libpam_mpc.so: $(CTRL)
+\t$(CC) $(ALL_CFLAGS) -shared -o $@ $(CTRL) -lm
 
-example_mpc: example_mpc.c pam_mpc.h pam_model.h pam_mpc_step.o pam_mpc_gen.o pam_model.o
-\t$(CC) $(ALL_CFLAGS) -D_POSIX_C_SOURCE=199309L -o $@ example_mpc.c pam_mpc_step.o \\
-\t\tpam_mpc_gen.o pam_model.o -lm
+example_mpc: example_mpc.c pam_mpc.h pam_model.h $(CTRL) pam_model.o
+\t$(CC) $(ALL_CFLAGS) -D_POSIX_C_SOURCE=199309L -o $@ example_mpc.c $(CTRL) pam_model.o -lm
 
 clean:
 \trm -f libpam_mpc.so example_mpc *.o
@@ -1086,11 +1325,15 @@ clean:
 .PHONY: all clean
 """
 
-FILES = ("pam_mpc.h", "pam_mpc_data.h", "pam_mpc.c", f"{GEN}.h", f"{GEN}.c", "pam_model.h",
+FILES = ("pam_mpc.h", "pam_mpc_data.h", "pam_mpc.c", "pam_mpc_ekf.c", f"{GEN}.h", f"{GEN}.c", "pam_model.h",
          "pam_model.c", "example_mpc.c", "Makefile")
 
 
-def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
+ESTIMATORS = ("ekf", "none")
+
+
+def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False, estimator="ekf",
+                 ekf_settings=None):
     """Write the controller's C folder (see the module docstring).
 
     Parameters
@@ -1098,11 +1341,17 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
     out_dir : str or Path
         Refused if it exists and is not empty, unless ``force``.
     params : ParameterSet
-        The controller's model (and the example's plant).
+        The controller's model (and the example's plant); its ``valve_delay_s`` is the delay
+        the prediction accounts for.
     settings : OcpSettings, optional
         Horizon, dt and weights of the OCP (those of ``pam mpc`` by default).
     rounding : RoundingSettings, optional
-        The deadband.
+        The deadband, the predictive hold and the cancellation of opposed weights.
+    estimator : {"ekf", "none"}
+        The controller of ``pam mpc`` (default): the extended Kalman filter with the
+        disturbance states, the predictive hold; or that of ``pam mpc --estimator none``.
+    ekf_settings : EkfSettings, optional
+        The filter's tuning (default that of ``pam mpc``).
 
     Returns
     -------
@@ -1111,9 +1360,9 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
     """
     settings = (settings or OcpSettings()).validate()
     rounding = (rounding or RoundingSettings()).validate()
-    if float(params["valve_delay_s"]) > 0:
-        raise PamError(f"valve_delay_s = {params['valve_delay_s']} s: the C controller has no "
-                       "delay compensation yet (export with valve_delay_s = 0)")
+    if estimator not in ESTIMATORS:
+        raise PamError(f"unknown estimator {estimator!r} for the C controller; choose one of "
+                       f"{', '.join(ESTIMATORS)}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise PamError(f"{out}: exists and is not a folder")
@@ -1121,23 +1370,32 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False):
         raise PamError(f"{out}: folder exists and is not empty; nothing written "
                        "(pass --force to replace its files)")
     est = EstimatorSettings(settings.dt, 0.5, settings.substeps)
-    rti, funcs, fest = controller_parts(params, settings, rounding, est)
+    ekf = make_filter(params, settings.dt, ekf_settings) if estimator == "ekf" else None
+    rti, funcs, fest = controller_parts(params, settings, rounding, est, ekf)
     sizes = _sizes(rti, funcs, fest)
     out.mkdir(parents=True, exist_ok=True)
     src, hdr = generate_c([*funcs, fest], GEN)
     (out / f"{GEN}.c").write_text(src)
     (out / f"{GEN}.h").write_text(hdr)
-    (out / "pam_mpc.h").write_text(_header(params, rti, sizes, rounding, est))
+    (out / "pam_mpc.h").write_text(_header(params, rti, sizes, rounding, est, ekf))
     (out / "pam_mpc_data.h").write_text(_data_header(rti))
     (out / "pam_mpc.c").write_text(RUNTIME)
+    (out / "pam_mpc_ekf.c").write_text(EKF_RUNTIME if ekf is not None else NO_EKF)
     outputs = build_model().outputs
     plant = [f for f in model_functions(params) if f.name() == "pam_step"] + [outputs]
     src, hdr = generate_c(plant, "pam_model")
     note = ("/* pam_model.h: the plant of example_mpc.c, pam_step (RK4) and pam_outputs(x, p) ->\n"
             " * [theta deg, p1 kPa, p2 kPa (sensor readings, gauge), force1, force2 N, k1, k2]\n"
             " * of `pam export-c` (only these two functions here). */\n")
-    (out / "pam_model.h").write_text(note + _doc_header(params, False, 1) + hdr)
+    names = "#define PAM_PARAM_NAMES {" + ", ".join(f'"{n}"' for n in NAMES) + "}\n"
+    (out / "pam_model.h").write_text(note + _doc_header(params, False, 1) + names + hdr)
     (out / "pam_model.c").write_text(src)
     (out / "example_mpc.c").write_text(EXAMPLE)
     (out / "Makefile").write_text(MAKEFILE)
     return [out / f for f in FILES]
+
+
+NO_EKF = """/* pam_mpc_ekf.c: exported with the speed-only estimate (no filter). */
+#include "pam_mpc.h"
+int pam_mpc_ekf_update(pam_mpc_mem* mem, const double* y) { (void)mem; (void)y; return 1; }
+"""

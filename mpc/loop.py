@@ -116,6 +116,8 @@ class ClosedLoopResult:
         The plant trace, :data:`LOG_COLUMNS` (one row per sample and the final state).
     estimates : dict
         ``t_s`` and the disturbance estimates per sample (empty for ``none``).
+    solve_times_s : list of float
+        The controller's wall time of each sample [s] (:attr:`mpc.Controller.solve_times_s`).
     """
 
     tracking_rmse_deg: float
@@ -130,6 +132,7 @@ class ClosedLoopResult:
     estimator: dict = field(default_factory=dict)
     log: dict = field(default_factory=dict, repr=False)
     estimates: dict = field(default_factory=dict, repr=False)
+    solve_times_s: list = field(default_factory=list, repr=False)
 
     def to_dict(self):
         """The figures of merit as a dict (the ``pam mpc --json`` keys)."""
@@ -264,7 +267,7 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
                   "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa, "seed": loop.seed,
                   "estimator": est.kind, "valve_delay_s": ctrl.delay_s},
         estimator={"kind": est.kind, "disturbance": est.disturbance, "truth": truth},
-        log=log, estimates=estimates)
+        log=log, estimates=estimates, solve_times_s=list(ctrl.solve_times_s))
 
 
 def _record_estimate(estimates, t, disturbance):

@@ -103,10 +103,13 @@ def cmd_export_c(args):
         if args.baked or args.substeps != 1:
             raise PamError("--baked and --substeps are options of the dynamics export, not "
                            "of --mpc")
+    elif args.estimator != "ekf":
+        raise PamError("--estimator is an option of --mpc")
+    if args.mpc:
         from mpc import OcpSettings
         from mpc.export_c import export_mpc_c
         files = export_mpc_c(args.out, params, OcpSettings(horizon_s=args.horizon, dt=args.dt),
-                             force=args.force)
+                             force=args.force, estimator=args.estimator)
         example = "example_mpc"
     else:
         from pam_casadi.export import export_c
@@ -581,8 +584,12 @@ def _parser_export_c(sub):
                    help="RK4 sub-steps inside one pam_step call (default 1)")
     p.add_argument("--mpc", action="store_true",
                    help="export the valve controller instead: pam_mpc_init / pam_mpc_step "
-                   "(estimate, one RTI of the relaxed OCP, QP solver, sum-up rounding, "
-                   "deadband, hold fallback), the plant and example_mpc.c (closed loop)")
+                   "(the EKF with disturbance states, prediction through the valve delay, one "
+                   "RTI of the relaxed OCP, QP solver, predictive hold, sum-up rounding, hold "
+                   "fallback), the plant and example_mpc.c (closed loop)")
+    p.add_argument("--estimator", choices=("ekf", "none"), default="ekf",
+                   help="with --mpc: the controller of pam mpc (ekf, default) or of "
+                   "pam mpc --estimator none (speed-only estimate, deadband)")
     p.add_argument("--horizon", type=positive, default=0.5, metavar="S",
                    help="with --mpc: prediction horizon [s] (default 0.5, as pam mpc)")
     p.add_argument("--dt", type=positive, default=0.02, metavar="S",
