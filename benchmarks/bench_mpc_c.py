@@ -13,6 +13,13 @@ controller's RAM (``sizeof(pam_mpc_mem)``: all its state, the QP data, the conde
 matrices, the solver's and the generated stage functions' work arrays, with a breakdown)
 and code size (``size pam_mpc.o``: text, data and bss). Prints JSON; targets of issue 15:
 median C step >= 10x faster than Python and <= 0.3 ms, worst case <= 1 ms, RAM < 64 kB.
+
+``--plants N`` (default 20): the C controller on the mismatched plants of
+``benchmarks/bench_robust_mpc.py`` (the same seeded draw: valve delay, Coulomb friction,
+dead volume, C, K_S, force scale), set on the exported plant with ``example_mpc --plant``,
+the controller told the plant's valve delay (``--delay``, as there) and nothing else, noise
+seed = plant number: steady error per step (issue 16's bar 0.5 deg), switches against the
+nominal plant's (bar 1.5x), fallbacks.
 """
 import argparse
 import json
@@ -27,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop  # noqa: E402
 from mpc.estimator import EkfSettings, ExtendedKalmanFilter  # noqa: E402
@@ -48,6 +56,40 @@ def _ram_breakdown(d):
             "ip_solver": 8 * (nv * nv + 6 * nv + 9 * ncon) + 4 * (ncon + nv) + nv,
             "controller_state": 8 * (2 * 4 * n + 23) + 2 * d["PAM_MPC_LINE"],
             "ekf": 8 * (7 + 49) * 2 + 8 * 49}
+
+
+def _example(folder, *args):
+    out = subprocess.run([f"{folder}/example_mpc", *args], capture_output=True, text=True,
+                         check=True).stdout.splitlines()
+    err = [float(v) for v in re.findall(r"steady_error_deg=(\S+)", "\n".join(out[:3]))]
+    counts = dict(re.findall(r"(\w+)=(\d+)", out[3]))
+    return {"steady_error_deg": err,
+            "switches": int(counts["switches_valve1"]) + int(counts["switches_valve2"]),
+            "fallbacks": int(counts["fallbacks"])}
+
+
+def _plants(folder, nominal, n):
+    """The C loop on the drawn plants of bench_robust_mpc (see the module docstring)."""
+    from bench_robust_mpc import TARGETS, draw_plants
+    nom = _example(folder)
+    rows = []
+    for i, changes in enumerate(draw_plants(nominal, n), start=1):
+        args = ["--seed", str(i), "--delay", repr(changes["valve_delay_s"])]
+        for name, v in changes.items():
+            args += ["--plant", f"{name}={v!r}"]
+        r = _example(folder, *args)
+        r.update(changes=changes, switch_ratio=r["switches"] / nom["switches"])
+        r["ok"] = (max(r["steady_error_deg"]) <= TARGETS["steady_error_deg"]
+                   and r["switch_ratio"] <= TARGETS["switch_ratio"] and not r["fallbacks"])
+        rows.append(r)
+        print(f"plant {i:2d}: steady {'/'.join(f'{e:.2f}' for e in r['steady_error_deg'])} "
+              f"deg, switches {r['switches']} ({r['switch_ratio']:.2f} x nominal), fallbacks "
+              f"{r['fallbacks']}: {'ok' if r['ok'] else 'MISSED'}", file=sys.stderr)
+    return {"nominal": nom, "rows": rows,
+            "worst_steady_error_deg": max(max(r["steady_error_deg"]) for r in rows),
+            "worst_switch_ratio": max(r["switch_ratio"] for r in rows),
+            "fallbacks": sum(r["fallbacks"] for r in rows),
+            "plants_meeting_all": sum(r["ok"] for r in rows)}
 
 
 class _TimedFilter:
@@ -79,6 +121,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cflags", default="-O2")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--plants", type=int, default=20)
     args = ap.parse_args(argv)
     params, s = default_parameters(), OcpSettings()
     result = {"cflags": args.cflags}
@@ -119,6 +162,8 @@ def _run(args, params, s, result):
         sizes = {Path(r.split()[-1]).name: {"text": int(r.split()[0]), "data": int(r.split()[1]),
                                             "bss": int(r.split()[2])} for r in size}
         defs = _defines((Path(d) / "pam_mpc.h").read_text())
+        if args.plants:
+            result["plants"] = _plants(d, params, args.plants)
         defs["PAM_MPC_NCON"] = 2 * defs["PAM_MPC_NV"] + defs["PAM_MPC_NSUM"] + defs["PAM_MPC_NXROW"]
     t0 = time.perf_counter()
     est = _TimedFilter(ExtendedKalmanFilter(params, EkfSettings(dt=s.dt)))

@@ -93,6 +93,9 @@ from .rounding import RoundingSettings
 from .rti import H0, M, RtiOCP
 
 GEN = "pam_mpc_gen"
+#: The largest valve delay the C controller takes at run time (pam_mpc_set_delay) unless the
+#: exported set's is larger [s]: 2.5 samples at 50 Hz (issue 16's plants: up to 20 ms).
+DELAY_MAX_S = 0.05
 
 
 STATE_ROWS = (0, 2, 3)   # the bounded states: theta, p1, p2 (omega is free)
@@ -252,7 +255,8 @@ def _header(params, rti, sizes, rounding, est, ekf=None):
     s = rti.s
     z = sizes
     delay = float(params["valve_delay_s"])
-    n_delay = int(np.ceil(delay / s.dt - 1e-9))
+    delay_max = max(delay, DELAY_MAX_S)
+    n_delay = int(np.ceil(delay_max / s.dt - 1e-9))
     line, maxseg = n_delay + 3, n_delay + 2
     if ekf is None:
         est_text = (f"the state estimate (angle and pressures as measured, sensor offsets "
@@ -324,10 +328,12 @@ def _header(params, rti, sizes, rounding, est, ekf=None):
 /* the estimator: 1 the extended Kalman filter with disturbance states, 0 the speed-only
  * estimate (mpc/estimator.py, Estimator) */
 #define PAM_MPC_EKF {int(ekf is not None)}
-/* the valve delay [s]: commands act PAM_MPC_DELAY_S after they are sent; the last
- * PAM_MPC_LINE commands are kept (the valve line); at most PAM_MPC_MAXSEG valve segments
- * per prediction through the delay */
+/* the valve delay [s]: commands act PAM_MPC_DELAY_S after they are sent (the exported
+ * set's; pam_mpc_set_delay changes it, up to PAM_MPC_DELAY_MAX_S); the last PAM_MPC_LINE
+ * commands are kept (the valve line); at most PAM_MPC_MAXSEG valve segments per
+ * prediction through the delay */
 #define PAM_MPC_DELAY_S {delay!r}
+#define PAM_MPC_DELAY_MAX_S {delay_max!r}
 #define PAM_MPC_LINE {line}
 #define PAM_MPC_MAXSEG {maxseg}
 {ekf_defines_text}/* the disturbances' nominal values: load torque [N m], valve flow scales [-] */
@@ -350,6 +356,7 @@ typedef struct {{
   int holding;
   double d[PAM_MPC_ND];       /* disturbances of the prediction: the estimate, or nominal */
   long n_sent;                /* commands sent (= samples) */
+  double delay_s;             /* the valve delay the prediction and the filter use [s] */
   signed char line[2 * PAM_MPC_LINE];  /* the last commands sent (ring buffer) */
   /* the filter (PAM_MPC_EKF): z = [theta, omega, p1, p2, T_L, s1, s2], covariance of
    * z / ZSCALE (column-major), their prior, work */
@@ -404,6 +411,9 @@ int pam_mpc_ekf_update(pam_mpc_mem* mem, const double* y);
 void pam_mpc_sent(pam_mpc_mem* mem, const double u[2]);
 /* The filter's state z[7] and scaled covariance p[49] (column-major; see PAM_MPC_EKF_ZSCALE). */
 void pam_mpc_filter_state(const pam_mpc_mem* mem, double z[7], double p[49]);
+/* The valve delay [s] (commands act that long after they are sent; measured on the rig):
+ * 0 if accepted, 1 if outside [0, PAM_MPC_DELAY_MAX_S] (the delay is then unchanged). */
+int pam_mpc_set_delay(pam_mpc_mem* mem, double delay_s);
 /* The disturbances pam_mpc_rti and pam_mpc_qp_data predict with (NULL: nominal). */
 void pam_mpc_set_disturbance(pam_mpc_mem* mem, const double* d);
 /* What the valves do over [t0, t1] (s since the first sample) after the commands sent:
@@ -467,6 +477,13 @@ void pam_mpc_init(pam_mpc_mem* mem) {
   memset(mem, 0, sizeof *mem);
   weights_of(mem->codes, mem->w_prev);
   memcpy(mem->d, D_NOM, sizeof mem->d);
+  mem->delay_s = PAM_MPC_DELAY_S;
+}
+
+int pam_mpc_set_delay(pam_mpc_mem* m, double delay_s) {
+  if (!(delay_s >= 0 && delay_s <= PAM_MPC_DELAY_MAX_S)) return 1;
+  m->delay_s = delay_s;
+  return 0;
 }
 
 /* Cholesky of the n x n column-major k in place (lower); 0 on success */
@@ -960,7 +977,7 @@ int pam_mpc_segments(const pam_mpc_mem* m, double t0, double t1, double w[][6], 
   long j = m->n_sent - PAM_MPC_LINE;
   if (te <= 1e-12) return 0;
   for (j = j < 0 ? 0 : j; j < m->n_sent; ++j) {
-    double ta = j * PAM_MPC_DT + PAM_MPC_DELAY_S;
+    double ta = j * PAM_MPC_DT + m->delay_s;
     const signed char* c = m->line + 2 * (j % PAM_MPC_LINE);
     if (ta <= t0 + 1e-12) {
       cur[0] = c[0];
@@ -988,8 +1005,8 @@ static void predict_arrival(pam_mpc_mem* m, const double x[4], double xa[4]) {
   double seg_w[PAM_MPC_MAXSEG][6], seg_h[PAM_MPC_MAXSEG], xn[4], t_k = m->n_sent * PAM_MPC_DT;
   int ns, s, i, ok = 1;
   memcpy(xa, x, sizeof(double) * 4);
-  if (!(PAM_MPC_DELAY_S > 0)) return;
-  ns = pam_mpc_segments(m, t_k, t_k + PAM_MPC_DELAY_S, seg_w, seg_h);
+  if (!(m->delay_s > 0)) return;
+  ns = pam_mpc_segments(m, t_k, t_k + m->delay_s, seg_w, seg_h);
   for (s = 0; s < ns && ok; ++s) {
     ok = !advance(m, xa, seg_w[s], m->d, seg_h[s], xn);
     memcpy(xa, xn, sizeof xn);
@@ -1130,12 +1147,13 @@ EXAMPLE = r'''/* example_mpc: the exported controller in closed loop on the expo
  * Reference: -10, -25, -5 deg, 2 s each; the controller runs every PAM_MPC_DT s.
  *
  *   example_mpc [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE.csv]
- *               [--plant NAME=VALUE ...]
+ *               [--plant NAME=VALUE ...] [--delay S]
  *
  * --plant sets a parameter of the plant only (names and units: pam_model.h), to try the
  * controller on a plant unlike its model, e.g. --plant load_torque_nm=0.5
  * --plant C_m3_per_s_pa=3e-8 --plant valve_delay_s=0.01 (the plant's valves act
- * valve_delay_s after each command, to the plant's 0.1 ms step).
+ * valve_delay_s after each command, to the plant's 0.1 ms step); --delay the valve delay
+ * the controller is told (pam_mpc_set_delay; default the exported set's).
  *
  * Prints per reference step: target_deg=... steady_error_deg=... switches=...
  * (steady error: |mean(theta) - target| over the step's last quarter, noise-free angle;
@@ -1197,7 +1215,7 @@ int main(int argc, char** argv) {
   FILE* ft = NULL;
   casadi_int n_arg, n_res, n_iw, n_w;
   static const char* const names[PAM_NP] = PAM_PARAM_NAMES;
-  double delay = 0.0, ua[2];
+  double delay = 0.0, ua[2], ctrl_delay = -1.0;
   int q_delay = -1;
   rng_state = 0x9E3779B97F4A7C15ULL;
   for (i = 1; i < argc; ++i) {
@@ -1205,6 +1223,7 @@ int main(int argc, char** argv) {
     else if (!strcmp(argv[i], "--noise-kpa") && i + 1 < argc) noise_kpa = atof(argv[++i]);
     else if (!strcmp(argv[i], "--seed") && i + 1 < argc) rng_state += 0x2545F4914F6CDD1DULL * (uint64_t)atol(argv[++i]);
     else if (!strcmp(argv[i], "--trace") && i + 1 < argc) trace = argv[++i];
+    else if (!strcmp(argv[i], "--delay") && i + 1 < argc) ctrl_delay = atof(argv[++i]);
     else if (!strcmp(argv[i], "--plant") && i + 1 < argc) {
       const char* arg_i = argv[++i];
       const char* eq = strchr(arg_i, '=');
@@ -1214,7 +1233,7 @@ int main(int argc, char** argv) {
       if (found < 0) { fprintf(stderr, "--plant %s: not NAME=VALUE of a parameter in pam_model.h\n", arg_i); return 2; }
       p[found] = atof(eq + 1);
     }
-    else { fprintf(stderr, "usage: %s [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE] [--plant NAME=VALUE]\n", argv[0]); return 2; }
+    else { fprintf(stderr, "usage: %s [--noise-deg S] [--noise-kpa S] [--seed N] [--trace FILE] [--plant NAME=VALUE] [--delay S]\n", argv[0]); return 2; }
   }
   for (i = 0; i < PAM_NP; ++i) if (!strcmp(names[i], "valve_delay_s")) q_delay = i;
   if (q_delay >= 0) delay = p[q_delay];
@@ -1230,6 +1249,10 @@ int main(int argc, char** argv) {
   if (trace && !(ft = fopen(trace, "w"))) { fprintf(stderr, "cannot write %s\n", trace); return 1; }
   if (ft) fprintf(ft, "t_s,valve1,valve2,theta_deg,p1_kpa,p2_kpa,status,step_us,qp_iter\n");
   pam_mpc_init(&mem);
+  if (ctrl_delay >= 0 && pam_mpc_set_delay(&mem, ctrl_delay)) {
+    fprintf(stderr, "--delay %g: outside [0, %g] s\n", ctrl_delay, PAM_MPC_DELAY_MAX_S);
+    return 2;
+  }
   for (k = 0; k < n_samples; ++k) {
     double t0, tw, ref = targets[k / per_step];
     int status;

@@ -68,6 +68,7 @@ def load(folder):
     so.pam_mpc_set_disturbance.argtypes = [ctypes.c_void_p, _D]
     so.pam_mpc_ekf_update.argtypes = [ctypes.c_void_p, _D]
     so.pam_mpc_sent.argtypes = [ctypes.c_void_p, _D]
+    so.pam_mpc_set_delay.argtypes = [ctypes.c_void_p, ctypes.c_double]
     so.pam_mpc_filter_state.argtypes = [ctypes.c_void_p, _D, _D]
     return so
 
@@ -158,6 +159,14 @@ def test_c_qp_is_the_condensed_qp(params, rti, lib, rng):
     print(f"max scaled |QP_C - QP_Python| over 200 cases: {worst:.3g}")
 
 
+def test_delay_set_at_run_time_is_bounded(lib):
+    mem = ctypes.create_string_buffer(lib.pam_mpc_mem_size())
+    lib.pam_mpc_init(mem)
+    assert lib.pam_mpc_set_delay(mem, 0.02) == 0
+    assert lib.pam_mpc_set_delay(mem, 0.5) == 1 and lib.pam_mpc_set_delay(mem, -1e-3) == 1
+    assert lib.pam_mpc_set_delay(mem, float("nan")) == 1
+
+
 def test_mem_under_64_kB(lib):
     """All the controller's memory (state, QP data, solver and generated-code work)."""
     assert lib.pam_mpc_mem_size() < 65536
@@ -205,13 +214,14 @@ def test_c_valve_codes_match_python_controller(params, settings, lib, rng):
 
 
 @needs_cc
-@pytest.mark.parametrize("which", ["lib", "lib_delay"])
+@pytest.mark.parametrize("which", ["lib", "lib_delay", "set_delay"])
 def test_c_controller_with_disturbances_matches_python(request, params, delayed, settings,
                                                         which, rng):
     """The controller step with disturbance estimates (the predictive hold, cancellation of
-    opposed weights, the prediction through a valve delay) from a fresh start on 200
-    random states, disturbances and references: mpc.Controller's valve codes."""
-    lib = request.getfixturevalue(which)
+    opposed weights, the prediction through a valve delay: exported, or set at run time
+    by pam_mpc_set_delay) from a fresh start on 200 random states, disturbances and
+    references: mpc.Controller's valve codes."""
+    lib = request.getfixturevalue("lib_delay" if which == "lib_delay" else "lib")
     model = params if which == "lib" else delayed
     ctrl = Controller(model, settings, scheme="rti")
     mem = ctypes.create_string_buffer(lib.pam_mpc_mem_size())
@@ -226,6 +236,8 @@ def test_c_controller_with_disturbances_matches_python(request, params, delayed,
         ctrl.reset()
         codes = ctrl.make_step(x, ref, disturbance=d)
         lib.pam_mpc_init(mem)
+        if which == "set_delay":
+            assert lib.pam_mpc_set_delay(mem, DELAY_S) == 0
         lib.pam_mpc_control_d(mem, _p(x), _p(d), ref, _p(u))
         assert tuple(int(v) for v in u) == codes, f"case {i}: x={x}, d={d}, ref={ref}"
         holds += ctrl.deadband_holds
