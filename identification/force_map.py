@@ -40,9 +40,15 @@ def prepare_for_law(params, law):
 
 
 def _braid_residual(k, p, l0, f, base):
-    """CasADi residual and Jacobian over the braid parameters (scaled by their start)."""
+    """Residual ``F(z) - f`` and its Jacobian over the braid parameters (scaled by their
+    start) as two callables of ``z``.
+
+    The model's :func:`~pam_casadi.muscle.isometric_force` of one point and its gradient
+    are one small SX Function, mapped over the points and evaluated numerically: building
+    the residual of all points as one expression and differentiating it took 1 s for 6,629
+    points, the mapped evaluation takes milliseconds.
+    """
     z = ca.SX.sym("z", len(force_laws.BRAID_NAMES))
-    _, prm = symbols()
     vals = dict(zip(NAMES, base.vector()))
     scale = np.array([abs(base[n]) if abs(base[n]) > 1e-9 else 1.0
                       for n in force_laws.BRAID_NAMES])
@@ -53,10 +59,21 @@ def _braid_residual(k, p, l0, f, base):
     for i, n in enumerate(force_laws.BRAID_NAMES):
         vals[n] = z[i] * scale[i]
     kk, pp, ll = ca.SX.sym("k"), ca.SX.sym("p"), ca.SX.sym("l")
-    one = ca.Function("f", [kk, pp, ll, z], [isometric_force(kk, pp, ll, vals, smooth=True)])
-    fm = one.map(len(k))
-    y = fm(k, p, l0, ca.repmat(z, 1, len(k))).T - f
-    return ca.Function("r", [z], [y]), ca.Function("J", [z], [ca.jacobian(y, z)]), scale
+    force = isometric_force(kk, pp, ll, vals, smooth=True)
+    one = ca.Function("f", [kk, pp, ll, z], [force, ca.gradient(force, z)])
+    mapped = one.map(len(k))
+    args = [ca.DM(np.asarray(v, float)).T for v in (k, p, l0)]
+    cache = {}
+
+    def evaluate(zv):
+        key = np.asarray(zv, float).tobytes()
+        if key not in cache:
+            cache.clear()
+            fv, gv = mapped(*args, ca.repmat(ca.DM(np.asarray(zv, float)), 1, len(k)))
+            cache[key] = (np.array(fv).ravel() - f, np.array(gv).T)
+        return cache[key]
+
+    return (lambda zv: evaluate(zv)[0]), (lambda zv: evaluate(zv)[1]), scale
 
 
 @dataclass
@@ -111,12 +128,11 @@ def fit_law(law, data, rows, start):
     hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in force_laws.BRAID_NAMES]) / scale
     z0 = np.clip([base[n] / s for n, s in zip(force_laws.BRAID_NAMES, scale)],
                  lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
-    sol = least_squares(lambda z: np.array(rf(z)).ravel(), z0,
-                        jac=lambda z: np.array(jf(z)), bounds=(lo, hi), method="trf",
+    sol = least_squares(rf, z0, jac=jf, bounds=(lo, hi), method="trf",
                         x_scale=1.0, xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
     vals = {n: float(zi * s) for n, zi, s in zip(force_laws.BRAID_NAMES, sol.x, scale)}
-    r = np.array(rf(sol.x)).ravel()
-    unc = analyze(np.array(jf(sol.x)), r, list(force_laws.BRAID_NAMES), scale, sol.x * scale)
+    r = rf(sol.x)
+    unc = analyze(jf(sol.x), r, list(force_laws.BRAID_NAMES), scale, sol.x * scale)
     span = hi - lo
     on_bound = [n for n, zi, a, b, s in zip(force_laws.BRAID_NAMES, sol.x, lo, hi, span)
                 if min(zi - a, b - zi) < 1e-4 * s]
