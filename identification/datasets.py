@@ -4,6 +4,7 @@ Each set builds a CasADi residual graph ``p -> r`` over the model's full paramet
 missing cells (NaN) are left out of the residual, never treated as zeros. Rows or
 experiments held out are not in the graph at all.
 """
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -146,6 +147,53 @@ class SteadyData:
 #: trace maps already built (see :meth:`TraceData._trace_function`), oldest first
 _TRACE_FUNCTIONS = {}
 _TRACE_CACHE_SIZE = 256
+#: residual graphs kept inside :func:`keep_residual_graphs` (None: not kept), least
+#: recently used first; each holds its integrators' derivatives, 50-80 MB
+_RESIDUAL_FUNCTIONS = None
+_RESIDUAL_CACHE_SIZE = 16
+
+
+@contextmanager
+def keep_residual_graphs():
+    """Keep the trace sets' residual graphs (:meth:`TraceData.residual_functions`) for
+    reuse inside the block, and free them after it.
+
+    A diagnosis fits the same data with many free sets of a few sizes; outside such a
+    block every fit builds its graphs and frees them with it. Worker processes forked
+    inside the block inherit the graphs built so far.
+    """
+    global _RESIDUAL_FUNCTIONS
+    outer = _RESIDUAL_FUNCTIONS
+    if outer is None:
+        _RESIDUAL_FUNCTIONS = {}
+    try:
+        yield
+    finally:
+        if outer is None:
+            _RESIDUAL_FUNCTIONS = None
+
+
+class _BufferCall:
+    """A CasADi function of ``(z, zn, fixed, sel)`` evaluated straight into a new numpy
+    array (its buffer interface: no conversion through ``DM``); ``fixed`` and ``sel``
+    are fixed for the caller's fit."""
+
+    def __init__(self, f, fixed, sel):
+        self.buf, self.run = f.buffer()
+        self.fixed = np.ascontiguousarray(fixed, float)
+        self.sel = np.asarray(sel, float).ravel(order="F")  # CasADi is column-major
+        self.shape = f.size_out(0)
+        self.buf.set_arg(2, memoryview(self.fixed))
+        self.buf.set_arg(3, memoryview(self.sel))
+
+    def __call__(self, z, zn):
+        z, zn = np.ascontiguousarray(z, float), np.ascontiguousarray(zn, float)
+        out = np.empty(self.shape[0] * self.shape[1])
+        self.buf.set_arg(0, memoryview(z))
+        self.buf.set_arg(1, memoryview(zn))
+        self.buf.set_res(0, memoryview(out))
+        self.run()
+        return out.reshape(self.shape[1], self.shape[0]).T
 
 
 @dataclass
@@ -280,26 +328,64 @@ class TraceData:
                 labels += [(e.name, c)] * ok.size
         return ca.vertcat(*parts), labels
 
+    def _content_key(self):
+        """Everything the residual graph of this set is built from, as a hashable key."""
+        exps = tuple((e.name, e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
+                      e.schedule.valve2.tobytes(), e.t_s.tobytes(),
+                      None if e.x0 is None else np.asarray(e.x0, float).tobytes(),
+                      tuple(e.signal(c).tobytes() for c in TRACE_SIGNALS))
+                     for e in self.experiments)
+        return (exps, tuple(sorted(self.sigma.items())), float(self.weight),
+                bool(self.hysteresis), tuple(self.tolerances))
+
+    def _residual_graphs(self, n_z, delay_ref):
+        """``(z, zn, fixed, sel) -> r`` and ``-> d r / d(z, zn)`` (dense), and the labels,
+        with the full parameter vector ``fixed + sel @ z``
+        (:meth:`~.problem.FreeParameters.affine`).
+
+        Inside :func:`keep_residual_graphs`, built once per data, number of free
+        parameters and valve delay: the candidate fits of a diagnosis free different
+        parameters of the same data, and building the Jacobian (the integrators' forward
+        derivatives) cost about a quarter of each fit. Kept alive, the graphs also keep
+        CasADi's derivative functions of the trace maps, which it caches only weakly.
+        """
+        cache = _RESIDUAL_FUNCTIONS
+        key = None if cache is None else (self._content_key(), int(n_z), float(delay_ref))
+        kept = None if cache is None else cache.pop(key, None)
+        if kept is not None:
+            cache[key] = kept  # most recently used last
+            return kept
+        n_p = build_model().n_p
+        z = ca.MX.sym("z", n_z)
+        zn = ca.MX.sym("zn", 3 * len(self.experiments))
+        fixed, sel = ca.MX.sym("fixed", n_p), ca.MX.sym("sel", n_p, n_z)
+        r, labels = self.residual(fixed + ca.mtimes(sel, z), None, zn, delay_ref)
+        inputs = [z, zn, fixed, sel]
+        rf = ca.Function("r_traces", inputs, [r])
+        # one Jacobian in (z, zn): each integrator's forward sensitivities in one sweep
+        # (two separate Jacobians integrate every experiment's nominal solution twice)
+        jf = ca.Function("J_traces", inputs, [ca.densify(ca.jacobian(r, ca.vertcat(z, zn)))])
+        if cache is not None:
+            while len(cache) >= _RESIDUAL_CACHE_SIZE:
+                cache.pop(next(iter(cache)), None)
+            cache[key] = (rf, jf, labels)
+        return rf, jf, labels
+
     def residual_functions(self, problem):
         """``(z, zn) -> r`` and ``(z, zn) -> (dr/dz, dr/dzn)``, forward sensitivities.
 
         ``zn`` are this set's nuisance parameters (:meth:`nuisance_names`).
         """
-        z = ca.MX.sym("z", len(problem.names))
-        zn = ca.MX.sym("zn", 3 * len(self.experiments))
-        r, labels = self.residual(problem.full_vector(z), None, zn,
-                                  problem.nominal["valve_delay_s"])
-        rf = ca.Function("r_traces", [z, zn], [r])
-        # one Jacobian in (z, zn): each integrator's forward sensitivities in one sweep
-        # (two separate Jacobians integrate every experiment's nominal solution twice)
-        jf = ca.Function("J_traces", [z, zn], [ca.jacobian(r, ca.vertcat(z, zn))])
-        n_z = z.numel()
+        n_z = len(problem.names)
+        rf, jf, labels = self._residual_graphs(n_z, problem.nominal["valve_delay_s"])
+        fixed, sel = problem.affine()
+        r_eval, j_eval = _BufferCall(rf, fixed, sel), _BufferCall(jf, fixed, sel)
 
         def jac(zz, nn):
-            j = np.array(jf(zz, nn))
+            j = j_eval(zz, nn)
             return j[:, :n_z], j[:, n_z:]
 
-        return (lambda zz, nn: np.array(rf(zz, nn)).ravel(), jac, labels)
+        return (lambda zz, nn: r_eval(zz, nn).ravel()), jac, labels
 
     def predictions(self, params, dx0=None):
         """Predicted signals per experiment; ``dx0`` scaled initial-state offsets (or None)."""

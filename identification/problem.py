@@ -68,16 +68,25 @@ class FreeParameters:
     def z_of(self, params):
         return np.array([params[n] for n in self.names]) / self.scale
 
+    def affine(self):
+        """``(fixed, sel)``: the full vector is ``fixed + sel @ z`` (numeric arrays).
+
+        ``fixed`` is the nominal vector with the free entries zeroed, ``sel`` (parameters x
+        free) holds each free parameter's scale; a graph built with both as inputs serves
+        every free set of the same size (see :meth:`.datasets.TraceData.residual_functions`).
+        """
+        sel = np.zeros((len(NAMES), len(self.names)))
+        keep = np.ones(len(NAMES))
+        for j, i in enumerate(self.index):
+            sel[i, j] = self.scale[j]
+            keep[i] = 0.0
+        return keep * self.nominal.vector(), sel
+
     def full_vector(self, z):
         """MX or numeric full parameter vector for scaled ``z``."""
         if isinstance(z, (ca.MX, ca.SX)):
-            base = ca.DM(self.nominal.vector())
-            sel = np.zeros((len(NAMES), len(self.names)))
-            keep = np.ones(len(NAMES))
-            for j, i in enumerate(self.index):
-                sel[i, j] = self.scale[j]
-                keep[i] = 0.0
-            return ca.DM(keep) * base + ca.DM(sel) @ z
+            fixed, sel = self.affine()
+            return ca.DM(fixed) + ca.DM(sel) @ z
         p = self.nominal.vector().copy()
         p[self.index] = np.asarray(z) * self.scale
         return p

@@ -19,6 +19,7 @@ import numpy as np
 
 from pam_casadi.errors import PamError
 
+from ..datasets import keep_residual_graphs
 from . import localize, report, sindy
 from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
@@ -312,7 +313,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
     if progress:
         progress(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
     clock.stage("setup")
-    with single_thread(settings.blas_threads):
+    with single_thread(settings.blas_threads), keep_residual_graphs():
         baseline, t_base = _baseline(case, model.params, base_free, clock)
         where = _where(case, baseline)
         clock.stage("where")

@@ -19,6 +19,7 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
 
 import numpy as np
 from scipy import stats
@@ -26,6 +27,7 @@ from scipy import stats
 from pam_casadi.errors import SolverError
 from pam_casadi.params import SPEC_BY_NAME
 
+from ..datasets import keep_residual_graphs
 from ._blas import set_threads
 from .candidates import CANDIDATES, scales_of
 
@@ -45,14 +47,17 @@ def _fit_task(case, free, start, hysteresis, nuisance_start, scales, eval_start=
 
 
 _WORKER_CASE = []  # the case of this worker process (set once, by _init_worker)
+_WORKER_STACK = ExitStack()  # its residual-graph cache (see _init_worker)
 
 
 def _init_worker(case, blas_threads):
-    """Worker start: keep the case (sent once, not with every task), set the BLAS
-    threads (None: as inherited)."""
+    """Worker start: keep the case (sent once, not with every task) and the residual
+    graphs of its fits (:func:`~identification.datasets.keep_residual_graphs`, for the
+    worker's life), set the BLAS threads (None: as inherited)."""
     if blas_threads is not None:
         set_threads(blas_threads)
     _WORKER_CASE[:] = [case]
+    _WORKER_STACK.enter_context(keep_residual_graphs())  # left when the worker exits
 
 
 def _pooled_task(task):

@@ -1,8 +1,10 @@
 """Identification: recovery, held-out independence, identifiability, real Table 3."""
+import casadi as ca
 import numpy as np
 import pytest
 
-from identification import SteadyData, TraceData, fit, resolve_free
+from identification import FreeParameters, SteadyData, TraceData, fit, resolve_free
+from identification.datasets import keep_residual_graphs
 from identification.report import steady_scores
 from identification.synthetic import paper_experiments, synthetic_steady_table, synthetic_traces
 from pam_casadi.errors import SolverError
@@ -101,3 +103,32 @@ def test_multiple_shooting_agrees_with_single_shooting(params):
     for n in free:
         assert ms.params[n] == pytest.approx(ss.params[n], rel=1e-5)
         assert ms.params[n] == pytest.approx(true[n], rel=0.02)
+
+
+
+def test_kept_residual_graphs_serve_every_free_set_of_a_size(params):
+    traces = synthetic_traces(params, paper_experiments((0.5,), ()), decimate=200, seed=4)
+    data = TraceData.from_traces(traces)
+    sets = [FreeParameters(["C_m3_per_s_pa", "K_S_N"], params),
+            FreeParameters(["R_m2s", "dead_volume_m3"], params, {"dead_volume_m3": 5e-5})]
+    z, zn = np.array([1.05, 0.95]), np.array([0.1, -0.2, 0.3])
+
+    def direct(pb):  # the graph of this free set alone
+        zs, zns = ca.MX.sym("z", 2), ca.MX.sym("zn", 3)
+        r, _ = data.residual(pb.full_vector(zs), None, zns, 0.0)
+        f = ca.Function("f", [zs, zns], [r, ca.jacobian(r, ca.vertcat(zs, zns))])
+        return [np.array(v) for v in f(z, zn)]
+
+    def shared(pb):
+        rf, jf, _ = data.residual_functions(pb)
+        return [rf(z, zn)[:, None], np.hstack(jf(z, zn))]
+
+    with keep_residual_graphs():
+        kept = [shared(pb) for pb in sets]
+        assert data._residual_graphs(2, 0.0) is data._residual_graphs(2, 0.0)
+    assert data._residual_graphs(2, 0.0) is not data._residual_graphs(2, 0.0)
+    for pb, values in zip(sets, kept):  # the same numbers, to the last bit
+        for a, b in zip(direct(pb), values):
+            np.testing.assert_array_equal(a, b)
+        fixed, sel = pb.affine()
+        np.testing.assert_array_equal(pb.full_vector(z), fixed + sel @ z)
