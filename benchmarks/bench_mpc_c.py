@@ -52,10 +52,61 @@ def _ram_breakdown(d):
     return {"casadi_work": 8 * (d["PAM_MPC_SZ_W"] + d["PAM_MPC_SZ_IW"] + d["PAM_MPC_SZ_ARG"]
                                 + d["PAM_MPC_SZ_RES"]),
             "condensing_g": 8 * (d["PAM_MPC_NGS"] + 4 * nv),
-            "qp_data": 8 * (nv * nv + 3 * nv + d["PAM_MPC_NSUM"] + 6 * n + 4 * n),
+            "qp_data": 8 * (nv * (nv + 1) // 2 + 3 * nv + d["PAM_MPC_NSUM"] + 6 * n + 4 * n),
             "ip_solver": 8 * (nv * nv + 6 * nv + 9 * ncon) + 4 * (ncon + nv) + nv,
             "controller_state": 8 * (2 * 4 * n + 23) + 2 * d["PAM_MPC_LINE"],
             "ekf": 8 * (7 + 49) * 2 + 8 * 49}
+
+
+#: the controller's deepest call chains (the generated functions by the public name that
+#: calls them): the QP's condensing and the filter's prediction
+CHAINS = {"qp": ["pam_mpc_step", "pam_mpc_control_d", "pam_mpc_rti", "pam_mpc_qp_data",
+                 "pam_mpc_stage"],
+          "filter": ["pam_mpc_step", "pam_mpc_ekf_update", "ekf_predict", "pam_mpc_ekf_seg"]}
+
+
+def _stack(folder, cflags):
+    """Stack frames [bytes] of the controller's deepest call chains, from
+    ``gcc -fstack-usage`` at ``cflags`` (frames of inlined functions are in their caller's;
+    a public generated function adds the frame of the ``casadi_fN`` it calls)."""
+    folder = Path(folder)
+    frames = {}
+    for src in ("pam_mpc.c", "pam_mpc_ekf.c", "pam_mpc_gen.c"):
+        subprocess.run(["gcc", *cflags.split(), "-std=c99", "-fstack-usage", "-c", src, "-o",
+                        "/dev/null"], cwd=folder, check=True, capture_output=True)
+        for line in (folder / src.replace(".c", ".su")).read_text().splitlines():
+            where, size, _ = line.split("\t")
+            name = where.rsplit(":", 1)[-1].split(".")[0]
+            frames[name] = max(frames.get(name, 0), int(size))
+    gen = (folder / "pam_mpc_gen.c").read_text()
+    out = {}
+    for chain, names in CHAINS.items():
+        total = 0
+        for n in names:
+            total += frames.get(n, 0)
+            inner = re.search(rf"int {n}\(.*?\{{\s*return casadi_(f\d+)\(", gen, re.S)
+            if inner:
+                total += frames.get(f"pam_mpc_gen_{inner.group(1)}", 0)
+        out[chain] = total
+    out["peak"] = max(out.values())
+    return out
+
+
+def _split(folder):
+    """Median and max CPU time [us] of the samples held by the predictive hold (filter and
+    hold prediction only) and of those that solved a QP, from one ``--trace`` run."""
+    import csv
+    trace = Path(folder) / "trace.csv"
+    subprocess.run([f"{folder}/example_mpc", "--trace", str(trace)], capture_output=True,
+                   check=True)
+    rows = list(csv.DictReader(trace.open()))
+    status = np.array([int(r["status"]) for r in rows])
+    us = np.array([float(r["step_us"]) for r in rows])
+    held = status == 1
+    return {"held": {"samples": int(held.sum()), "median": float(np.median(us[held])),
+                     "max": float(us[held].max())},
+            "qp": {"samples": int((~held).sum()), "median": float(np.median(us[~held])),
+                   "max": float(us[~held].max())}}
 
 
 def _example(folder, *args):
@@ -156,6 +207,8 @@ def _run(args, params, s, result):
                          "wall_median_us": float(wall["median_step_us"]),
                          "wall_max_us": float(wall["max_step_us"]),
                          "ram_bytes": int(last["ram_bytes"]), "lines": out[:4]})
+        result["c_step_split_us"] = _split(d)
+        result["stack_bytes"] = _stack(d, args.cflags)
         size = subprocess.run(["size", f"{d}/pam_mpc.o", f"{d}/pam_mpc_step.o",
                                f"{d}/pam_mpc_ekf.o", f"{d}/pam_mpc_gen.o"], capture_output=True, text=True,
                               check=True).stdout.splitlines()[1:]
@@ -189,13 +242,16 @@ def _run(args, params, s, result):
                              "switches": py.switches},
         "targets": {"median_10x_faster": py_med / c_med >= 10, "median_le_300us": c_med <= 300,
                     "max_le_1ms": min(r["cpu_max_us"] for r in runs) <= 1000,
-                    "ram_lt_64kB": runs[0]["ram_bytes"] < 65536},
+                    "ram_lt_64kB": runs[0]["ram_bytes"] < 65536,
+                    "ram_plus_stack_lt_64kB":
+                        runs[0]["ram_bytes"] + result["stack_bytes"]["peak"] < 65536},
     })
     print(f"C step {c_med:.0f} us median wall ({c_cpu:.0f} us CPU), max "
           f"{result['c_step_us']['cpu_max']:.0f} us CPU / {result['c_step_us']['wall_max']:.0f} us "
           f"wall; Python RTI {py_med:.0f} us median: x{py_med / c_med:.1f} (with the EKF "
           f"{py_full:.0f} us: x{py_full / c_med:.1f}); RAM "
-          f"{result['ram_bytes']} B; code {sizes['pam_mpc.o']['text']} B text", file=sys.stderr)
+          f"{result['ram_bytes']} B static + {result['stack_bytes']['peak']} B stack; code "
+          f"{sizes['pam_mpc.o']['text']} B text", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -74,6 +74,7 @@ Not done (see the README section "Running the controller on hardware"): the MHE,
 preview (the reference is held over the horizon), parameters at run time (they are baked
 in at export).
 """
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -215,7 +216,7 @@ def _c_array(values):
     return "{" + ", ".join(repr(float(v)) for v in np.asarray(values, float).ravel()) + "}"
 
 
-def _sizes(rti, funcs, fest):
+def _sizes(rti, funcs, fest, uses_w=True):
     n, nb = rti.s.n, len(rti.blocks)
     fs = [*funcs, fest]
     ncol, goff = condensing_layout(rti)
@@ -224,7 +225,8 @@ def _sizes(rti, funcs, fest):
             "NGS": int(goff[-1] + 3 * ncol[-1]),
             "SZ_ARG": max(f.sz_arg() for f in fs), "SZ_RES": max(f.sz_res() for f in fs),
             "SZ_IW": max(max(f.sz_iw() for f in fs), 1),
-            "SZ_W": max(max(f.sz_w() for f in fs), 1)}
+            # CasADi's SX code keeps intermediates in locals (the stack), not in w
+            "SZ_W": max(max(f.sz_w() for f in fs), 1) if uses_w else 1}
 
 
 def _int_array(values):
@@ -367,7 +369,8 @@ typedef struct {{
   int qp_iterations;          /* interior-point iterations of the last QP (both passes) */
   double u_sol[4 * PAM_MPC_N];   /* the last relaxed solution (inputs per interval) */
   /* QP data of the condensing (hand-written, pam_mpc.c; column-major) */
-  double h[PAM_MPC_NV * PAM_MPC_NV], g[PAM_MPC_NV], lbx[PAM_MPC_NV], ubx[PAM_MPC_NV];
+  double h[PAM_MPC_NV * (PAM_MPC_NV + 1) / 2];  /* Hessian, lower triangle packed by columns */
+  double g[PAM_MPC_NV], lbx[PAM_MPC_NV], ubx[PAM_MPC_NV];
   double ub_sum[PAM_MPC_NSUM];   /* fill + exhaust <= ub_sum, per block and valve */
   double gk[4 * PAM_MPC_NV];     /* G_k = dx_(k+1)/du of the interval being condensed */
   double gs[PAM_MPC_NGS];        /* rows theta, p1, p2 of every G_k (nonzero columns) */
@@ -455,6 +458,8 @@ RUNTIME = r'''/* pam_mpc.c: the controller step (see pam_mpc.h).
 #define BIG 1e20
 
 #define NSUM PAM_MPC_NSUM
+/* (i, j), i >= j, of the packed lower triangle (columns one after the other) */
+#define HIDX(i, j) ((j) * NV - (j) * ((j) - 1) / 2 + (i) - (j))
 #include "pam_mpc_data.h"
 static const double D_NOM[PAM_MPC_ND] = PAM_MPC_D_INIT;
 static const double PI = 3.14159265358979323846;
@@ -614,7 +619,8 @@ static double max_step(int nc, const double* v, const double* dv) {
 /* k = h + C' (Z/S) C + shift I, fixed variables eliminated (lower triangle) */
 static int build_k(pam_mpc_mem* m, int nc, double shift) {
   int i, j, l;
-  memcpy(m->k, m->h, sizeof(double) * NV * NV);
+  for (j = 0; j < NV; ++j)  /* the lower triangle: all that chol reads */
+    for (i = j; i < NV; ++i) m->k[i + NV * j] = m->h[HIDX(i, j)];
   for (j = 0; j < NV; ++j) m->k[j * (NV + 1)] += shift;
   for (i = 0; i < nc; ++i) {
     int r = m->con_row[i];
@@ -667,7 +673,7 @@ static int qp_solve(pam_mpc_mem* m, int nxrow) {
     /* residuals: rd = h du + g - C'z, rp = C du - b - s */
     for (j = 0; j < NV; ++j) {
       double v = m->g[j];
-      for (l = 0; l < NV; ++l) v += m->h[j + NV * l] * m->du[l];
+      for (l = 0; l < NV; ++l) v += m->h[l >= j ? HIDX(l, j) : HIDX(j, l)] * m->du[l];
       m->rd[j] = v;
     }
     for (i = 0; i < nc; ++i) {
@@ -747,7 +753,7 @@ static void add_residual(pam_mpc_mem* m, const double* c, int n, double r, doubl
     double sj = s * c[j];
     m->g[j] += sj * r;
     if (sj == 0.0) continue;
-    for (i = j; i < n; ++i) m->h[i + NV * j] += sj * c[i];
+    for (i = j; i < n; ++i) m->h[HIDX(i, j)] += sj * c[i];
   }
 }
 
@@ -848,8 +854,7 @@ int pam_mpc_qp_data(pam_mpc_mem* m, const double x0[4], double reference_deg,
   for (j = 0; j < NV; ++j) {
     m->g[j] += gsw[j];
     for (i = j; i < NV; ++i) {
-      m->h[i + NV * j] += H_SW[i + NV * j];
-      m->h[j + NV * i] = m->h[i + NV * j];
+      m->h[HIDX(i, j)] += H_SW[i + NV * j];
     }
   }
   qp_bounds(m, u_bar);
@@ -860,7 +865,8 @@ void pam_mpc_qp_dense(const pam_mpc_mem* m, double* h, double* g, double* a, dou
                       double* uba, double* lbx, double* ubx) {
   double e[NV];
   int r, j;
-  memcpy(h, m->h, sizeof m->h);
+  for (j = 0; j < NV; ++j)
+    for (r = j; r < NV; ++r) h[r + NV * j] = h[j + NV * r] = m->h[HIDX(r, j)];
   memcpy(g, m->g, sizeof m->g);
   memcpy(lbx, m->lbx, sizeof m->lbx);
   memcpy(ubx, m->ubx, sizeof m->ubx);
@@ -1395,9 +1401,9 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False, est
     est = EstimatorSettings(settings.dt, 0.5, settings.substeps)
     ekf = make_filter(params, settings.dt, ekf_settings) if estimator == "ekf" else None
     rti, funcs, fest = controller_parts(params, settings, rounding, est, ekf)
-    sizes = _sizes(rti, funcs, fest)
     out.mkdir(parents=True, exist_ok=True)
     src, hdr = generate_c([*funcs, fest], GEN)
+    sizes = _sizes(rti, funcs, fest, re.search(r"(?<![A-Za-z0-9_])w\[", src) is not None)
     (out / f"{GEN}.c").write_text(src)
     (out / f"{GEN}.h").write_text(hdr)
     (out / "pam_mpc.h").write_text(_header(params, rti, sizes, rounding, est, ekf))
