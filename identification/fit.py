@@ -101,8 +101,10 @@ class FitResult:
     time_s : float
     nfev : int
     extra : dict
-        ``x0_offsets`` (experiment -> fitted scaled initial-state offsets) and
-        ``multiple_shooting`` (its statistics, or None).
+        ``x0_offsets`` (experiment -> fitted scaled initial-state offsets),
+        ``multiple_shooting`` (its statistics, or None), ``jacobian`` (of the weighted
+        residuals at the optimum, in the fit's scaled variables) and ``columns`` (its
+        columns: the free parameters, then the nuisance ``experiment:state`` ones).
     """
 
     params: object
@@ -297,7 +299,8 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
     return FitResult(pb.free.params_of(z[:n_model]), pb.free.names, float(r @ r),
                      best["status"], best["message"], starts, n_best, unc, pb.labels, r,
                      time.perf_counter() - t_begin, sum(x["nfev"] for x in results),
-                     {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats})
+                     {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats,
+                      "jacobian": np.asarray(jac), "columns": pb.free.names + pb.nuisance})
 
 
 def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=None,

@@ -20,17 +20,26 @@ import numpy as np
 from pam_casadi.errors import PamError
 
 from ..datasets import keep_residual_graphs
-from . import localize, report, sindy
+from . import localize, noise_floor, report, sindy
 from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
+from .crossval import whiteness
 from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERANCES,
                     TOLERANCES, SteadyCase, TraceCase, default_trace_holdout)
 from .rank import Model, effect_parameters, forward_selection
 
-CRITERIA = {"significant": "training BIC at least 10 lower, F test p < 0.001, "
-            "held-out BIC lower, no parameter on a bound of its range, fit converged",
+CRITERIA = {"significant": "decided on whole experiments (rows of a steady table): the "
+            "cross-validated RMS (training experiments left out one at a time, held-out ones "
+            "as evaluated) falls, with the experiment-level bootstrap 95 % interval of the "
+            "ratio above 1; by at least 10 % on the signal it helps most, and the held-out "
+            "experiments' weighted RMS by 10 % too; by more than the half-width of the "
+            "bootstrap 95 % interval of the improvement already explained by the effects "
+            "selected before it; no parameter on a bound of its range; fit converged",
             "improvement": "baseline held-out weighted RMS / candidate's (relative to the "
-            "model it extends)"}
+            "model it extends)",
+            "unexplained": "a signal's held-out RMSE at least 1.2 times the noise floor "
+            "estimated from the data (high-frequency content of traces; the assumed reading "
+            "resolution of a steady table)"}
 
 
 @dataclass
@@ -260,6 +269,57 @@ def _caveat(sparse, selected):
             "for an effect outside the library")
 
 
+def _strongest_term(sparse):
+    """The sparse regression's largest term (by R^2 of its target) of the final model."""
+    if not sparse:
+        return None
+    reg = sparse.get("after_selected") or sparse.get("baseline")
+    if not reg:
+        return None
+    targets = [(v["r2"], k, v["terms"]) for k, v in reg["targets"].items() if v["terms"]]
+    if not targets:
+        return None
+    r2, target, terms = max(targets, key=lambda t: t[0])
+    big = max(terms, key=lambda t: abs(t["coefficient"]))
+    return {"target": target, "r2": float(r2), "feature": big["feature"], "hint": big["hint"]}
+
+
+def _unexplained(case, baseline, sel, signals, sparse):
+    """How much of the final model's held-out error lies above the data's noise floor
+    (:mod:`.noise_floor`), where, the residuals' whiteness, the strongest unexplained
+    sparse-regression term."""
+    final = sel["final"] if sel["selected"] else baseline
+    if case.kind == "traces":
+        floor = noise_floor.trace_floor(case.experiments, signals)
+        loc = localize.localize_traces(final.eval, final.params)[0]
+        source = "high-frequency content of the traces (second differences)"
+    else:
+        floor = noise_floor.steady_floor(signals)
+        loc = localize.localize_steady(final.eval)[0]
+        source = "the reading resolution assumed for the table (it has no repeated data)"
+    out = noise_floor.assess(final.eval.rmse, floor, loc, source)
+    out["model"] = ["baseline"] + list(sel["selected"])
+    out["whiteness_lag1"] = {"baseline": whiteness(baseline.eval.cells),
+                             "final": whiteness(final.eval.cells)}
+    out["strongest_term"] = _strongest_term(sparse)
+    return out
+
+
+def _unexplained_text(u):
+    if not u["remains"]:
+        return None
+    w = u["signals"][u["worst"]]
+    text = (f"unexplained structure remains: {100 * u['structured_share']:.0f} % of the "
+            f"held-out error (in noise-floor units) lies above the noise floor, most in "
+            f"{u['worst']} (RMSE {w['rmse']:.3g}, {w['ratio']:.1f}x its floor"
+            + (f", mostly {w['phase']}" if w.get("phase") else "") + ")")
+    t = u.get("strongest_term")
+    if t:
+        text += (f"; the sparse regression's strongest term: {t['feature']} in "
+                 f"{t['target']} (R^2 {t['r2']:.2f}; {t['hint']})")
+    return text
+
+
 def _how_far(case, baseline, sel, trend):
     """Held-out RMSE before and after the selected effects, and their fitted values."""
     if not sel["selected"]:
@@ -332,6 +392,10 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
         if caveat:
             clock.echo("caveat: " + caveat)
         how_far = _how_far(case, baseline, sel, where["trend"])
+        unexplained = _unexplained(case, baseline, sel, signals, sparse)
+        unexplained["verdict"] = _unexplained_text(unexplained)
+        if unexplained["verdict"]:
+            clock.echo(unexplained["verdict"])
     res = baseline.fit
     result = {
         "data": {"path": str(source), "kind": case.kind, "signals": signals},
@@ -346,6 +410,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
         "ranking": sel["ranking"], "rounds": sel["rounds"], "selected": sel["selected"],
         "failed": sel["failed"], "verdict": sel["selected"][0] if sel["selected"] else "none",
         "verdict_caveat": caveat, "how_far": how_far, "sparse_regression": sparse,
+        "noise_floor": unexplained,
         "criteria": dict(CRITERIA),
     }
     clock.stage("how_far")

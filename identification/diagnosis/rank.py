@@ -1,19 +1,28 @@
-"""Which effect: refit each candidate with the baseline's parameters, score it on held-out
-data, add the best one and rank the rest again (forward selection).
+"""Which effect: refit each candidate with the baseline's parameters, score it on whole
+experiments, add the best one and rank the rest again (forward selection).
 
-Scores, with ``N`` training residuals (weighted by 1/sigma), ``S`` their sum of squares
-and ``k`` the free parameters (nuisance initial states included)::
+The unit of evidence is the experiment (a row for a steady table), not the sample: the
+samples of one experiment are autocorrelated, and tests on thousands of them (BIC, F,
+still reported) accept almost anything. Every model gets a cross-validated error per
+unit (:mod:`.crossval`): the training experiments left out one at a time (one
+Gauss-Newton step from the fit, their initial states refitted on their own data), the
+held-out experiments as evaluated. A candidate is *significant* when
 
-    BIC = N ln(S / N) + k ln N                      (training data)
-    F   = ((S0 - S1) / q) / (S1 / (N - k1))         (likelihood ratio, nested models)
+1. its experiment-level bootstrap 95 % interval of the cross-validated RMS ratio (the
+   model it extends over the candidate) lies above 1: it predicts left-out experiments
+   better, beyond the spread between experiments;
+2. on the signal it helps most, it cuts the cross-validated RMS by at least
+   :data:`PRACTICAL_GAIN` (a practical threshold: a real effect shows where it acts), and
+   the held-out experiments' weighted RMS (never fitted, the initial states aside) by as
+   much (the one-step leave-one-out is a linearisation: the held-out experiments check it);
+3. its log ratio exceeds the half-width of the bootstrap 95 % interval (1.96 standard
+   deviations) of the log ratio already explained by the effects selected before it (a
+   further effect must improve beyond the uncertainty of the improvement already
+   explained);
+4. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
+   something else) and its fit converged.
 
-A candidate is *significant* when its training BIC is at least 10 below the model it
-extends ("very strong" evidence), its F test rejects the smaller model at 0.1 %, it
-also lowers the held-out BIC ``N_h ln(S_h / N_h) + q ln N_h`` (q: parameters it adds), so
-an effect must predict experiments it was not fitted to, and none of its parameters ends
-on a bound of its physical range (``at_bound``: then it absorbs something else), and its
-fit converged.
-Candidates are ranked by that held-out BIC.
+Candidates are ranked by their cross-validated RMS ratio.
 """
 import multiprocessing as mp
 import os
@@ -30,9 +39,11 @@ from pam_casadi.params import SPEC_BY_NAME
 from ..datasets import keep_residual_graphs
 from ._blas import set_threads
 from .candidates import CANDIDATES, scales_of
+from .crossval import leave_one_out, paired_improvement, pooled_rms
 
-BIC_MARGIN = 10.0
-LR_ALPHA = 1e-3
+#: the cut of the cross-validated RMS on the signal an effect helps most that counts as
+#: practical (10 %)
+PRACTICAL_GAIN = 0.10
 
 
 def _fit_task(case, free, start, hysteresis, nuisance_start, scales, eval_start=None):
@@ -86,8 +97,53 @@ class Model:
         return "hysteresis" in self.effects
 
     @property
+    def cv(self):
+        """Cross-validated errors (:func:`cv_errors`), computed once."""
+        if not hasattr(self, "_cv"):
+            self._cv = cv_errors(self.fit, self.eval)
+        return self._cv
+
+    @property
     def params(self):
         return self.fit.params
+
+
+def cv_errors(fit_result, evaluation):
+    """Per unit ``(sum of squares, count)`` of the weighted cross-validated residuals:
+    training units left out one at a time (:func:`.crossval.leave_one_out`, each unit's
+    own nuisance columns refitted on it), held-out units as ``evaluation`` has them.
+
+    Returns
+    -------
+    (dict, dict)
+        ``unit -> (sse, n)`` over every signal, and ``signal -> {unit -> (sse, n)}``.
+    """
+    units = [lab[1] for lab in fit_result.labels]
+    signals = np.array([lab[2] for lab in fit_result.labels], dtype=object)
+    own = {}
+    for j, c in enumerate(fit_result.extra["columns"]):
+        if ":" in c:
+            own.setdefault(c.split(":")[0], []).append(j)
+    own = {u: own.get(str(u), []) for u in set(units)}
+    loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own)
+    pooled, by_signal = {}, {}
+    unit_arr = np.array(units, dtype=object)
+    for u, r in loo.items():
+        sig = signals[unit_arr == u]
+        _add(pooled, by_signal, u, {s: r[sig == s] for s in np.unique(sig)})
+    for cell in evaluation.cells:
+        _add(pooled, by_signal, cell["name"], cell["resid"])
+    return pooled, by_signal
+
+
+def _add(pooled, by_signal, unit, resid):
+    for s, r in resid.items():
+        r = np.asarray(r, float)
+        ok = np.isfinite(r)
+        sse, n = float(np.sum(r[ok] ** 2)), int(ok.sum())
+        a, b = pooled.get(unit, (0.0, 0))
+        pooled[unit] = (a + sse, b + n)
+        by_signal.setdefault(s, {})[unit] = (sse, n)
 
 
 def effect_parameters(fit_result, names):
@@ -102,8 +158,13 @@ def effect_parameters(fit_result, names):
     return out
 
 
-def compare(base, cand, effect):
-    """Scores of ``cand`` (the model ``base`` plus ``effect``) against ``base``."""
+def compare(base, cand, effect, explained_sd=0.0):
+    """Scores of ``cand`` (the model ``base`` plus ``effect``) against ``base``.
+
+    ``explained_sd``: the bootstrap standard deviation of the log cross-validated RMS
+    ratio of the effects already selected (0 in the first round); see the module
+    docstring for the rule.
+    """
     q = cand.k - base.k
     n, nh = cand.n_train, cand.eval.n
     d_bic = cand.bic - base.bic
@@ -114,11 +175,17 @@ def compare(base, cand, effect):
     improvement = base.eval.rms / cand.eval.rms if cand.eval.rms > 0 else np.inf
     cd = CANDIDATES[effect]
     at_bound = [n for n in cd.free if _at_bound(n, cand.params[n], base.params[n])]
-    # an effect that only helps with a parameter pinned at the edge of its physical range
-    # is not credible as that effect
     converged = cand.fit.status != 0  # 0: the fit used up its evaluations
-    significant = bool(d_bic < -BIC_MARGIN and p_lr < LR_ALPHA and h_bic < 0 and not at_bound
-                       and converged)
+    (pb, sb), (pc, sc) = base.cv, cand.cv
+    cv = paired_improvement(pb, pc)
+    cv_signal = {s: pooled_rms(sb[s]) / max(pooled_rms(sc[s]), 1e-300) for s in sb if s in sc}
+    best_signal = max(cv_signal, key=cv_signal.get)
+    rule = {"interval_above_1": cv["ci95_ratio"][0] > 1.0,
+            "practical": cv_signal[best_signal] >= 1.0 + PRACTICAL_GAIN,
+            "held_out_practical": improvement >= 1.0 + PRACTICAL_GAIN,
+            "beyond_explained": float(np.log(max(cv["ratio"], 1e-300))) > 1.96 * explained_sd,
+            "not_at_bound": not at_bound, "converged": converged}
+    significant = bool(all(rule.values()))
     return {"effect": effect, "params": effect_parameters(cand.fit, cd.free),
             "values": [float(v) for v in cd.effect_values(cand.params)],
             "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
@@ -127,6 +194,10 @@ def compare(base, cand, effect):
                 s: (base.eval.rmse[s] / cand.eval.rmse[s]
                     if cand.eval.rmse.get(s) and base.eval.rmse.get(s) else None)
                 for s in cand.eval.rmse},
+            "cv_ratio": cv["ratio"], "cv_ci95": cv["ci95_ratio"], "cv_units": cv["units"],
+            "cv_units_improved": cv["wins"], "cv_log_ratio_sd": cv["log_ratio_sd"],
+            "cv_ratio_per_signal": cv_signal, "cv_best_signal": best_signal,
+            "explained_sd": float(explained_sd), "rule": rule,
             "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
             "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects,
             "at_bound": at_bound, "converged": converged}
@@ -241,6 +312,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
     echo = echo or None
     t_begin = t_begin or time.perf_counter()
     current, selected, rounds, last, failed = baseline, [], [], {}, {}
+    explained_sd = 0.0
     remaining, times, round_times, fit_times = list(candidates), {}, [], []
     with CandidatePool(case, min(jobs, len(remaining)), blas_threads) as pool:
         while remaining and len(selected) < max_effects:
@@ -268,8 +340,8 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                     continue
                 m = Model(current.effects + [e], tasks[e][0], r["fit"], r["eval"],
                           current.n_train, current.k - len(current.free))
-                scores[e] = (compare(current, m, e), m)
-            order = sorted(scores, key=lambda e: scores[e][0]["holdout_delta_bic"])
+                scores[e] = (compare(current, m, e, explained_sd), m)
+            order = sorted(scores, key=lambda e: -scores[e][0]["cv_ratio"])
             rounds.append([scores[e][0] for e in order])
             round_times.append(time.perf_counter() - t_round)
             fit_times.append({e: res[e]["time_s"] for e in tasks})
@@ -284,14 +356,15 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             if echo:
                 sc = scores[best][0]
                 echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: adding {best} "
-                     f"(held-out weighted RMS x{1 / sc['improvement']:.3g}, training BIC "
-                     f"{sc['train_delta_bic']:+.1f}; {round_times[-1]:.1f} s)")
+                     f"(cross-validated RMS /{sc['cv_ratio']:.3g}, 95 % "
+                     f"{sc['cv_ci95'][0]:.3g}-{sc['cv_ci95'][1]:.3g} over "
+                     f"{sc['cv_units']} experiments; {round_times[-1]:.1f} s)")
             selected.append(best)
             current = scores[best][1]
             remaining.remove(best)
+            explained_sd = paired_improvement(baseline.cv[0], current.cv[0])["log_ratio_sd"]
             last[best] = scores[best][0]
-    rest = sorted((e for e in last if e not in selected),
-                  key=lambda e: last[e]["holdout_delta_bic"])
+    rest = sorted((e for e in last if e not in selected), key=lambda e: -last[e]["cv_ratio"])
     for e in selected:  # the values in the model with every selected effect
         last[e]["final_values"] = [float(v) for v in CANDIDATES[e].effect_values(current.params)]
     ranking = [last[e] for e in selected] + [last[e] for e in rest]

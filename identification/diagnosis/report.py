@@ -39,8 +39,8 @@ def _ranking_lines(result):
                 if len(result["selected"]) > 1 else ""), "",
              *([f"Caveat: {result['verdict_caveat']}.", ""] if result.get("verdict_caveat")
                else []),
-             "| rank | effect | added to | values | held-out improvement | training dBIC | "
-             "held-out dBIC | significant |",
+             "| rank | effect | added to | values | CV RMS ratio (95 %) | experiments "
+             "improved | held-out improvement | significant |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, r in enumerate(result["ranking"]):
         vals = ", ".join(f"{v:.4g}" for v in r["values"])
@@ -49,9 +49,13 @@ def _ranking_lines(result):
         if not r.get("converged", True):
             vals += " (fit not converged)"
         base = ", ".join(r["relative_to"]) or "baseline"
-        lines.append(f"| {i + 1} | {r['effect']} | {base} | {vals} | x{r['improvement']:.3g} | "
-                     f"{r['train_delta_bic']:.1f} | {r['holdout_delta_bic']:.1f} | "
-                     f"{'yes' if r['significant'] else 'no'} |")
+        why = "" if r["significant"] else " (" + ", ".join(
+            k.replace("_", " ") for k, ok in r["rule"].items() if not ok) + ")"
+        lines.append(f"| {i + 1} | {r['effect']} | {base} | {vals} | x{r['cv_ratio']:.3g} "
+                     f"({r['cv_ci95'][0]:.3g}-{r['cv_ci95'][1]:.3g}) | "
+                     f"{r['cv_units_improved']}/{r['cv_units']} | x{r['improvement']:.3g} | "
+                     f"{'yes' if r['significant'] else 'no' + why} |")
+    lines += ["", "Rule: " + result["criteria"]["significant"]]
     if result.get("failed"):
         lines += ["", "Fits that failed: " + "; ".join(f"{k} ({v})"
                                                       for k, v in result["failed"].items())]
@@ -99,10 +103,35 @@ def _sparse_and_trend_lines(result):
     return lines
 
 
+def _noise_floor_lines(u):
+    if not u:
+        return []
+    lines = ["", "## What remains", "",
+             (f"**{u['verdict'][0].upper() + u['verdict'][1:]}.**" if u.get("verdict") else
+              "The held-out error of " + " + ".join(u["model"]) + " is at the noise floor "
+              f"(every signal below {u['ratio_threshold']:g}x it): nothing left to explain "
+              "at this noise."), "",
+             f"Noise floor from {u['source']}.", "",
+             "| signal | held-out RMSE | noise floor | ratio | above the floor | mostly in |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for s, r in u["signals"].items():
+        lines.append(f"| {s} [{UNITS[s]}] | {r['rmse']:.3g} | {r['floor']:.3g} | "
+                     f"{r['ratio']:.2f} | {100 * r['structured_share']:.0f} % | "
+                     f"{r['phase'] or '-'} |")
+    w = u.get("whiteness_lag1") or {}
+    if w.get("final"):
+        lines += ["", "Lag-1 autocorrelation of the held-out residuals (0: white), baseline "
+                  "-> final: " + ", ".join(
+                      f"{s} {w['baseline'].get(s, float('nan')):.2f} -> {v:.2f}"
+                      for s, v in w["final"].items() if v is not None) + "."]
+    return lines
+
+
 def markdown(result):
     """The report text of a diagnosis result (the JSON's content, for a person)."""
     lines = (_baseline_lines(result) + _ranking_lines(result)
-             + _how_far_lines(result["how_far"]) + _sparse_and_trend_lines(result)
+             + _how_far_lines(result["how_far"]) + _noise_floor_lines(result.get("noise_floor"))
+             + _sparse_and_trend_lines(result)
              + ["", f"Total time {result['timing']['total_s']:.1f} s."])
     return "\n".join(lines) + "\n"
 

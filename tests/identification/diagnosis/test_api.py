@@ -28,29 +28,50 @@ def test_table3_object_api(params, table3):
         DiagnosisSettings(max_effects=0).validate()
 
 
-def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=()):
+def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=(), unit_sse=None):
+    """A fitted model of known numbers; ``unit_sse``: its cross-validated sum of squares
+    per unit (10 residuals each, one signal)."""
     fit = SimpleNamespace(cost=sse, params=params, status=status,
                           uncertainty={"parameters": {}})
     ev = Evaluation({"p1_final_kpa": float(np.sqrt(hold_sse / n_hold))}, hold_sse, n_hold, [])
-    return Model(list(effects), ["k0"] * k_free, fit, ev, n_train, 0)
+    m = Model(list(effects), ["k0"] * k_free, fit, ev, n_train, 0)
+    per_unit = {u: (float(v), 10) for u, v in enumerate(unit_sse)}
+    m._cv = (per_unit, {"p1_final_kpa": per_unit})
+    return m
 
 
-def test_compare_on_known_numbers(params):
-    base = _model(params, 100.0, 50, 3, 40.0, 10)
+def test_compare_on_known_numbers(params, rng):
+    """The experiment-level rule: every one of 10 units 4x better (RMS ratio 2) is
+    significant; the same gain on a bound, unconverged, or within the spread of what is
+    already explained is not; a consistent 5 % gain is below the practical threshold; a
+    gain on some units and a loss on others is inside the bootstrap interval."""
+    base_sse = 40.0 * (1 + 0.2 * rng.random(10))
+    base = _model(params, 100.0, 50, 3, 40.0, 10, unit_sse=base_sse)
     cand = _model(params.replace(dead_volume_m3=5e-5), 50.0, 50, 4, 10.0, 10,
-                  effects=["dead_volume"])
+                  effects=["dead_volume"], unit_sse=base_sse / 4)
     s = compare(base, cand, "dead_volume")
     assert s["train_delta_bic"] == pytest.approx(np.log(50) - 50 * np.log(2))
     assert s["lr_p_value"] == pytest.approx(stats.f.sf(46.0, 1, 46))
     assert s["holdout_delta_bic"] == pytest.approx(np.log(10) - 10 * np.log(4))
+    assert s["cv_ratio"] == pytest.approx(2.0) and s["cv_units_improved"] == 10
     assert s["improvement"] == pytest.approx(2.0) and s["significant"]
     assert s["values"] == [5e-5] and s["added_parameters"] == 1
-    # the same gain with the dead volume on the edge of its range, or an unconverged fit
-    edge = _model(params.replace(dead_volume_m3=2e-3), 50.0, 50, 4, 10.0, 10)
+    assert not compare(base, cand, "dead_volume", explained_sd=1.0)["significant"]
+    edge = _model(params.replace(dead_volume_m3=2e-3), 50.0, 50, 4, 10.0, 10,
+                  unit_sse=base_sse / 4)
     assert compare(base, edge, "dead_volume")["at_bound"] == ["dead_volume_m3"]
     assert not compare(base, edge, "dead_volume")["significant"]
-    stuck = _model(params.replace(dead_volume_m3=5e-5), 50.0, 50, 4, 10.0, 10, status=0)
+    stuck = _model(params.replace(dead_volume_m3=5e-5), 50.0, 50, 4, 10.0, 10, status=0,
+                   unit_sse=base_sse / 4)
     assert not compare(base, stuck, "dead_volume")["significant"]
+    small = _model(params.replace(dead_volume_m3=5e-5), 95.0, 50, 4, 36.0, 10,
+                   unit_sse=base_sse / 1.05 ** 2)
+    r = compare(base, small, "dead_volume")
+    assert r["rule"]["interval_above_1"] and not r["rule"]["practical"]
+    mixed = _model(params.replace(dead_volume_m3=5e-5), 90.0, 50, 4, 30.0, 10,
+                   unit_sse=base_sse * np.r_[[0.3] * 3, [1.4] * 7])
+    r = compare(base, mixed, "dead_volume")
+    assert r["cv_ci95"][0] < 1.0 and not r["significant"]
 
 
 def test_residual_rates_vanish_through_both_edges(params):

@@ -1,0 +1,126 @@
+"""Blind diagnoses on the independent plants (issue 12, point 1).
+
+Usage: ``python3 benchmarks/blind_diagnosis.py [--cases N] [--jobs J] [--out FILE.json]``
+
+Each case of :func:`benchmarks.blind_cases.build_cases` (seed 12, fixed before any
+outcome was seen) is simulated by the separately written plant
+(:mod:`benchmarks.independent_plant`: its own friction, hysteresis, valve, supply, leak and
+thermal laws, numpy/scipy, not the library's model) on the ten-experiment mix set and
+diagnosed by :func:`identification.diagnosis.diagnose` with the default settings, as
+``pam diagnose`` would. Checked per case:
+
+* ``first``: the true effect's library counterpart is the verdict (two effects: both
+  selected); for the case without an effect: nothing selected;
+* ``no_false``: nothing selected that the plant does not have;
+* ``magnitude``: the key magnitude within 25 % of the plant's, where the forms are
+  comparable (:data:`benchmarks.blind_cases.COMPARABLE`; how each is compared:
+  ``EFFECTS[name]["key"]``);
+* ``cut3``: the held-out weighted error cut at least 3x;
+* effects the library has no candidate for (``thermal``) are expected to end in
+  "unexplained structure remains" with nothing false selected.
+
+Prints one line per case and a summary; ``--out`` writes every diagnosis' findings.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks.blind_cases import COMPARABLE, build_cases, simulate_case  # noqa: E402
+from benchmarks.independent_plant import EFFECTS  # noqa: E402
+from identification.diagnosis import DiagnosisSettings, diagnose  # noqa: E402
+from identification.diagnosis.candidates import CANDIDATES  # noqa: E402
+from pam_casadi import ActuatorModel, default_parameters  # noqa: E402
+from pam_casadi.experiment import Experiment  # noqa: E402
+
+#: relative magnitude error allowed where the forms are comparable
+MAGNITUDE_TOL = 0.25
+#: held-out cut required
+CUT = 3.0
+
+
+def experiments_of(cols):
+    """The simulated columns as :class:`Experiment` objects (as a trace file gives them)."""
+    return [Experiment.from_columns(name, c) for name, c in cols.items()]
+
+
+def check_case(case, result):
+    """The case's checks (see the module docstring) from a diagnosis result dict."""
+    expected = [EFFECTS[k["effect"]]["key"][1] for k in case["keys"]]
+    in_library = [e for e in expected if e in CANDIDATES]
+    selected = list(result["selected"])
+    unexplained = bool((result.get("noise_floor") or {}).get("remains"))
+    out = {"expected": expected, "selected": selected, "unexplained": unexplained}
+    if not expected:
+        out["first"] = not selected
+    elif len(expected) == 1:
+        out["first"] = (selected[:1] == expected if in_library
+                        else unexplained)
+    else:
+        out["first"] = all(e in selected for e in in_library) and (
+            len(in_library) == len(expected) or unexplained)
+    out["no_false"] = all(s in expected for s in selected)
+    mags = []
+    values = (result.get("how_far") or {}).get("values", {})
+    for k in case["keys"]:
+        lib = EFFECTS[k["effect"]]["key"][1]
+        if k["comparable"] and lib in values:
+            got = float(values[lib][0])
+            mags.append({"effect": k["effect"], "true": k["value"], "fitted": got,
+                         "rel_error": abs(got - k["value"]) / abs(k["value"])})
+    out["magnitudes"] = mags
+    out["magnitude"] = all(m["rel_error"] <= MAGNITUDE_TOL for m in mags)
+    imp = (result.get("how_far") or {}).get("improvement")
+    out["improvement"] = imp
+    out["cut3"] = (imp is not None and imp >= CUT) if in_library else None
+    return out
+
+
+def run_case(case, params, params_json, jobs=None):
+    """Simulate and diagnose one case; ``(result, checks, seconds)``."""
+    t0 = time.perf_counter()
+    cols = simulate_case(case, params_json)
+    rep = diagnose(ActuatorModel(params), experiments_of(cols),
+                   DiagnosisSettings(jobs=jobs), source=case["name"], progress=None)
+    result = rep.to_json()
+    return result, check_case(case, result), time.perf_counter() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=None, help="first N cases only")
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--out", metavar="JSON")
+    a = ap.parse_args(argv)
+    params = default_parameters()
+    params_json = params.to_json_dict()
+    cases = build_cases(params_json)[:a.cases]
+    rows = []
+    for case in cases:
+        result, chk, dt = run_case(case, params, params_json, a.jobs)
+        rows.append({"case": case, "checks": chk, "time_s": dt, "result": result})
+        mags = ", ".join(f"{m['effect']} {m['fitted']:.3g} vs {m['true']:.3g} "
+                         f"({100 * m['rel_error']:.0f} %)" for m in chk["magnitudes"])
+        imp = chk["improvement"]
+        flags = " ".join(f"{k}={'ok' if chk[k] else ('-' if chk[k] is None else 'MISS')}"
+                         for k in ("first", "no_false", "magnitude", "cut3"))
+        print(f"{case['name']:36s} selected {','.join(chk['selected']) or 'none':28s} "
+              f"x{imp if imp is None else round(imp, 2)}; {mags or '-'}; "
+              f"unexplained={chk['unexplained']}; {flags} ({dt:.0f} s)", flush=True)
+    summary = {k: sum(bool(r["checks"][k]) for r in rows if r["checks"][k] is not None)
+               for k in ("first", "no_false", "magnitude", "cut3")}
+    summary["of"] = {k: sum(r["checks"][k] is not None for r in rows)
+                     for k in ("first", "no_false", "magnitude", "cut3")}
+    print("summary: " + ", ".join(f"{k} {v}/{summary['of'][k]}" for k, v in summary.items()
+                                  if k != "of"))
+    if a.out:
+        Path(a.out).write_text(json.dumps({"summary": summary, "rows": rows}, indent=1,
+                                          default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

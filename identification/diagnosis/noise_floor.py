@@ -1,0 +1,95 @@
+"""The noise floor of the data, and how much of a model's held-out error lies above it.
+
+A model that explains the data leaves held-out residuals at the sensors' noise; what lies
+above it is structure the model does not have. The floor is estimated from the data
+themselves, not from the fit's assumed sigma:
+
+* traces: from each signal's high-frequency content at the full sampling rate. For white
+  noise of standard deviation ``s`` the second difference ``y[k+1] - 2 y[k] + y[k-1]`` has
+  standard deviation ``sqrt(6) s``, while a smooth signal's is far smaller; the median
+  absolute second difference over 0.6745 (robust to the few samples at valve switches),
+  over ``sqrt(6)``, median over the experiments;
+* steady tables: no repeated or high-rate data, so the floor is the reading resolution
+  the fit assumes (``STEADY_SIGMA``), and the report says so.
+
+The share of a signal's held-out mean square above the floor is
+``1 - floor^2 / RMSE^2``; :data:`RATIO` decides when that is "structure".
+"""
+import numpy as np
+
+from ..datasets import STEADY_SIGMA
+
+#: held-out RMSE / noise floor above which a signal has unexplained structure (at 1.2,
+#: 31 % of its mean square is not noise)
+RATIO = 1.2
+
+
+def second_difference_noise(y):
+    """Robust white-noise standard deviation of a uniformly sampled signal (see module)."""
+    y = np.asarray(y, float)
+    y = y[np.isfinite(y)]
+    if y.size < 5:
+        return None
+    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
+    return float(np.median(np.abs(d2)) / 0.6745 / np.sqrt(6.0))
+
+
+def trace_floor(experiments, signals):
+    """Signal -> noise floor [the signal's unit] of trace experiments (median over them)."""
+    out = {}
+    for s in signals:
+        vals = [second_difference_noise(e.signal(s)) for e in experiments]
+        vals = [v for v in vals if v is not None]
+        out[s] = float(np.median(vals)) if vals else None
+    return out
+
+
+def steady_floor(signals):
+    """Signal -> the reading resolution a steady table's fit assumes."""
+    return {s: float(STEADY_SIGMA[s]) for s in signals if s in STEADY_SIGMA}
+
+
+def _phase_of_excess(localization, signal):
+    """The phase holding the largest share of ``signal``'s held-out error, if known."""
+    rows = [r for r in (localization or []) if r["signal"] == signal]
+    return max(rows, key=lambda r: r["share"])["phase"] if rows else None
+
+
+def assess(holdout_rmse, floor, localization=None, source="high-frequency content"):
+    """Whether a model's held-out error stays above the noise floor, where, and how much.
+
+    Parameters
+    ----------
+    holdout_rmse : dict
+        Signal -> held-out RMSE of the model (None where not measured).
+    floor : dict
+        Signal -> noise floor (:func:`trace_floor`, :func:`steady_floor`).
+    localization : list of dict, optional
+        The localisation's shares (:func:`.localize.localize_traces`: ``signal``,
+        ``phase``, ``share``) of the model assessed.
+
+    Returns
+    -------
+    dict
+        ``floor`` and ``source``; ``signals``: per signal ``rmse``, ``floor``, ``ratio``,
+        ``structured_share`` (of its held-out mean square), ``phase`` (where most of its
+        error is); ``remains`` (a signal's ratio at least :data:`RATIO`),
+        ``structured_share`` (of the whole held-out mean square, each signal in units of
+        its floor), ``worst`` (the signal with the largest ratio).
+    """
+    rows, num, den = {}, 0.0, 0.0
+    for s, r in holdout_rmse.items():
+        f = floor.get(s)
+        if r is None or not f:
+            continue
+        ratio = r / f
+        share = max(0.0, 1.0 - 1.0 / ratio ** 2)
+        rows[s] = {"rmse": float(r), "floor": float(f), "ratio": float(ratio),
+                   "structured_share": float(share),
+                   "phase": _phase_of_excess(localization, s)}
+        num += ratio ** 2 - min(ratio ** 2, 1.0)
+        den += ratio ** 2
+    worst = max(rows, key=lambda s: rows[s]["ratio"]) if rows else None
+    return {"floor": floor, "source": source, "ratio_threshold": RATIO, "signals": rows,
+            "remains": bool(worst and rows[worst]["ratio"] >= RATIO),
+            "structured_share": float(num / den) if den else 0.0, "worst": worst}
