@@ -507,10 +507,12 @@ def _parser_diagnose(sub):
         description="Fit the nominal model on training experiments (whole experiments or "
         "table rows held out), break the held-out error down by signal, phase, operating "
         "region and oscillation, refit every candidate effect (in parallel) with the "
-        "nominal parameters and rank them by held-out improvement with a BIC / likelihood-"
-        "ratio penalty (forward selection: the best is added and the rest ranked again), "
-        "and run a sparse regression of the residual rates. Writes a JSON result, and "
-        "optionally a Markdown report and plots.",
+        "nominal parameters and accept one on whole experiments: its cross-validated error "
+        "(experiments left out in turn) must fall beyond the experiment-level bootstrap "
+        "interval, by a practical margin, also on the held-out experiments (forward "
+        "selection: the best is added and the rest ranked again); run a sparse regression "
+        "of the residual rates and say what stays above the data's noise floor. Writes a "
+        "JSON result, and optionally a Markdown report and plots.",
         epilog="Candidate effects: " + "dead_volume, valve_delay, coulomb_friction, "
         "hysteresis, polytropic, leakage, mounting_asymmetry, force_scale, supply_droop, "
         "sensor_offset. Default hold-out: every third experiment from the second (traces), "
