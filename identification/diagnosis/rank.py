@@ -123,7 +123,7 @@ def cv_errors(fit_result, evaluation):
     own = {}
     for j, c in enumerate(fit_result.extra["columns"]):
         if ":" in c:
-            own.setdefault(c.split(":")[0], []).append(j)
+            own.setdefault(c.rsplit(":", 1)[0], []).append(j)
     own = {u: own.get(str(u), []) for u in set(units)}
     loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own)
     pooled, by_signal = {}, {}
