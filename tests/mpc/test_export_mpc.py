@@ -482,3 +482,23 @@ def test_cli_estimator_choice(tmp_path, capsys):
     assert main(["export-c", "--estimator", "none", "--out", str(tmp_path / "d")]) == 2
     assert "--estimator" in capsys.readouterr().err
     assert not (tmp_path / "d").exists()
+
+
+@needs_cc
+def test_bad_reading_holds_and_the_filter_predicts(params, lib):
+    """A reading that is not finite: both valves hold (PAM_MPC_BAD_INPUT), the filter
+    keeps its prediction (finite, moved on by one sample) and the next good reading is used
+    as usual."""
+    mem = ctypes.create_string_buffer(lib.pam_mpc_mem_size())
+    lib.pam_mpc_init(mem)
+    u, y = np.zeros(2), np.array([0.0, 447.0, 447.0])
+    for _ in range(5):
+        assert lib.pam_mpc_step(mem, _p(y), -10.0, _p(u)) in (0, 1, 2)
+    z_before, _ = _filter_state(lib, mem)
+    assert lib.pam_mpc_step(mem, _p([np.nan, 447.0, 447.0]), -10.0, _p(u)) == 4
+    assert tuple(u) == (0.0, 0.0)
+    z_after, p_after = _filter_state(lib, mem)
+    assert np.all(np.isfinite(z_after)) and np.all(np.isfinite(p_after))
+    assert not np.array_equal(z_after, z_before)   # the prior of the held sample
+    assert lib.pam_mpc_step(mem, _p(y), -10.0, _p(u)) in (0, 1, 2)
+    assert np.all(np.isfinite(_filter_state(lib, mem)[0]))
