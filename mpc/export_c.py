@@ -75,14 +75,13 @@ preview (the reference is held over the horizon), parameters at run time (they a
 in at export).
 """
 import re
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from pam_casadi.actuator import build_model, code_to_weights
 from pam_casadi.errors import PamError
-from pam_casadi.export import _doc_header, generate_c, model_functions
+from pam_casadi.export import _doc_header, generate_c, model_functions, output_folder
 from pam_casadi.measurement import state_from_readings
 from pam_casadi.params import NAMES
 from pam_casadi.simulate import rk4_step_function
@@ -1395,12 +1394,7 @@ def export_mpc_c(out_dir, params, settings=None, rounding=None, force=False, est
     if estimator not in ESTIMATORS:
         raise PamError(f"unknown estimator {estimator!r} for the C controller; choose one of "
                        f"{', '.join(ESTIMATORS)}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise PamError(f"{out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise PamError(f"{out}: folder exists and is not empty; nothing written "
-                       "(pass --force to replace its files)")
+    out = output_folder(out_dir, force)
     est = EstimatorSettings(settings.dt, 0.5, settings.substeps)
     ekf = make_filter(params, settings.dt, ekf_settings) if estimator == "ekf" else None
     rti, funcs, fest = controller_parts(params, settings, rounding, est, ekf)

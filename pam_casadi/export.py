@@ -247,6 +247,24 @@ def generate_c(functions, basename):
                 (Path(tmp) / f"{basename}.h").read_text())
 
 
+def output_folder(out_dir, force=False):
+    """The folder an export writes, checked before anything is written: refused if it is
+    a file, or a folder with files in it unless ``force`` (nothing the user had is lost).
+
+    Returns
+    -------
+    Path
+        The folder (not created yet).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise PamError(f"{out}: exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not force:
+        raise PamError(f"{out}: folder exists and is not empty; nothing written "
+                       "(pass --force to replace its files)")
+    return out
+
+
 def export_c(out_dir, params, baked=False, force=False, substeps=STEP_SUBSTEPS):
     """Write the C files, header, example and Makefile into ``out_dir``.
 
@@ -262,12 +280,7 @@ def export_c(out_dir, params, baked=False, force=False, substeps=STEP_SUBSTEPS):
     list of Path
         The files written.
     """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise PamError(f"{out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not force:
-        raise PamError(f"{out}: folder exists and is not empty; nothing written "
-                       "(pass --force to replace its files)")
+    out = output_folder(out_dir, force)
     out.mkdir(parents=True, exist_ok=True)
     if int(substeps) < 1:
         raise PamError(f"--substeps must be a positive integer, got {substeps}")
