@@ -38,11 +38,11 @@ def main():
               f"(target < 1 s: {'met' if dt < 1 else 'NOT met'})")
     pu = load_pulses(pulses)
     pr = usable_rows(pu)
-    for law in ("geometric+dead",):
+    for law, form in (("geometric+dead", "iso6358-1"), ("reference+dead", "iso6358-2")):
         t0 = time.perf_counter()
-        pf = fit_pulses(pu, pr, law, start)
+        pf = fit_pulses(pu, pr, law, start, form)
         dt = time.perf_counter() - t0
-        print(f"pulse refit, {law}: {len(pr)} pulses ({pulses}) {dt:.3f} s, RMSE "
+        print(f"pulse refit, {law}, {form}: {len(pr)} pulses ({pulses}) {dt:.3f} s, RMSE "
               f"{pf.rmse_kpa:.2f} kPa (target < 1 s: {'met' if dt < 1 else 'NOT met'})")
 
 

@@ -42,7 +42,10 @@ _VOLUME_NAMES = ["V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"]
 #: fitted rig constants: name, scale, bounds (SI)
 RIG_FREE = {"C_m3_per_s_pa": (1e-9, (1e-12, 1e-7)), "p_supply_pa": (7e5, (2e5, 1.2e6)),
             "t_lost_s": (1e-3, (-5e-3, 4.9e-3)), "dead_volume_m3": (1e-5, (0.0, 2e-4)),
-            "b_critical": (0.433, (0.05, 0.95))}
+            "b_critical": (0.433, (0.05, 0.95)), "subsonic_index_m": (0.5, (0.2, 2.0))}
+#: flow forms of the valve: ISO 6358-1 (the paper's eq. (6), subsonic index m = 0.5) and
+#: ISO 6358-2 (m measured: fitted here as a rig constant)
+FLOW_FORMS = ("iso6358-1", "iso6358-2")
 
 
 def volume_coefficients(law, l0_m, alpha0_rad):
@@ -86,6 +89,57 @@ def pulse_function():
     return _PULSE[0]
 
 
+_PULSE_DERIVATIVES = {}
+
+
+def pulse_derivative_function(free):
+    """CasADi ``(p_before_read_kpa, k, t_open_s, p) -> (p_after_read_kpa, d/d[free..., t])``:
+    the pulse of :func:`pulse_function` and its derivatives by the parameter-vector entries
+    ``free`` and by the opening, as one SX function (one evaluation per iterate of a fit)."""
+    free = tuple(free)
+    if free not in _PULSE_DERIVATIVES:
+        p, _ = symbols()
+        pb, k, t = ca.SX.sym("pb"), ca.SX.sym("k"), ca.SX.sym("t")
+        y = pulse_function()(pb, k, t, p)
+        by = ca.vertcat(*[p[NAMES.index(n)] for n in free], t)
+        _PULSE_DERIVATIVES[free] = ca.Function("pam_pulse_derivatives", [pb, k, t, p],
+                                               [y, ca.jacobian(y, by)])
+    return _PULSE_DERIVATIVES[free]
+
+
+def _residual_and_jacobian(free, scale, pm, data, rows):
+    """Residual ``z -> p_after model - measured`` [kPa] of the scaled rig constants ``z``
+    (``free`` times ``scale``; ``t_lost_s`` shortens every opening) and its Jacobian, both
+    from one mapped evaluation per iterate (``least_squares`` asks for the Jacobian at the
+    point whose residual it has just taken)."""
+    it = free.index("t_lost_s")
+    in_vector = [n for n in free if n != "t_lost_s"]
+    idx = [NAMES.index(n) for n in in_vector]
+    cols = [free.index(n) for n in in_vector]
+    g = pulse_derivative_function(in_vector).map(len(rows), "thread", 2)
+    pb = data["p_before_kpa"][rows][None, :]
+    k = data["contraction"][rows][None, :]
+    t_nominal = data["pulse_ms"][rows] / 1e3
+    measured = data["p_after_kpa"][rows]
+    pm = pm.copy()
+    cache = {}
+
+    def evaluate(z):
+        key = np.asarray(z, float).tobytes()
+        if key not in cache:
+            cache.clear()
+            pm[idx, :] = (np.asarray(z)[cols] * scale[cols])[:, None]
+            y, dy = g(pb, k, (t_nominal - z[it] * scale[it])[None, :], pm)
+            dy = np.array(dy).reshape(len(rows), len(in_vector) + 1)  # rows x (free, t)
+            jac = np.empty((len(rows), len(free)))
+            jac[:, cols] = dy[:, :-1] * scale[cols]
+            jac[:, it] = -dy[:, -1] * scale[it]
+            cache[key] = (np.array(y).ravel() - measured, jac)
+        return cache[key]
+
+    return (lambda z: evaluate(z)[0]), (lambda z: evaluate(z)[1])
+
+
 #: below this reading [kPa] the rubber is not yet expanded onto the braid and no
 #: braided-cylinder volume law holds (the first pulses rise 5-10 kPa more than any does)
 MIN_P_BEFORE_KPA = 100.0
@@ -114,16 +168,19 @@ class PulseModel:
     t_lost_s : float
     alpha0_rad : float
         Braid angle for the geometric volume law.
+    flow_form : str
+        One of :data:`FLOW_FORMS` (the subsonic index itself is in ``params``).
     """
 
     params: object
     volume_law: str
     t_lost_s: float
     alpha0_rad: float
+    flow_form: str = "iso6358-1"
 
     def to_json(self):
         return {"volume_law": self.volume_law, "t_lost_s": self.t_lost_s,
-                "alpha0_rad": self.alpha0_rad}
+                "alpha0_rad": self.alpha0_rad, "flow_form": self.flow_form}
 
     def predict(self, data, rows=None):
         """Predicted ``p_after_kpa`` (readings) at the rows (all by default)."""
@@ -163,46 +220,36 @@ class PulseFit:
     time_s: float
 
 
-def fit_pulses(data, rows, law="geometric+dead", start=None):
-    """Fit C, the supply pressure, ``t_lost`` (and the dead volume for ``+dead`` laws) to
-    the measured ``p_after_kpa`` of ``rows`` (0-based)."""
+def fit_pulses(data, rows, law="geometric+dead", start=None, flow_form="iso6358-1"):
+    """Fit C, the supply pressure, ``t_lost`` (and the dead volume for ``+dead`` laws; the
+    subsonic index m for the ``iso6358-2`` flow form) to the measured ``p_after_kpa`` of
+    ``rows`` (0-based)."""
+    if flow_form not in FLOW_FORMS:
+        raise PamError(f"unknown flow form {flow_form!r}; use one of {list(FLOW_FORMS)}")
     t0 = time.perf_counter()
     start = start or default_parameters("datasheet")
     base = start.replace(p1_sensor_offset_pa=RIG_SENSOR_OFFSET_KPA * 1e3, dead_volume_m3=0.0,
-                         leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0)
+                         leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0,
+                         subsonic_index_m=0.5)
     alpha0 = start["braid_alpha0_rad"] if "braid_alpha0_rad" in start.values else 0.44
     free = ["C_m3_per_s_pa", "p_supply_pa", "t_lost_s"] + (
-        ["dead_volume_m3"] if law.endswith("+dead") else [])
+        ["dead_volume_m3"] if law.endswith("+dead") else []) + (
+        ["subsonic_index_m"] if flow_form == "iso6358-2" else [])
     rows = np.asarray(rows, int)
     if len(rows) < 2 * len(free):
         raise PamError(f"{len(rows)} pulses cannot determine {len(free)} rig constants")
-    z = ca.SX.sym("z", len(free))
     scale = np.array([RIG_FREE[n][0] for n in free])
     lo = np.array([RIG_FREE[n][1][0] for n in free]) / scale
     hi = np.array([RIG_FREE[n][1][1] for n in free]) / scale
     pm = _row_vectors(base.vector(), law, alpha0, data, rows)
-    sel = np.zeros((len(NAMES), len(free)))
-    for i, n in enumerate(free):
-        if n != "t_lost_s":
-            pm[NAMES.index(n), :] = 0.0
-            sel[NAMES.index(n), i] = scale[i]
-    zm = ca.MX.sym("z", len(free))
-    pmat = ca.DM(pm) + ca.mtimes(ca.DM(sel), zm) @ ca.DM.ones(1, len(rows))
-    it = free.index("t_lost_s")
-    tt = ca.DM(data["pulse_ms"][rows] / 1e3).T - zm[it] * scale[it]
-    fmap = pulse_function().map(len(rows))
-    y = fmap(ca.DM(data["p_before_kpa"][rows]).T, ca.DM(data["contraction"][rows]).T, tt,
-             pmat).T - ca.DM(data["p_after_kpa"][rows])
-    z = zm
-    rf = ca.Function("r", [z], [y])
-    jf = ca.Function("J", [z], [ca.jacobian(y, z)])
-    z0 = np.clip([start["C_m3_per_s_pa"] / 1e-9 * 0.3, 7.3e5 / 7e5, 1.0, 1.0, 1.0][:len(free)],
-                 lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-    sol = least_squares(lambda q: np.array(rf(q)).ravel(), z0, jac=lambda q: np.array(jf(q)),
-                        bounds=(lo, hi), method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                        max_nfev=200)
+    resid, jac_of = _residual_and_jacobian(free, scale, pm, data, rows)
+    first = {"C_m3_per_s_pa": start["C_m3_per_s_pa"] / 1e-9 * 0.3, "p_supply_pa": 7.3e5 / 7e5}
+    z0 = np.clip([first.get(n, 1.0) for n in free], lo + 1e-3 * (hi - lo),
+                 hi - 1e-3 * (hi - lo))
+    sol = least_squares(resid, z0, jac=jac_of, bounds=(lo, hi), method="trf", xtol=1e-12,
+                        ftol=1e-12, gtol=1e-12, max_nfev=200)
     vals = {n: float(v * s) for n, v, s in zip(free, sol.x, scale)}
-    jac = np.array(jf(sol.x)) / scale
+    jac = jac_of(sol.x) / scale
     dof = max(len(rows) - len(free), 1)
     s2 = float(sol.fun @ sol.fun) / dof
     try:
@@ -212,7 +259,7 @@ def fit_pulses(data, rows, law="geometric+dead", start=None):
         se = {n: None for n in free}
     on_bound = [n for n, v, a, b in zip(free, sol.x, lo, hi) if min(v - a, b - v) < 1e-4 * (b - a)]
     pset = base.replace(**{n: v for n, v in vals.items() if n != "t_lost_s"})
-    model = PulseModel(pset, law, vals["t_lost_s"], alpha0)
+    model = PulseModel(pset, law, vals["t_lost_s"], alpha0, flow_form)
     return PulseFit(model, vals, se, on_bound, float(np.sqrt(np.mean(sol.fun ** 2))),
                     time.perf_counter() - t0)
 
@@ -231,41 +278,62 @@ def _groups(data, rows, by):
     return [(name, rows[s]) for name, s in bands if s.any()]
 
 
-def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None):
-    """Fit every volume law, cross-validate by contraction (three bands: k = 0, below and
-    above 10 %, each held out in turn) and by rest length (each in turn), and refit
-    the chosen law (``law``, default the best by contraction) on all usable pulses.
+def candidate_name(law, flow_form):
+    """``"reference+dead"`` or ``"reference+dead, iso6358-2"``: a volume law and flow form."""
+    return law if flow_form == "iso6358-1" else f"{law}, {flow_form}"
+
+
+def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_FORMS,
+                 flow_form=None):
+    """Fit every volume law with every flow form, cross-validate by contraction (three
+    bands: k = 0, below and above 10 %, each held out in turn) and by rest length (each in
+    turn), and refit the chosen candidate on all usable pulses: the best by contraction
+    among those whose folds hit no bound (all, if every one does), restricted to ``law``
+    and / or ``flow_form`` where given.
 
     Returns
     -------
     dict
-        ``laws`` (per law: held-out RMSE by contraction and by rest length, folds with
-        bounds hit), ``chosen``, ``fit`` (:class:`PulseFit` on all rows), ``n_rows``,
+        ``laws`` (per candidate name, :func:`candidate_name`: ``volume_law``,
+        ``flow_form``, held-out RMSE by contraction and by rest length, folds with bounds
+        hit), ``chosen``, ``fit`` (:class:`PulseFit` on all rows), ``n_rows``,
         ``n_left_out``, ``time_s``.
     """
     t0 = time.perf_counter()
     rows = usable_rows(data)
     out = {}
     for name in laws:
-        rec = {}
-        for by in ("contraction", "length"):
-            folds, pred, meas = [], [], []
-            for label, held in _groups(data, rows, by):
-                train = np.setdiff1d(rows, held)
-                pf = fit_pulses(data, train, name, start)
-                pr = pf.model.predict(data, held)
-                pred.append(pr)
-                meas.append(data["p_after_kpa"][held])
-                folds.append({"held_out": label, "rmse_kpa": rmse(pr, meas[-1]),
-                              "on_bound": pf.on_bound, "values": pf.values})
-            rec[by] = {"rmse_kpa": rmse(np.concatenate(pred), np.concatenate(meas)),
-                       "folds": folds}
-        out[name] = rec
-    chosen = law or min(out, key=lambda n: out[n]["contraction"]["rmse_kpa"])
-    final = fit_pulses(data, rows, chosen, start)
+        for form in flow_forms:
+            rec = {"volume_law": name, "flow_form": form}
+            for by in ("contraction", "length"):
+                folds, pred, meas = [], [], []
+                for label, held in _groups(data, rows, by):
+                    train = np.setdiff1d(rows, held)
+                    pf = fit_pulses(data, train, name, start, form)
+                    pr = pf.model.predict(data, held)
+                    pred.append(pr)
+                    meas.append(data["p_after_kpa"][held])
+                    folds.append({"held_out": label, "rmse_kpa": rmse(pr, meas[-1]),
+                                  "on_bound": pf.on_bound, "values": pf.values})
+                rec[by] = {"rmse_kpa": rmse(np.concatenate(pred), np.concatenate(meas)),
+                           "folds": folds}
+            out[candidate_name(name, form)] = rec
+    allowed = [n for n, r in out.items() if (law is None or r["volume_law"] == law)
+               and (flow_form is None or r["flow_form"] == flow_form)]
+    if not allowed:
+        raise PamError(f"no fitted candidate has volume law {law!r} and flow form "
+                       f"{flow_form!r}; fitted: {list(out)}")
+    admissible = [n for n in allowed if not _bounds_hit(out[n])] or allowed
+    chosen = min(admissible, key=lambda n: out[n]["contraction"]["rmse_kpa"])
+    final = fit_pulses(data, rows, out[chosen]["volume_law"], start, out[chosen]["flow_form"])
     return {"laws": out, "chosen": chosen, "fit": final, "n_rows": int(rows.size),
             "n_left_out": int(len(data["p_before_kpa"]) - rows.size),
             "time_s": time.perf_counter() - t0}
+
+
+def _bounds_hit(rec):
+    return sorted({b for by in ("contraction", "length") for f in rec[by]["folds"]
+                   for b in f["on_bound"]})
 
 
 def format_report(res):
@@ -274,13 +342,13 @@ def format_report(res):
     lines = ["# pam identify --pulses", "",
              f"{res['n_rows']} pulses fitted ({res['n_left_out']} left out: no rise far below "
              f"supply, or nothing measured after); {res['time_s']:.2f} s with every fold.", "",
-             "## Volume laws, held out (RMSE of the rise per pulse [kPa])", "",
-             "| volume law | by contraction | by rest length | worst rest length | bounds hit |",
-             "| --- | --- | --- | --- | --- |"]
+             "## Volume laws and flow forms, held out (RMSE of the rise per pulse [kPa])",
+             "", "iso6358-1: the paper's eq. (6), subsonic index m = 0.5; iso6358-2: m fitted.",
+             "", "| volume law, flow form | by contraction | by rest length | worst rest length "
+             "| bounds hit |", "| --- | --- | --- | --- | --- |"]
     for name, rec in res["laws"].items():
         worst = max(rec["length"]["folds"], key=lambda f: f["rmse_kpa"])
-        hits = sorted({b for by in ("contraction", "length") for f in rec[by]["folds"]
-                       for b in f["on_bound"]})
+        hits = _bounds_hit(rec)
         lines.append(f"| {name}{' (chosen)' if name == res['chosen'] else ''} | "
                      f"{rec['contraction']['rmse_kpa']:.2f} | {rec['length']['rmse_kpa']:.2f} | "
                      f"{worst['rmse_kpa']:.2f} ({worst['held_out']}) | "
@@ -290,7 +358,7 @@ def format_report(res):
               f"## {res['chosen']}, fitted to all pulses (RMSE {fit.rmse_kpa:.2f} kPa)", "",
               "| rig constant | value | std error |", "| --- | --- | --- |"]
     units = {"C_m3_per_s_pa": "m3/(s Pa)", "p_supply_pa": "Pa", "t_lost_s": "s", "b_critical": "-",
-             "dead_volume_m3": "m3"}
+             "dead_volume_m3": "m3", "subsonic_index_m": "-"}
     for n, v in fit.values.items():
         se = fit.std_error.get(n)
         lines.append(f"| {n} [{units[n]}] | {v:.5g} | {'-' if se is None else f'{se:.3g}'} |")
@@ -299,3 +367,29 @@ def format_report(res):
     lines += ["", "The conductance is the rig valve's (not the paper's Matrix 821); what carries "
               "over to the actuator is the volume law, the flow form and the lost opening."]
     return "\n".join(lines) + "\n"
+
+
+def pulse_plot(data, models, path, title="rise per inlet pulse: model vs measured"):
+    """Model against measured rise per pulse, one panel per model of ``models`` (label ->
+    :class:`PulseModel`), coloured by rest length, with the line of equality and each
+    panel's RMSE; the usable pulses only."""
+    import matplotlib.pyplot as plt
+    from pam_casadi import plots
+    rows = usable_rows(data)
+    measured = data["p_after_kpa"][rows] - data["p_before_kpa"][rows]
+    fig, axes = plt.subplots(1, len(models), figsize=(3.8 * len(models), 3.8), squeeze=False,
+                             sharex=True, sharey=True)
+    top = float(np.nanmax(measured)) * 1.05
+    for ax, (label, model) in zip(axes[0], models.items()):
+        rise = model.predict(data, rows) - data["p_before_kpa"][rows]
+        for l0 in np.unique(data["rest_length_m"][rows]):
+            s = data["rest_length_m"][rows] == l0
+            ax.plot(measured[s], rise[s], ".", ms=2, alpha=0.5, label=f"L0 {100 * l0:.1f} cm")
+        ax.plot([0, top], [0, top], "k-", lw=0.8)
+        ax.set_title(f"{label}\nRMSE {rmse(rise, measured):.2f} kPa", fontsize=9)
+        ax.set_xlabel("measured rise [kPa]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("model rise [kPa]")
+    axes[0, 0].legend(fontsize=7, markerscale=4)
+    fig.suptitle(title)
+    return plots._save(fig, path)

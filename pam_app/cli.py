@@ -154,7 +154,8 @@ def cmd_identify(args):
                            plot, args.force)
         return 0
     if args.pulses:
-        identify_pulses(nominal, args.pulses, args.volume_law, out, report, args.force)
+        identify_pulses(nominal, args.pulses, args.volume_law, out, report, args.force,
+                        flow_form=args.flow_form)
         return 0
     identify(nominal, steady=args.steady, traces=args.traces,
              free=args.free.split(",") if args.free else None, force_poly=args.force_poly,
@@ -367,6 +368,10 @@ def _parser_identify(sub):
     p.add_argument("--volume-law", choices=["geometric", "reference", "geometric+dead",
                                             "reference+dead"],
                    help="with --pulses: the volume law to keep (default: the best held out)")
+    p.add_argument("--flow-form", choices=["iso6358-1", "iso6358-2"],
+                   help="with --pulses: the valve's flow form to keep: iso6358-1 (eq. (6), "
+                   "subsonic index 0.5) or iso6358-2 (index fitted); default: the best held "
+                   "out")
     p.add_argument("--free", metavar="NAMES",
                    help="comma list of parameters to fit (vector names, see `pam params`); "
                    "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "

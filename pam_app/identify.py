@@ -291,16 +291,18 @@ def identify_force_map(nominal, path, holdout="length", law="braid", out=None, r
     return params, res
 
 
-def identify_pulses(nominal, path, law=None, out=None, report=None, force=False, echo=print):
+def identify_pulses(nominal, path, law=None, out=None, report=None, force=False, echo=print,
+                    flow_form=None):
     """``pam identify --pulses CSV``: the rig's inlet conductance, supply pressure, lost
-    opening and volume law from the rise per pulse, held out by contraction and length."""
+    opening, volume law and valve flow form from the rise per pulse, held out by
+    contraction and length."""
     from identification.pulses import format_report, refit_pulses
     from pam_casadi.data import load_pulses
     for p in (out, report):
         if p:
             check_writable(p, force)
     data = load_pulses(path)
-    res = refit_pulses(data, nominal, law=law)
+    res = refit_pulses(data, nominal, law=law, flow_form=flow_form)
     text = format_report(res)
     echo(text)
     fit = res["fit"]
@@ -309,7 +311,8 @@ def identify_pulses(nominal, path, law=None, out=None, report=None, force=False,
                    "identification": {"pulses": str(path), "chosen": res["chosen"],
                                       "values": fit.values, "std_error": fit.std_error,
                                       "on_bound": fit.on_bound, "rmse_kpa": fit.rmse_kpa,
-                                      "laws": {n: {b: r[b]["rmse_kpa"] for b in r}
+                                      "laws": {n: {b: r[b]["rmse_kpa"]
+                                                   for b in ("contraction", "length")}
                                                for n, r in res["laws"].items()}}}
     _write_outputs(params, text, out, report, force, echo)
     return params, res
@@ -337,7 +340,8 @@ def predict_pulses(params, path, out, force=False):
     data = load_pulses(path)
     rig = params.meta.get("pulse_rig", {}) if isinstance(params.meta, dict) else {}
     model = PulseModel(params, rig.get("volume_law", "geometric"), float(rig.get("t_lost_s", 0.0)),
-                       float(rig.get("alpha0_rad", params["braid_alpha0_rad"])))
+                       float(rig.get("alpha0_rad", params["braid_alpha0_rad"])),
+                       rig.get("flow_form", "iso6358-1"))
     pa = model.predict(data)
     write_csv(out, data["_header"], _with_columns(data, data["_header"], "p_after_kpa", pa),
               force=force)

@@ -200,7 +200,7 @@ def _measured_muscle_data(t3, out, method, echo):
     'measured' preset (datasheet set with the measured force law) next to the calibrated
     one on Table 3."""
     from identification.force_map import datasheet_law, force_map_plot, refit_force_map
-    from identification.pulses import fit_pulses, usable_rows
+    from identification.pulses import candidate_name, fit_pulses, pulse_plot, usable_rows
     from pam_casadi.data import load_force_map, load_pulses
     from pam_casadi.params import default_parameters
     echo("\nMeasured muscle data (isometric tests of 20 mm FESTO muscles, data/README.md)")
@@ -220,17 +220,25 @@ def _measured_muscle_data(t3, out, method, echo):
     pu = load_pulses(data_file("festo20_pulses.csv"))
     rows = usable_rows(pu)
     pulses = {}
-    echo("  Inlet pulses (rise per pulse, all usable pulses fitted):")
+    echo("  Inlet pulses (rise per pulse, all usable pulses fitted; iso6358-2: the valve's "
+         "subsonic index fitted):")
     p_atm = default_parameters("datasheet")["p_atm_pa"]  # the fits' start; not fitted
-    for law in ("geometric", "geometric+dead"):
-        pf = fit_pulses(pu, rows, law)
-        pulses[law] = {"values": pf.values, "rmse_kpa": pf.rmse_kpa, "on_bound": pf.on_bound}
-        echo(f"    {law:15s} RMSE {pf.rmse_kpa:.2f} kPa, C = {pf.values['C_m3_per_s_pa']:.3g} "
+    models = {}
+    for law, form in (("geometric", "iso6358-1"), ("geometric+dead", "iso6358-1"),
+                      ("reference+dead", "iso6358-2")):
+        pf = fit_pulses(pu, rows, law, None, form)
+        name = candidate_name(law, form)
+        models[name] = pf.model
+        pulses[name] = {"values": pf.values, "rmse_kpa": pf.rmse_kpa, "on_bound": pf.on_bound}
+        echo(f"    {name:27s} RMSE {pf.rmse_kpa:.2f} kPa, C = {pf.values['C_m3_per_s_pa']:.3g} "
              f"m3/(s Pa), supply {(pf.values['p_supply_pa'] - p_atm) / 1e3:.0f} kPa, lost "
              f"opening {1e3 * pf.values['t_lost_s']:.2f} ms"
              + (f", dead volume {1e6 * pf.values['dead_volume_m3']:.1f} cm3"
                 if "dead_volume_m3" in pf.values else "")
+             + (f", m = {pf.values['subsonic_index_m']:.2f}"
+                if "subsonic_index_m" in pf.values else "")
              + (f"; ON BOUND: {', '.join(pf.on_bound)}" if pf.on_bound else ""))
+    pulse_plot(pu, models, out / "fig_measured_pulses.png")
     meas = default_parameters("measured")
     pred = predict_steady_table(t3, meas, method=method)
     rm = rmse_by_column(pred, t3)

@@ -61,6 +61,13 @@ def contractions(theta, prm):
     return prm["k0"] - s, prm["k0"] + prm["k0_offset"] + s
 
 
+def valve_arguments(prm):
+    """The valve's constants for :func:`pam_casadi.valve.signed_flow`: conductance, critical
+    ratio, reference and upstream temperature, laminar start, subsonic index."""
+    return (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"],
+            valve.LAMINAR_RATIO, prm["subsonic_index_m"])
+
+
 def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
 
@@ -70,7 +77,7 @@ def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     ``flow_scale`` [-] multiplies the valve's flow (not the leak's): the valve's own
     conductance is ``flow_scale C`` (``valve1_flow_scale`` / ``valve2_flow_scale``).
     """
-    args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
+    args = valve_arguments(prm)
     p_supply = prm["p_supply_pa"] if p_supply is None else p_supply
     q_fill = valve.signed_flow(p_supply, p_abs, *args)
     q_exhaust = valve.signed_flow(p_abs, prm["p_atm_pa"], *args)
@@ -214,7 +221,8 @@ def build_model(smooth=False, hysteresis=False):
     content = ca.vertcat(x[2] * muscle.muscle_volume(k1, prm) ** n,
                          x[3] * muscle.muscle_volume(k2, prm) ** n)
     air_content = ca.Function("pam_air_content", [x, p], [content])
-    args = (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"])
+    args = valve_arguments(prm)
+
     def positive(q):
         if not smooth:
             return ca.fmax(q, 0)

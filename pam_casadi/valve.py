@@ -4,7 +4,11 @@ Normal (reference-condition) volume flow from the upstream to the downstream por
 
     q = C p_up sqrt(T0 / T_up) phi(r),   r = p_down / p_up,
     phi(r) = 1                                     for r <= b      (choked),
-    phi(r) = sqrt(1 - ((r - b) / (1 - b))^2)       for b < r       (subsonic).
+    phi(r) = [1 - ((r - b) / (1 - b))^2]^m         for b < r       (subsonic),
+
+with the subsonic index ``m = 0.5`` of ISO 6358-1 and the paper (``subsonic_index_m``;
+ISO 6358-2:2013 measures it per component: a valve with tubing and fittings in series
+loses flow faster near ``r = 1``, ``m > 0.5``).
 
 The paper prints the subsonic ratio as (P2 - b)/(P1 - b); the standard form above is used.
 ``phi`` has an infinite slope at ``r -> 1``, which breaks Newton iterations and
@@ -20,18 +24,26 @@ import numpy as np
 LAMINAR_RATIO = 0.999
 
 
-def _laminar_coefficients(b, r_lam):
+def _index_factor(a, m):
+    """``a^(m - 1/2)``, so that ``sqrt(a) a^(m - 1/2) = a^m`` is bit for bit ``sqrt(a)`` at
+    ``m = 1/2`` (``x^0 = 1`` exactly) and its derivative by ``m`` is finite at ``a = 0``."""
+    return ca.fmax(a, 1e-300) ** (m - 0.5)
+
+
+def _laminar_coefficients(b, r_lam, m=0.5):
     """Coefficients ``A, B`` of ``phi = A s + B s^2`` on ``s = 1 - r in [0, 1 - r_lam]``."""
     x = (r_lam - b) / (1 - b)
-    phi_l = ca.sqrt(1 - x ** 2)
-    slope = x / ((1 - b) * phi_l)  # |d phi / d r| at r_lam
+    a = 1 - x ** 2
+    phi_l = ca.sqrt(a) * _index_factor(a, m)
+    # |d phi / d r| at r_lam: 2 m x a^(m - 1) / (1 - b), written so that m = 1/2 is exact
+    slope = x / ((1 - b) * ca.sqrt(a)) * (2 * m) * _index_factor(a, m)
     s_l = 1 - r_lam
     big_b = (slope * s_l - phi_l) / s_l ** 2
     big_a = (2 * phi_l - slope * s_l) / s_l
     return big_a, big_b
 
 
-def flow_function(ratio, b, r_lam=LAMINAR_RATIO):
+def flow_function(ratio, b, r_lam=LAMINAR_RATIO, m=0.5):
     """Dimensionless flow function ``phi(r)`` of ISO 6358 with the laminar end region.
 
     Parameters
@@ -42,16 +54,19 @@ def flow_function(ratio, b, r_lam=LAMINAR_RATIO):
         Critical pressure ratio [-].
     r_lam : float
         Start of the laminar region [-].
+    m : float or casadi.SX
+        Subsonic index [-] (0.5: ISO 6358-1, the paper's eq. (6)).
     """
     x = (ratio - b) / (1 - b)
-    subsonic = ca.sqrt(ca.fmax(1 - x ** 2, 0))
-    big_a, big_b = _laminar_coefficients(b, r_lam)
+    a = ca.fmax(1 - x ** 2, 0)
+    subsonic = ca.sqrt(a) * _index_factor(a, m)
+    big_a, big_b = _laminar_coefficients(b, r_lam, m)
     s = 1 - ratio
     laminar = big_a * s + big_b * s ** 2
     return ca.if_else(ratio <= b, 1.0, ca.if_else(ratio <= r_lam, subsonic, laminar))
 
 
-def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO):
+def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO, m=0.5):
     """Normal volume flow through the valve from ``p_up`` to ``p_down``, eq. (6) [m3/s].
 
     Parameters
@@ -64,27 +79,30 @@ def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO):
         Critical pressure ratio [-].
     t0_k, t_up_k : float or casadi.SX
         Reference and upstream temperature [K].
+    m : float or casadi.SX
+        Subsonic index [-].
     """
-    return p_up * conductance * ca.sqrt(t0_k / t_up_k) * flow_function(p_down / p_up, b, r_lam)
+    return p_up * conductance * ca.sqrt(t0_k / t_up_k) * flow_function(p_down / p_up, b, r_lam,
+                                                                         m)
 
 
-def signed_flow(p_from, p_to, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO):
+def signed_flow(p_from, p_to, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO, m=0.5):
     """Normal volume flow from port ``p_from`` to port ``p_to`` [m3/s], negative if reversed.
 
     Eq. (6) applied with the higher pressure as upstream; antisymmetric in its ports.
     """
     hi = ca.fmax(p_from, p_to)
     lo = ca.fmin(p_from, p_to)
-    q = flow(hi, lo, conductance, b, t0_k, t_up_k, r_lam)
+    q = flow(hi, lo, conductance, b, t0_k, t_up_k, r_lam, m)
     return ca.if_else(p_from >= p_to, q, -q)
 
 
 def flow_numeric(p_up, p_down, conductance, b, t0_k=293.15, t_up_k=293.15,
-                 r_lam=LAMINAR_RATIO):
+                 r_lam=LAMINAR_RATIO, m=0.5):
     """:func:`flow` evaluated for numbers, returning a float or numpy array."""
     p_up_s, p_down_s = ca.SX.sym("pu"), ca.SX.sym("pd")
     fun = ca.Function("q", [p_up_s, p_down_s],
-                      [flow(p_up_s, p_down_s, conductance, b, t0_k, t_up_k, r_lam)])
+                      [flow(p_up_s, p_down_s, conductance, b, t0_k, t_up_k, r_lam, m)])
     out = np.array(fun(np.atleast_1d(p_up).astype(float)[None, :] * np.ones(1),
                        np.atleast_1d(p_down).astype(float)[None, :])).ravel()
     return out if np.ndim(p_up) or np.ndim(p_down) else float(out[0])

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from identification.pulses import RIG_SENSOR_OFFSET_KPA, fit_pulses, volume_coefficients
+from identification.pulses import (RIG_SENSOR_OFFSET_KPA, fit_pulses, refit_pulses, usable_rows,
+                                  volume_coefficients)
 from pam_app.cli import main
 from pam_app.identify import parse_holdout
 from pam_casadi.data import load_pulses
@@ -15,23 +16,25 @@ from pam_casadi.paths import data_file
 PA = 101325.0
 
 
-def _independent_rise(p_before_read, k, l0, ms, c, p_sup, v_dead, t_lost, b=0.433):
-    """Isothermal fill through an ISO 6358 orifice, written here apart from the model."""
+def _independent_rise(p_before_read, k, l0, ms, c, p_sup, v_dead, t_lost, b=0.433, m=0.5):
+    """Isothermal fill through an ISO 6358 orifice (subsonic index m), written here apart
+    from the model."""
     coeffs = volume_coefficients("geometric", l0, 0.44)
     vol = np.polyval(coeffs, k) + v_dead
 
     def rhs(_, y):
         r = y[0] / p_sup
-        phi = 1.0 if r <= b else np.sqrt(max(1 - ((r - b) / (1 - b)) ** 2, 0.0))
+        phi = 1.0 if r <= b else max(1 - ((r - b) / (1 - b)) ** 2, 0.0) ** m
         return [PA * c * p_sup * phi / vol]
     p0 = PA + (p_before_read - RIG_SENSOR_OFFSET_KPA) * 1e3
     sol = solve_ivp(rhs, (0, ms / 1e3 - t_lost), [p0], rtol=1e-10, atol=1e-6)
     return (sol.y[0, -1] - PA) / 1e3 + RIG_SENSOR_OFFSET_KPA
 
 
-def test_recovers_known_rig_constants():
+@pytest.mark.parametrize("m", [0.5, 1.1])
+def test_recovers_known_rig_constants(m):
     rng = np.random.default_rng(3)
-    true = dict(c=5e-9, p_sup=PA + 6.1e5, v_dead=2.5e-5, t_lost=1.5e-3)
+    true = dict(c=5e-9, p_sup=PA + 6.1e5, v_dead=2.5e-5, t_lost=1.5e-3, m=m)
     rows = []
     for l0, k in ((0.12, 0.0), (0.12, 0.1), (0.23, 0.05), (0.4, 0.0), (0.4, 0.15)):
         for ms in (5.0, 10.0):
@@ -39,7 +42,10 @@ def test_recovers_known_rig_constants():
                 rows.append((l0, k, ms, pb, _independent_rise(pb, k, l0, ms, **true)))
     data = {n: np.array([r[i] for r in rows]) for i, n in enumerate(
         ["rest_length_m", "contraction", "pulse_ms", "p_before_kpa", "p_after_kpa"])}
-    pf = fit_pulses(data, np.arange(len(rows)), "geometric+dead")
+    pf = fit_pulses(data, np.arange(len(rows)), "geometric+dead", None,
+                    "iso6358-1" if m == 0.5 else "iso6358-2")
+    if m != 0.5:
+        assert pf.values["subsonic_index_m"] == pytest.approx(m, rel=0.02)
     assert pf.values["C_m3_per_s_pa"] == pytest.approx(true["c"], rel=0.01)
     assert pf.values["p_supply_pa"] == pytest.approx(true["p_sup"], rel=0.002)
     assert pf.values["dead_volume_m3"] == pytest.approx(true["v_dead"], rel=0.03)
@@ -91,3 +97,22 @@ def test_holdout_row_ranges():
     assert list(rows) == [1, 10, 11]
     with pytest.raises(DataError, match="16"):
         parse_holdout("14-16", "t.csv", 15)
+
+
+@pytest.mark.slow
+def test_measured_pulses_need_the_measured_flow_form():
+    """On the rig's pulses (measured, built-in), a rest length held out: the paper's flow
+    form (m = 0.5) misses the rise by more than 4 kPa with every volume law; with the
+    subsonic index fitted (ISO 6358-2) the chosen law is within 4 kPa, nothing on a bound,
+    and m is far from 0.5 (the rig loses flow near supply faster than eq. (6))."""
+    data = load_pulses(data_file("festo20_pulses.csv"))
+    res = refit_pulses(data)
+    iso1 = [r for r in res["laws"].values() if r["flow_form"] == "iso6358-1"]
+    assert min(r["length"]["rmse_kpa"] for r in iso1) > 4.0
+    chosen = res["laws"][res["chosen"]]
+    assert chosen["flow_form"] == "iso6358-2"
+    assert chosen["length"]["rmse_kpa"] < 4.0
+    assert not res["fit"].on_bound
+    m, se = res["fit"].values["subsonic_index_m"], res["fit"].std_error["subsonic_index_m"]
+    assert m - 3 * se > 0.5
+    assert res["n_rows"] == len(usable_rows(data))

@@ -52,3 +52,49 @@ def test_derivative_finite_at_equal_pressures_and_antisymmetric():
     left = float(jac(5e5 - 1e-3, 5e5)[0])
     right = float(jac(5e5 + 1e-3, 5e5)[0])
     assert left == pytest.approx(right, rel=1e-4)
+
+
+def _q_m(p_up, p_down, m):
+    return valve.flow_numeric(p_up, p_down, C, B, 293.15, 293.15, m=m)
+
+
+@pytest.mark.parametrize("r", [0.5, 0.7, 0.9, 0.99])
+def test_subsonic_index_by_hand(r):
+    """ISO 6358-2's subsonic index m: phi = [1 - ((r - b) / (1 - b))^2]^m."""
+    p_up = 6e5
+    for m in (0.3, 0.5, 1.25):
+        expected = C * p_up * (1 - ((r - B) / (1 - B)) ** 2) ** m
+        assert _q_m(p_up, r * p_up, m) == pytest.approx(expected, rel=1e-12)
+
+
+def test_subsonic_index_half_is_iso6358_1_bit_for_bit():
+    r = np.linspace(0.0, 1.0, 4001)
+    np.testing.assert_array_equal(_q_m(np.full_like(r, 5e5), r * 5e5, 0.5),
+                                  q(np.full_like(r, 5e5), r * 5e5))
+
+
+def test_larger_index_loses_flow_near_equal_pressures_only():
+    p_up = 5e5
+    assert _q_m(p_up, 0.2 * p_up, 1.2) == q(p_up, 0.2 * p_up)  # choked: no change
+    for r in (0.6, 0.8, 0.95):
+        assert _q_m(p_up, r * p_up, 1.2) < q(p_up, r * p_up)
+    for m in (0.3, 1.2):  # continuous at b and at the laminar start, monotone
+        for r0 in (B, valve.LAMINAR_RATIO):
+            lo, hi = _q_m(p_up, (r0 - 1e-9) * p_up, m), _q_m(p_up, (r0 + 1e-9) * p_up, m)
+            assert hi == pytest.approx(lo, rel=1e-5)
+        rr = np.linspace(0, 1, 2001)
+        assert np.all(np.diff(_q_m(np.full_like(rr, p_up), rr * p_up, m)) <= 1e-12)
+
+
+def test_derivative_by_subsonic_index_finite_everywhere():
+    a, m = ca.SX.sym("a"), ca.SX.sym("m")
+    f = valve.signed_flow(a, 5e5, C, B, 293.15, 293.15, m=m)
+    dm = ca.Function("d", [a, m], [ca.jacobian(f, m)])
+    for p in (1e5, 3e5, 4.99e5, 5e5, 5.0001e5, 8e5):
+        for mv in (0.5, 1.2):
+            assert np.isfinite(float(dm(p, mv)))
+    # by finite differences in the subsonic region
+    h = 1e-6
+    fn = ca.Function("f", [a, m], [f])
+    fd = (float(fn(8e5, 1.2 + h)) - float(fn(8e5, 1.2 - h))) / (2 * h)
+    assert float(dm(8e5, 1.2)) == pytest.approx(fd, rel=1e-5)
