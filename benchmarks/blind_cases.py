@@ -32,8 +32,10 @@ SCHEDULE_SEED = 0
 #: Effects a diagnosis could meet, each drawn alone.
 DIAGNOSABLE = ("stribeck_friction", "hysteresis", "valve_lag", "supply_line", "laminar_leak",
                "thermal")
-#: Effects whose key magnitude has a library counterpart of comparable form.
-COMPARABLE = {"stribeck_friction", "hysteresis", "valve_lag", "supply_line", "laminar_leak"}
+#: Effects whose key magnitude has a library counterpart of comparable form (thermal: since
+#: the library's ``thermal`` candidate, the same heat-exchange time constant).
+COMPARABLE = {"stribeck_friction", "hysteresis", "valve_lag", "supply_line", "laminar_leak",
+              "thermal"}
 MIX_T_OPEN_S = (0.1, 0.4, 0.7, 1.0, 1.3)
 DEFLATE_FILL = ((0.76, 0.28), (0.92, 0.16))
 FILL_START_S = 1.5

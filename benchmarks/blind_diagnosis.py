@@ -16,8 +16,9 @@ diagnosed by :func:`identification.diagnosis.diagnose` with the default settings
   comparable (:data:`benchmarks.blind_cases.COMPARABLE`; how each is compared:
   ``EFFECTS[name]["key"]``);
 * ``cut3``: the held-out weighted error cut at least 3x;
-* effects the library has no candidate for (``thermal``) are expected to end in
-  "unexplained structure remains" with nothing false selected.
+* effects the library has no candidate for are expected to end in "unexplained structure
+  remains" with nothing false selected (since the ``thermal`` candidate every drawn
+  effect has a counterpart).
 
 Prints one line per case and a summary; ``--out`` writes every diagnosis' findings.
 """

@@ -116,8 +116,8 @@ EFFECTS = {
         "description": "air temperature states, heat exchange with the walls",
         "settings": {"tau_s": ("s", 0.2, 1.5), "gamma": ("-", 1.4, 1.4)},
         "key": ("tau_s", "thermal",
-                "the library's thermal heat-exchange time constant [s], directly (not "
-                "comparable in form with the polytropic exponent)")},
+                "the library's thermal heat_time_s [s], directly (the same form of heat "
+                "exchange; not comparable with the polytropic exponent)")},
     "load_torque": {
         "description": "constant external torque T_L",
         "settings": {"torque_nm": ("N m", -2.0, 2.0)},

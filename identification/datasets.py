@@ -205,7 +205,8 @@ class TraceData:
     through the sensor edge (:func:`pam_casadi.measurement.state_from_readings`: at rest,
     the offsets of the parameter vector taken off the pressure readings); either way it is
     shifted by three fitted nuisance offsets. Samples not measured are NaN and left out.
-    ``hysteresis`` selects the 6-state model variant (the hysteresis forces start at 0).
+    ``hysteresis`` selects the 6-state model variant (the hysteresis forces start at 0),
+    ``thermal`` the 8-state one (the air starts at the wall's temperature).
     The valve delay of the parameter vector moves the switches; the graphs are built
     around the nominal delay of the fit.
 
@@ -220,6 +221,7 @@ class TraceData:
     hysteresis : bool
     tolerances : (float, float)
         CVODES (reltol, abstol) of the trace simulations.
+    thermal : bool
     """
 
     experiments: list
@@ -228,6 +230,7 @@ class TraceData:
     name: str = "traces"
     hysteresis: bool = False
     tolerances: tuple = (1e-9, 1e-7)
+    thermal: bool = False
 
     #: scales of the initial-state nuisance offsets, in reading units: theta [deg], p1,
     #: p2 [kPa]
@@ -244,20 +247,26 @@ class TraceData:
         """From the ``{name: columns}`` of :func:`pam_casadi.data.load_traces`."""
         return cls.from_experiments(experiments_from_traces(traces), decimate)
 
-    def _with(self, experiments=None, hysteresis=None):
+    def _with(self, experiments=None, hysteresis=None, thermal=None):
         return TraceData(self.experiments if experiments is None else experiments,
                          self.sigma, self.weight, self.name,
                          self.hysteresis if hysteresis is None else hysteresis,
-                         self.tolerances)
+                         self.tolerances, self.thermal if thermal is None else thermal)
 
     def subset(self, names):
         """The experiments named in ``names`` (in this set's order)."""
         names = list(names)
         return self._with([e for e in self.experiments if e.name in names])
 
-    def variant(self, hysteresis):
-        """The same experiments for the model variant with or without hysteresis states."""
-        return self._with(hysteresis=hysteresis)
+    def variant(self, hysteresis, thermal=False):
+        """The same experiments for the model variant with or without hysteresis (and
+        thermal) states."""
+        return self._with(hysteresis=hysteresis, thermal=thermal)
+
+    @property
+    def n_x(self):
+        """States of the model variant: 4, 6 (hysteresis) or 8 (thermal)."""
+        return 8 if self.thermal else 6 if self.hysteresis else 4
 
     def same_structure(self, delay_a, delay_b):
         """Whether the trace graphs built at one valve delay are exact at the other."""
@@ -278,7 +287,7 @@ class TraceData:
         ``p`` is a full parameter vector; ``dx0_k`` the 3 scaled nuisance offsets of theta,
         p1 and p2 (:attr:`X0_SCALE`), or None.
         """
-        n_x = 6 if self.hysteresis else 4
+        n_x = self.n_x
         d = [0.0, 0.0, 0.0] if dx0_k is None else [dx0_k[i] * self.X0_SCALE[i] for i in range(3)]
         symbolic = any(isinstance(v, (ca.MX, ca.SX)) for v in d + [p])
         if e.x0 is not None:
@@ -303,13 +312,13 @@ class TraceData:
         tolerances (a diagnosis refits the same experiments for every candidate effect)."""
         key = (e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
                e.schedule.valve2.tobytes(), e.t_s.tobytes(), float(delay_ref),
-               bool(self.hysteresis), tuple(self.tolerances))
+               bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal))
         if key not in _TRACE_FUNCTIONS:
             if len(_TRACE_FUNCTIONS) >= _TRACE_CACHE_SIZE:
                 _TRACE_FUNCTIONS.pop(next(iter(_TRACE_FUNCTIONS)))
             _TRACE_FUNCTIONS[key] = trace_function(
                 e.schedule, e.t_s, None, delay_ref=delay_ref, hysteresis=self.hysteresis,
-                reltol=self.tolerances[0], abstol=self.tolerances[1])
+                reltol=self.tolerances[0], abstol=self.tolerances[1], thermal=self.thermal)
         return _TRACE_FUNCTIONS[key]
 
     def residual(self, p, p_atm_pa=None, dx0=None, delay_ref=0.0):
@@ -336,7 +345,7 @@ class TraceData:
                       tuple(e.signal(c).tobytes() for c in TRACE_SIGNALS))
                      for e in self.experiments)
         return (exps, tuple(sorted(self.sigma.items())), float(self.weight),
-                bool(self.hysteresis), tuple(self.tolerances))
+                bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal))
 
     def _residual_graphs(self, n_z, delay_ref):
         """``(z, zn, fixed, sel) -> r`` and ``-> d r / d(z, zn)`` (dense), and the labels,

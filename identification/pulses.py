@@ -32,6 +32,7 @@ from pam_casadi.metrics import rmse
 from pam_casadi.muscle import pressure_rate
 from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
 from pam_casadi.params import NAMES, default_parameters, symbols
+from pam_casadi.simulate import rk4
 from pam_casadi.volume import D0_M, REFERENCE_COEFFICIENTS_M3, VolumeGeometry
 
 #: the rig's pressure reading at atmospheric pressure [kPa] (data README, ADC 35)
@@ -70,12 +71,7 @@ def _pulse_function():
 
     def f(pa):
         return pressure_rate(pa, k, 0.0, muscle_inflow(pa, 1.0, 0.0, prm), prm)
-    for _ in range(RK4_STEPS):
-        k1 = f(x)
-        k2 = f(x + h / 2 * k1)
-        k3 = f(x + h / 2 * k2)
-        k4 = f(x + h * k3)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = rk4(f, x, h, RK4_STEPS)
     return ca.Function("pam_pulse", [pb, k, t, p], [pressure_reading_kpa(x, prm, 1)])
 
 

@@ -130,12 +130,12 @@ def cmd_export_fmu(args):
 
 
 def cmd_identify(args):
-    from .identify import identify, identify_force_map, identify_pulses
+    from .identify import identify, identify_force_map, identify_pulses, identify_series
     from pam_casadi.params import default_parameters, load_parameters
-    measured = sum(bool(x) for x in (args.force_map, args.pulses))
+    measured = sum(bool(x) for x in (args.force_map, args.pulses, args.series))
     if measured and (args.steady or args.traces or measured > 1):
-        raise PamError("give one of --force-map or --pulses, alone (not with --steady or "
-                       "--traces)")
+        raise PamError("give one of --force-map, --pulses or --series, alone (not with "
+                       "--steady or --traces)")
     # the steady/trace default stays the calibrated set: from the measured force law
     # (--start measured) Table 3's extrapolation target is not met (README, issue 11)
     from pam_casadi.params import measured_start_parameters
@@ -156,6 +156,9 @@ def cmd_identify(args):
     if args.pulses:
         identify_pulses(nominal, args.pulses, args.volume_law, out, report, args.force,
                         flow_form=args.flow_form)
+        return 0
+    if args.series:
+        identify_series(nominal, args.series, out, report, plot, args.force)
         return 0
     identify(nominal, steady=args.steady, traces=args.traces,
              free=args.free.split(",") if args.free else None, force_poly=args.force_poly,
@@ -372,6 +375,10 @@ def _parser_identify(sub):
                    help="with --pulses: the valve's flow form to keep: iso6358-1 (eq. (6), "
                    "subsonic index 0.5) or iso6358-2 (index fitted); default: the best held "
                    "out")
+    p.add_argument("--series", metavar="CSV", help="raw pressure series of isometric "
+                   "muscles filled by inlet pulses (rest_length_m,contraction,t_s,pulse_ms,"
+                   "pressure_kpa[,test]): the air's heat exchange, isothermal against thermal "
+                   "model, each rest length held out in turn")
     p.add_argument("--free", metavar="NAMES",
                    help="comma list of parameters to fit (vector names, see `pam params`); "
                    "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "

@@ -318,6 +318,37 @@ def identify_pulses(nominal, path, law=None, out=None, report=None, force=False,
     return params, res
 
 
+def identify_series(nominal, path, out=None, report=None, plot=None, force=False, echo=print):
+    """``pam identify --series CSV``: the air's heat exchange from raw pressure series
+    (isothermal and thermal model, all series and each rest length held out); the file
+    written carries the thermal fit's rig constants and ``heat_time_s``."""
+    from identification.heat_exchange import format_report, refit_series, series_plot
+    from pam_casadi.data import load_pressure_series
+    for p in (out, report, plot):
+        if p:
+            check_writable(p, force)
+    data = load_pressure_series(path)
+    echo(f"fitting the isothermal and the thermal model to {path} (5 fits each) ...")
+    res = refit_series(data, nominal, echo=echo)
+    text = format_report(res)
+    echo(text)
+    fit = res["fits"]["thermal"]
+    params = nominal.replace(**{n: v for n, v in fit.values.items() if n != "t_lost_s"})
+    params.meta = {"pulse_rig": {"volume_law": "reference+dead", "t_lost_s":
+                                 fit.values["t_lost_s"], "flow_form": "iso6358-2"},
+                   "identification": {"series": str(path), "values": fit.values,
+                                      "std_error": fit.std_error, "on_bound": fit.on_bound,
+                                      "rmse_kpa": {m: f.rmse_kpa for m, f in res["fits"].items()},
+                                      "held_out_pooled_kpa": {m: h["pooled"] for m, h in
+                                                              res["held_out"].items()},
+                                      "plateau_fall": res["drops"]}}
+    if plot:
+        series_plot(data, res["series"], res["fits"], plot)
+        echo(f"wrote {plot}")
+    _write_outputs(params, text, out, report, force, echo)
+    return params, res
+
+
 def predict_force_map(params, path, out, force=False):
     """The input's columns in its order, ``force_n`` = the model's static force."""
     from identification.force_map import predict as predict_force

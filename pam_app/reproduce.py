@@ -239,6 +239,7 @@ def _measured_muscle_data(t3, out, method, echo):
                 if "subsonic_index_m" in pf.values else "")
              + (f"; ON BOUND: {', '.join(pf.on_bound)}" if pf.on_bound else ""))
     pulse_plot(pu, models, out / "fig_measured_pulses.png")
+    heat = _heat_exchange(out, echo)
     meas = default_parameters("measured")
     pred = predict_steady_table(t3, meas, method=method)
     rm = rmse_by_column(pred, t3)
@@ -246,4 +247,30 @@ def _measured_muscle_data(t3, out, method, echo):
          "actuator) vs Table 3, RMSE: " + ", ".join(f"{c} {rm[c]:.2f}" for c in COLUMNS))
     return {"force_map": {"folds": res.folds, "fit_rmse": res.overall,
                           "braid": res.fits["braid"].values},
-            "pulses": pulses, "measured_preset_rmse_vs_table3": rm}
+            "pulses": pulses, "heat_exchange": heat, "measured_preset_rmse_vs_table3": rm}
+
+
+def _heat_exchange(out, echo):
+    """The raw pressure series between inlet pulses: isothermal against thermal model
+    (all series; ``pam identify --series`` adds each rest length held out)."""
+    from identification.heat_exchange import MODELS, drop_scores, fit_series, prepare, \
+        series_plot
+    from pam_casadi.data import load_pressure_series
+    data = load_pressure_series(data_file("festo20_series.csv"))
+    series = prepare(data)
+    echo(f"  Pressure between inlet pulses ({len(series)} raw series; the fall of each "
+         "plateau is the air cooling after the pulse):")
+    fits, rec = {}, {}
+    for m in MODELS:
+        fits[m] = fit_series(data, series, m)
+        d = drop_scores(data, series, fits[m])
+        rec[m] = {"values": fits[m].values, "rmse_kpa": fits[m].rmse_kpa, "plateau_fall": d,
+                  "on_bound": fits[m].on_bound}
+        echo(f"    {m:10s} RMSE {fits[m].rmse_kpa:.2f} kPa; plateau fall measured "
+             f"{d['measured_mean_kpa']:.2f} kPa, model {d['model_mean_kpa']:.2f} kPa, "
+             f"correlation {d['correlation']:.2f}"
+             + (f"; heat-exchange time {fits[m].values['heat_time_s']:.3f} s"
+                if "heat_time_s" in fits[m].values else "")
+             + (f"; ON BOUND: {', '.join(fits[m].on_bound)}" if fits[m].on_bound else ""))
+    series_plot(data, series, fits, out / "fig_measured_heat_exchange.png")
+    return rec

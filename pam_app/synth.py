@@ -29,7 +29,8 @@ def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=
     plant = effects.apply_to(params)
     sensors = Sensors({"theta_deg": noise_deg, "p1_kpa": noise_kpa, "p2_kpa": noise_kpa,
                        "force1_n": noise_n, "force2_n": noise_n}, seed)
-    sim = Simulator("cvodes", dt_out=dt, hysteresis=effects.needs_hysteresis_states)
+    sim = Simulator("cvodes", dt_out=dt, hysteresis=effects.needs_hysteresis_states,
+                    thermal=effects.needs_thermal_states)
     runs = []
     for i, (name, (sched, duration)) in enumerate(experiments.items()):
         exp = sim.simulate(sched, duration, initial_state(plant), plant).to_experiment(name)
@@ -40,14 +41,23 @@ def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=
     return columns_of(runs)
 
 
+def _refuse_steady(effects, advice):
+    """A steady table of a plant with hysteresis (path-dependent rest angle) or with the
+    air's heat exchange (the steady solver is isothermal) is refused."""
+    if effects.needs_hysteresis_states:
+        raise PamError("a steady-state table of a plant with hysteresis is not available: "
+                       f"its rest angle depends on the path ({advice})")
+    if effects.needs_thermal_states:
+        raise PamError("a steady-state table of a plant with the thermal effect is not "
+                       f"available: the steady-state solver is isothermal ({advice})")
+
+
 def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.0, seed=0):
     """Steady-state table of the plant's exhaust pulses (settled values, noisy).
 
     Initial and final pressures are what the plant's sensors read (offsets included).
     """
-    if effects.needs_hysteresis_states:
-        raise PamError("a steady-state table of a plant with hysteresis is not available: "
-                       "its rest angle depends on the path (write traces instead)")
+    _refuse_steady(effects, "write traces instead")
     plant = effects.apply_to(params)
     rng = np.random.default_rng(seed + 1)
     t_open = np.round(np.arange(0.1, 1.55, 0.1), 10) if t_open is None else np.asarray(t_open)
@@ -102,9 +112,8 @@ def synth_command(params, effects, kind, out, steady=None, n_random=5, duration=
     for path in (out, steady):
         if path:
             check_writable(path, force)
-    if steady and effects.needs_hysteresis_states:
-        raise PamError("a steady-state table of a plant with hysteresis is not available: "
-                       "its rest angle depends on the path (write traces only)")
+    if steady:
+        _refuse_steady(effects, "write traces only")
     exps = experiment_set(kind, n_random, seed, duration)
     echo(f"synthesising {len(exps)} experiments with effects "
          f"{effects.values if effects.values else 'none'} (seed {seed}) ...")

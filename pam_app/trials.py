@@ -1,6 +1,8 @@
 """Withheld-effect trials: synthetic plants whose effect the diagnosis is not told.
 
-The effect library in a seeded random order (trial ``i`` gets ``EFFECT_ORDER[i]``), its
+The effect library in a seeded random order (trial ``i`` gets ``EFFECT_ORDER[i]``: the first
+round's ten effects in their order of seed 2026, then the later ones in an order of seed
+2027, so that adding effects leaves every earlier trial as it was), its
 magnitude drawn by :func:`pam_casadi.effects.draw` from ``default_rng(100 + i)``, the ten
 ``mix`` experiments of ``pam synth`` at 2 ms with :data:`NOISE`. Used by the tests and by
 ``benchmarks/bench_diagnosis.py --sweep``, so both run the same trials.
@@ -11,7 +13,13 @@ from pam_casadi.data import TRACE_COLUMNS, write_csv
 from pam_casadi.effects import EFFECTS, PlantEffects, draw
 from .synth import experiment_set, synthesize
 
-EFFECT_ORDER = [str(e) for e in np.random.default_rng(2026).permutation(sorted(EFFECTS))]
+#: the effect library of the first round, whose trials (order and draws) stay as they were
+FIRST_ROUND = ("coulomb_friction", "dead_volume", "force_scale", "hysteresis", "leakage",
+               "mounting_asymmetry", "polytropic", "sensor_offset", "supply_droop",
+               "valve_delay")
+EFFECT_ORDER = ([str(e) for e in np.random.default_rng(2026).permutation(sorted(FIRST_ROUND))]
+                + [str(e) for e in np.random.default_rng(2027).permutation(
+                    sorted(set(EFFECTS) - set(FIRST_ROUND)))])
 
 #: sensor noise of the trial plants (standard deviations): an encoder of 0.02 deg,
 #: pressure transducers of 0.5 kPa (0.1 % of a 0-600 kPa range), force gauges of 2 N

@@ -37,6 +37,7 @@ from .params import NAMES, symbols
 
 STATE_NAMES = ["theta_rad", "omega_rad_s", "p1_pa", "p2_pa"]
 HYSTERESIS_STATE_NAMES = ["z1_n", "z2_n"]
+THERMAL_STATE_NAMES = ["temp1_rel", "temp2_rel"]
 #: speed scale of the smooth |dk/dt| in the hysteresis law [1/s]
 _K_DOT_SMOOTH = 1e-3
 INPUT_NAMES = ["valve1", "valve2"]
@@ -68,6 +69,14 @@ def valve_arguments(prm):
             valve.LAMINAR_RATIO, prm["subsonic_index_m"])
 
 
+def _valve_flows(p_abs, prm, p_supply):
+    """Normal flows [m3/s] of the fill path (supply -> muscle) and the exhaust path
+    (muscle -> atmosphere) fully open, eq. (6), each upstream at ``T1_K``."""
+    args = valve_arguments(prm)
+    return (valve.signed_flow(p_supply, p_abs, *args),
+            valve.signed_flow(p_abs, prm["p_atm_pa"], *args))
+
+
 def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
 
@@ -77,15 +86,29 @@ def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     ``flow_scale`` [-] multiplies the valve's flow (not the leak's): the valve's own
     conductance is ``flow_scale C`` (``valve1_flow_scale`` / ``valve2_flow_scale``).
     """
-    args = valve_arguments(prm)
     p_supply = prm["p_supply_pa"] if p_supply is None else p_supply
-    q_fill = valve.signed_flow(p_supply, p_abs, *args)
-    q_exhaust = valve.signed_flow(p_abs, prm["p_atm_pa"], *args)
+    q_fill, q_exhaust = _valve_flows(p_abs, prm, p_supply)
     # the leak joins the same two ports as the exhaust valve and eq. (6) is linear in the
     # conductance, so it is the exhaust flow scaled by C_leak / C (the critical ratio is
     # taken as the valve's)
     leak = prm["leak_C_m3_per_s_pa"] / prm["C_m3_per_s_pa"]
     return flow_scale * (w_fill * q_fill - w_exhaust * q_exhaust) - leak * q_exhaust
+
+
+def muscle_flows(p_abs, temp_rel, w_fill, w_exhaust, prm, p_supply, flow_scale=1.0):
+    """The flows of :func:`muscle_inflow` one by one, for the thermal variant: a list of
+    ``(q [m3/s], T_in [K])``, signed into the muscle, with the temperature of the air each
+    brings in. Air leaving the muscle is upstream at its own temperature
+    ``T = T1_K (1 + temp_rel)``, so its eq. (6) flow carries ``sqrt(T0 / T)``: the
+    ``T1_K``-upstream flow times ``sqrt(T1_K / T)``."""
+    q_fill, q_exhaust = _valve_flows(p_abs, prm, p_supply)
+    t_wall = prm["T1_K"]
+    warm = 1 / ca.sqrt(1 + temp_rel)  # sqrt(T_w / T)
+    q_fill = ca.if_else(q_fill >= 0, q_fill, q_fill * warm)
+    q_out = ca.if_else(q_exhaust >= 0, q_exhaust * warm, q_exhaust)  # muscle -> atmosphere
+    leak = prm["leak_C_m3_per_s_pa"] / prm["C_m3_per_s_pa"]
+    return [(flow_scale * w_fill * q_fill, t_wall), (-flow_scale * w_exhaust * q_out, t_wall),
+            (-leak * q_out, t_wall)]
 
 
 def supply_pressure(w, prm):
@@ -109,7 +132,9 @@ def rhs(x, w, prm, smooth=False):
     """Right-hand side dx/dt [rad/s, rad/s^2, Pa/s, Pa/s] for mode weights ``w``.
 
     ``x`` of 6 entries carries the hysteresis forces ``z1, z2`` [N] (their rates [N/s]
-    are appended to ``dx``).
+    are appended to ``dx``); of 8 entries, also the air temperatures relative to the
+    wall's, ``T1 / T_w - 1, T2 / T_w - 1`` [-] (the thermal variant:
+    :func:`pam_casadi.muscle.thermal_rates` replaces eq. (8)).
 
     Returns
     -------
@@ -120,20 +145,31 @@ def rhs(x, w, prm, smooth=False):
     theta, omega, p1, p2 = x[0], x[1], x[2], x[3]
     k1, k2 = contractions(theta, prm)
     k1_dot, k2_dot = contraction_rates(omega, prm)
-    hysteresis = x.numel() == 6
+    hysteresis = x.numel() >= 6
+    thermal = x.numel() == 8
     z1, z2 = (x[4], x[5]) if hysteresis else (0.0, 0.0)
     f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth, z1)
     f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth, z2)
     torque = (f2 - f1) * prm["r_m"]
     omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
     ps = supply_pressure(w, prm)
-    q1 = muscle_inflow(p1, w[0], w[2], prm, ps, prm["valve1_flow_scale"])
-    q2 = muscle_inflow(p2, w[3], w[5], prm, ps, prm["valve2_flow_scale"])
-    p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
-    p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
+    if thermal:
+        rates = [muscle.thermal_rates(p, x[6 + i], k, k_dot, muscle_flows(
+                     p, x[6 + i], w[3 * i], w[3 * i + 2], prm, ps,
+                     prm[f"valve{i + 1}_flow_scale"]), prm)
+                 for i, (p, k, k_dot) in enumerate(((p1, k1, k1_dot), (p2, k2, k2_dot)))]
+        (p1_dot, t1_dot), (p2_dot, t2_dot) = rates
+        q1 = q2 = ca.SX(0)  # (the flows are in the rates; not an output of this variant)
+    else:
+        q1 = muscle_inflow(p1, w[0], w[2], prm, ps, prm["valve1_flow_scale"])
+        q2 = muscle_inflow(p2, w[3], w[5], prm, ps, prm["valve2_flow_scale"])
+        p1_dot = muscle.pressure_rate(p1, k1, k1_dot, q1, prm)
+        p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
     dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)
     if hysteresis:
         dx = ca.vertcat(dx, hysteresis_rate(x[4], k1_dot, prm), hysteresis_rate(x[5], k2_dot, prm))
+    if thermal:
+        dx = ca.vertcat(dx, t1_dot, t2_dot)
     return dx, {"force1": f1, "force2": f2, "k1": k1, "k2": k2, "torque": torque,
                 "q1": q1, "q2": q2}
 
@@ -162,7 +198,9 @@ class ModelFunctions:
     smooth : bool
         Whether the force limit is the smooth one.
     n_x : int
-        4, or 6 for the hysteresis variant (states ``z1, z2`` [N] appended).
+        4, or 6 for the hysteresis variant (states ``z1, z2`` [N] appended), or 8 for the
+        thermal variant (``z1, z2`` and the relative air temperatures ``T1/T_w - 1,
+        T2/T_w - 1`` appended).
 
     The outputs' pressures are what the sensors read (the sensor edge,
     :func:`pam_casadi.measurement.pressure_reading_kpa`: gauge pressure plus
@@ -184,7 +222,7 @@ class ModelFunctions:
 
 
 @lru_cache(maxsize=None)
-def build_model(smooth=False, hysteresis=False):
+def build_model(smooth=False, hysteresis=False, thermal=False):
     """Build (once per flag combination) the :class:`ModelFunctions`.
 
     Parameters
@@ -193,8 +231,11 @@ def build_model(smooth=False, hysteresis=False):
         Use the smooth force limit (for optimisers) instead of the paper's hard clip.
     hysteresis : bool
         The variant with Dahl force hysteresis (6 states, see the module docstring).
+    thermal : bool
+        The variant with the air temperature of each muscle as a state (8 states: it
+        carries the hysteresis states too, which stay 0 while ``hysteresis_n = 0``).
     """
-    n_x = 6 if hysteresis else 4
+    n_x = 8 if thermal else 6 if hysteresis else 4
     x = ca.SX.sym("x", n_x)
     u = ca.SX.sym("u", 2)
     w = ca.SX.sym("w", 6)
@@ -239,7 +280,8 @@ def build_model(smooth=False, hysteresis=False):
 
 def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0, n_x=4):
     """State vector at rest: angle [deg], gauge pressures [kPa] -> SI absolute (true
-    pressures, not sensor readings); ``n_x = 6`` appends zero hysteresis forces."""
+    pressures, not sensor readings); ``n_x = 6`` appends zero hysteresis forces, ``8``
+    also the air at the wall's temperature (relative temperatures 0)."""
     p2_kpa = p1_kpa if p2_kpa is None else p2_kpa
     pa = params["p_atm_pa"]
     x = [np.radians(theta_deg), 0.0, pa + p1_kpa * 1e3, pa + p2_kpa * 1e3]
@@ -276,6 +318,7 @@ def check_state(x, params, what="state"):
 
 
 def pad_state(x0, n_x):
-    """A 4-state vector extended with zero hysteresis forces to ``n_x`` entries."""
+    """A 4-state vector extended with zero hysteresis forces (and, to 8, air at the wall's
+    temperature) to ``n_x`` entries."""
     x0 = np.asarray(x0, float).ravel()
     return np.r_[x0, np.zeros(n_x - x0.size)] if x0.size < n_x else x0

@@ -313,3 +313,46 @@ def load_pulses(path):
     with open(path, newline="") as f:
         cols["_header"] = [c.strip() for c in next(csv.reader(f))]
     return cols
+
+
+SERIES_COLUMNS = ["rest_length_m", "contraction", "t_s", "pulse_ms", "pressure_kpa"]
+SERIES_OPTIONAL = ["test"]
+
+
+def load_pressure_series(path):
+    """Raw pressure series of isometric muscles filled by inlet pulses: ``rest_length_m``,
+    ``contraction`` (fraction), ``t_s`` [s], ``pulse_ms`` (the inlet opening commanded at
+    that row's time [ms], 0 where none starts), ``pressure_kpa`` (gauge reading, may be
+    empty); optional ``test``. A series is the rows of one (rest length, contraction,
+    test), its times strictly increasing.
+
+    Returns
+    -------
+    dict
+        Column -> array, and ``"_series"``: list of ``(rest_length_m, contraction, test,
+        row indices)`` in file order.
+    """
+    cols = _read_rows(path, SERIES_COLUMNS, optional=SERIES_OPTIONAL)
+    _require_present(path, cols, SERIES_COLUMNS[:4])
+    _check_isometric(path, cols)
+    test = cols["test"] if "test" in cols else np.zeros(len(cols["t_s"]))
+    for i, v in enumerate(cols["pulse_ms"], start=1):
+        if not 0 <= v <= 1000:
+            raise DataError(path, f"pulse of {v:g} ms is not in [0, 1000] ms", row=i,
+                            column="pulse_ms")
+    for i, v in enumerate(cols["pressure_kpa"], start=1):
+        if v < -101.325:
+            raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i,
+                            column="pressure_kpa")
+    series, order = {}, []
+    for i, key in enumerate(zip(cols["rest_length_m"], cols["contraction"], test)):
+        if key not in series:
+            series[key] = []
+            order.append(key)
+        rows = series[key]
+        if rows and cols["t_s"][i] <= cols["t_s"][rows[-1]]:
+            raise DataError(path, f"time {cols['t_s'][i]:g} s does not increase within its "
+                            "series (rest length, contraction, test)", row=i + 1, column="t_s")
+        rows.append(i)
+    cols["_series"] = [(float(k[0]), float(k[1]), k[2], np.array(series[k])) for k in order]
+    return cols

@@ -3,8 +3,9 @@
 Every effect is a set of parameters of the one CasADi model (:mod:`pam_casadi.params`), so
 a fit can free them like any other: ``valve_delay`` moves the valve switches of a simulation
 (:func:`pam_casadi.simulate.trace_function` keeps it differentiable), ``sensor_offset``
-adds to the pressures the outputs report, and ``hysteresis`` (a rate-independent Dahl force
-hysteresis) switches the model to its 6-state variant.
+adds to the pressures the outputs report, ``hysteresis`` (a rate-independent Dahl force
+hysteresis) switches the model to its 6-state variant and ``thermal`` (the air's heat
+exchange with the walls) to its 8-state variant.
 
 Each entry: name -> (description, value units, the parameters it sets, plausible range).
 """
@@ -74,6 +75,13 @@ EFFECTS = {e.name: e for e in [
     Effect("hysteresis", "rate-independent force hysteresis in the muscles, Dahl model "
            "(values: amplitude[,width]: force [N], contraction change of build-up [-])",
            "N, -", ("hysteresis_n", "hysteresis_width"), (10.0, 40.0), 2),
+    # the second round (issue 12), after the ten above (pam_app.trials keeps their order)
+    Effect("thermal", "air temperature of each muscle a state, heat exchange with the walls "
+           "of time constant tau (nearly adiabatic while a valve flows fast)", "s",
+           ("heat_time_s",), (0.2, 1.5)),
+    Effect("damping_asymmetry", "damping while a muscle extends relative to contracting "
+           "(filling/exhausting asymmetry): R -> R (1 + f) for dk/dt < 0", "-",
+           ("R_exhaust_factor",), (0.5, 3.0)),
 ]}
 
 
@@ -154,3 +162,8 @@ class PlantEffects:
     def needs_hysteresis_states(self):
         """Whether the plant must be simulated with the 6-state hysteresis variant."""
         return "hysteresis" in self.values
+
+    @property
+    def needs_thermal_states(self):
+        """Whether the plant must be simulated with the 8-state thermal variant."""
+        return "thermal" in self.values

@@ -109,6 +109,56 @@ def pressure_rate(p_abs, k, k_dot, q_in, prm):
     return prm["polytropic_n"] * (prm["p_atm_pa"] * q_in - p_abs * v_dot) / v
 
 
+#: Heat capacity ratio of air [-] (the thermal variant).
+GAMMA_AIR = 1.4
+
+
+def thermal_rates(p_abs, temp_rel, k, k_dot, flows, prm):
+    """Pressure and temperature rates of a muscle whose air exchanges heat with its walls
+    (the thermal variant; open-system energy balance, ideal gas ``P V = m R T``).
+
+    ``Q = m c_v (T_w - T) / tau`` with ``T_w = T1_K`` (the wall and supply temperature)
+    and ``tau = heat_time_s``; mass flows ``p_a q / (R T0)`` from the normal flows ``q``;
+    air that enters brings its upstream temperature, air that leaves takes ``T``::
+
+        dP/dt = gamma (p_a sum_j q_j T_j / T0 - P dV/dt) / V + P (T_w - T) / (T tau)
+        dT/dt = T (dP/dt / P + dV/dt / V - p_a sum_j q_j T / (T0 P V))
+
+    Nearly adiabatic while a valve flows fast (``gamma``), relaxing to ``T_w`` at constant
+    volume after it closes; ``tau -> 0`` is the isothermal eq. (8).
+
+    Parameters
+    ----------
+    p_abs : casadi.SX
+        Absolute pressure [Pa].
+    temp_rel : casadi.SX
+        Air temperature relative to the wall's, ``T / T_w - 1`` [-] (0: at the wall's).
+    k, k_dot : casadi.SX
+        Contraction [-] and its rate [1/s].
+    flows : list of (casadi.SX, casadi.SX)
+        Signed normal volume flows into the muscle [m3/s] with the temperature [K] of the
+        air they bring in when positive.
+    prm : dict
+        Name -> SX of the parameter vector.
+
+    Returns
+    -------
+    (casadi.SX, casadi.SX)
+        ``dP/dt`` [Pa/s] and ``d(T/T_w)/dt`` [1/s].
+    """
+    t_wall = prm["T1_K"]
+    temp = t_wall * (1 + temp_rel)
+    v = muscle_volume(k, prm)
+    v_dot = volume_rate(k, k_dot, [prm[n] for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")])
+    pa, t0 = prm["p_atm_pa"], prm["T0_K"]
+    enthalpy = sum(q * ca.if_else(q >= 0, t_in, temp) for q, t_in in flows)
+    net = sum(q for q, _ in flows)
+    p_dot = (GAMMA_AIR * (pa * enthalpy / t0 - p_abs * v_dot) / v
+             + p_abs * (t_wall - temp) / (temp * prm["heat_time_s"]))
+    temp_dot = temp * (p_dot / p_abs + v_dot / v - pa * net * temp / (t0 * p_abs * v))
+    return p_dot, temp_dot / t_wall
+
+
 def muscle_volume(k, prm):
     """Air volume of one muscle including the dead volume [m3]."""
     coeffs = [prm[n] for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]

@@ -151,6 +151,11 @@ SPECS += [
     ParamSpec("subsonic_index_m", "-", "subsonic index m of the valves' flow function, "
               "phi = [1 - ((r - b)/(1 - b))^2]^m (ISO 6358-2:2013; pam_casadi.valve)",
               "0.5: ISO 6358-1 and the paper's eq. (6)", (0.2, 2.0)),
+    # the air's heat exchange (issue 12, candidate thermal), appended likewise
+    ParamSpec("heat_time_s", "s", "time constant of the heat exchange between each "
+              "muscle's air and its walls, Q = m c_v (T_w - T) / tau (used by the thermal "
+              "model variant only; the other variants are isothermal, or polytropic_n)",
+              "0.5 s (not used by the paper's isothermal model)", (0.005, 100.0)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -172,7 +177,7 @@ _JSON_SCALARS = {
     "braid_K_el_N": "braid_K_el_N", "braid_l_end_m": "braid_l_end_m",
     "braid_g_per_mpa": "braid_g_per_mpa",
     "R_quad_m2s2": "R_quad_m2s2", "R_exhaust_factor": "R_exhaust_factor",
-    "subsonic_index_m": "subsonic_index_m",
+    "subsonic_index_m": "subsonic_index_m", "heat_time_s": "heat_time_s",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -184,13 +189,13 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "p1_sensor_offset_pa", "p2_sensor_offset_pa", "hysteresis_n",
                        "hysteresis_width", "braid_alpha0_rad", "braid_mu", "braid_K_el_N",
                        "braid_l_end_m", "braid_g_per_mpa", "R_quad_m2s2",
-                       "R_exhaust_factor", "subsonic_index_m"}
+                       "R_exhaust_factor", "subsonic_index_m", "heat_time_s"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
                       "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
-                      "braid_mu": 1.0, "subsonic_index_m": 0.5}
+                      "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -336,6 +341,7 @@ def datasheet_parameters():
         "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
         "hysteresis_n": 0.0, "hysteresis_width": 0.002,
         "R_quad_m2s2": 0.0, "R_exhaust_factor": 0.0, "subsonic_index_m": 0.5,
+        "heat_time_s": 0.5,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -484,7 +490,8 @@ def parameters_from_json_dict(d, path="<json>"):
               ("hysteresis_n", vals["hysteresis_n"] >= 0),
               ("hysteresis_width", vals["hysteresis_width"] > 0),
               ("T1_K", vals["T1_K"] > 0), ("T0_K", vals["T0_K"] > 0),
-              ("subsonic_index_m", 0 < vals["subsonic_index_m"] <= 2)]
+              ("subsonic_index_m", 0 < vals["subsonic_index_m"] <= 2),
+              ("heat_time_s", vals["heat_time_s"] > 0)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

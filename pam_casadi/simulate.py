@@ -61,7 +61,19 @@ class Trace:
                 "force1_n": self.y["force1_n"], "force2_n": self.y["force2_n"]}
 
 
-def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False):
+def rk4(rate, x, h, steps=1):
+    """``steps`` classical RK4 steps of length ``h`` of ``dx/dt = rate(x)`` (symbolic or
+    numeric): the fixed-step integrator of the measured-muscle fits."""
+    for _ in range(steps):
+        k1 = rate(x)
+        k2 = rate(x + h / 2 * k1)
+        k3 = rate(x + h / 2 * k2)
+        k4 = rate(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False, thermal=False):
     """One RK4 sample step ``(x, u, p, dt) -> x_next`` with ``n_sub`` equal sub-steps.
 
     Parameters
@@ -72,8 +84,10 @@ def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False):
         Take mode weights ``w[6]`` instead of valve codes ``u[2]``.
     hysteresis : bool
         The 6-state hysteresis variant of the model.
+    thermal : bool
+        The 8-state thermal variant.
     """
-    model = build_model(smooth, hysteresis)
+    model = build_model(smooth, hysteresis, thermal)
     f = model.ode_relaxed if relaxed else model.ode
     x = ca.SX.sym("x", model.n_x)
     u = ca.SX.sym("w" if relaxed else "u", 6 if relaxed else 2)
@@ -114,17 +128,21 @@ class Simulator:
         Use the smooth force limit.
     hysteresis : bool
         Simulate the 6-state hysteresis variant (a 4-entry ``x0`` is padded with zeros).
+    thermal : bool
+        Simulate the 8-state thermal variant (a shorter ``x0`` is padded: air at the
+        wall's temperature).
     sensors : pam_casadi.measurement.Sensors, optional
         Noise that :meth:`make_step` adds to its readings (default none).
     """
 
     def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
                  jit=False, smooth=False, integrator_options=None, hysteresis=False,
-                 sensors=None):
+                 sensors=None, thermal=False):
         if isinstance(method, ActuatorModel):  # Simulator(model, ...): do-mpc style
             self.actuator = method
             method = "cvodes"
             smooth, hysteresis = self.actuator.smooth, self.actuator.hysteresis
+            thermal = self.actuator.thermal
         else:
             self.actuator = None
         if method not in METHODS:
@@ -140,7 +158,7 @@ class Simulator:
                                 abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12):
             raise ValueError(f"the output period {self.dt_out:g} s must be a whole multiple "
                              f"of the RK4 step {self.rk4_dt:g} s")
-        self.model = build_model(smooth, hysteresis)
+        self.model = build_model(smooth, hysteresis, thermal)
         self.reltol, self.abstol = reltol, abstol
         self.jit = jit
         self.integrator_options = dict(integrator_options or {})
@@ -188,7 +206,8 @@ class Simulator:
             chunk = self._cache.get("rk4_chunk")
             if chunk is None:
                 step = rk4_step_function(smooth=self.model.smooth,
-                                         hysteresis=self.model.n_x == 6)
+                                         hysteresis=self.model.n_x >= 6,
+                                         thermal=self.model.n_x == 8)
                 k = self.RK4_CHUNK
                 x = ca.SX.sym("x", self.model.n_x)
                 us = ca.SX.sym("u", 2, k)
@@ -385,14 +404,14 @@ def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **optio
 
 
 @lru_cache(maxsize=None)
-def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False):
+def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False, thermal=False):
     """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing).
 
     Adams with functional iteration, the non-stiff pairing: no Newton matrix to factor,
     which halves the cost of the forward sensitivities (their augmented system is 4 (1 +
     n_directions) states) at no loss of accuracy on these dynamics.
     """
-    model = build_model(False, hysteresis)
+    model = build_model(False, hysteresis, thermal)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
     return ca.integrator(f"grid_{m}", "cvodes",
@@ -482,7 +501,7 @@ def _shoot_intervals(intervals, x_now, integrate, delay_change):
 
 
 def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
-                   hysteresis=False, reltol=1e-9, abstol=1e-7):
+                   hysteresis=False, reltol=1e-9, abstol=1e-7, thermal=False):
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -505,6 +524,8 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
         will be evaluated near.
     hysteresis : bool
         The 6-state hysteresis variant (``x0`` then has 6 entries).
+    thermal : bool
+        The 8-state thermal variant (``x0`` then has 8 entries).
     reltol, abstol : float
         CVODES tolerances (states in SI: rad, rad/s, Pa, N).
 
@@ -515,7 +536,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
         p2_kpa, force1_n, force2_n at each sample; with ``with_states`` a second output,
         the states X[n_x x n].
     """
-    model = build_model(False, hysteresis)
+    model = build_model(False, hysteresis, thermal)
     t_samples = np.asarray(t_samples, float)
     p = ca.MX.sym("p", model.n_p)
     d_ref = 0.0 if delay_ref is None else float(delay_ref)
@@ -524,7 +545,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
     x_now = [x]
 
     def integrate(m, codes, h):
-        return _grid_integrator(m, reltol, abstol, hysteresis)(
+        return _grid_integrator(m, reltol, abstol, hysteresis, thermal)(
             x0=x_now[0], p=ca.vertcat(ca.DM(codes), p, h))["xf"]
 
     cols = _shoot_intervals(_event_intervals(schedule, t_samples, d_ref), x_now, integrate,

@@ -1,7 +1,8 @@
 """The candidate effects a diagnosis tries: which parameters each frees, where it starts.
 
 Every candidate is an effect of :data:`pam_casadi.effects.EFFECTS`, switched on in the one
-model by freeing its parameters (``hysteresis`` also selects the model's 6-state variant).
+model by freeing its parameters (``hysteresis`` also selects the model's 6-state variant,
+``thermal`` its 8-state variant).
 A steady-state table (settled final values after exhaust pulses) cannot show effects that
 act only while the arm moves or a valve fills; those are left out of its scope, by name.
 """
@@ -30,6 +31,8 @@ class Candidate:
         Signals without which it cannot be told (any one of them).
     hysteresis : bool
         Whether it needs the model's hysteresis states.
+    thermal : bool
+        Whether it needs the model's thermal states (the air temperatures).
     scale : dict
         Typical magnitude of each free parameter (the fit's scaling), from the effect's
         plausible range.
@@ -42,6 +45,7 @@ class Candidate:
     needs: tuple = ()
     hysteresis: bool = False
     scale: dict = None
+    thermal: bool = False
 
     def effect_values(self, params):
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
@@ -80,6 +84,11 @@ CANDIDATES = {c.effect: c for c in [
     Candidate("sensor_offset", ("p1_sensor_offset_pa", "p2_sensor_offset_pa"),
               {"p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0}, ("traces", "steady"),
               needs=PRESSURES, scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
+    # "off" is the isothermal model: the start is a fast heat exchange (nearly isothermal)
+    Candidate("thermal", ("heat_time_s",), {"heat_time_s": 0.05}, thermal=True,
+              scale={"heat_time_s": 0.5}),
+    Candidate("damping_asymmetry", ("R_exhaust_factor",), {"R_exhaust_factor": 0.05},
+              scale={"R_exhaust_factor": 1.0}),
 ]}
 
 
@@ -112,6 +121,9 @@ STEADY_BLIND = {
     "hysteresis": "its rest state depends on the path, which a table does not record",
     "leakage": "with a leak there is no rest state to compare: the muscles drain",
     "supply_droop": "acts only while a valve fills; the table's pulses only exhaust",
+    "thermal": "the steady-state solver settles isothermal rest states (the air back at the "
+               "wall's temperature); the pulse's own heat exchange is not modelled there",
+    "damping_asymmetry": "the damper does not act in a rest state",
 }
 
 

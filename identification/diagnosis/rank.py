@@ -46,14 +46,17 @@ from .crossval import leave_one_out, paired_improvement, pooled_rms
 PRACTICAL_GAIN = 0.10
 
 
-def _fit_task(case, free, start, hysteresis, nuisance_start, scales, eval_start=None):
-    """Fit and evaluate one model; runs in a worker process."""
+def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None):
+    """Fit and evaluate one model (``states``: the variant's ``(hysteresis, thermal)``);
+    runs in a worker process."""
     t0 = time.perf_counter()
+    hysteresis, thermal = states
     try:
-        res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales)
+        res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales,
+                             thermal=thermal)
     except (SolverError, RuntimeError) as e:
         return {"ok": False, "error": str(e)[:300], "time_s": time.perf_counter() - t0}
-    ev = case.evaluate(res.params, hysteresis, start=eval_start)
+    ev = case.evaluate(res.params, hysteresis, start=eval_start, thermal=thermal)
     return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
 
 
@@ -94,7 +97,11 @@ class Model:
 
     @property
     def hysteresis(self):
-        return "hysteresis" in self.effects
+        return any(CANDIDATES[e].hysteresis for e in self.effects)
+
+    @property
+    def thermal(self):
+        return any(CANDIDATES[e].thermal for e in self.effects)
 
     @property
     def cv(self):
@@ -258,8 +265,8 @@ class CandidatePool:
 
 
 def fit_many(case, tasks, jobs, echo, label):
-    """Run ``tasks`` (name -> (free, start, hysteresis, nuisance_start, scales)) on a
-    pool of their own."""
+    """Run ``tasks`` (name -> (free, start, (hysteresis, thermal), nuisance_start,
+    scales)) on a pool of their own."""
     with CandidatePool(case, min(jobs, len(tasks))) as pool:
         return pool.run(tasks, echo, label)
 
@@ -283,9 +290,10 @@ def _start_params(base_params, effect_names):
 
 def _expected_cost(effect, last_time):
     """Sort key of a candidate fit, longest first: its previous round's time, else its
-    size (parameters it adds, the hysteresis states)."""
+    size (parameters it adds, the hysteresis and thermal states)."""
     cd = CANDIDATES[effect]
-    return -(last_time.get(effect) or (len(cd.free) + 2 * cd.hysteresis) * 1e-3)
+    return -(last_time.get(effect) or (len(cd.free) + 2 * cd.hysteresis + 4 * cd.thermal)
+             * 1e-3)
 
 
 def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo=print,
@@ -322,8 +330,9 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             nuis_vec = (np.concatenate([nuis[e] for e in nuis]) if nuis else None)
             for e in sorted(remaining, key=lambda e: _expected_cost(e, times)):
                 free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
-                hyst = current.hysteresis or CANDIDATES[e].hysteresis
-                tasks[e] = (free, _start_params(current.params, [e]), hyst, nuis_vec,
+                states = (current.hysteresis or CANDIDATES[e].hysteresis,
+                          current.thermal or CANDIDATES[e].thermal)
+                tasks[e] = (free, _start_params(current.params, [e]), states, nuis_vec,
                             scales_of(current.effects + [e]), current.eval)
             label = f"round {len(rounds) + 1}"
             if echo:

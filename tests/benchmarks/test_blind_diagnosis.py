@@ -6,8 +6,8 @@ every case against the issue's full targets, which it does not all meet yet):
 * a magnitude the library reports for an effect whose form is comparable with the
   plant's lies within 25 % of the plant's key magnitude;
 * the plant with no effect: nothing selected, and nothing left above the noise floor;
-* the plant with an effect outside the library (thermal): nothing selected, and
-  "unexplained structure remains";
+* the plant with the air's heat exchange (thermal; outside the library until its
+  ``thermal`` candidate): thermal selected, nothing else;
 * no case selects more than one effect that its plant does not have (a regression guard
   at today's level, where Stribeck friction is also taken for hysteresis; the issue asks
   for none).
@@ -40,10 +40,11 @@ def test_no_effect_plant(outcomes):
     assert chk["selected"] == [] and not chk["unexplained"]
 
 
-def test_effect_outside_the_library_is_reported_as_unexplained(outcomes):
-    for name, chk in outcomes.items():
-        if name.endswith("_thermal"):
-            assert chk["selected"] == [] and chk["unexplained"], (name, chk)
+def test_thermal_plant_selects_thermal_alone(outcomes):
+    found = [(name, chk) for name, chk in outcomes.items() if name.endswith("_thermal")]
+    assert found
+    for name, chk in found:
+        assert chk["selected"] == ["thermal"], (name, chk)
 
 
 def test_at_most_one_false_effect(outcomes):

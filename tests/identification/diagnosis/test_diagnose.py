@@ -48,7 +48,13 @@ def test_withheld_effect_is_ranked_first(i, params, tmp_path):
     first = res["ranking"][0]
     assert first["effect"] == name and first["significant"]
     _check_recovered(name, values, first)
-    assert first["improvement"] >= 3.0, first
+    # the held-out error cut 3x, unless the effect leaves less than that to cut: then the
+    # model with it must reach the noise floor in every signal (damping asymmetry: its
+    # plant's baseline misfit is ~2x the noise in the angle and forces, 1x in pressures)
+    floor = res["noise_floor"]
+    at_floor = not floor["remains"] and all(
+        v["ratio"] <= floor["ratio_threshold"] for v in floor["signals"].values())
+    assert first["improvement"] >= 3.0 or at_floor, (first, floor)
     assert set(res["baseline"]["holdout_rmse"]) >= {"theta_deg", "p1_kpa", "p2_kpa"}
     assert {"signal", "phase", "share"} <= set(res["localization"][0])
     assert "round 1 [" in proc.stdout  # progress is shown

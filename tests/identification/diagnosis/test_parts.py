@@ -26,7 +26,7 @@ def test_parse_candidates():
 def test_steady_tables_leave_out_what_they_cannot_show():
     ok, skipped = applicable(list(CANDIDATES), "steady", ["p1_final_kpa", "theta_final_deg"])
     assert {"valve_delay", "coulomb_friction", "hysteresis", "leakage",
-            "supply_droop"} == set(skipped)
+            "supply_droop", "thermal", "damping_asymmetry"} == set(skipped)
     ok, skipped = applicable(list(CANDIDATES), "traces", ["theta_deg"])
     assert list(skipped) == ["sensor_offset"]
 

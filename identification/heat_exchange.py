@@ -1,0 +1,408 @@
+"""The air's heat exchange in a muscle, measured on the rig's raw pressure series.
+
+Between the inlet pulses of an isometric test the pressure falls for a few hundred
+milliseconds (``shared/data/festo20_isometric/README.md``): the air a pulse pushes in is
+compressed nearly adiabatically and cools towards the wall's temperature at constant
+volume. Two models of the same muscle, both made of the one model's physics:
+
+* ``isothermal``: eq. (8) (:func:`pam_casadi.muscle.pressure_rate` fed by
+  :func:`pam_casadi.actuator.muscle_inflow`), the paper's;
+* ``thermal``: :func:`pam_casadi.muscle.thermal_rates` fed by
+  :func:`pam_casadi.actuator.muscle_flows` (time constant ``heat_time_s``), the model's
+  thermal variant.
+
+Each test (a series) is simulated from the last sample before its first inlet command
+at a reading of at least :data:`MIN_START_KPA` (below it the rubber is not on the braid)
+to its end, pulse by pulse: the valve opens :data:`OPEN_DELAY_S` after each command for
+``pulse_ms - t_lost`` (fixed-step RK4), and the muscle holds in between. Before each
+pulse the pressure is set to the plateau just read (so that the error of one pulse's rise
+does not carry into the next); the air temperature, which no sensor reads, carries on
+from pulse to pulse. Fitted to every
+reading from :data:`SENSOR_BLIND_S` after a command on (before it the inlet-side sensor
+reads line pressure): the rig's C, supply pressure, dead volume, subsonic index and lost
+opening (as :mod:`identification.pulses`), and for the thermal model ``heat_time_s`` and
+each series' initial air temperature (a nuisance: the air is still warm from the pulses
+before). Volume law: the reference cubic scaled by the rest length, plus the dead volume
+(the law :mod:`identification.pulses` chooses).
+"""
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import least_squares
+
+from pam_casadi.actuator import muscle_flows, muscle_inflow
+from pam_casadi.errors import PamError
+from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
+from pam_casadi.metrics import rmse
+from pam_casadi.muscle import pressure_rate, thermal_rates
+from pam_casadi.params import NAMES, default_parameters, symbols
+from pam_casadi.simulate import rk4
+from .pulses import RIG_SENSOR_OFFSET_KPA, volume_coefficients
+
+#: from an inlet command to the valve opening [s] (source README: rises start ~15 ms after)
+OPEN_DELAY_S = 0.015
+#: readings within this time after a command are line pressure, not the muscle's [s]
+SENSOR_BLIND_S = 0.045
+#: the first pulse fitted starts from a plateau of at least this reading [kPa]
+MIN_START_KPA = 100.0
+HOLD_STEP_S = 0.01
+OPEN_RK4_STEPS = 6
+VOLUME_LAW = "reference"
+MODELS = ("isothermal", "thermal")
+#: fitted rig constants: name -> (scale, (low, high)) in SI
+FREE = {"C_m3_per_s_pa": (1e-9, (1e-12, 1e-7)), "p_supply_pa": (7e5, (2e5, 1.2e6)),
+        "dead_volume_m3": (1e-5, (0.0, 2e-4)), "subsonic_index_m": (0.5, (0.2, 2.0)),
+        "t_lost_s": (1e-3, (-5e-3, 4.9e-3)), "heat_time_s": (0.5, (0.02, 20.0))}
+#: scale and bounds of each series' initial relative air temperature T/T_w - 1
+TEMP0 = (0.01, (-0.2, 0.5))
+
+
+def _step_functions(thermal):
+    """SX ``hold(x, k, h, p)`` (one RK4 step, valve closed) and ``pulse(x, k, t, p)``
+    (valve open for ``t``), with x = [P] or [P, T/T_w - 1]."""
+    p, prm = symbols()
+    x = ca.SX.sym("x", 2 if thermal else 1)
+    k, h, t = ca.SX.sym("k"), ca.SX.sym("h"), ca.SX.sym("t")
+
+    def rate(xx, w_fill):
+        if thermal:
+            flows = muscle_flows(xx[0], xx[1], w_fill, 0.0, prm, prm["p_supply_pa"])
+            return ca.vertcat(*thermal_rates(xx[0], xx[1], k, 0.0, flows, prm))
+        return pressure_rate(xx[0], k, 0.0, muscle_inflow(xx[0], w_fill, 0.0, prm), prm)
+
+    hold = ca.Function("hx_hold", [x, k, h, p], [rk4(lambda xx: rate(xx, 0.0), x, h)])
+    xo = rk4(lambda xx: rate(xx, 1.0), x, ca.fmax(t, 0) / OPEN_RK4_STEPS, OPEN_RK4_STEPS)
+    pulse = ca.Function("hx_pulse", [x, k, t, p], [xo])
+    read = ca.Function("hx_read", [x, p], [pressure_reading_kpa(x[0], prm, 1)])
+    return hold, pulse, read
+
+
+_FUNCTIONS = {}
+
+
+def step_functions(thermal):
+    if thermal not in _FUNCTIONS:
+        _FUNCTIONS[thermal] = _step_functions(thermal)
+    return _FUNCTIONS[thermal]
+
+
+@dataclass
+class Series:
+    """One test's rows prepared for simulation: start row, commands, fitted samples."""
+
+    rest_length_m: float
+    contraction: float
+    test: object
+    start: int            # row of the initial reading
+    commands: list        # (time [s], pulse [s], row read just before) after the start
+    fit_rows: np.ndarray  # rows whose readings are fitted, in time order
+
+    @property
+    def label(self):
+        return f"L0 {100 * self.rest_length_m:.1f} cm, k {100 * self.contraction:.1f} %, " \
+               f"test {self.test:g}"
+
+
+def prepare(data):
+    """The series of :func:`pam_casadi.data.load_pressure_series` data that can be fitted."""
+    out = []
+    t, pm, pr = data["t_s"], data["pulse_ms"], data["pressure_kpa"]
+    for l0, k, test, rows in data["_series"]:
+        cmd = rows[pm[rows] > 0]
+        first = [r for r in cmd if np.isfinite(pr[r - 1]) and r - 1 in set(rows)
+                 and pr[r - 1] >= MIN_START_KPA] if len(cmd) else []
+        if not first:
+            continue
+        start = int(first[0]) - 1
+        in_series = set(rows)
+        # each command with the row read just before it (the plateau it starts from)
+        cmds = [(float(t[r]), pm[r] / 1e3, int(r - 1) if r - 1 in in_series else -1)
+                for r in cmd if r > start]
+        ct = np.array([c[0] for c in cmds])
+        later = rows[rows > start]
+        last_cmd = np.searchsorted(ct, t[later], side="right") - 1
+        blind = (last_cmd >= 0) & (t[later] - ct[np.maximum(last_cmd, 0)] < SENSOR_BLIND_S)
+        fit_rows = later[~blind & np.isfinite(pr[later])]
+        if fit_rows.size:
+            out.append(Series(l0, k, test, start, cmds, fit_rows))
+    if not out:
+        raise PamError(f"no series has an inlet command after a reading of at least "
+                       f"{MIN_START_KPA:g} kPa")
+    return out
+
+
+def _simulate(s, data, thermal, pvec, t_lost, temp0):
+    """Readings [kPa] at ``s.fit_rows`` (MX or numeric, as the arguments)."""
+    hold, pulse, read = step_functions(thermal)
+    t, reading = data["t_s"], data["pressure_kpa"]
+    prm = dict(zip(NAMES, ca.vertsplit(pvec) if isinstance(pvec, ca.MX) else pvec))
+
+    def anchored(x, row):
+        """The state with its pressure set to the reading of ``row`` (the temperature, which
+        no sensor reads, carried on)."""
+        if row < 0 or not np.isfinite(reading[row]):
+            return x
+        p_read = pressure_from_reading_pa(reading[row], prm, 1)
+        return ca.vertcat(p_read, x[1]) if thermal else p_read
+
+    x = anchored(ca.vertcat(0.0, temp0) if thermal else ca.DM(0.0), s.start)
+    now = t[s.start]
+    k = s.contraction
+
+    def hold_for(x, dt):
+        if isinstance(dt, (float, np.floating)):
+            if dt <= 0:
+                return x
+            n = int(np.ceil(dt / HOLD_STEP_S - 1e-9))
+        else:
+            n = 3
+        for _ in range(n):
+            x = hold(x, k, dt / n, pvec)
+        return x
+
+    out, ci = [], 0
+    for r in s.fit_rows:
+        while ci < len(s.commands) and s.commands[ci][0] < t[r]:
+            tc, width, before = s.commands[ci]
+            if before >= 0 and t[before] >= now:  # anchored at the reading's own time
+                x = anchored(hold_for(x, float(t[before] - now)), before)
+                now = t[before]
+            x = hold_for(x, float(tc + OPEN_DELAY_S - now))
+            t_open = width - t_lost
+            x = pulse(x, k, t_open, pvec)
+            x = hold_for(x, SENSOR_BLIND_S - OPEN_DELAY_S - ca.fmax(t_open, 0)
+                         if not isinstance(t_open, float) else
+                         float(SENSOR_BLIND_S - OPEN_DELAY_S - max(t_open, 0)))
+            now = tc + SENSOR_BLIND_S
+            ci += 1
+        x = hold_for(x, float(t[r] - now))
+        now = t[r]
+        out.append(read(x, pvec))
+    return ca.vertcat(*out)
+
+
+def _base(start):
+    return start.replace(p1_sensor_offset_pa=RIG_SENSOR_OFFSET_KPA * 1e3, dead_volume_m3=0.0,
+                         leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0)
+
+
+@dataclass
+class SeriesFit:
+    """One model fitted to series: values (SI), standard errors, bounds hit, RMSE [kPa]."""
+
+    model: str
+    values: dict
+    std_error: dict
+    temp0: dict
+    on_bound: list
+    rmse_kpa: float
+    time_s: float
+
+
+def _graph(series, data, thermal, base, free, fixed=None):
+    """MX residual ``z -> readings - measured`` over ``series``: ``z`` = the scaled
+    ``free`` constants, then (thermal) one scaled initial temperature per series; values
+    in ``fixed`` (SI) replace free constants that are not in ``free``."""
+    names = [n for n in free if n != "t_lost_s"]
+    nz = len(free) + (len(series) if thermal else 0)
+    z = ca.MX.sym("z", nz)
+    scale = {n: FREE[n][0] for n in free}
+    parts, meas = [], []
+    for j, s in enumerate(series):
+        pv = base.replace(**{n: v for n, v in (fixed or {}).items() if n != "t_lost_s"}).vector()
+        pv[[NAMES.index(n) for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]] = \
+            volume_coefficients(VOLUME_LAW, s.rest_length_m, base["braid_alpha0_rad"])
+        sel = np.zeros((len(NAMES), nz))
+        for i, n in enumerate(free):
+            if n in names:
+                pv[NAMES.index(n)] = 0.0
+                sel[NAMES.index(n), i] = scale[n]
+        pvec = ca.DM(pv) + ca.mtimes(ca.DM(sel), z)
+        t_lost = (z[free.index("t_lost_s")] * scale["t_lost_s"] if "t_lost_s" in free
+                  else float((fixed or {}).get("t_lost_s", 0.0)))
+        temp0 = z[len(free) + j] * TEMP0[0] if thermal else 0.0
+        parts.append(_simulate(s, data, thermal, pvec, t_lost, temp0))
+        meas.append(data["pressure_kpa"][s.fit_rows])
+    r = ca.vertcat(*parts) - ca.DM(np.concatenate(meas))
+    return z, r
+
+
+def fit_series(data, series, model="thermal", start=None, fixed=None):
+    """Fit ``model`` (:data:`MODELS`) to ``series``; with ``fixed`` (rig constants, SI)
+    only the series' initial temperatures are fitted (a held-out prediction)."""
+    if model not in MODELS:
+        raise PamError(f"unknown model {model!r}; use one of {list(MODELS)}")
+    t0 = time.perf_counter()
+    thermal = model == "thermal"
+    base = _base(start or default_parameters("datasheet"))
+    free = [] if fixed else [n for n in FREE if thermal or n != "heat_time_s"]
+    if fixed and not thermal:
+        pred = np.array(ca.Function("r", [], [_graph(series, data, False, base, [], fixed)[1]])()
+                        ["o0"]).ravel()
+        return SeriesFit(model, dict(fixed), {}, {}, [], float(np.sqrt(np.mean(pred ** 2))),
+                         time.perf_counter() - t0)
+    z, r = _graph(series, data, thermal, base, free, fixed)
+    rf = ca.Function("r", [z], [r])
+    jf = ca.Function("J", [z], [ca.jacobian(r, z)])
+    lo = np.array([FREE[n][1][0] / FREE[n][0] for n in free] + [TEMP0[1][0] / TEMP0[0]]
+                  * (len(series) if thermal else 0))
+    hi = np.array([FREE[n][1][1] / FREE[n][0] for n in free] + [TEMP0[1][1] / TEMP0[0]]
+                  * (len(series) if thermal else 0))
+    first = {"C_m3_per_s_pa": 6.0, "p_supply_pa": 7.4e5 / 7e5, "dead_volume_m3": 2.5,
+             "subsonic_index_m": 2.4, "t_lost_s": 0.0, "heat_time_s": 1.0}
+    z0 = np.clip([first[n] for n in free] + [0.5] * (len(series) if thermal else 0),
+                 lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
+    sol = least_squares(lambda q: np.array(rf(q)).ravel(), z0, jac=lambda q: np.array(jf(q)),
+                        bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=100)
+    scale = np.array([FREE[n][0] for n in free] + [TEMP0[0]] * (len(series) if thermal else 0))
+    jac = np.array(jf(sol.x)) / scale
+    s2 = float(sol.fun @ sol.fun) / max(len(sol.fun) - len(sol.x), 1)
+    try:
+        se_all = np.sqrt(np.maximum(np.diag(s2 * np.linalg.inv(jac.T @ jac)), 0))
+    except np.linalg.LinAlgError:
+        se_all = np.full(len(sol.x), np.nan)
+    values = dict(fixed or {})
+    values.update({n: float(v * FREE[n][0]) for n, v in zip(free, sol.x)})
+    on_bound = [n for n, v, a, b in zip(free, sol.x, lo, hi) if min(v - a, b - v) < 1e-4 * (b - a)]
+    temps = {s.label: float(v * TEMP0[0]) for s, v in zip(series, sol.x[len(free):])}
+    return SeriesFit(model, values, {n: float(e) for n, e in zip(free, se_all)}, temps,
+                     on_bound, float(np.sqrt(np.mean(sol.fun ** 2))), time.perf_counter() - t0)
+
+
+def refit_series(data, start=None, echo=None):
+    """Both models on every series, and each rest length held out in turn (fitted on the
+    others, predicted with only its series' initial temperatures fitted).
+
+    Returns
+    -------
+    dict
+        ``fits`` (model -> :class:`SeriesFit` on all series), ``held_out`` (model ->
+        ``folds``, a list of ``{"held_out", "rmse_kpa", "on_bound"}``, and ``pooled``),
+        ``drops`` (model -> :func:`drop_scores` of the all-series fit), ``series``,
+        ``n_series``, ``n_readings``, ``time_s``.
+    """
+    t0 = time.perf_counter()
+    series = prepare(data)
+    lengths = sorted({s.rest_length_m for s in series})
+    fits, held = {}, {}
+    for model in MODELS:
+        fits[model] = fit_series(data, series, model, start)
+        if echo:
+            echo(f"  {model}: all {len(series)} series, RMSE {fits[model].rmse_kpa:.2f} kPa "
+                 f"({fits[model].time_s:.1f} s)")
+        folds, sq, n = [], 0.0, 0
+        for l0 in lengths:
+            train = [s for s in series if s.rest_length_m != l0]
+            test = [s for s in series if s.rest_length_m == l0]
+            f = fit_series(data, train, model, start)
+            p = fit_series(data, test, model, start, fixed=f.values)
+            m = sum(len(s.fit_rows) for s in test)
+            folds.append({"held_out": f"L0 = {l0:g} m", "rmse_kpa": p.rmse_kpa,
+                          "on_bound": f.on_bound})
+            sq += p.rmse_kpa ** 2 * m
+            n += m
+            if echo:
+                echo(f"  {model}: L0 = {l0:g} m held out, RMSE {p.rmse_kpa:.2f} kPa")
+        held[model] = {"folds": folds, "pooled": float(np.sqrt(sq / n))}
+    drops = {m: drop_scores(data, series, fits[m], start) for m in MODELS}
+    return {"fits": fits, "held_out": held, "drops": drops, "series": series,
+            "n_series": len(series),
+            "n_readings": int(sum(len(s.fit_rows) for s in series)),
+            "time_s": time.perf_counter() - t0}
+
+
+def predicted_readings(data, series, fit, start=None):
+    """Model readings [kPa] at each series' fitted rows, from a :class:`SeriesFit`."""
+    thermal = fit.model == "thermal"
+    base = _base(start or default_parameters("datasheet"))
+    out = {}
+    for s in series:
+        base_s = base.replace(**{n: v for n, v in fit.values.items() if n != "t_lost_s"})
+        pv = base_s.vector()
+        pv[[NAMES.index(n) for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]] = \
+            volume_coefficients(VOLUME_LAW, s.rest_length_m, base["braid_alpha0_rad"])
+        y = _simulate(s, data, thermal, pv, float(fit.values.get("t_lost_s", 0.0)),
+                      fit.temp0.get(s.label, 0.0))
+        out[s.label] = np.array(ca.evalf(y) if isinstance(y, (ca.SX, ca.MX)) else y).ravel()
+    return out
+
+
+def plateau_drops(data, series, predicted):
+    """Per plateau (the fitted readings after one command): the fall from its first two
+    readings to its last two, measured and predicted [kPa] (``predicted``: label ->
+    readings, :func:`predicted_readings`)."""
+    meas, pred = [], []
+    for s in series:
+        y, m = predicted[s.label], data["pressure_kpa"][s.fit_rows]
+        ct = np.array([c[0] for c in s.commands])
+        idx = np.searchsorted(ct, data["t_s"][s.fit_rows], side="right") - 1
+        for j in np.unique(idx):
+            sel = np.flatnonzero(idx == j)
+            if len(sel) >= 5:
+                meas.append(m[sel[:2]].mean() - m[sel[-2:]].mean())
+                pred.append(y[sel[:2]].mean() - y[sel[-2:]].mean())
+    return np.array(meas), np.array(pred)
+
+
+def drop_scores(data, series, fit, start=None):
+    """How well a fit predicts the plateaus' fall: mean measured and predicted fall, RMSE
+    of the difference [kPa], correlation (0 for a model that predicts no fall)."""
+    meas, pred = plateau_drops(data, series, predicted_readings(data, series, fit, start))
+    corr = float(np.corrcoef(meas, pred)[0, 1]) if np.std(pred) > 0 else 0.0
+    return {"n_plateaus": int(meas.size), "measured_mean_kpa": float(meas.mean()),
+            "model_mean_kpa": float(pred.mean()), "rmse_kpa": rmse(pred, meas),
+            "correlation": corr}
+
+
+def format_report(res):
+    """Markdown report of :func:`refit_series` (with ``drops`` from :func:`drop_scores`)."""
+    lines = ["# pam identify --series: the air's heat exchange", "",
+             f"{res['n_series']} series, {res['n_readings']} readings fitted (from "
+             f"{1e3 * SENSOR_BLIND_S:.0f} ms after each inlet command); {res['time_s']:.1f} s.",
+             "", "| model | RMSE, all series [kPa] | held out by rest length, pooled [kPa] "
+             "| plateau fall: measured / model mean [kPa] | fall RMSE [kPa] | fall corr. |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for m in MODELS:
+        f, h, dr = res["fits"][m], res["held_out"][m], res["drops"][m]
+        lines.append(f"| {m} | {f.rmse_kpa:.2f} | {h['pooled']:.2f} | "
+                     f"{dr['measured_mean_kpa']:.2f} / {dr['model_mean_kpa']:.2f} | "
+                     f"{dr['rmse_kpa']:.2f} | {dr['correlation']:.2f} |")
+    lines += ["", "Held out per rest length [kPa]: " + "; ".join(
+        f"{m} " + ", ".join(f"{fo['held_out']} {fo['rmse_kpa']:.2f}" for fo in
+                            res["held_out"][m]["folds"]) for m in MODELS), "",
+              "## Thermal model, all series", "", "| constant | value | std error |",
+              "| --- | --- | --- |"]
+    f = res["fits"]["thermal"]
+    for n, v in f.values.items():
+        se = f.std_error.get(n)
+        lines.append(f"| {n} | {v:.5g} | {'-' if se is None else f'{se:.3g}'} |")
+    bad = sorted({b for m in MODELS for b in res["fits"][m].on_bound}
+                 | {b for m in MODELS for fo in res["held_out"][m]["folds"] for b in fo["on_bound"]})
+    if bad:
+        lines.append(f"\n**Structure failure**: {', '.join(bad)} on a bound.")
+    lines += ["", "The heat-exchange time constant is this rig's muscles' (20 mm FESTO, "
+              "isometric); the conductance is the rig valve's."]
+    return "\n".join(lines) + "\n"
+
+
+def series_plot(data, series, fits, path, n_plateaus=8, start=None):
+    """Readings and both models over the first ``n_plateaus`` plateaus of one series."""
+    import matplotlib.pyplot as plt
+    from pam_casadi import plots
+    s = max(series, key=lambda q: q.rest_length_m)
+    fig, ax = plt.subplots(figsize=(9, 3.8))
+    t, m = data["t_s"][s.fit_rows], data["pressure_kpa"][s.fit_rows]
+    t_end = s.commands[min(n_plateaus, len(s.commands) - 1)][0]
+    keep = t < t_end
+    ax.plot(t[keep], m[keep], "k.", ms=3, label="measured (inlet sensor)")
+    for name, f in fits.items():
+        y = predicted_readings(data, [s], f, start)[s.label]
+        ax.plot(t[keep], y[keep], ".-", ms=2, lw=0.8, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("pressure reading [kPa]")
+    ax.set_title(f"{s.label}: between inlet pulses", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return plots._save(fig, path)
