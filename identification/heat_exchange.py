@@ -279,7 +279,8 @@ def refit_series(data, start=None, echo=None):
     -------
     dict
         ``fits`` (model -> :class:`SeriesFit` on all series), ``held_out`` (model ->
-        ``folds``, a list of ``{"held_out", "rmse_kpa", "on_bound"}``, and ``pooled``),
+        ``folds``, a list of ``{"held_out", "rmse_kpa", "on_bound", "plateau_fall"}``,
+        ``pooled`` and ``plateau_fall_rmse_kpa``, both over the held-out lengths),
         ``drops`` (model -> :func:`drop_scores` of the all-series fit), ``series``,
         ``n_series``, ``n_readings``, ``time_s``.
     """
@@ -300,12 +301,17 @@ def refit_series(data, start=None, echo=None):
             p = fit_series(data, test, model, start, fixed=f.values)
             m = sum(len(s.fit_rows) for s in test)
             folds.append({"held_out": f"L0 = {l0:g} m", "rmse_kpa": p.rmse_kpa,
-                          "on_bound": f.on_bound})
+                          "on_bound": f.on_bound,
+                          "plateau_fall": drop_scores(data, test, p, start)})
             sq += p.rmse_kpa ** 2 * m
             n += m
             if echo:
                 echo(f"  {model}: L0 = {l0:g} m held out, RMSE {p.rmse_kpa:.2f} kPa")
-        held[model] = {"folds": folds, "pooled": float(np.sqrt(sq / n))}
+        falls = [fo["plateau_fall"] for fo in folds]
+        held[model] = {"folds": folds, "pooled": float(np.sqrt(sq / n)),
+                       "plateau_fall_rmse_kpa": float(np.sqrt(
+                           sum(d["rmse_kpa"] ** 2 * d["n_plateaus"] for d in falls)
+                           / sum(d["n_plateaus"] for d in falls)))}
     drops = {m: drop_scores(data, series, fits[m], start) for m in MODELS}
     return {"fits": fits, "held_out": held, "drops": drops, "series": series,
             "n_series": len(series),
@@ -362,13 +368,14 @@ def format_report(res):
              f"{res['n_series']} series, {res['n_readings']} readings fitted (from "
              f"{1e3 * SENSOR_BLIND_S:.0f} ms after each inlet command); {res['time_s']:.1f} s.",
              "", "| model | RMSE, all series [kPa] | held out by rest length, pooled [kPa] "
-             "| plateau fall: measured / model mean [kPa] | fall RMSE [kPa] | fall corr. |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| plateau fall: measured / model mean [kPa] | fall RMSE [kPa] | fall corr. "
+             "| fall RMSE held out [kPa] |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for m in MODELS:
         f, h, dr = res["fits"][m], res["held_out"][m], res["drops"][m]
         lines.append(f"| {m} | {f.rmse_kpa:.2f} | {h['pooled']:.2f} | "
                      f"{dr['measured_mean_kpa']:.2f} / {dr['model_mean_kpa']:.2f} | "
-                     f"{dr['rmse_kpa']:.2f} | {dr['correlation']:.2f} |")
+                     f"{dr['rmse_kpa']:.2f} | {dr['correlation']:.2f} | "
+                     f"{h['plateau_fall_rmse_kpa']:.2f} |")
     lines += ["", "Held out per rest length [kPa]: " + "; ".join(
         f"{m} " + ", ".join(f"{fo['held_out']} {fo['rmse_kpa']:.2f}" for fo in
                             res["held_out"][m]["folds"]) for m in MODELS), "",

@@ -22,7 +22,8 @@ from identification.diagnosis.cases import default_trace_holdout
 
 
 def data_kind(path):
-    """``"traces"`` or ``"steady"`` from the CSV header."""
+    """``"traces"``, ``"steady"``, or a measured muscle table (``"force_map"``,
+    ``"pulses"``, ``"series"``) from the CSV header."""
     try:
         with open(path, newline="") as f:
             for row in csv.reader(f):
@@ -39,8 +40,17 @@ def data_kind(path):
         return "traces"
     if "t_open_s" in header:
         return "steady"
-    raise DataError(path, "neither a trace file (columns experiment, t_s, valve1, valve2, "
-                    "signals) nor a steady-state table (t_open_s, ...)", row=0)
+    if {"rest_length_m", "p_before_kpa"} <= header:
+        return "pulses"
+    if {"rest_length_m", "pulse_ms", "t_s", "pressure_kpa"} <= header:
+        return "series"
+    if {"rest_length_m", "pressure_kpa", "force_n"} <= header:
+        return "force_map"
+    raise DataError(path, "not a trace file (columns experiment, t_s, valve1, valve2, "
+                    "signals), a steady-state table (t_open_s, ...), a force map "
+                    "(rest_length_m, contraction, pressure_kpa, force_n), a pulse table "
+                    "(..., p_before_kpa, p_after_kpa) or a pressure series (..., t_s, "
+                    "pulse_ms, pressure_kpa)", row=0)
 
 
 def _holdout(spec, kind, names, n_rows, path):
@@ -95,6 +105,37 @@ def _data(data_path, kind, holdout):
             "holdout": _holdout(holdout, kind, [], len(table["t_open_s"]), data_path)}
 
 
+MEASURED_LOADERS = {"force_map": "load_force_map", "pulses": "load_pulses",
+                    "series": "load_pressure_series"}
+
+
+def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, echo,
+                       **unused):
+    """A measured muscle table: its candidate structures, each rest length held out
+    (:mod:`identification.diagnosis.measured`)."""
+    import pam_casadi.data as data_mod
+    from identification.diagnosis.measured import diagnose_measured, markdown
+    given = [f"--{k}" for k, v in unused.items() if v]
+    if given:
+        raise PamError(f"{', '.join(given)} do(es) not apply to a {kind.replace('_', ' ')}: "
+                       "its candidates and hold-out (by rest length) are fixed")
+    data = getattr(data_mod, MEASURED_LOADERS[kind])(data_path)
+    echo = echo or (lambda *a: None)
+    echo(f"diagnosing {data_path} as a {kind.replace('_', ' ')} (each rest length held out "
+         "in turn) ...")
+    result = diagnose_measured(kind, data, nominal)
+    text = markdown(result, data_path)
+    echo(text)
+    if json_out:
+        write_text_safely(json_out, json.dumps(result, indent=1, default=float) + "\n",
+                          force=force)
+        echo(f"  wrote {json_out}")
+    if report_out:
+        write_text_safely(report_out, text, force=force)
+        echo(f"  wrote {report_out}")
+    return result
+
+
 def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, report_out=None,
              plots=None, jobs=None, decimate=10, free=None, force=False, echo=print,
              max_effects=3):
@@ -103,8 +144,11 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
     for p in (json_out, report_out):
         if p:
             check_writable(p, force)
-    settings = DiagnosisSettings(parse_candidates(effects), free, jobs, max_effects, decimate)
     kind = data_kind(data_path)
+    if kind in MEASURED_LOADERS:
+        return _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, echo,
+                                  effects=effects, holdout=holdout, free=free)
+    settings = DiagnosisSettings(parse_candidates(effects), free, jobs, max_effects, decimate)
     data = _data(data_path, kind, holdout)
     plot_dir = _plots_dir(plots, force)
     try:

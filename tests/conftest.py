@@ -6,6 +6,12 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import csv  # noqa: E402
+
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from identification.heat_exchange import VOLUME_LAW  # noqa: E402
+from identification.pulses import RIG_SENSOR_OFFSET_KPA, volume_coefficients  # noqa: E402
 from pam_casadi import build_model, default_parameters  # noqa: E402
 from pam_casadi.data import load_steady_table  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
@@ -40,3 +46,67 @@ def table4():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+PA, T0 = 101325.0, 293.15
+
+
+def _independent_series(l0, k, tau, n_pulses=22, ms=10.0, c=6e-9, p_sup=PA + 6.2e5,
+                        v_dead=3e-5, b=0.433, m=0.9, gamma=1.4, dt_read=0.04, seed=0):
+    """Readings of a rigid muscle filled by inlet pulses every 0.5 s, written here apart
+    from the model: states R m and R m T (mass and internal energy), ideal gas,
+    ``Q = m c_v (T_w - T) / tau``, ISO 6358 inflow at the wall's temperature."""
+    vol = np.polyval(volume_coefficients(VOLUME_LAW, l0, 0.44), k) + v_dead
+    rng = np.random.default_rng(seed)
+
+    def rhs(open_):
+        def f(_, y):
+            rm, rmt = y
+            temp = rmt / rm
+            p = rmt / vol
+            r = p / p_sup
+            phi = 1.0 if r <= b else max(1 - ((r - b) / (1 - b)) ** 2, 0.0) ** m
+            q = c * p_sup * phi if open_ else 0.0
+            drm = PA * q / T0
+            return [drm, gamma * T0 * drm + rm * (T0 - temp) / tau]
+        return f
+    p0 = PA + 1.2e5
+    y = [p0 * vol / T0, p0 * vol]
+    rows = []
+    for i in range(n_pulses):
+        tc = 0.5 * i
+        rows.append((tc, ms, (y[1] / vol - PA) / 1e3 + RIG_SENSOR_OFFSET_KPA))
+        for a, b_, on in ((tc, tc + 0.015, False), (tc + 0.015, tc + 0.015 + ms / 1e3, True),
+                          (tc + 0.015 + ms / 1e3, tc + 0.5, False)):
+            t_read = [t for t in np.arange(tc + dt_read, tc + 0.5 - 1e-9, dt_read) if a < t < b_]
+            sol = solve_ivp(rhs(on), (a, b_), y, t_eval=t_read + [b_], rtol=1e-10,
+                            atol=[1e-9, 1e-6])
+            for t, e in zip(sol.t[:-1], sol.y[1][:-1]):
+                rows.append((t, 0.0, (e / vol - PA) / 1e3 + RIG_SENSOR_OFFSET_KPA
+                             + rng.normal(0, 0.3)))
+            y = list(sol.y[:, -1])  # the state at the segment's end, b_
+    return rows
+
+
+def _write(path, series):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["rest_length_m", "contraction", "test", "t_s", "pulse_ms", "pressure_kpa"])
+        for (l0, k, test), rows in series.items():
+            for t, pm, p in rows:
+                w.writerow([l0, k, test, f"{t:.4f}", pm, f"{p:.4f}"])
+    return path
+
+
+@pytest.fixture(scope="session")
+def synthetic_series(tmp_path_factory):
+    """``(tau, path)``: raw pressure series of three isometric muscles filled by inlet
+    pulses, from :func:`_independent_series` with heat-exchange time ``tau``."""
+    tau = 0.6
+    # three muscles, each with both pulse widths as on the rig (they separate C from the
+    # lost opening, also with one muscle held out)
+    series = {}
+    for j, (l0, k) in enumerate(((0.2, 0.0), (0.3, 0.05), (0.4, 0.1))):
+        series[(l0, k, 1)] = _independent_series(l0, k, tau, n_pulses=22, seed=2 * j + 1)
+        series[(l0, k, 2)] = _independent_series(l0, k, tau, n_pulses=32, ms=5.0, seed=2 * j + 2)
+    return tau, _write(tmp_path_factory.mktemp("hx") / "series.csv", series)

@@ -1,0 +1,232 @@
+"""Diagnosis of measured muscle data: force maps, pulse tables, raw pressure series.
+
+The candidates here are structures of the one model that a static or isometric test can
+tell apart, each fitted on all rest lengths but one and scored on the one held out
+(:func:`identification.force_map.refit_force_map`, :func:`identification.pulses.
+refit_pulses`, :func:`identification.heat_exchange.refit_series`):
+
+* force map: the parameter file's static force law as it is (the baseline) against eq. (3)
+  refitted and the braid law refitted;
+* pulse table: the paper's structure (geometric volume, no dead volume, ISO 6358-1) against
+  every volume law with either flow form;
+* pressure series: the isothermal eq. (8) against the thermal variant.
+
+The rule, on whole rest lengths as the units (the experiment-level rule of the trace
+diagnosis, :mod:`.rank`, with the units there are): a candidate is accepted when it cuts
+the pooled held-out RMSE by at least :data:`PRACTICAL_GAIN` (10 %), improves more than half
+of the held-out rest lengths, and no fitted constant of any fold sits on a bound. The
+verdict is the accepted candidate with the lowest pooled held-out RMSE.
+
+What remains: the floor is the data's own repeatability (force map: the scatter of
+repeated tests of one configuration and branch at equal pressure, which includes the
+repeats' drift, or without a ``test`` column the force channel's 1.74 N count,
+``1.74 / sqrt(12)``) or the reading resolution (pulse table and
+series: the pressure channel's 0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)``
+that for a rise); when the verdict's held-out RMSE is at least :data:`RATIO` times it,
+"unexplained structure remains".
+"""
+import numpy as np
+
+from .noise_floor import RATIO
+from .rank import PRACTICAL_GAIN
+
+#: the rig's pressure and force channels: kPa and N per ADC count (source README)
+PRESSURE_COUNT_KPA = 0.7654
+FORCE_COUNT_N = 1.7444
+KINDS = ("force_map", "pulses", "series")
+
+
+def _verdict(baseline, candidates):
+    """Apply the rule to ``candidates`` (name -> {"pooled", "folds": [rmse per length],
+    "on_bound": [...]}) against ``baseline`` (same keys)."""
+    rows = []
+    for name, c in candidates.items():
+        gain = baseline["pooled"] / c["pooled"] if c["pooled"] else np.inf
+        better = sum(cf < bf for cf, bf in zip(c["folds"], baseline["folds"]))
+        reasons = []
+        if gain < 1 + PRACTICAL_GAIN:
+            reasons.append(f"held-out RMSE cut x{gain:.2f} < x{1 + PRACTICAL_GAIN:.2f}")
+        if better * 2 <= len(c["folds"]):
+            reasons.append(f"better on {better} of {len(c['folds'])} rest lengths")
+        if c["on_bound"]:
+            reasons.append("on a bound: " + ", ".join(c["on_bound"]))
+        rows.append({"candidate": name, "holdout_rmse": c["pooled"], "gain": float(gain),
+                     "lengths_improved": int(better), "n_lengths": len(c["folds"]),
+                     "accepted": not reasons, "why_not": reasons})
+    rows.sort(key=lambda r: r["holdout_rmse"])
+    accepted = [r for r in rows if r["accepted"]]
+    return rows, (accepted[0]["candidate"] if accepted else "none")
+
+
+def _remains(rmse_value, floor, unit):
+    ratio = rmse_value / floor if floor else np.inf
+    return {"floor": float(floor), "unit": unit, "ratio": float(ratio),
+            "ratio_threshold": RATIO, "remains": bool(ratio >= RATIO),
+            "share_above_floor": float(max(0.0, 1 - (floor / rmse_value) ** 2))
+            if rmse_value else 0.0}
+
+
+def repeat_scatter_n(data):
+    """The force map's repeatability [N]: within each configuration (rest length,
+    contraction) and branch, each test's force against the mean force of the other tests
+    interpolated at its pressure (inside their range); the RMS of these deviations times
+    ``sqrt((n - 1) / n)`` (the deviation from a mean of n - 1 others). None without a
+    ``test`` column or repeated tests."""
+    if "test" not in data:
+        return None
+    phase = data["phase"] if "phase" in data else np.full(len(data["force_n"]), "")
+    dev, weights = [], []
+    for key in set(zip(data["rest_length_m"], data["contraction"], phase)):
+        sel = np.flatnonzero((data["rest_length_m"] == key[0]) & (data["contraction"] == key[1])
+                             & (phase == key[2]))
+        tests = np.unique(data["test"][sel])
+        if len(tests) < 2:
+            continue
+        curves = {}
+        for t in tests:
+            r = sel[data["test"][sel] == t]
+            order = np.argsort(data["pressure_kpa"][r])
+            curves[t] = (data["pressure_kpa"][r][order], data["force_n"][r][order])
+        n = len(tests)
+        for t in tests:
+            p, f = curves[t]
+            others = []
+            for u in tests:
+                if u != t:
+                    pu, fu = curves[u]
+                    inside = (p >= pu[0]) & (p <= pu[-1])
+                    others.append(np.where(inside, np.interp(p, pu, fu), np.nan))
+            mean = np.nanmean(np.array(others), axis=0) if len(others) > 1 else others[0]
+            ok = np.isfinite(mean)
+            dev.extend((f[ok] - mean[ok]).tolist())
+            weights.extend([(n - 1) / n] * int(ok.sum()))
+    if not dev:
+        return None
+    return float(np.sqrt(np.sum(np.asarray(dev) ** 2 * np.asarray(weights)) / len(dev)))
+
+
+def diagnose_force_map(data, nominal):
+    from identification.force_map import branch_rmse, holdout_groups, predict, refit_force_map
+    res = refit_force_map(data, None, "length", "braid")
+    groups = dict(holdout_groups(data, "length"))
+    weights = [f["n_points"] for f in res.folds]
+
+    def pooled(per_fold):
+        return float(np.sqrt(sum(r ** 2 * w for r, w in zip(per_fold, weights)) / sum(weights)))
+    # the baseline is the file's law as it is (nothing fitted): the same on every fold
+    base = [branch_rmse(data, groups[f["held_out"]], predict(nominal, data,
+                                                             groups[f["held_out"]]))["all"]
+            for f in res.folds]
+    baseline = {"name": "the parameter file's force law, unchanged", "folds": base,
+                "pooled": pooled(base), "on_bound": []}
+    cands = {}
+    for name in ("polynomial", "braid"):
+        folds = [f[name]["all"] for f in res.folds]
+        cands[name] = {"pooled": pooled(folds), "folds": folds,
+                       "on_bound": sorted({b for f in res.folds for b in f[name + "_on_bound"]})}
+    rows, verdict = _verdict(baseline, cands)
+    floor = repeat_scatter_n(data)
+    source = "scatter of repeated tests of one configuration and branch at equal pressure"
+    if floor is None:
+        floor, source = FORCE_COUNT_N / np.sqrt(12), ("the force channel's count (no "
+                                                      "repeated tests to compare)")
+    best = cands[verdict]["pooled"] if verdict != "none" else baseline["pooled"]
+    return {"kind": "force_map", "unit": "rest length", "n_points": len(data["force_n"]),
+            "baseline": baseline, "ranking": rows, "verdict": verdict,
+            "noise_floor": _remains(best, floor, "N"), "floor_source": source,
+            "rmse_by_region": res.failures,
+            "branch_difference_n": res.hysteresis}
+
+
+def diagnose_pulses(data, nominal):
+    from identification.pulses import refit_pulses
+    res = refit_pulses(data, None)
+
+    def rec(name):
+        r = res["laws"][name]
+        return {"pooled": r["length"]["rmse_kpa"],
+                "folds": [f["rmse_kpa"] for f in r["length"]["folds"]],
+                "on_bound": sorted({b for f in r["length"]["folds"] for b in f["on_bound"]})}
+    base_name = "geometric"  # the paper's: geometric volume, no dead volume, ISO 6358-1
+    baseline = dict(rec(base_name), name=base_name)
+    cands = {n: rec(n) for n in res["laws"] if n != base_name}
+    rows, verdict = _verdict(baseline, cands)
+    floor = np.sqrt(2) * PRESSURE_COUNT_KPA / np.sqrt(12)
+    best = cands[verdict]["pooled"] if verdict != "none" else baseline["pooled"]
+    return {"kind": "pulses", "unit": "rest length", "n_points": res["n_rows"],
+            "baseline": baseline, "ranking": rows, "verdict": verdict,
+            "noise_floor": _remains(best, floor, "kPa"),
+            "floor_source": "the pressure channel's count, for a rise of two readings"}
+
+
+def diagnose_series(data, nominal):
+    from identification.heat_exchange import refit_series
+    res = refit_series(data, None)
+
+    def rec(model):
+        h = res["held_out"][model]
+        return {"pooled": h["pooled"], "folds": [f["rmse_kpa"] for f in h["folds"]],
+                "on_bound": sorted({b for f in h["folds"] for b in f["on_bound"]}
+                                   | set(res["fits"][model].on_bound))}
+    baseline = dict(rec("isothermal"), name="isothermal (eq. (8))")
+    rows, verdict = _verdict(baseline, {"thermal": rec("thermal")})
+    floor = PRESSURE_COUNT_KPA / np.sqrt(12)
+    best = res["held_out"][verdict]["pooled"] if verdict != "none" else baseline["pooled"]
+    out = {"kind": "series", "unit": "rest length", "n_points": res["n_readings"],
+           "baseline": baseline, "ranking": rows, "verdict": verdict,
+           "noise_floor": _remains(best, floor, "kPa"),
+           "floor_source": "the pressure channel's count, per reading",
+           "plateau_fall": res["drops"],
+           "plateau_fall_held_out_rmse_kpa": {m: res["held_out"][m]["plateau_fall_rmse_kpa"]
+                                              for m in res["held_out"]},
+           "heat_time_s": res["fits"]["thermal"].values["heat_time_s"],
+           "heat_time_std_error_s": res["fits"]["thermal"].std_error["heat_time_s"]}
+    return out
+
+
+def diagnose_measured(kind, data, nominal):
+    """The diagnosis of one measured table (``kind`` in :data:`KINDS`), as a JSON dict."""
+    return {"force_map": diagnose_force_map, "pulses": diagnose_pulses,
+            "series": diagnose_series}[kind](data, nominal)
+
+
+def markdown(res, source):
+    """Report of :func:`diagnose_measured`."""
+    lines = [f"# pam diagnose {source} ({res['kind'].replace('_', ' ')})", "",
+             f"{res['n_points']} points; each {res['unit']} held out in turn. Rule: a "
+             f"candidate is accepted when it cuts the pooled held-out RMSE by at least "
+             f"{100 * PRACTICAL_GAIN:.0f} %, improves more than half of the held-out "
+             f"{res['unit']}s and has nothing on a bound.", "",
+             f"Baseline ({res['baseline']['name']}): held-out RMSE "
+             f"{res['baseline']['pooled']:.3g}", "",
+             "| candidate | held-out RMSE | gain | improved | accepted | why not |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for r in res["ranking"]:
+        lines.append(f"| {r['candidate']} | {r['holdout_rmse']:.3g} | x{r['gain']:.2f} | "
+                     f"{r['lengths_improved']}/{r['n_lengths']} | "
+                     f"{'yes' if r['accepted'] else 'no'} | {'; '.join(r['why_not']) or '-'} |")
+    lines += ["", f"**Verdict: {res['verdict']}**"]
+    nf = res.get("noise_floor")
+    if nf:
+        lines.append(f"\nNoise floor ({res['floor_source']}): {nf['floor']:.3g} {nf['unit']}; "
+                     f"the verdict's held-out RMSE is {nf['ratio']:.1f}x it"
+                     + (f": **unexplained structure remains** ({100 * nf['share_above_floor']:.0f} "
+                        "% of the held-out squared error above the floor)."
+                        if nf["remains"] else ": nothing left above it."))
+    if res.get("rmse_by_region") and res["verdict"] != "none":
+        regs = {k: v.get(res["verdict"]) for k, v in res["rmse_by_region"].items()
+                if v.get(res["verdict"]) is not None}
+        worst = sorted(regs, key=lambda k: -regs[k])[:3]
+        lines.append("\nWhere the verdict's law misses most (RMSE on all points, refitted to "
+                     "all): " + ", ".join(f"{k} {regs[k]:.0f} N" for k in worst) + ".")
+    if "heat_time_s" in res:
+        lines.append(f"\nHeat-exchange time constant: {res['heat_time_s']:.3f} +- "
+                     f"{res['heat_time_std_error_s']:.3f} s; plateau fall measured "
+                     f"{res['plateau_fall']['thermal']['measured_mean_kpa']:.2f} kPa, thermal "
+                     f"model {res['plateau_fall']['thermal']['model_mean_kpa']:.2f} kPa "
+                     f"(correlation {res['plateau_fall']['thermal']['correlation']:.2f}); "
+                     "held out by rest length, RMSE of the plateau fall: " + ", ".join(
+                         f"{m} {v:.2f} kPa" for m, v in
+                         res["plateau_fall_held_out_rmse_kpa"].items()) + " (the rule "
+                     "above scores the readings, which the rise per pulse dominates).")
+    return "\n".join(lines) + "\n"

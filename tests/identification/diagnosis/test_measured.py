@@ -1,0 +1,81 @@
+"""pam diagnose on measured muscle tables: force map, pulse table, pressure series."""
+import json
+
+import pytest
+
+from identification.diagnosis.measured import _verdict, repeat_scatter_n
+from pam_app.cli import main
+from pam_app.diagnose import data_kind
+from pam_casadi.data import load_force_map
+from pam_casadi.paths import data_file
+
+
+def test_rule_on_rest_lengths():
+    base = {"pooled": 10.0, "folds": [10, 10, 10, 10], "on_bound": []}
+    rows, verdict = _verdict(base, {
+        "good": {"pooled": 5.0, "folds": [5, 5, 5, 6], "on_bound": []},
+        "small": {"pooled": 9.5, "folds": [9, 9, 9, 9], "on_bound": []},
+        "one_length": {"pooled": 4.0, "folds": [1, 11, 11, 11], "on_bound": []},
+        "bound": {"pooled": 3.0, "folds": [3, 3, 3, 3], "on_bound": ["C_m3_per_s_pa"]}})
+    assert verdict == "good"
+    why = {r["candidate"]: r["why_not"] for r in rows}
+    assert "x1.05" in why["small"][0] and "1 of 4" in why["one_length"][0]
+    assert "C_m3_per_s_pa" in why["bound"][0]
+
+
+def test_repeat_scatter_is_the_spread_between_tests():
+    data = {"rest_length_m": [0.2] * 6, "contraction": [0.0] * 6, "test": [1, 1, 1, 2, 2, 2],
+            "pressure_kpa": [100, 200, 300, 100, 200, 300], "force_n": [10, 20, 30, 14, 24, 34]}
+    import numpy as np
+    data = {k: np.array(v, float) for k, v in data.items()}
+    # each test 2 N from the two-test mean, 4 N from the other test: sqrt(16 / 2) = 2.83 N
+    assert repeat_scatter_n(data) == pytest.approx(np.sqrt(8.0))
+
+
+def test_data_kinds():
+    assert data_kind(data_file("festo20_plateaus.csv")) == "force_map"
+    assert data_kind(data_file("festo20_pulses.csv")) == "pulses"
+    assert data_kind(data_file("festo20_series.csv")) == "series"
+    assert data_kind(data_file("table3_measured.csv")) == "steady"
+
+
+def test_force_map_diagnosis(tmp_path, capsys):
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(data_file("festo20_plateaus.csv")), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"] == "braid"
+    braid = next(r for r in res["ranking"] if r["candidate"] == "braid")
+    assert braid["gain"] >= 2 and braid["lengths_improved"] == braid["n_lengths"]
+    floor = res["noise_floor"]
+    assert floor["floor"] == pytest.approx(repeat_scatter_n(load_force_map(
+        data_file("festo20_plateaus.csv"))))
+    assert floor["remains"]  # the law is far above the repeatability of the tests
+    assert "Verdict: braid" in capsys.readouterr().out
+
+
+def test_options_of_trace_diagnosis_refused_for_measured_tables(tmp_path):
+    assert main(["diagnose", str(data_file("festo20_plateaus.csv")), "--json",
+                 str(tmp_path / "d.json"), "--effects", "thermal"]) == 2
+    assert not (tmp_path / "d.json").exists()
+
+
+@pytest.mark.slow
+def test_series_diagnosis_finds_the_heat_exchange(synthetic_series, tmp_path):
+    tau, path = synthetic_series
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(path), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"] == "thermal"
+    assert res["heat_time_s"] == pytest.approx(tau, rel=0.05)
+
+
+@pytest.mark.slow
+def test_pulse_diagnosis_on_the_rig(tmp_path):
+    """The paper's structure (geometric volume, no dead volume, eq. (6)) against the other
+    volume laws and flow forms on the rig's pulses: a dead volume and the ISO 6358-2 flow
+    form are needed, and the rise stays above the pressure channel's resolution."""
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(data_file("festo20_pulses.csv")), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"].endswith("+dead, iso6358-2")
+    assert res["noise_floor"]["remains"]
