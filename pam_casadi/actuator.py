@@ -242,7 +242,10 @@ def build_model(smooth=False, hysteresis=False, thermal=False):
     p, prm = symbols()
     dx_w, extra = rhs(x, w, prm, smooth)
     weights_of_u = ca.vertcat(*code_to_weights(u[0]), *code_to_weights(u[1]))
-    dx_u = ca.substitute(dx_w, w, weights_of_u)
+    # common subexpressions (each valve flow's ISO 6358 constants, the volumes) once: the
+    # same operations on the same values, fewer of them
+    dx_u = ca.cse(ca.substitute(dx_w, w, weights_of_u))
+    dx_w = ca.cse(dx_w)
     ode_relaxed = ca.Function("pam_ode_relaxed", [x, w, p], [dx_w], ["x", "w", "p"], ["dx"])
     ode = ca.Function("pam_ode", [x, u, p], [dx_u], ["x", "u", "p"], ["dx"])
 
