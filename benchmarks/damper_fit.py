@@ -57,7 +57,8 @@ def fit(free, base, sim, thermal=False):
     z0 = np.array([max(base[n], 0.1 * SCALES[n]) / SCALES[n] for n in free])
 
     def miss(z):
-        if np.any(z < 0) or (thermal and np.any(z * [SCALES[n] for n in free] < 0.005)):
+        low = {n: zi * SCALES[n] for n, zi in zip(free, z)}.get("heat_time_s", 1.0) < 0.005
+        if np.any(z < 0) or low:  # heat_time_s: its physical range starts at 5 ms
             return 1e6
         ov = overshoots(base.replace(**{n: zi * SCALES[n] for n, zi in zip(free, z)}), sim,
                         thermal)

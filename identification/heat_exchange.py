@@ -111,12 +111,12 @@ def prepare(data):
     t, pm, pr = data["t_s"], data["pulse_ms"], data["pressure_kpa"]
     for l0, k, test, rows in data["_series"]:
         cmd = rows[pm[rows] > 0]
-        first = [r for r in cmd if np.isfinite(pr[r - 1]) and r - 1 in set(rows)
-                 and pr[r - 1] >= MIN_START_KPA] if len(cmd) else []
+        in_series = set(rows.tolist())
+        first = [r for r in cmd if r - 1 in in_series and np.isfinite(pr[r - 1])
+                 and pr[r - 1] >= MIN_START_KPA]
         if not first:
             continue
         start = int(first[0]) - 1
-        in_series = set(rows)
         # each command with the row read just before it (the plateau it starts from)
         cmds = [(float(t[r]), pm[r] / 1e3, int(r - 1) if r - 1 in in_series else -1)
                 for r in cmd if r > start]
