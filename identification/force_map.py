@@ -19,12 +19,19 @@ from pam_casadi import force_laws, isometric
 from pam_casadi.errors import PamError
 from pam_casadi.metrics import rmse
 from pam_casadi.muscle import isometric_force
-from pam_casadi.params import NAMES, SPEC_BY_NAME, default_parameters, symbols
+from pam_casadi.params import NAMES, SPEC_BY_NAME, default_parameters
 
 from .uncertainty import analyze
 
 LAW_LABELS = {"datasheet": "datasheet surface (eq. 3 on FESTO points)",
-              "polynomial": "eq. (3) refitted", "braid": "braid law"}
+              "polynomial": "eq. (3) refitted", "braid": "braid law",
+              "braid+bladder": "braid law + the bladder's passive elasticity",
+              "braid+branch": "braid law + a static branch difference (loading/unloading)"}
+#: the braid law's structures a diagnosis compares: name -> extra fitted parameters (the
+#: bladder's neo-Hookean stiffness; the settled pressure-driven hysteresis force, +-H)
+BRAID_STRUCTURES = {"braid": (), "braid+bladder": ("bladder_stiffness_n",),
+                    "braid+branch": ("hysteresis_n",)}
+_EXTRA_SCALE = {"bladder_stiffness_n": 30.0, "hysteresis_n": 10.0}
 #: upper force limit used with the measured law [N]: FESTO's maximum force of the MAS-20
 MEASURED_F_MAX_N = 1500.0
 P_BANDS_KPA = [(-50, 150), (150, 300), (300, 450), (450, 700)]
@@ -34,35 +41,42 @@ HYSTERESIS_GRID_KPA = (100, 200, 300, 400, 500, 600)
 def prepare_for_law(params, law):
     """``params`` set up for a force-map fit of ``law``: that law selected, no force
     scale, upper limit :data:`MEASURED_F_MAX_N` (measured forces exceed 1200 N)."""
-    return params.replace(force_law_braid=float(law == "braid"), force_scale=1.0,
-                          force_scale_per_mpa=0.0, F_min_n=0.0,
-                          F_max_n=max(params["F_max_n"], MEASURED_F_MAX_N))
+    out = params.replace(force_law_braid=float(law.startswith("braid")), force_scale=1.0,
+                         force_scale_per_mpa=0.0, F_min_n=0.0,
+                         F_max_n=max(params["F_max_n"], MEASURED_F_MAX_N))
+    if law == "braid+branch":
+        out = out.replace(hysteresis_pressure_driven=1.0)
+    return out
 
 
-def _braid_residual(k, p, l0, f, base):
-    """Residual ``F(z) - f`` and its Jacobian over the braid parameters (scaled by their
-    start) as two callables of ``z``.
+def _braid_residual(k, p, l0, f, base, branch=0.0, extra=()):
+    """Residual ``F(z) - f`` and its Jacobian over the braid parameters and ``extra``
+    (scaled by their start) as two callables of ``z``; ``branch`` per point (+1 inflate,
+    -1 exhaust, 0 unknown).
 
     The model's :func:`~pam_casadi.muscle.isometric_force` of one point and its gradient
     are one small SX Function, mapped over the points and evaluated numerically: building
     the residual of all points as one expression and differentiating it took 1 s for 6,629
     points, the mapped evaluation takes milliseconds.
     """
-    z = ca.SX.sym("z", len(force_laws.BRAID_NAMES))
+    names = list(force_laws.BRAID_NAMES) + list(extra)
+    z = ca.SX.sym("z", len(names))
     vals = dict(zip(NAMES, base.vector()))
-    scale = np.array([abs(base[n]) if abs(base[n]) > 1e-9 else 1.0
-                      for n in force_laws.BRAID_NAMES])
-    scale[force_laws.BRAID_NAMES.index("braid_p_th_pa")] = 5e4
-    scale[force_laws.BRAID_NAMES.index("braid_l_end_m")] = 0.01
-    scale[force_laws.BRAID_NAMES.index("braid_K_el_N")] = 1e3
-    scale[force_laws.BRAID_NAMES.index("braid_g_per_mpa")] = 0.1
-    for i, n in enumerate(force_laws.BRAID_NAMES):
+    scale = np.array([abs(base[n]) if abs(base[n]) > 1e-9 else 1.0 for n in names])
+    scale[names.index("braid_p_th_pa")] = 5e4
+    scale[names.index("braid_l_end_m")] = 0.01
+    scale[names.index("braid_K_el_N")] = 1e3
+    scale[names.index("braid_g_per_mpa")] = 0.1
+    for n in extra:
+        scale[names.index(n)] = _EXTRA_SCALE[n]
+    for i, n in enumerate(names):
         vals[n] = z[i] * scale[i]
-    kk, pp, ll = ca.SX.sym("k"), ca.SX.sym("p"), ca.SX.sym("l")
-    force = isometric_force(kk, pp, ll, vals, smooth=True)
-    one = ca.Function("f", [kk, pp, ll, z], [force, ca.gradient(force, z)])
+    kk, pp, ll, bb = ca.SX.sym("k"), ca.SX.sym("p"), ca.SX.sym("l"), ca.SX.sym("b")
+    force = isometric_force(kk, pp, ll, vals, smooth=True, branch=bb)
+    one = ca.Function("f", [kk, pp, ll, bb, z], [force, ca.gradient(force, z)])
     mapped = one.map(len(k))
-    args = [ca.DM(np.asarray(v, float)).T for v in (k, p, l0)]
+    args = [ca.DM(np.asarray(v, float)).T
+            for v in (k, p, l0, np.broadcast_to(branch, np.shape(k)))]
     cache = {}
 
     def evaluate(zv):
@@ -102,7 +116,8 @@ class LawFit:
 
 
 def fit_law(law, data, rows, start):
-    """Fit ``law`` ("polynomial" or "braid") to the force-map rows (0-based).
+    """Fit ``law`` ("polynomial", "braid" or a structure of :data:`BRAID_STRUCTURES`) to
+    the force-map rows (0-based).
 
     Parameters
     ----------
@@ -121,20 +136,24 @@ def fit_law(law, data, rows, start):
         fit = force_mod.fit_polynomial(k, p, f)
         vals = dict(zip(force_mod.COEFFICIENT_NAMES, map(float, fit.coefficients)))
         return LawFit(law, base.replace(**vals), vals, None, [], time.perf_counter() - t0)
-    if law != "braid":
+    if law not in BRAID_STRUCTURES:
         raise PamError(f"unknown force law {law!r}; use one of {list(force_laws.LAWS)}")
-    rf, jf, scale = _braid_residual(k, p, l0, f, base)
-    lo = np.array([SPEC_BY_NAME[n].bounds[0] for n in force_laws.BRAID_NAMES]) / scale
-    hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in force_laws.BRAID_NAMES]) / scale
-    z0 = np.clip([base[n] / s for n, s in zip(force_laws.BRAID_NAMES, scale)],
-                 lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+    extra = BRAID_STRUCTURES[law]
+    names = list(force_laws.BRAID_NAMES) + list(extra)
+    rf, jf, scale = _braid_residual(k, p, l0, f, base, branch_signs(data)[rows], extra)
+    lo = np.array([SPEC_BY_NAME[n].bounds[0] for n in names]) / scale
+    hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in names]) / scale
+    z0 = np.array([base[n] / s for n, s in zip(names, scale)])
+    for n in extra:  # off by default: start a little inside, so the fit sees a gradient
+        z0[names.index(n)] = 0.1
+    z0 = np.clip(z0, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
     sol = least_squares(rf, z0, jac=jf, bounds=(lo, hi), method="trf",
                         x_scale=1.0, xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
-    vals = {n: float(zi * s) for n, zi, s in zip(force_laws.BRAID_NAMES, sol.x, scale)}
+    vals = {n: float(zi * s) for n, zi, s in zip(names, sol.x, scale)}
     r = rf(sol.x)
-    unc = analyze(jf(sol.x), r, list(force_laws.BRAID_NAMES), scale, sol.x * scale)
+    unc = analyze(jf(sol.x), r, names, scale, sol.x * scale)
     span = hi - lo
-    on_bound = [n for n, zi, a, b, s in zip(force_laws.BRAID_NAMES, sol.x, lo, hi, span)
+    on_bound = [n for n, zi, a, b, s in zip(names, sol.x, lo, hi, span)
                 if min(zi - a, b - zi) < 1e-4 * s]
     return LawFit(law, base.replace(**vals), vals, unc, on_bound, time.perf_counter() - t0)
 
@@ -151,7 +170,13 @@ def predict(params, data, rows=None):
     if rows.size == 0:
         return np.zeros(0)
     return isometric.evaluate(params, data["contraction"][rows], data["pressure_kpa"][rows],
-                               data["rest_length_m"][rows])
+                               data["rest_length_m"][rows], branch=branch_signs(data)[rows])
+
+
+def branch_signs(data):
+    """+1 on the inflate (loading) branch, -1 on the exhaust branch, 0 without a phase."""
+    ph = _phases(data)
+    return np.where(ph == "inflate", 1.0, np.where(ph == "exhaust", -1.0, 0.0))
 
 
 def _phases(data):
@@ -273,7 +298,8 @@ class ForceMapResult:
         return format_report(self)
 
 
-def refit_force_map(data, start=None, holdout="length", law="braid"):
+def refit_force_map(data, start=None, holdout="length", law="braid",
+                    structures=force_laws.LAWS):
     """Refit both laws to a force map, validate by held-out groups, pick ``law`` for the
     output parameter set.
 
@@ -287,6 +313,10 @@ def refit_force_map(data, start=None, holdout="length", law="braid"):
         See :func:`holdout_groups`.
     law : {"braid", "polynomial"}
         The law the returned :attr:`ForceMapResult.params` carry.
+    structures : sequence of str
+        The laws fitted and validated: ``polynomial``, ``braid`` (the default two) and any
+        of :data:`BRAID_STRUCTURES` (the diagnosis adds the bladder and the branch
+        difference).
     """
     t0 = time.perf_counter()
     if law not in force_laws.LAWS:
@@ -301,7 +331,7 @@ def refit_force_map(data, start=None, holdout="length", law="braid"):
             raise PamError(f"holding out {label} leaves {train.size} points to fit")
         rec = {"held_out": label, "n_points": int(held.size),
                "datasheet": branch_rmse(data, held, predict(sheet, data, held))}
-        for name in force_laws.LAWS:
+        for name in structures:
             lf = fit_law(name, data, train, start)
             rec[name] = branch_rmse(data, held, predict(lf.params, data, held))
             rec[name + "_on_bound"] = lf.on_bound
@@ -309,9 +339,9 @@ def refit_force_map(data, start=None, holdout="length", law="braid"):
                                   if rec["braid"][b] else None) for b in ("inflate", "exhaust")}
         folds.append(rec)
     all_rows = np.arange(n)
-    fits = {name: fit_law(name, data, all_rows, start) for name in force_laws.LAWS}
+    fits = {name: fit_law(name, data, all_rows, start) for name in structures}
     preds = {"datasheet": predict(sheet, data)}
-    preds.update({name: predict(fits[name].params, data) for name in force_laws.LAWS})
+    preds.update({name: predict(fits[name].params, data) for name in structures})
     overall = {name: branch_rmse(data, all_rows, pr) for name, pr in preds.items()}
     return ForceMapResult(fits, folds, overall, hysteresis_table(data),
                           failure_table(data, all_rows, preds), n,

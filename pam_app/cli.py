@@ -513,6 +513,7 @@ def _parser_mpc(sub):
 
 
 def _parser_diagnose(sub):
+    from pam_casadi.effects import EFFECTS
     p = sub.add_parser(
         "diagnose", help="where the model misses the data, which unmodelled effect causes "
         "it, and how far the gap shrinks once it is added",
@@ -525,10 +526,8 @@ def _parser_diagnose(sub):
         "selection: the best is added and the rest ranked again); run a sparse regression "
         "of the residual rates and say what stays above the data's noise floor. Writes a "
         "JSON result, and optionally a Markdown report and plots.",
-        epilog="Candidate effects: " + "dead_volume, valve_delay, coulomb_friction, "
-        "hysteresis, polytropic, leakage, mounting_asymmetry, force_scale, supply_droop, "
-        "sensor_offset. Default hold-out: every third experiment from the second (traces), "
-        "even rows (steady tables).")
+        epilog="Candidate effects: " + ", ".join(EFFECTS) + ". Default hold-out: every "
+        "third experiment from the second (traces), even rows (steady tables).")
     p.add_argument("data", metavar="DATA", help="trace CSV or steady-state table")
     p.add_argument("--effects", metavar="LIST", help="comma list of candidates (default all)")
     p.add_argument("--json", required=True, metavar="OUT.json")

@@ -23,6 +23,8 @@ rate-independent (it depends on the contraction path, not on time)::
 
 so ``z_i`` tends to ``H sign(dk_i/dt)`` within a contraction change ``delta`` after each
 reversal (``H = hysteresis_n``, ``delta = hysteresis_width``); with ``H = 0`` it stays 0.
+With ``hysteresis_pressure_driven = 1`` the same states follow the muscle's pressure instead
+(:func:`hysteresis_rate`): a static branch difference of loading against unloading.
 """
 from dataclasses import dataclass
 from functools import lru_cache
@@ -40,6 +42,8 @@ HYSTERESIS_STATE_NAMES = ["z1_n", "z2_n"]
 THERMAL_STATE_NAMES = ["temp1_rel", "temp2_rel"]
 #: speed scale of the smooth |dk/dt| in the hysteresis law [1/s]
 _K_DOT_SMOOTH = 1e-3
+#: pressure-rate scale of the smooth |dp/dt| in the pressure-driven hysteresis [Pa/s]
+_P_DOT_SMOOTH = 1e3
 INPUT_NAMES = ["valve1", "valve2"]
 WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
 OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
@@ -122,10 +126,24 @@ def friction_torque(omega, prm):
     return prm["friction_nm"] * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
-def hysteresis_rate(z, k_dot, prm):
-    """Dahl hysteresis force rate ``(H k_dot - |k_dot| z) / delta`` [N/s] (smooth |.|)."""
+def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
+    """Dahl hysteresis force rate [N/s] (smooth |.|), driven by the contraction or by the
+    pressure (``d = hysteresis_pressure_driven``, 0 or 1)::
+
+        dz/dt = (1 - d) (H k_dot - |k_dot| z) / delta + d (H p_dot - |p_dot| z) / w_p
+
+    Driven by the contraction (``d = 0``): the braid's friction as the muscle moves.
+    Driven by the pressure (``d = 1``, ``w_p = hysteresis_p_width_pa``): after a pressure
+    change of a few ``w_p`` the force sits on a static branch, ``z = +H`` while filled
+    (loading), ``-H`` after exhausting (unloading), and stays there while the pressure
+    holds, even at fixed contraction (the branch difference ``2 H`` of an isometric test).
+    """
     abs_k_dot = k_dot * ca.tanh(k_dot / _K_DOT_SMOOTH)
-    return (prm["hysteresis_n"] * k_dot - abs_k_dot * z) / prm["hysteresis_width"]
+    by_k = (prm["hysteresis_n"] * k_dot - abs_k_dot * z) / prm["hysteresis_width"]
+    abs_p_dot = p_dot * ca.tanh(p_dot / _P_DOT_SMOOTH)
+    by_p = (prm["hysteresis_n"] * p_dot - abs_p_dot * z) / prm["hysteresis_p_width_pa"]
+    d = prm["hysteresis_pressure_driven"]
+    return (1 - d) * by_k + d * by_p
 
 
 def rhs(x, w, prm, smooth=False):
@@ -167,7 +185,8 @@ def rhs(x, w, prm, smooth=False):
         p2_dot = muscle.pressure_rate(p2, k2, k2_dot, q2, prm)
     dx = ca.vertcat(omega, omega_dot, p1_dot, p2_dot)
     if hysteresis:
-        dx = ca.vertcat(dx, hysteresis_rate(x[4], k1_dot, prm), hysteresis_rate(x[5], k2_dot, prm))
+        dx = ca.vertcat(dx, hysteresis_rate(x[4], k1_dot, prm, p1_dot),
+                        hysteresis_rate(x[5], k2_dot, prm, p2_dot))
     if thermal:
         dx = ca.vertcat(dx, t1_dot, t2_dot)
     return dx, {"force1": f1, "force2": f2, "k1": k1, "k2": k2, "torque": torque,

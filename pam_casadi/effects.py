@@ -4,7 +4,9 @@ Every effect is a set of parameters of the one CasADi model (:mod:`pam_casadi.pa
 a fit can free them like any other: ``valve_delay`` moves the valve switches of a simulation
 (:func:`pam_casadi.simulate.trace_function` keeps it differentiable), ``sensor_offset``
 adds to the pressures the outputs report, ``hysteresis`` (a rate-independent Dahl force
-hysteresis) switches the model to its 6-state variant and ``thermal`` (the air's heat
+hysteresis in contraction) and ``force_hysteresis`` (the same states driven by the pressure:
+a static branch difference of loading against unloading) switch the model to its 6-state
+variant and ``thermal`` (the air's heat
 exchange with the walls) to its 8-state variant.
 
 Each entry: name -> (description, value units, the parameters it sets, plausible range).
@@ -35,6 +37,7 @@ class Effect:
         A second value left out repeats the first where both are of one kind (the two
         sensor offsets), and takes its "off" value otherwise (no pressure dependence of
         the force scale; the hysteresis keeps its nominal build-up width).
+        ``force_hysteresis`` also switches the hysteresis states to the pressure.
         """
         values = list(values)
         if self.name == "sensor_offset" and len(values) == 1:
@@ -49,6 +52,8 @@ class Effect:
             out[p] = v
         if self.name == "force_scale" and len(values) == 1:
             out["force_scale_per_mpa"] = 0.0
+        if self.name == "force_hysteresis":
+            out["hysteresis_pressure_driven"] = 1.0
         return out
 
 
@@ -82,6 +87,15 @@ EFFECTS = {e.name: e for e in [
     Effect("damping_asymmetry", "damping while a muscle extends relative to contracting "
            "(filling/exhausting asymmetry): R -> R (1 + f) for dk/dt < 0", "-",
            ("R_exhaust_factor",), (0.5, 3.0)),
+    # the third round (issue 12), after the second (pam_app.trials keeps their order)
+    Effect("passive_elasticity", "the rubber bladder's own stiffness E (neo-Hookean tube "
+           "on the braid): pressure-independent force -E dW/dk, pulling below the rest "
+           "length, opposing contraction above it", "N", ("bladder_stiffness_n",),
+           (10.0, 40.0)),
+    Effect("force_hysteresis", "static branch difference of each muscle's force, loading "
+           "(filled) against unloading (exhausted): the hysteresis states driven by the "
+           "pressure, z -> +-H (a Dahl model in p, build-up 20 kPa)", "N",
+           ("hysteresis_n",), (5.0, 25.0)),
 ]}
 
 
@@ -161,7 +175,7 @@ class PlantEffects:
     @property
     def needs_hysteresis_states(self):
         """Whether the plant must be simulated with the 6-state hysteresis variant."""
-        return "hysteresis" in self.values
+        return "hysteresis" in self.values or "force_hysteresis" in self.values
 
     @property
     def needs_thermal_states(self):

@@ -16,22 +16,25 @@ _FUNCTIONS = {}
 
 
 def force_map_function(smooth=False):
-    """CasADi ``(k, p_kpa, l0_m, p) -> F`` [N]: the muscle's static force at rest length
-    ``l0_m``, limited as in the model and never negative, without the actuator's mounting
-    spring ``K_S`` (an isometric test has no initial contraction). Cached per flag."""
+    """CasADi ``(k, p_kpa, l0_m, branch, p) -> F`` [N]: the muscle's static force at rest
+    length ``l0_m``, limited as in the model and never negative, without the actuator's
+    mounting spring ``K_S`` (an isometric test has no initial contraction); ``branch`` +1
+    inflate, -1 exhaust, 0 unknown (:func:`pam_casadi.muscle.isometric_force`). Cached per
+    flag."""
     if smooth not in _FUNCTIONS:
         p, prm = symbols()
-        k, pk, l0 = ca.SX.sym("k"), ca.SX.sym("p_kpa"), ca.SX.sym("l0")
-        _FUNCTIONS[smooth] = ca.Function("pam_force_map", [k, pk, l0, p],
-                                         [isometric_force(k, pk, l0, prm, smooth)])
+        k, pk, l0, br = (ca.SX.sym(n) for n in ("k", "p_kpa", "l0", "branch"))
+        _FUNCTIONS[smooth] = ca.Function("pam_force_map", [k, pk, l0, br, p],
+                                         [isometric_force(k, pk, l0, prm, smooth, br)])
     return _FUNCTIONS[smooth]
 
 
-def evaluate(params, k, p_kpa, l0_m, smooth=False):
+def evaluate(params, k, p_kpa, l0_m, smooth=False, branch=0.0):
     """:func:`force_map_function` at points (arrays) for a parameter set [N]."""
     k = np.atleast_1d(np.asarray(k, float))
     f = force_map_function(smooth).map(k.size)
     out = f(k, np.broadcast_to(p_kpa, k.shape).astype(float),
             np.broadcast_to(l0_m, k.shape).astype(float),
+            np.broadcast_to(branch, k.shape).astype(float),
             ca.repmat(ca.DM(params.vector()), 1, k.size))
     return np.array(out).ravel()

@@ -1,5 +1,6 @@
 """One muscle: static spring, pressure-dependent damper, and pressure dynamics."""
 import casadi as ca
+import numpy as np
 
 from . import force as force_mod
 from . import force_laws
@@ -26,10 +27,66 @@ def _limited_law(k, p_kpa, l0_m, prm, smooth):
     return scale * limit(raw, prm["F_min_n"], prm["F_max_n"])
 
 
+#: Floor of the squared stretches in :func:`bladder_energy` (guards 1/(a b) far outside
+#: the braid's range: b reaches it near k = -0.1, where the braid locks at full length).
+_STRETCH_FLOOR = 0.05
+
+
+def bladder_energy(k, alpha0):
+    """Strain energy of the bladder per unit ``E`` [-], neo-Hookean thin tube whose
+    stretches follow the braid (numeric or CasADi)::
+
+        W = (lz^2 + lt^2 + 1/(lz lt)^2 - 3) / 2,   lz = 1 - k,
+        lt^2 = (1 - (1 - k)^2 cos^2 a0) / sin^2 a0
+
+    (axial stretch ``lz``, hoop stretch ``lt = D/D0`` from the inextensible braid of rest
+    angle ``a0``, incompressible rubber: radial stretch ``1/(lz lt)``). ``W = 0`` and
+    ``dW/dk = 0`` at the rest length ``k = 0``.
+    """
+    trig = ca if isinstance(alpha0, (ca.SX, ca.MX, ca.DM)) else np
+    c2 = trig.cos(alpha0) ** 2
+    a = (1 - k) ** 2
+    b = (1 - a * c2) / (1 - c2)
+    if trig is ca or isinstance(k, (ca.SX, ca.MX, ca.DM)):
+        a, b = ca.fmax(a, _STRETCH_FLOOR), ca.fmax(b, _STRETCH_FLOOR)
+    else:
+        a, b = np.maximum(a, _STRETCH_FLOOR), np.maximum(b, _STRETCH_FLOOR)
+    return 0.5 * (a + b + 1 / (a * b) - 3)
+
+
+def bladder_force(k, prm):
+    """Passive elasticity: the rubber bladder's own pull [N], ``F_b = -E dW/dk``
+    (:func:`bladder_energy`; ``E = bladder_stiffness_n = pi D0 t G`` [N], the bladder's
+    wall section times its shear modulus, on the braid's rest angle ``braid_alpha0_rad``).
+
+    The energy the bladder stores grows as the muscle contracts (the hoop stretch) and as
+    it is pulled beyond its rest length (the axial stretch), so it pulls below ``k = 0``
+    and pushes (opposes contraction) above it. Independent of pressure: it is what is
+    left of the force at low pressure, and it changes fastest at small contraction, where
+    the hoop stretch starts (``dW/dk`` rises from 0 to most of its plateau within the
+    first few percent). 0 with ``E = 0`` (the default): the force law carries the bladder
+    of the muscles it was fitted to.
+
+    Closed form of the derivative, with ``a = lz^2``, ``b = lt^2`` (so ``da/dk = -2 lz``,
+    ``db/dk = 2 lz cot^2 a0``)::
+
+        dW/dk = (da + db - (b da + a db) / (a b)^2) / 2
+    """
+    c2 = ca.cos(prm["braid_alpha0_rad"]) ** 2
+    lz = 1 - k
+    a = ca.fmax(lz ** 2, _STRETCH_FLOOR)
+    b = ca.fmax((1 - lz ** 2 * c2) / (1 - c2), _STRETCH_FLOOR)
+    da = -2 * lz
+    db = 2 * lz * c2 / (1 - c2)
+    dw = 0.5 * (da + db - (b * da + a * db) / (a * b) ** 2)
+    return -prm["bladder_stiffness_n"] * dw
+
+
 def spring_force(k, p_abs, prm, k_ref, smooth=False):
     """Spring force of one muscle before the pull-only floor [N].
 
-    ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k)`` with ``F`` the
+    ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k) + F_b(k)`` with
+    ``F_b`` the bladder's passive elasticity (:func:`bladder_force`, 0 by default), ``F`` the
     static force law the parameter vector selects (eq. (3) or the braid law,
     :mod:`pam_casadi.force_laws`), ``lim`` the clip to ``[F_min, F_max]`` (hard, or smooth
     when ``smooth``), ``p_gauge`` in kPa, and ``s0 = force_scale`` (1),
@@ -48,7 +105,8 @@ def spring_force(k, p_abs, prm, k_ref, smooth=False):
         The muscle's initial contraction, where the K_S spring is relaxed [-].
     """
     p_kpa = (p_abs - prm["p_atm_pa"]) / 1e3
-    return _limited_law(k, p_kpa, prm["l0_m"], prm, smooth) + prm["K_S_N"] * (k_ref - k)
+    return (_limited_law(k, p_kpa, prm["l0_m"], prm, smooth) + prm["K_S_N"] * (k_ref - k)
+            + bladder_force(k, prm))
 
 
 def static_force(k, p_abs, prm, k_ref, smooth=False):
@@ -57,11 +115,21 @@ def static_force(k, p_abs, prm, k_ref, smooth=False):
     return pull_only(spring_force(k, p_abs, prm, k_ref, smooth), smooth)
 
 
-def isometric_force(k, p_kpa, l0_m, prm, smooth=False):
+def isometric_force(k, p_kpa, l0_m, prm, smooth=False, branch=0.0):
     """Static force of a muscle of rest length ``l0_m`` [m] held at contraction ``k`` with
     gauge pressure ``p_kpa`` [kPa] (an isometric test): the limited, scaled law, never
-    negative, without the actuator's mounting spring ``K_S``."""
-    return pull_only(_limited_law(k, p_kpa, l0_m, prm, smooth), smooth)
+    negative, without the actuator's mounting spring ``K_S`` (with the bladder's own
+    stiffness, :func:`bladder_force`: it belongs to the muscle).
+
+    ``branch``: +1 on the loading (inflate) branch, -1 on the unloading (exhaust) branch,
+    0 unknown. With the pressure-driven hysteresis (``hysteresis_pressure_driven = 1``) a
+    plateau reached by a pressure change of several ``hysteresis_p_width_pa`` carries its
+    settled hysteresis force ``z = branch H``: ``F = max(F_law + F_b - z, 0)``. (The
+    contraction-driven hysteresis does not move at fixed contraction.)
+    """
+    z = branch * prm["hysteresis_n"] * prm["hysteresis_pressure_driven"]
+    return pull_only(_limited_law(k, p_kpa, l0_m, prm, smooth) + bladder_force(k, prm) - z,
+                     smooth)
 
 
 #: Velocity scale of the smooth |dk/dt| in the quadratic damper [1/s].

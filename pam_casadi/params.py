@@ -156,6 +156,18 @@ SPECS += [
               "muscle's air and its walls, Q = m c_v (T_w - T) / tau (used by the thermal "
               "model variant only; the other variants are isothermal, or polytropic_n)",
               "0.5 s (not used by the paper's isothermal model)", (0.005, 100.0)),
+    # the bladder's own stiffness (issue 12, candidate passive_elasticity), likewise
+    ParamSpec("bladder_stiffness_n", "N", "passive elasticity: the rubber bladder's own "
+              "stiffness E = pi D0 t G of a neo-Hookean tube on the braid's geometry, "
+              "force -E dW/dk (pam_casadi.muscle.bladder_force)",
+              "0: the force law carries the bladder it was fitted with", (0.0, 500.0)),
+    ParamSpec("hysteresis_pressure_driven", "-", "what drives the hysteresis states: 0 = the "
+              "muscle's contraction (Dahl in k, candidate hysteresis), 1 = its pressure (a "
+              "branch difference of loading vs unloading, candidate force_hysteresis)",
+              "0 (contraction)", (0.0, 1.0)),
+    ParamSpec("hysteresis_p_width_pa", "Pa", "pressure change over which the pressure-driven "
+              "hysteresis force builds up after a reversal (Dahl model in p)",
+              "20 kPa", (1e3, 2e5)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -178,6 +190,9 @@ _JSON_SCALARS = {
     "braid_g_per_mpa": "braid_g_per_mpa",
     "R_quad_m2s2": "R_quad_m2s2", "R_exhaust_factor": "R_exhaust_factor",
     "subsonic_index_m": "subsonic_index_m", "heat_time_s": "heat_time_s",
+    "bladder_stiffness_n": "bladder_stiffness_n",
+    "hysteresis_pressure_driven": "hysteresis_pressure_driven",
+    "hysteresis_p_width_pa": "hysteresis_p_width_pa",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -189,13 +204,16 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "p1_sensor_offset_pa", "p2_sensor_offset_pa", "hysteresis_n",
                        "hysteresis_width", "braid_alpha0_rad", "braid_mu", "braid_K_el_N",
                        "braid_l_end_m", "braid_g_per_mpa", "R_quad_m2s2",
-                       "R_exhaust_factor", "subsonic_index_m", "heat_time_s"}
+                       "R_exhaust_factor", "subsonic_index_m", "heat_time_s",
+                       "bladder_stiffness_n", "hysteresis_pressure_driven",
+                       "hysteresis_p_width_pa"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
                       "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
-                      "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5}
+                      "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5,
+                      "hysteresis_p_width_pa": 2e4}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -341,7 +359,8 @@ def datasheet_parameters():
         "p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0,
         "hysteresis_n": 0.0, "hysteresis_width": 0.002,
         "R_quad_m2s2": 0.0, "R_exhaust_factor": 0.0, "subsonic_index_m": 0.5,
-        "heat_time_s": 0.5,
+        "heat_time_s": 0.5, "bladder_stiffness_n": 0.0,
+        "hysteresis_pressure_driven": 0.0, "hysteresis_p_width_pa": 2e4,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -491,7 +510,10 @@ def parameters_from_json_dict(d, path="<json>"):
               ("hysteresis_width", vals["hysteresis_width"] > 0),
               ("T1_K", vals["T1_K"] > 0), ("T0_K", vals["T0_K"] > 0),
               ("subsonic_index_m", 0 < vals["subsonic_index_m"] <= 2),
-              ("heat_time_s", vals["heat_time_s"] > 0)]
+              ("heat_time_s", vals["heat_time_s"] > 0),
+              ("bladder_stiffness_n", vals["bladder_stiffness_n"] >= 0),
+              ("hysteresis_pressure_driven", vals["hysteresis_pressure_driven"] in (0.0, 1.0)),
+              ("hysteresis_p_width_pa", vals["hysteresis_p_width_pa"] > 0)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

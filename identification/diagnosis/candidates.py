@@ -1,8 +1,10 @@
 """The candidate effects a diagnosis tries: which parameters each frees, where it starts.
 
 Every candidate is an effect of :data:`pam_casadi.effects.EFFECTS`, switched on in the one
-model by freeing its parameters (``hysteresis`` also selects the model's 6-state variant,
-``thermal`` its 8-state variant).
+model by freeing its parameters (``hysteresis`` and ``force_hysteresis`` also select the
+model's 6-state variant, ``thermal`` its 8-state variant). Two candidates that free the same
+parameter with another law (``hysteresis`` in contraction, ``force_hysteresis`` in
+pressure) exclude each other: once one is selected the other is no longer tried.
 A steady-state table (settled final values after exhaust pulses) cannot show effects that
 act only while the arm moves or a valve fills; those are left out of its scope, by name.
 """
@@ -36,6 +38,9 @@ class Candidate:
     scale : dict
         Typical magnitude of each free parameter (the fit's scaling), from the effect's
         plausible range.
+    switch : dict
+        Parameters set, not freed, to switch the model's law for the effect (the
+        pressure-driven hysteresis states of ``force_hysteresis``).
     """
 
     effect: str
@@ -46,6 +51,7 @@ class Candidate:
     hysteresis: bool = False
     scale: dict = None
     thermal: bool = False
+    switch: dict = None
 
     def effect_values(self, params):
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
@@ -56,6 +62,8 @@ class Candidate:
             return [v["supply_droop_pa"] / 1e3]
         if self.effect == "hysteresis":
             return [v["hysteresis_n"], v["hysteresis_width"]]
+        if self.effect == "force_hysteresis":
+            return [v["hysteresis_n"]]
         return [v[n] for n in EFFECTS[self.effect].params]
 
 
@@ -89,6 +97,10 @@ CANDIDATES = {c.effect: c for c in [
               scale={"heat_time_s": 0.5}),
     Candidate("damping_asymmetry", ("R_exhaust_factor",), {"R_exhaust_factor": 0.05},
               scale={"R_exhaust_factor": 1.0}),
+    Candidate("passive_elasticity", ("bladder_stiffness_n",), {"bladder_stiffness_n": 1.0},
+              ("traces", "steady"), scale={"bladder_stiffness_n": 30.0}),
+    Candidate("force_hysteresis", ("hysteresis_n",), {"hysteresis_n": 2.0}, hysteresis=True,
+              scale={"hysteresis_n": 20.0}, switch={"hysteresis_pressure_driven": 1.0}),
 ]}
 
 
@@ -124,6 +136,10 @@ STEADY_BLIND = {
     "thermal": "the steady-state solver settles isothermal rest states (the air back at the "
                "wall's temperature); the pulse's own heat exchange is not modelled there",
     "damping_asymmetry": "the damper does not act in a rest state",
+    "force_hysteresis": "its rest state depends on the path; on the table's rows both "
+                        "pressures fall (muscle 2 exhausted, muscle 1 expanding with its "
+                        "valve closed), so both muscles end on the unloading branch and "
+                        "equal branch forces cancel in the torque",
 }
 
 

@@ -6,7 +6,9 @@ tell apart, each fitted on all rest lengths but one and scored on the one held o
 refit_pulses`, :func:`identification.heat_exchange.refit_series`):
 
 * force map: the parameter file's static force law as it is (the baseline) against eq. (3)
-  refitted and the braid law refitted;
+  refitted, the braid law refitted, and the braid law with either new candidate of the
+  effects library: the bladder's passive elasticity (``passive_elasticity``) or a static
+  branch difference of loading against unloading (``force_hysteresis``, settled: +-H);
 * pulse table: the paper's structure (geometric volume, no dead volume, ISO 6358-1) against
   every volume law with either flow form;
 * pressure series: the isothermal eq. (8) against the thermal variant.
@@ -34,6 +36,8 @@ from .rank import PRACTICAL_GAIN
 PRESSURE_COUNT_KPA = 0.7654
 FORCE_COUNT_N = 1.7444
 KINDS = ("force_map", "pulses", "series")
+#: the force map's candidate structures (:func:`identification.force_map.fit_law`)
+STRUCTURES = ("polynomial", "braid", "braid+bladder", "braid+branch")
 
 
 def _verdict(baseline, candidates):
@@ -106,8 +110,9 @@ def repeat_scatter_n(data):
 
 
 def diagnose_force_map(data, nominal):
-    from identification.force_map import branch_rmse, holdout_groups, predict, refit_force_map
-    res = refit_force_map(data, None, "length", "braid")
+    from identification.force_map import (BRAID_STRUCTURES, branch_rmse, holdout_groups,
+                                          predict, refit_force_map)
+    res = refit_force_map(data, None, "length", "braid", STRUCTURES)
     groups = dict(holdout_groups(data, "length"))
     weights = [f["n_points"] for f in res.folds]
 
@@ -120,7 +125,7 @@ def diagnose_force_map(data, nominal):
     baseline = {"name": "the parameter file's force law, unchanged", "folds": base,
                 "pooled": pooled(base), "on_bound": []}
     cands = {}
-    for name in ("polynomial", "braid"):
+    for name in STRUCTURES:
         folds = [f[name]["all"] for f in res.folds]
         cands[name] = {"pooled": pooled(folds), "folds": folds,
                        "on_bound": sorted({b for f in res.folds for b in f[name + "_on_bound"]})}
@@ -135,7 +140,31 @@ def diagnose_force_map(data, nominal):
             "baseline": baseline, "ranking": rows, "verdict": verdict,
             "noise_floor": _remains(best, floor, "N"), "floor_source": source,
             "rmse_by_region": res.failures,
-            "branch_difference_n": res.hysteresis}
+            "branch_difference_n": res.hysteresis,
+            "branch_difference_mean_n": branch_difference_by_contraction(res.hysteresis),
+            "fitted": {name: _extras(BRAID_STRUCTURES[name], res.fits[name])
+                       for name in STRUCTURES if BRAID_STRUCTURES.get(name)}}
+
+
+def _extras(extra, lf):
+    """The new candidates' constants ``extra`` of a braid structure fitted to all points,
+    with their standard errors, and the braid law's contraction gain and passive term."""
+    par = lf.uncertainty["parameters"]
+    return {n: {"value": lf.values[n], "std_error": par[n]["std_error"],
+                "on_bound": n in lf.on_bound}
+            for n in list(extra) + ["braid_mu", "braid_K_el_N"]}
+
+
+def branch_difference_by_contraction(table):
+    """Mean of the measured ``F_exhaust - F_inflate`` [N] (the force map's hysteresis
+    table) at ``k = 0`` and at ``k > 0``: a static branch difference of one sign cannot
+    describe both when they differ in sign."""
+    out = {}
+    for label, sel in (("k = 0", lambda k: k == 0), ("k > 0", lambda k: k > 0)):
+        v = [x for r in table if sel(r["contraction"]) for x in r["at_kpa"].values()
+             if x is not None]
+        out[label] = float(np.mean(v)) if v else None
+    return out
 
 
 def diagnose_pulses(data, nominal):
@@ -219,6 +248,19 @@ def markdown(res, source):
         worst = sorted(regs, key=lambda k: -regs[k])[:3]
         lines.append("\nWhere the verdict's law misses most (RMSE on all points, refitted to "
                      "all): " + ", ".join(f"{k} {regs[k]:.0f} N" for k in worst) + ".")
+    for name, vals in (res.get("fitted") or {}).items():
+        lines.append(f"\n{name} fitted to all points: " + ", ".join(
+            f"{n} = {v['value']:.4g} +- {v['std_error']:.2g}"
+            + (" (on its bound)" if v["on_bound"] else "") for n, v in vals.items()) + ".")
+    bd = res.get("branch_difference_mean_n")
+    if bd:
+        lines.append("\nMeasured branch difference F_exhaust - F_inflate at equal pressure, "
+                     "mean: " + ", ".join(f"{k} {v:+.1f} N" for k, v in bd.items()
+                                          if v is not None)
+                     + (" (of opposite signs: a constant static branch difference, "
+                        "force_hysteresis, cannot describe it)"
+                        if all(v is not None for v in bd.values())
+                        and np.sign(bd["k = 0"]) != np.sign(bd["k > 0"]) else "") + ".")
     if "heat_time_s" in res:
         lines.append(f"\nHeat-exchange time constant: {res['heat_time_s']:.3f} +- "
                      f"{res['heat_time_std_error_s']:.3f} s; plateau fall measured "

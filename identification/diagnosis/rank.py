@@ -285,6 +285,7 @@ def _start_params(base_params, effect_names):
     changes = {}
     for e in effect_names:
         changes.update(CANDIDATES[e].start)
+        changes.update(CANDIDATES[e].switch or {})
     return base_params.replace(**changes)
 
 
@@ -371,6 +372,9 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             selected.append(best)
             current = scores[best][1]
             remaining.remove(best)
+            # the same parameters with another law (hysteresis in k or in p) are exclusive
+            taken = set(CANDIDATES[best].free)
+            remaining = [e for e in remaining if not taken & set(CANDIDATES[e].free)]
             explained_sd = paired_improvement(baseline.cv[0], current.cv[0])["log_ratio_sd"]
             last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected), key=lambda e: -last[e]["cv_ratio"])

@@ -53,6 +53,35 @@ def test_recovers_a_known_braid_law(force_map):
         assert lf.values[n] == pytest.approx(v, rel=1e-4, abs=1e-6), n
 
 
+@pytest.mark.parametrize("structure", ["braid+bladder", "braid+branch"])
+def test_recovers_a_known_bladder_or_branch_difference(force_map, structure):
+    """The structures of the diagnosis: forces from an independent numpy formula of the
+    braid law plus the neo-Hookean bladder (energy written from the braid's geometry) or
+    plus a settled branch force -+H (inflate: -H, exhaust: +H)."""
+    a0, e, h = 0.46, 40.0, 8.0
+    k, p, l0 = force_map["contraction"], force_map["pressure_kpa"] * 1e3, force_map["rest_length_m"]
+    f = (np.pi * 0.02 ** 2 / 4 * (p - 6e4) * (3 * np.cos(a0) ** 2 * (1 - 0.9 * k) ** 2 - 1)
+         / np.sin(a0) ** 2 * (1 - 0.02 / l0) * (1 + 0.05 * p / 1e6) - 1500.0 * k)
+    if structure == "braid+bladder":
+        def energy(kk):
+            lz = 1 - kk
+            lt = np.sin(np.arccos(lz * np.cos(a0))) / np.sin(a0)
+            return 0.5 * (lz ** 2 + lt ** 2 + 1 / (lz * lt) ** 2 - 3)
+        f = f - e * (energy(k + 1e-6) - energy(k - 1e-6)) / 2e-6
+        key, want = "bladder_stiffness_n", e
+    else:
+        f = f - h * np.where(force_map["phase"] == "inflate", 1.0, -1.0)
+        key, want = "hysteresis_n", h
+    keep = f > 50  # away from the slack floor
+    data = {c: force_map[c][keep] for c in ("contraction", "pressure_kpa", "rest_length_m",
+                                            "phase")}
+    data["force_n"] = f[keep]
+    lf = fit_law(structure, data, np.arange(keep.sum()), default_parameters("datasheet"))
+    assert lf.values[key] == pytest.approx(want, rel=1e-4)
+    assert lf.values["braid_mu"] == pytest.approx(0.9, rel=1e-4)
+    assert not lf.on_bound
+
+
 def test_measured_preset_is_the_refit(tmp_path):
     rec = write_measured_law(tmp_path / "law.json")
     with open(data_file("force_law_measured.json")) as fh:

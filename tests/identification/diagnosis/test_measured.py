@@ -43,14 +43,28 @@ def test_force_map_diagnosis(tmp_path, capsys):
     out = tmp_path / "d.json"
     assert main(["diagnose", str(data_file("festo20_plateaus.csv")), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
-    assert res["verdict"] == "braid"
-    braid = next(r for r in res["ranking"] if r["candidate"] == "braid")
+    # the rig's muscles need the bladder's own stiffness on top of the braid law
+    assert res["verdict"] == "braid+bladder"
+    rank = {r["candidate"]: r for r in res["ranking"]}
+    braid, bladder = rank["braid"], rank["braid+bladder"]
     assert braid["gain"] >= 2 and braid["lengths_improved"] == braid["n_lengths"]
+    assert bladder["holdout_rmse"] < braid["holdout_rmse"] / 1.1
+    fit = res["fitted"]["braid+bladder"]
+    e = fit["bladder_stiffness_n"]
+    # E = pi D0 t G: a 0.5-2 mm wall of 0.3-2 MPa rubber gives 9-250 N
+    assert 9 < e["value"] < 250 and not e["on_bound"] and e["std_error"] < 0.2 * e["value"]
+    # with the bladder in, the braid's contraction gain moves towards the ideal braid's 1
+    assert abs(fit["braid_mu"]["value"] - 1) < abs(res["fitted"]["braid+branch"]["braid_mu"]
+                                                    ["value"] - 1)
+    # a constant branch difference: the measured one changes sign with the contraction
+    assert not rank["braid+branch"]["accepted"]
+    bd = res["branch_difference_mean_n"]
+    assert bd["k = 0"] < 0 < bd["k > 0"]
     floor = res["noise_floor"]
     assert floor["floor"] == pytest.approx(repeat_scatter_n(load_force_map(
         data_file("festo20_plateaus.csv"))))
     assert floor["remains"]  # the law is far above the repeatability of the tests
-    assert "Verdict: braid" in capsys.readouterr().out
+    assert "Verdict: braid+bladder" in capsys.readouterr().out
 
 
 def test_options_of_trace_diagnosis_refused_for_measured_tables(tmp_path):

@@ -14,6 +14,7 @@ def test_every_effect_is_a_candidate_with_its_parameters():
     assert set(CANDIDATES) == set(EFFECTS)
     for name, c in CANDIDATES.items():
         assert c.free and set(c.start) == set(c.free)
+        assert not set(c.switch or {}) & set(c.free)
 
 
 def test_parse_candidates():
@@ -26,7 +27,8 @@ def test_parse_candidates():
 def test_steady_tables_leave_out_what_they_cannot_show():
     ok, skipped = applicable(list(CANDIDATES), "steady", ["p1_final_kpa", "theta_final_deg"])
     assert {"valve_delay", "coulomb_friction", "hysteresis", "leakage",
-            "supply_droop", "thermal", "damping_asymmetry"} == set(skipped)
+            "supply_droop", "thermal", "damping_asymmetry", "force_hysteresis"} == set(skipped)
+    assert "passive_elasticity" in ok  # the bladder acts in every rest state
     ok, skipped = applicable(list(CANDIDATES), "traces", ["theta_deg"])
     assert list(skipped) == ["sensor_offset"]
 
