@@ -10,7 +10,11 @@ be changed after looking at an outcome. The draw, in this order:
 2. two two-effect cases, each a pair of distinct effects chosen from :data:`DIAGNOSABLE`
    by the generator, both drawn;
 3. one case with no effect;
-4. three more singles, effects chosen by the generator without replacement, drawn anew.
+4. three more singles, effects chosen by the generator without replacement, drawn anew;
+5. the second round (the library's ``passive_elasticity`` and ``force_hysteresis``
+   candidates): each of :data:`DIAGNOSABLE_2` alone, twice, drawn from
+   ``default_rng(SEED_2)`` (``SEED_2 = 122``: issue 12, round 2; fixed, like ``SEED``,
+   before any of its cases was simulated), appended so that every earlier case stays.
 
 Each case lists its effect names, the drawn settings and, per effect, the key magnitude
 to compare with the library's candidate (:func:`benchmarks.independent_plant.key_magnitude`,
@@ -32,10 +36,14 @@ SCHEDULE_SEED = 0
 #: Effects a diagnosis could meet, each drawn alone.
 DIAGNOSABLE = ("stribeck_friction", "hysteresis", "valve_lag", "supply_line", "laminar_leak",
                "thermal")
+#: The second round's effects, each drawn alone twice (seed :data:`SEED_2`).
+DIAGNOSABLE_2 = ("bladder", "branch_hysteresis")
+SEED_2 = 122
 #: Effects whose key magnitude has a library counterpart of comparable form (thermal: since
-#: the library's ``thermal`` candidate, the same heat-exchange time constant).
+#: the library's ``thermal`` candidate, the same heat-exchange time constant; bladder: the
+#: same small-strain stiffness; branch hysteresis: the same settled branch force).
 COMPARABLE = {"stribeck_friction", "hysteresis", "valve_lag", "supply_line", "laminar_leak",
-              "thermal"}
+              "thermal", "bladder", "branch_hysteresis"}
 MIX_T_OPEN_S = (0.1, 0.4, 0.7, 1.0, 1.3)
 DEFLATE_FILL = ((0.76, 0.28), (0.92, 0.16))
 FILL_START_S = 1.5
@@ -89,9 +97,13 @@ def build_cases(params_json, seed=SEED):
     groups += [sorted(rng.choice(DIAGNOSABLE, 2, replace=False)) for _ in range(2)]
     groups.append([])
     groups += [[str(n)] for n in rng.choice(DIAGNOSABLE, 3, replace=False)]
+    n_first = len(groups)
+    rng_2 = np.random.default_rng(SEED_2)
+    groups += [[name] for _ in range(2) for name in DIAGNOSABLE_2]
     cases = []
     for i, group in enumerate(groups):
-        effects = {str(name): draw(str(name), rng) for name in group}
+        gen = rng if i < n_first else rng_2
+        effects = {str(name): draw(str(name), gen) for name in group}
         label = "+".join(effects) or "none"
         cases.append({"name": f"case{i + 1:02d}_{label}", "effects": effects,
                       "keys": _keys(effects, params_json)})

@@ -50,6 +50,20 @@ Effects (other forms than :mod:`pam_casadi.effects`):
     (P V = m R T; inflow enters at the upstream temperature, outflow leaves at ``T``; the
     valve flow uses ``sqrt(T0 / T_up)``, eq. (6)). At constant volume and no flow ``T``
     and ``P`` relax to ``T_w`` with the time constant ``tau``. Replaces ``polytropic_n``.
+``bladder``
+    the rubber bladder's own stiffness, Mooney-Rivlin on the plant's own braid geometry
+    (rest angle ``alpha0_rad``): ``F_i -> F_i - A_w dW/dk``, ``W = C10 (I1 - 3) + C01
+    (I2 - 3)`` with ``I1 = lz^2 + lt^2 + lr^2``, ``I2 = lz^-2 + lt^-2 + lr^-2``, ``lz = 1 - k``,
+    ``lt = sin(a)/sin(a0)``, ``cos a = lz cos a0``, ``lr = 1/(lz lt)``; settings
+    ``stiffness_n = A_w G`` (wall section times the small-strain shear modulus ``G = 2 (C10
+    + C01)``) and ``c01_share = C01 / (C10 + C01)`` (library: neo-Hookean, ``C01 = 0``, on
+    the force law's rest angle). ``dW/dk`` by central differences.
+``branch_hysteresis``
+    Maxwell-slip hysteresis of each muscle's force against its pressure: three elasto-slip
+    elements ``z_ij`` (slip forces ``H (0.5, 0.3, 0.2)``, pressure widths ``w (0.5, 1, 2)``),
+    ``dz/dt = (H_j / w_j) dP/dt [1 - (max(0, z sign(dP/dt)) / H_j)^20]`` (elastic, then
+    slipping at ``+-H_j``), ``F_i -> F_i - sum_j z_ij`` (library: one Dahl element in
+    pressure, exponential build-up).
 ``load_torque``, ``sensor_offset``, ``conductance_scale``, ``force_scale``
     a constant torque ``T_L`` [N m]; pressure readings shifted by ``p1_kpa, p2_kpa``; each
     valve's ``C`` times ``valve1, valve2``; the whole static force ``F_S`` (polynomial and
@@ -77,6 +91,13 @@ RTOL = 1e-8
 #: Absolute tolerances by state kind (units of the state).
 ATOL = {"theta": 1e-9, "omega": 1e-7, "p": 1e-3, "z": 1e-5, "a": 1e-9, "pl": 1e-3,
         "T": 1e-6}
+#: Maxwell-slip elements of ``branch_hysteresis``: shares of the slip force, of the width.
+SLIP_SHARES = (0.5, 0.3, 0.2)
+SLIP_WIDTHS = (0.5, 1.0, 2.0)
+#: Steepness of the elements' smooth saturation.
+SLIP_EXPONENT = 20
+#: Step of the central difference of the bladder's strain energy [-].
+BLADDER_STEP = 1e-6
 #: Gauge pressure [Pa] at which a laminar leak and the library's orifice leak are matched.
 LEAK_MATCH_GAUGE_PA = 3e5
 
@@ -118,6 +139,19 @@ EFFECTS = {
         "key": ("tau_s", "thermal",
                 "the library's thermal heat_time_s [s], directly (the same form of heat "
                 "exchange; not comparable with the polytropic exponent)")},
+    "bladder": {
+        "description": "Mooney-Rivlin bladder on the plant's own braid angle",
+        "settings": {"stiffness_n": ("N", 10.0, 40.0), "c01_share": ("-", 0.2, 0.6),
+                     "alpha0_rad": ("rad", 0.38, 0.48)},
+        "key": ("stiffness_n", "passive_elasticity",
+                "library bladder_stiffness_n E = pi D0 t G [N] vs the plant's A_w G (the "
+                "small-strain shear modulus 2 (C10 + C01) times the wall section)")},
+    "branch_hysteresis": {
+        "description": "Maxwell-slip hysteresis of each muscle's force vs its pressure",
+        "settings": {"amplitude_n": ("N", 5.0, 25.0), "width_kpa": ("kPa", 5.0, 30.0)},
+        "key": ("amplitude_n", "force_hysteresis",
+                "library hysteresis_n [N] (pressure-driven, settled +-H) vs the elements' "
+                "total slip force H")},
     "load_torque": {
         "description": "constant external torque T_L",
         "settings": {"torque_nm": ("N m", -2.0, 2.0)},
@@ -140,7 +174,7 @@ EFFECTS = {
 #: Library-effect parameters the plant does not implement (its own effects replace them).
 _LIBRARY_EFFECT_PARAMS = ("friction_nm", "leak_C_m3_per_s_pa", "supply_droop_pa",
                           "valve_delay_s", "p1_sensor_offset_pa", "p2_sensor_offset_pa",
-                          "hysteresis_n")
+                          "hysteresis_n", "bladder_stiffness_n")
 NOISE_SIGNALS = ("theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n")
 TRACE_HEADER = ("experiment", "t_s", "valve1", "valve2") + NOISE_SIGNALS
 
@@ -238,7 +272,8 @@ class IndependentPlant:
         kinds = ["theta", "omega", "p", "p"]
         self.idx = {}
         for name, kind, size in (("hysteresis", "z", 2), ("valve_lag", "a", 4),
-                                 ("supply_line", "pl", 1), ("thermal", "T", 2)):
+                                 ("supply_line", "pl", 1), ("thermal", "T", 2),
+                                 ("branch_hysteresis", "z", 2 * len(SLIP_SHARES))):
             if name in self.effects:
                 self.idx[name] = len(kinds)
                 kinds += [kind] * size
@@ -314,6 +349,35 @@ class IndependentPlant:
         m_rate = pa * sum(q for q, _ in flows) * temp / (t0 * p * v)  # dm/dt / m [1/s]
         return p_dot, temp * (p_dot / p + v_dot / v - m_rate)
 
+    def bladder_force(self, k):
+        """The bladder's pull [N] at contraction ``k`` (0 unless ``bladder`` is on)."""
+        b = self.effects.get("bladder")
+        if b is None:
+            return 0.0
+        c0 = math.cos(b["alpha0_rad"])
+        s0 = math.sin(b["alpha0_rad"])
+        w10, w01 = (1 - b["c01_share"]) / 2, b["c01_share"] / 2  # C10 / G, C01 / G
+
+        def energy(kk):
+            lz = 1 - kk
+            lt = math.sin(math.acos(lz * c0)) / s0
+            lr = 1 / (lz * lt)
+            return (w10 * (lz ** 2 + lt ** 2 + lr ** 2 - 3)
+                    + w01 * (lz ** -2 + lt ** -2 + lr ** -2 - 3))
+        h = BLADDER_STEP
+        return -b["stiffness_n"] * (energy(k + h) - energy(k - h)) / (2 * h)
+
+    def _slip_rates(self, z, p_dot):
+        """Rates [N/s] of one muscle's Maxwell-slip elements at pressure rate ``p_dot``."""
+        h = self.effects["branch_hysteresis"]
+        sign = 1.0 if p_dot >= 0 else -1.0
+        out = []
+        for zj, share, width in zip(z, SLIP_SHARES, SLIP_WIDTHS):
+            hj, wj = h["amplitude_n"] * share, h["width_kpa"] * 1e3 * width
+            load = max(0.0, zj * sign) / hj
+            out.append(hj / wj * p_dot * max(0.0, 1 - load ** SLIP_EXPONENT))
+        return out
+
     def _hysteresis_rate(self, z, k_dot):
         """Bouc-Wen ``dz/dt`` [N/s] of one muscle at contraction rate ``k_dot`` [1/s]."""
         h = self.effects["hysteresis"]
@@ -331,11 +395,14 @@ class IndependentPlant:
         k = (r.k0 - r.r * th / r.l0, r.k0 + r.dk0 + r.r * th / r.l0)
         kd = (-r.r * om / r.l0, r.r * om / r.l0)
         k_ref = (r.k0, r.k0 + r.dk0)
-        f = [self.fscale * r.static_force(k[i], p, k_ref[i]) - r.R * p * kd[i]
-             for i, p in enumerate((p1, p2))]
+        f = [self.fscale * r.static_force(k[i], p, k_ref[i]) + self.bladder_force(k[i])
+             - r.R * p * kd[i] for i, p in enumerate((p1, p2))]
         if "hysteresis" in self.idx:
             j = self.idx["hysteresis"]
             f = [f[0] - x[j], f[1] - x[j + 1]]
+        if "branch_hysteresis" in self.idx:
+            j, m = self.idx["branch_hysteresis"], len(SLIP_SHARES)
+            f = [f[0] - sum(x[j:j + m]), f[1] - sum(x[j + m:j + 2 * m])]
         return k, kd, f
 
     def openings(self, x, u):
@@ -372,6 +439,10 @@ class IndependentPlant:
             dx.append(r.pa * (self.g_line * (r.ps - p_line) - drawn) / self.v_line)
         if "thermal" in idx:
             dx += dT
+        if "branch_hysteresis" in idx:
+            j, m = idx["branch_hysteresis"], len(SLIP_SHARES)
+            for i in (0, 1):
+                dx += self._slip_rates(x[j + i * m:j + (i + 1) * m], dp[i])
         return dx
 
     # -- readings -------------------------------------------------------------------------

@@ -319,8 +319,10 @@ def refit_force_map(data, start=None, holdout="length", law="braid",
         difference).
     """
     t0 = time.perf_counter()
-    if law not in force_laws.LAWS:
-        raise PamError(f"unknown force law {law!r}; use one of {list(force_laws.LAWS)}")
+    if law not in force_laws.LAWS and law not in BRAID_STRUCTURES:
+        raise PamError(f"unknown force law {law!r}; use one of "
+                       f"{list(dict.fromkeys(list(force_laws.LAWS) + list(BRAID_STRUCTURES)))}")
+    structures = tuple(dict.fromkeys(list(structures) + [law]))
     start = start or default_parameters("datasheet")
     n = len(data["force_n"])
     sheet = datasheet_law()
@@ -355,18 +357,22 @@ def _f(x, fmt="{:.1f}"):
 def format_report(res):
     """Markdown report of a :class:`ForceMapResult`."""
     lines = ["# pam identify --force-map", "",
-             f"{res.n_points} plateaus; both laws refitted in {res.time_s:.2f} s "
+             f"{res.n_points} plateaus; every law refitted in {res.time_s:.2f} s "
              "(every fold included).", "", "## Held out (RMSE [N] on the held-out points)", ""]
     if res.folds:
+        more = [n for n in res.fits if n not in force_laws.LAWS]  # further braid structures
         lines += ["| held out | points | datasheet inflate / exhaust | eq. (3) refitted "
-                  "inflate / exhaust | braid law inflate / exhaust | braid gain over datasheet |",
-                  "| --- | --- | --- | --- | --- | --- |"]
+                  "inflate / exhaust | braid law inflate / exhaust | "
+                  + "".join(f"{LAW_LABELS[n]} inflate / exhaust | " for n in more)
+                  + "braid gain over datasheet |",
+                  "| --- " * (6 + len(more)) + "|"]
         for r in res.folds:
             cell = lambda d: f"{_f(d['inflate'])} / {_f(d['exhaust'])}"  # noqa: E731
             g = r["ratio_braid"]
             lines.append(f"| {r['held_out']} | {r['n_points']} | {cell(r['datasheet'])} | "
                          f"{cell(r['polynomial'])} | {cell(r['braid'])} | "
-                         f"x{_f(g['inflate'], '{:.2f}')} / x{_f(g['exhaust'], '{:.2f}')} |")
+                         + "".join(f"{cell(r[n])} | " for n in more)
+                         + f"x{_f(g['inflate'], '{:.2f}')} / x{_f(g['exhaust'], '{:.2f}')} |")
         worst = min(min(v for v in r["ratio_braid"].values() if v) for r in res.folds)
         lines += ["", f"Target: the braid law at least 2x better than the datasheet surface on "
                   f"each branch of every held-out group; worst gain x{worst:.2f} "
@@ -376,21 +382,23 @@ def format_report(res):
     for name, d in res.overall.items():
         lines.append(f"| {LAW_LABELS[name]} | {_f(d['all'])} | {_f(d['inflate'])} | "
                      f"{_f(d['exhaust'])} |")
-    bl = res.fits["braid"]
-    lines += ["", "Braid law parameters (all points):", "",
-              "| parameter | value | std error |", "| --- | --- | --- |"]
-    for nme, v in bl.values.items():
-        se = bl.uncertainty["parameters"][nme]["std_error"] if bl.uncertainty else None
-        lines.append(f"| {nme} | {v:.5g} | {_f(se, '{:.3g}')} |")
+    for law in [n for n in res.fits if n != "polynomial"]:
+        bl = res.fits[law]
+        lines += ["", f"{LAW_LABELS[law][0].upper() + LAW_LABELS[law][1:]}, parameters (all "
+                  "points):", "", "| parameter | value | std error |", "| --- | --- | --- |"]
+        for nme, v in bl.values.items():
+            se = bl.uncertainty["parameters"][nme]["std_error"] if bl.uncertainty else None
+            lines.append(f"| {nme} | {v:.5g} | {_f(se, '{:.3g}')} |")
     for name, lf in res.fits.items():
         if lf.on_bound:
             lines.append(f"\n**Structure failure**: {name} law parameter(s) "
                          f"{', '.join(lf.on_bound)} on their bounds.")
+    cols = ["datasheet"] + list(res.fits)
     lines += ["", "## Where each law fails (RMSE [N], fitted to all points)", "",
-              "| region | datasheet | eq. (3) refitted | braid law |", "| --- | --- | --- | --- |"]
+              "| region | " + " | ".join(LAW_LABELS[c] for c in cols) + " |",
+              "| --- " * (1 + len(cols)) + "|"]
     for region, d in res.failures.items():
-        lines.append(f"| {region} | {_f(d['datasheet'])} | {_f(d['polynomial'])} | "
-                     f"{_f(d['braid'])} |")
+        lines.append(f"| {region} | " + " | ".join(_f(d[c]) for c in cols) + " |")
     grid = [str(g) for g in HYSTERESIS_GRID_KPA]
     lines += ["", "## Force hysteresis: F_exhaust - F_inflate [N] at equal pressure", "",
               "Cubic in p per branch and configuration, differenced where both branches "

@@ -363,8 +363,10 @@ def _parser_identify(sub):
                    "(rest_length_m,contraction,pressure_kpa,force_n[,phase,test]): refit the "
                    "static force law (eq. 3 and the braid law); --holdout length (default), "
                    "contraction, none or rest lengths in m")
-    p.add_argument("--force-law", choices=["braid", "polynomial"], default="braid",
-                   help="with --force-map: the law the output file carries (default braid)")
+    p.add_argument("--force-law", choices=["braid", "polynomial", "braid+bladder"],
+                   default="braid", help="with --force-map: the law the output file carries "
+                   "(default braid; braid+bladder: the braid law with the bladder's own "
+                   "stiffness, bladder_stiffness_n, fitted too)")
     p.add_argument("--pulses", metavar="CSV", help="pressure rise per inlet pulse "
                    "(rest_length_m,contraction,pulse_ms,p_before_kpa,p_after_kpa): fit the "
                    "inlet conductance, supply pressure, lost opening and volume law")

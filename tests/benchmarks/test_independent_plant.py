@@ -128,6 +128,43 @@ def test_hysteresis_path_dependence(pj):
     assert abs(hy["theta_deg"][-1] - nom["theta_deg"][-1]) > 0.2
 
 
+def test_bladder_is_relaxed_at_rest_length_and_stiffens_with_the_hoop_stretch(pj):
+    """Mooney-Rivlin bladder: no force at the rest length, a pull below it, a push above;
+    with C01 = 0 and the braid's own angle its small-strain stiffness is the neo-Hookean
+    E (2 cot^2 a0 per unit E: d2W/dk2 at k = 0 of (lz^2 + lt^2 + lr^2 - 3) / 2)."""
+    b = {"stiffness_n": 30.0, "c01_share": 0.0, "alpha0_rad": 0.44}
+    plant = IndependentPlant(pj, {"bladder": b})
+    assert plant.bladder_force(0.0) == pytest.approx(0.0, abs=1e-6)
+    assert plant.bladder_force(-0.02) > 0 > plant.bladder_force(0.02)
+    h = 1e-4
+    slope = (plant.bladder_force(h) - plant.bladder_force(-h)) / (2 * h)
+    # a = lz^2 (a' = -2, a'' = 2), b = lt^2 (b' = 2q, b'' = -2q, q = cot^2 a0), u = a b
+    # (u' = 2q - 2, u'' = 2 - 10q): W'' = (a'' + b'' + 2u'^2 - u'') / 2 = 4q + 4(q - 1)^2
+    q = 1 / math.tan(0.44) ** 2
+    assert slope == pytest.approx(-30.0 * (4 * q + 4 * (q - 1) ** 2), rel=1e-3)
+    # the second invariant's share changes the shape, not the small-strain stiffness
+    mr = IndependentPlant(pj, {"bladder": dict(b, c01_share=0.5)})
+    assert (mr.bladder_force(h) - mr.bladder_force(-h)) / (2 * h) == pytest.approx(slope,
+                                                                                 rel=1e-3)
+    assert mr.bladder_force(0.2) != pytest.approx(plant.bladder_force(0.2), rel=1e-3)
+
+
+def test_branch_hysteresis_saturates_at_the_slip_force(pj):
+    """Maxwell-slip elements in pressure: elastic at first (slope H_j / w_j), then slipping
+    at +-H_j; the sum settles at +-H after a monotone change of several widths."""
+    h = {"amplitude_n": 12.0, "width_kpa": 10.0}
+    plant = IndependentPlant(pj, {"branch_hysteresis": h})
+    z = [0.0, 0.0, 0.0]
+    rate = 1e5  # Pa/s
+    for _ in range(4000):  # 0.4 s at 1e5 Pa/s: 40 kPa up, explicit Euler of the rates
+        z = [zi + 1e-4 * r for zi, r in zip(z, plant._slip_rates(z, rate))]
+    assert sum(z) == pytest.approx(12.0, rel=0.01)
+    first = plant._slip_rates([0.0, 0.0, 0.0], rate)
+    assert first[0] == pytest.approx(12.0 * 0.5 / (0.5 * 1e4) * rate)
+    back = plant._slip_rates(z, -rate)
+    assert all(r < 0 for r in back)  # unloading leaves the slip at once: elastic again
+
+
 def first_drop(c, kpa=1.0):
     return c["t_s"][np.argmax(c["p2_kpa"] < c["p2_kpa"][0] - kpa)]
 

@@ -126,6 +126,30 @@ def test_cli_identify_and_predict_keep_the_input_columns(tmp_path, capsys):
     assert [g[:fi] for g in got[1:]] == [g[:fi] for g in given[1:]]
 
 
+def test_cli_writes_and_uses_the_braid_law_with_the_bladder(tmp_path, capsys):
+    """``--force-law braid+bladder``: the file carries the braid law and the bladder's
+    stiffness, and ``pam predict`` uses both (no other force)."""
+    out, pred = tmp_path / "fm.json", tmp_path / "pred.csv"
+    src = data_file("festo20_plateaus.csv")
+    assert main(["identify", "--force-map", str(src), "--holdout", "none", "--force-law",
+                 "braid+bladder", "--out", str(out)]) == 0
+    assert "braid law + the bladder's passive elasticity" in capsys.readouterr().out
+    from pam_casadi.params import load_parameters
+    prm = load_parameters(out)
+    assert force_laws.law_name(prm) == "braid" and prm["bladder_stiffness_n"] > 0
+    assert main(["predict", "--params", str(out), "--force-map", str(src), "--out",
+                 str(pred)]) == 0
+    data = load_force_map(src)
+    got = load_force_map(pred)["force_n"]
+    without = isometric.evaluate(prm.replace(bladder_stiffness_n=0.0), data["contraction"],
+                                 data["pressure_kpa"], data["rest_length_m"])
+    want = isometric.evaluate(prm, data["contraction"], data["pressure_kpa"],
+                              data["rest_length_m"])
+    assert got == pytest.approx(want, rel=1e-6, abs=1e-6)
+    assert np.sqrt(np.mean((got - data["force_n"]) ** 2)) < np.sqrt(
+        np.mean((without - data["force_n"]) ** 2))
+
+
 def test_bad_force_map_names_row_and_column(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("rest_length_m,contraction,pressure_kpa,force_n,phase\n"
