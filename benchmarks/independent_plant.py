@@ -125,9 +125,10 @@ EFFECTS = {
     "supply_line": {
         "description": "supply line with volume, fed by a stiff source through a resistance",
         "settings": {"droop_kpa": ("kPa", 10.0, 60.0), "volume_l": ("l", 0.1, 1.0)},
-        "key": ("droop_kpa", "supply_droop",
-                "library supply_droop_pa [kPa] vs the line's settled droop with one "
-                "choked filling valve open")},
+        "key": ("droop_kpa", "supply_line",
+                "library supply_line's settled droop [kPa] vs the plant's, both the line's "
+                "sag with one choked filling valve open (the inlet laws differ: the "
+                "library's an ISO 6358 orifice, the plant's laminar)")},
     "laminar_leak": {
         "description": "laminar leak of each muscle, q = -G (P - p_a)",
         "settings": {"G_m3_per_s_pa": ("m3/(s Pa)", 6e-12, 2.5e-11)},

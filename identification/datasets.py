@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pam_casadi.actuator import build_model
+from pam_casadi.actuator import build_model, state_count
 from pam_casadi.experiment import experiments_from_traces
 from pam_casadi.measurement import SIGNALS, named, state_from_readings
 from pam_casadi.metrics import rmse
@@ -206,7 +206,8 @@ class TraceData:
     the offsets of the parameter vector taken off the pressure readings); either way it is
     shifted by three fitted nuisance offsets. Samples not measured are NaN and left out.
     ``hysteresis`` selects the 6-state model variant (the hysteresis forces start at 0),
-    ``thermal`` the 8-state one (the air starts at the wall's temperature).
+    ``thermal`` the 8-state one (the air starts at the wall's temperature), ``line`` the
+    supply-line one (7 or 9 states; the line starts at the source's pressure).
     The valve delay of the parameter vector moves the switches; the graphs are built
     around the nominal delay of the fit.
 
@@ -222,6 +223,7 @@ class TraceData:
     tolerances : (float, float)
         CVODES (reltol, abstol) of the trace simulations.
     thermal : bool
+    line : bool
     """
 
     experiments: list
@@ -231,6 +233,7 @@ class TraceData:
     hysteresis: bool = False
     tolerances: tuple = (1e-9, 1e-7)
     thermal: bool = False
+    line: bool = False
 
     #: scales of the initial-state nuisance offsets, in reading units: theta [deg], p1,
     #: p2 [kPa]
@@ -247,26 +250,27 @@ class TraceData:
         """From the ``{name: columns}`` of :func:`pam_casadi.data.load_traces`."""
         return cls.from_experiments(experiments_from_traces(traces), decimate)
 
-    def _with(self, experiments=None, hysteresis=None, thermal=None):
+    def _with(self, experiments=None, hysteresis=None, thermal=None, line=None):
         return TraceData(self.experiments if experiments is None else experiments,
                          self.sigma, self.weight, self.name,
                          self.hysteresis if hysteresis is None else hysteresis,
-                         self.tolerances, self.thermal if thermal is None else thermal)
+                         self.tolerances, self.thermal if thermal is None else thermal,
+                         self.line if line is None else line)
 
     def subset(self, names):
         """The experiments named in ``names`` (in this set's order)."""
         names = list(names)
         return self._with([e for e in self.experiments if e.name in names])
 
-    def variant(self, hysteresis, thermal=False):
+    def variant(self, hysteresis, thermal=False, line=False):
         """The same experiments for the model variant with or without hysteresis (and
-        thermal) states."""
-        return self._with(hysteresis=hysteresis, thermal=thermal)
+        thermal, supply-line) states."""
+        return self._with(hysteresis=hysteresis, thermal=thermal, line=line)
 
     @property
     def n_x(self):
-        """States of the model variant: 4, 6 (hysteresis) or 8 (thermal)."""
-        return 8 if self.thermal else 6 if self.hysteresis else 4
+        """States of the model variant: 4, 6 (hysteresis), 7 (line), 8 (thermal), 9."""
+        return state_count(self.hysteresis, self.thermal, self.line)
 
     def same_structure(self, delay_a, delay_b):
         """Whether the trace graphs built at one valve delay are exact at the other."""
@@ -312,13 +316,15 @@ class TraceData:
         tolerances (a diagnosis refits the same experiments for every candidate effect)."""
         key = (e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
                e.schedule.valve2.tobytes(), e.t_s.tobytes(), float(delay_ref),
-               bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal))
+               bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal),
+               bool(self.line))
         if key not in _TRACE_FUNCTIONS:
             if len(_TRACE_FUNCTIONS) >= _TRACE_CACHE_SIZE:
                 _TRACE_FUNCTIONS.pop(next(iter(_TRACE_FUNCTIONS)))
             _TRACE_FUNCTIONS[key] = trace_function(
                 e.schedule, e.t_s, None, delay_ref=delay_ref, hysteresis=self.hysteresis,
-                reltol=self.tolerances[0], abstol=self.tolerances[1], thermal=self.thermal)
+                reltol=self.tolerances[0], abstol=self.tolerances[1], thermal=self.thermal,
+                line=self.line)
         return _TRACE_FUNCTIONS[key]
 
     def residual(self, p, p_atm_pa=None, dx0=None, delay_ref=0.0):
@@ -345,7 +351,8 @@ class TraceData:
                       tuple(e.signal(c).tobytes() for c in TRACE_SIGNALS))
                      for e in self.experiments)
         return (exps, tuple(sorted(self.sigma.items())), float(self.weight),
-                bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal))
+                bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal),
+                bool(self.line))
 
     def _residual_graphs(self, n_z, delay_ref):
         """``(z, zn, fixed, sel) -> r`` and ``-> d r / d(z, zn)`` (dense), and the labels,

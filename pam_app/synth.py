@@ -30,7 +30,7 @@ def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=
     sensors = Sensors({"theta_deg": noise_deg, "p1_kpa": noise_kpa, "p2_kpa": noise_kpa,
                        "force1_n": noise_n, "force2_n": noise_n}, seed)
     sim = Simulator("cvodes", dt_out=dt, hysteresis=effects.needs_hysteresis_states,
-                    thermal=effects.needs_thermal_states)
+                    thermal=effects.needs_thermal_states, line=effects.needs_line_states)
     runs = []
     for i, (name, (sched, duration)) in enumerate(experiments.items()):
         exp = sim.simulate(sched, duration, initial_state(plant), plant).to_experiment(name)

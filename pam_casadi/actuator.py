@@ -40,6 +40,7 @@ from .params import NAMES, symbols
 STATE_NAMES = ["theta_rad", "omega_rad_s", "p1_pa", "p2_pa"]
 HYSTERESIS_STATE_NAMES = ["z1_n", "z2_n"]
 THERMAL_STATE_NAMES = ["temp1_rel", "temp2_rel"]
+LINE_STATE_NAMES = ["line_rel_pa"]
 #: speed scale of the smooth |dk/dt| in the hysteresis law [1/s]
 _K_DOT_SMOOTH = 1e-3
 #: pressure-rate scale of the smooth |dp/dt| in the pressure-driven hysteresis [Pa/s]
@@ -115,6 +116,48 @@ def muscle_flows(p_abs, temp_rel, w_fill, w_exhaust, prm, p_supply, flow_scale=1
             (-leak * q_out, t_wall)]
 
 
+def line_inlet_conductance(prm):
+    """Sonic conductance [m3/(s Pa)] of the supply line's inlet (the line variant): the
+    ISO 6358 restriction from the source ``P_s = p_supply_pa`` into the line that lets one
+    choked filling valve (conductance ``C``) settle the line ``d = supply_line_droop_pa``
+    below the source, ``C_L P_s phi(1 - d / P_s) = C (P_s - d)``."""
+    ps, d = prm["p_supply_pa"], prm["supply_line_droop_pa"]
+    phi = valve.flow_function(1 - d / ps, prm["b_critical"], valve.LAMINAR_RATIO,
+                              prm["subsonic_index_m"])
+    return prm["C_m3_per_s_pa"] * (ps - d) / (ps * phi)
+
+
+def line_rate(line_rel, drawn, prm):
+    """Rate [Pa/s] of the supply line's pressure relative to the source (the line variant),
+    an isothermal volume ``V_L = supply_line_volume_m3`` fed through its inlet
+    (:func:`line_inlet_conductance`) and drawn by the filling valves::
+
+        dP_L/dt = p_a (q_in(P_s -> P_L) - q_drawn) / V_L,   P_L = P_s + line_rel
+
+    with normal flows [m3/s] (``q_drawn`` signed: a muscle above the line refills it).
+    """
+    ps = prm["p_supply_pa"]
+    args = valve_arguments(prm)
+    q_in = valve.signed_flow(ps, ps + line_rel, line_inlet_conductance(prm), *args[1:])
+    return prm["p_atm_pa"] * (q_in - drawn) / prm["supply_line_volume_m3"]
+
+
+def variant_flags(n_x):
+    """``(hysteresis, thermal, line)`` of a state vector of ``n_x`` entries: 4 (none), 6
+    (hysteresis), 7 (hysteresis, supply line), 8 (hysteresis, thermal), 9 (all three); the
+    thermal and line variants carry the hysteresis states (0 while ``hysteresis_n = 0``)."""
+    if n_x not in (4, 6, 7, 8, 9):
+        raise ValueError(f"no model variant has {n_x} states")
+    return n_x >= 6, n_x >= 8, n_x in (7, 9)
+
+
+def state_count(hysteresis=False, thermal=False, line=False):
+    """Number of states of a variant (see :func:`variant_flags`)."""
+    if not (hysteresis or thermal or line):
+        return 4
+    return 6 + 2 * bool(thermal) + bool(line)
+
+
 def supply_pressure(w, prm):
     """Supply pressure seen by the filling valves [Pa]: it droops by ``supply_droop_pa``
     per open filling valve (a supply line with resistance; 0 by default)."""
@@ -152,7 +195,10 @@ def rhs(x, w, prm, smooth=False):
     ``x`` of 6 entries carries the hysteresis forces ``z1, z2`` [N] (their rates [N/s]
     are appended to ``dx``); of 8 entries, also the air temperatures relative to the
     wall's, ``T1 / T_w - 1, T2 / T_w - 1`` [-] (the thermal variant:
-    :func:`pam_casadi.muscle.thermal_rates` replaces eq. (8)).
+    :func:`pam_casadi.muscle.thermal_rates` replaces eq. (8)); of 7 or 9 entries, last the
+    supply line's pressure relative to the source, ``P_L - P_s`` [Pa] (the line variant,
+    :func:`line_rate`: the filling valves draw from the line, less the static droop of
+    :func:`supply_pressure`).
 
     Returns
     -------
@@ -163,14 +209,14 @@ def rhs(x, w, prm, smooth=False):
     theta, omega, p1, p2 = x[0], x[1], x[2], x[3]
     k1, k2 = contractions(theta, prm)
     k1_dot, k2_dot = contraction_rates(omega, prm)
-    hysteresis = x.numel() >= 6
-    thermal = x.numel() == 8
+    hysteresis, thermal, line = variant_flags(x.numel())
     z1, z2 = (x[4], x[5]) if hysteresis else (0.0, 0.0)
     f1 = muscle.tension(k1, k1_dot, p1, prm, prm["k0"], smooth, z1)
     f2 = muscle.tension(k2, k2_dot, p2, prm, prm["k0"] + prm["k0_offset"], smooth, z2)
     torque = (f2 - f1) * prm["r_m"]
     omega_dot = (torque - prm["load_torque_nm"] - friction_torque(omega, prm)) / prm["J_kgm2"]
-    ps = supply_pressure(w, prm)
+    # the line variant: the filling valves draw from the line (less any static droop)
+    ps = supply_pressure(w, prm) + (x[x.numel() - 1] if line else 0)
     if thermal:
         rates = [muscle.thermal_rates(p, x[6 + i], k, k_dot, muscle_flows(
                      p, x[6 + i], w[3 * i], w[3 * i + 2], prm, ps,
@@ -189,6 +235,10 @@ def rhs(x, w, prm, smooth=False):
                         hysteresis_rate(x[5], k2_dot, prm, p2_dot))
     if thermal:
         dx = ca.vertcat(dx, t1_dot, t2_dot)
+    if line:
+        drawn = sum(w[3 * i] * prm[f"valve{i + 1}_flow_scale"] * _valve_flows(p, prm, ps)[0]
+                    for i, p in enumerate((p1, p2)))
+        dx = ca.vertcat(dx, line_rate(x[x.numel() - 1], drawn, prm))
     return dx, {"force1": f1, "force2": f2, "k1": k1, "k2": k2, "torque": torque,
                 "q1": q1, "q2": q2}
 
@@ -219,7 +269,7 @@ class ModelFunctions:
     n_x : int
         4, or 6 for the hysteresis variant (states ``z1, z2`` [N] appended), or 8 for the
         thermal variant (``z1, z2`` and the relative air temperatures ``T1/T_w - 1,
-        T2/T_w - 1`` appended).
+        T2/T_w - 1`` appended); 7 or 9 with the supply line's ``P_L - P_s`` [Pa] last.
 
     The outputs' pressures are what the sensors read (the sensor edge,
     :func:`pam_casadi.measurement.pressure_reading_kpa`: gauge pressure plus
@@ -241,7 +291,7 @@ class ModelFunctions:
 
 
 @lru_cache(maxsize=None)
-def build_model(smooth=False, hysteresis=False, thermal=False):
+def build_model(smooth=False, hysteresis=False, thermal=False, line=False):
     """Build (once per flag combination) the :class:`ModelFunctions`.
 
     Parameters
@@ -253,8 +303,11 @@ def build_model(smooth=False, hysteresis=False, thermal=False):
     thermal : bool
         The variant with the air temperature of each muscle as a state (8 states: it
         carries the hysteresis states too, which stay 0 while ``hysteresis_n = 0``).
+    line : bool
+        The variant with the supply line's pressure as a state (7 states, or 9 with the
+        thermal ones; it carries the hysteresis states too).
     """
-    n_x = 8 if thermal else 6 if hysteresis else 4
+    n_x = state_count(hysteresis, thermal, line)
     x = ca.SX.sym("x", n_x)
     u = ca.SX.sym("u", 2)
     w = ca.SX.sym("w", 6)
@@ -341,6 +394,6 @@ def check_state(x, params, what="state"):
 
 def pad_state(x0, n_x):
     """A 4-state vector extended with zero hysteresis forces (and, to 8, air at the wall's
-    temperature) to ``n_x`` entries."""
+    temperature; the line at the source's pressure) to ``n_x`` entries."""
     x0 = np.asarray(x0, float).ravel()
     return np.r_[x0, np.zeros(n_x - x0.size)] if x0.size < n_x else x0

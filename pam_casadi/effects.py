@@ -7,7 +7,8 @@ adds to the pressures the outputs report, ``hysteresis`` (a rate-independent Dah
 hysteresis in contraction) and ``force_hysteresis`` (the same states driven by the pressure:
 a static branch difference of loading against unloading) switch the model to its 6-state
 variant and ``thermal`` (the air's heat
-exchange with the walls) to its 8-state variant.
+exchange with the walls) to its 8-state variant, ``supply_line`` (the supply line's
+pressure a state) to its line variant.
 
 Each entry: name -> (description, value units, the parameters it sets, plausible range).
 """
@@ -27,8 +28,9 @@ class Effect:
     params: tuple           # parameter-vector names set by the values (in order)
     plausible: tuple        # (low, high) of the first value, for random draws
     n_values: int = 1
-    #: factor from the value's unit to the parameter's SI unit (kPa -> Pa: 1e3)
-    to_si: float = 1.0
+    #: factor from the value's unit to the parameter's SI unit (kPa -> Pa: 1e3), or one
+    #: per value
+    to_si: object = 1.0
 
     def changes(self, values):
         """Parameter-vector changes for ``values`` (in :attr:`units`), checked against each
@@ -43,8 +45,9 @@ class Effect:
         if self.name == "sensor_offset" and len(values) == 1:
             values = values * 2
         out = {}
-        for p, v in zip(self.params, values):
-            v = float(v) * self.to_si
+        factors = self.to_si if isinstance(self.to_si, tuple) else (self.to_si,) * 2
+        for p, v, f in zip(self.params, values, factors):
+            v = float(v) * f
             lo, hi = SPEC_BY_NAME[p].bounds
             if not (np.isfinite(v) and lo <= v <= hi):
                 raise PamError(f"effect {self.name}: {p} = {v:g} {SPEC_BY_NAME[p].unit} is "
@@ -96,6 +99,10 @@ EFFECTS = {e.name: e for e in [
            "(filled) against unloading (exhausted): the hysteresis states driven by the "
            "pressure, z -> +-H (a Dahl model in p, build-up 20 kPa)", "N",
            ("hysteresis_n",), (5.0, 25.0)),
+    Effect("supply_line", "supply line with its own volume, fed through an ISO 6358 inlet "
+           "restriction (values: settled droop with one choked filling valve [kPa], line "
+           "volume [l])", "kPa, l", ("supply_line_droop_pa", "supply_line_volume_m3"),
+           (10.0, 60.0), 2, to_si=(1e3, 1e-3)),
 ]}
 
 
@@ -105,7 +112,8 @@ def draw(name, rng):
     Each is uniform over the effect's ``plausible`` range; signed effects get a random
     sign. ``force_scale`` draws its pressure dependence s1 (0.2-0.4 per MPa, either sign)
     with s0 = 1 - 0.3 s1 (the scale is 1 near 300 kPa: a pure pressure dependence, the
-    paper's suspicion); ``sensor_offset`` draws both sensors' offsets independently.
+    paper's suspicion); ``sensor_offset`` draws both sensors' offsets independently;
+    ``supply_line`` its volume uniform in 0.1-1 l.
     """
     eff = EFFECTS[name]
     lo, hi = eff.plausible
@@ -116,6 +124,8 @@ def draw(name, rng):
         return [float(rng.choice([-1, 1]) * rng.uniform(lo, hi)) for _ in range(2)]
     if name == "mounting_asymmetry":
         return [float(rng.choice([-1, 1]) * rng.uniform(0.005, hi))]
+    if name == "supply_line":
+        return [float(rng.uniform(lo, hi)), float(rng.uniform(0.1, 1.0))]
     return [float(rng.uniform(lo, hi))]
 
 
@@ -176,6 +186,11 @@ class PlantEffects:
     def needs_hysteresis_states(self):
         """Whether the plant must be simulated with the 6-state hysteresis variant."""
         return "hysteresis" in self.values or "force_hysteresis" in self.values
+
+    @property
+    def needs_line_states(self):
+        """Whether the plant must be simulated with the supply-line variant."""
+        return "supply_line" in self.values
 
     @property
     def needs_thermal_states(self):

@@ -8,8 +8,8 @@ functions are those of :func:`pam_casadi.actuator.build_model`, the edges those 
 """
 import numpy as np
 
-from .actuator import (HYSTERESIS_STATE_NAMES, INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES,
-                       THERMAL_STATE_NAMES, build_model, initial_state)
+from .actuator import (HYSTERESIS_STATE_NAMES, INPUT_NAMES, LINE_STATE_NAMES, OUTPUT_NAMES,
+                       STATE_NAMES, THERMAL_STATE_NAMES, build_model, initial_state)
 from .measurement import Actuation
 from .params import NAMES, ParameterSet, default_parameters
 
@@ -28,6 +28,9 @@ class ActuatorModel:
     thermal : bool
         The 8-state variant with each muscle's air temperature (heat exchange with the
         walls, :func:`pam_casadi.muscle.thermal_rates`); it carries the hysteresis states.
+    line : bool
+        The supply line's pressure a state (:func:`pam_casadi.actuator.line_rate`; 7
+        states, 9 with ``thermal``); it carries the hysteresis states.
 
     Attributes
     ----------
@@ -39,24 +42,27 @@ class ActuatorModel:
     state_names, input_names, output_names : list of str
     """
 
-    def __init__(self, params=None, smooth=False, hysteresis=False, thermal=False):
+    def __init__(self, params=None, smooth=False, hysteresis=False, thermal=False,
+                 line=False):
         if params is not None and not isinstance(params, ParameterSet):
             raise TypeError("params must be a ParameterSet (see pam_casadi.load_parameters)")
         self.params = params if params is not None else default_parameters()
         self.smooth = bool(smooth)
         self.thermal = bool(thermal)
-        self.hysteresis = bool(hysteresis) or self.thermal
-        self.functions = build_model(self.smooth, self.hysteresis, self.thermal)
+        self.line = bool(line)
+        self.hysteresis = bool(hysteresis) or self.thermal or self.line
+        self.functions = build_model(self.smooth, self.hysteresis, self.thermal, self.line)
         self.actuation = Actuation.of(self.params)
         self.state_names = (STATE_NAMES + (HYSTERESIS_STATE_NAMES if self.hysteresis else [])
-                            + (THERMAL_STATE_NAMES if self.thermal else []))
+                            + (THERMAL_STATE_NAMES if self.thermal else [])
+                            + (LINE_STATE_NAMES if self.line else []))
         self.input_names = list(INPUT_NAMES)
         self.output_names = list(OUTPUT_NAMES)
 
     def __repr__(self):
         preset = self.params.meta.get("preset", "custom")
         return (f"ActuatorModel(params={preset!r}, smooth={self.smooth}, "
-                f"hysteresis={self.hysteresis}, thermal={self.thermal})")
+                f"hysteresis={self.hysteresis}, thermal={self.thermal}, line={self.line})")
 
     @property
     def n_x(self):
@@ -71,13 +77,14 @@ class ActuatorModel:
         """The same model with another parameter set, or some values changed by name."""
         base = params if params is not None else self.params
         return ActuatorModel(base.replace(**changes) if changes else base, self.smooth,
-                             self.hysteresis, self.thermal)
+                             self.hysteresis, self.thermal, self.line)
 
-    def variant(self, smooth=None, hysteresis=None, thermal=None):
+    def variant(self, smooth=None, hysteresis=None, thermal=None, line=None):
         """The same parameters with other model flags."""
         return ActuatorModel(self.params, self.smooth if smooth is None else smooth,
                              self.hysteresis if hysteresis is None else hysteresis,
-                             self.thermal if thermal is None else thermal)
+                             self.thermal if thermal is None else thermal,
+                             self.line if line is None else line)
 
     def initial_state(self, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0):
         """State at rest from gauge pressures [kPa] (true, not readings) and angle [deg]."""

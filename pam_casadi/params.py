@@ -168,6 +168,13 @@ SPECS += [
     ParamSpec("hysteresis_p_width_pa", "Pa", "pressure change over which the pressure-driven "
               "hysteresis force builds up after a reversal (Dahl model in p)",
               "20 kPa", (1e3, 2e5)),
+    ParamSpec("supply_line_volume_m3", "m3", "volume of the supply line between its inlet "
+              "restriction and the filling valves (used by the line model variant only)",
+              "0.5 l (not used by the paper's model)", (1e-4, 5e-3)),
+    ParamSpec("supply_line_droop_pa", "Pa", "the supply line's settled sag below the source "
+              "with one choked filling valve open: it sets the line's ISO 6358 inlet "
+              "(used by the line model variant only; bounded below so the line's time "
+              "constant stays above milliseconds)", "20 kPa", (2e3, 2e5)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -193,6 +200,8 @@ _JSON_SCALARS = {
     "bladder_stiffness_n": "bladder_stiffness_n",
     "hysteresis_pressure_driven": "hysteresis_pressure_driven",
     "hysteresis_p_width_pa": "hysteresis_p_width_pa",
+    "supply_line_volume_m3": "supply_line_volume_m3",
+    "supply_line_droop_pa": "supply_line_droop_pa",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -206,14 +215,16 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "braid_l_end_m", "braid_g_per_mpa", "R_quad_m2s2",
                        "R_exhaust_factor", "subsonic_index_m", "heat_time_s",
                        "bladder_stiffness_n", "hysteresis_pressure_driven",
-                       "hysteresis_p_width_pa"}
+                       "hysteresis_p_width_pa", "supply_line_volume_m3",
+                       "supply_line_droop_pa"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "valve1_flow_scale": 1.0, "valve2_flow_scale": 1.0,
                       "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
                       "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5,
-                      "hysteresis_p_width_pa": 2e4}
+                      "hysteresis_p_width_pa": 2e4, "supply_line_volume_m3": 5e-4,
+                      "supply_line_droop_pa": 2e4}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -361,6 +372,7 @@ def datasheet_parameters():
         "R_quad_m2s2": 0.0, "R_exhaust_factor": 0.0, "subsonic_index_m": 0.5,
         "heat_time_s": 0.5, "bladder_stiffness_n": 0.0,
         "hysteresis_pressure_driven": 0.0, "hysteresis_p_width_pa": 2e4,
+        "supply_line_volume_m3": 5e-4, "supply_line_droop_pa": 2e4,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -513,7 +525,10 @@ def parameters_from_json_dict(d, path="<json>"):
               ("heat_time_s", vals["heat_time_s"] > 0),
               ("bladder_stiffness_n", vals["bladder_stiffness_n"] >= 0),
               ("hysteresis_pressure_driven", vals["hysteresis_pressure_driven"] in (0.0, 1.0)),
-              ("hysteresis_p_width_pa", vals["hysteresis_p_width_pa"] > 0)]
+              ("hysteresis_p_width_pa", vals["hysteresis_p_width_pa"] > 0),
+              ("supply_line_volume_m3", vals["supply_line_volume_m3"] > 0),
+              ("supply_line_droop_pa", 0 < vals["supply_line_droop_pa"]
+               < vals["p_supply_pa"] - vals["p_atm_pa"])]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

@@ -12,7 +12,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state
+from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state, variant_flags
 from .errors import SolverError
 from .measurement import SIGNALS, Actuation, ValveLine, named
 from .model import ActuatorModel
@@ -73,7 +73,8 @@ def rk4(rate, x, h, steps=1):
     return x
 
 
-def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False, thermal=False):
+def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False, thermal=False,
+                      line=False):
     """One RK4 sample step ``(x, u, p, dt) -> x_next`` with ``n_sub`` equal sub-steps.
 
     Parameters
@@ -86,8 +87,10 @@ def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False, th
         The 6-state hysteresis variant of the model.
     thermal : bool
         The 8-state thermal variant.
+    line : bool
+        The supply-line variant (7 states, 9 with ``thermal``).
     """
-    model = build_model(smooth, hysteresis, thermal)
+    model = build_model(smooth, hysteresis, thermal, line)
     f = model.ode_relaxed if relaxed else model.ode
     x = ca.SX.sym("x", model.n_x)
     u = ca.SX.sym("w" if relaxed else "u", 6 if relaxed else 2)
@@ -131,18 +134,21 @@ class Simulator:
     thermal : bool
         Simulate the 8-state thermal variant (a shorter ``x0`` is padded: air at the
         wall's temperature).
+    line : bool
+        Simulate the supply-line variant (a shorter ``x0`` is padded: the line at the
+        source's pressure).
     sensors : pam_casadi.measurement.Sensors, optional
         Noise that :meth:`make_step` adds to its readings (default none).
     """
 
     def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
                  jit=False, smooth=False, integrator_options=None, hysteresis=False,
-                 sensors=None, thermal=False):
+                 sensors=None, thermal=False, line=False):
         if isinstance(method, ActuatorModel):  # Simulator(model, ...): do-mpc style
             self.actuator = method
             method = "cvodes"
             smooth, hysteresis = self.actuator.smooth, self.actuator.hysteresis
-            thermal = self.actuator.thermal
+            thermal, line = self.actuator.thermal, self.actuator.line
         else:
             self.actuator = None
         if method not in METHODS:
@@ -158,7 +164,7 @@ class Simulator:
                                 abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12):
             raise ValueError(f"the output period {self.dt_out:g} s must be a whole multiple "
                              f"of the RK4 step {self.rk4_dt:g} s")
-        self.model = build_model(smooth, hysteresis, thermal)
+        self.model = build_model(smooth, hysteresis, thermal, line)
         self.reltol, self.abstol = reltol, abstol
         self.jit = jit
         self.integrator_options = dict(integrator_options or {})
@@ -178,7 +184,8 @@ class Simulator:
             ode = h * self.model.ode(x, u, p)
             opts = {"reltol": self.reltol, "abstol": self.abstol}
             if self.method == "cvodes":
-                # Adams is the cheaper multistep family here: the ODE is not stiff.
+                # Adams is the cheaper multistep family here: the ODE is not stiff (the
+                # supply line's bounds keep its time constant above milliseconds)
                 opts.update(max_num_steps=100000, linear_multistep_method="adams")
             opts.update(self.integrator_options)
             self._cache[key] = ca.integrator(
@@ -205,9 +212,9 @@ class Simulator:
         if key not in self._cache:
             chunk = self._cache.get("rk4_chunk")
             if chunk is None:
-                step = rk4_step_function(smooth=self.model.smooth,
-                                         hysteresis=self.model.n_x >= 6,
-                                         thermal=self.model.n_x == 8)
+                h_, t_, l_ = variant_flags(self.model.n_x)
+                step = rk4_step_function(smooth=self.model.smooth, hysteresis=h_,
+                                         thermal=t_, line=l_)
                 k = self.RK4_CHUNK
                 x = ca.SX.sym("x", self.model.n_x)
                 us = ca.SX.sym("u", 2, k)
@@ -404,14 +411,16 @@ def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **optio
 
 
 @lru_cache(maxsize=None)
-def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False, thermal=False):
+def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False, thermal=False,
+                     line=False):
     """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing).
 
     Adams with functional iteration, the non-stiff pairing: no Newton matrix to factor,
     which halves the cost of the forward sensitivities (their augmented system is 4 (1 +
-    n_directions) states) at no loss of accuracy on these dynamics.
+    n_directions) states) at no loss of accuracy on these dynamics (the supply line's
+    bounds keep its time constant above milliseconds: its variant is not stiff either).
     """
-    model = build_model(False, hysteresis, thermal)
+    model = build_model(False, hysteresis, thermal, line)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
     return ca.integrator(f"grid_{m}", "cvodes",
@@ -501,7 +510,7 @@ def _shoot_intervals(intervals, x_now, integrate, delay_change):
 
 
 def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
-                   hysteresis=False, reltol=1e-9, abstol=1e-7, thermal=False):
+                   hysteresis=False, reltol=1e-9, abstol=1e-7, thermal=False, line=False):
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -526,6 +535,8 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
         The 6-state hysteresis variant (``x0`` then has 6 entries).
     thermal : bool
         The 8-state thermal variant (``x0`` then has 8 entries).
+    line : bool
+        The supply-line variant (7 entries, 9 with ``thermal``).
     reltol, abstol : float
         CVODES tolerances (states in SI: rad, rad/s, Pa, N).
 
@@ -536,7 +547,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
         p2_kpa, force1_n, force2_n at each sample; with ``with_states`` a second output,
         the states X[n_x x n].
     """
-    model = build_model(False, hysteresis, thermal)
+    model = build_model(False, hysteresis, thermal, line)
     t_samples = np.asarray(t_samples, float)
     p = ca.MX.sym("p", model.n_p)
     d_ref = 0.0 if delay_ref is None else float(delay_ref)
@@ -545,7 +556,7 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
     x_now = [x]
 
     def integrate(m, codes, h):
-        return _grid_integrator(m, reltol, abstol, hysteresis, thermal)(
+        return _grid_integrator(m, reltol, abstol, hysteresis, thermal, line)(
             x0=x_now[0], p=ca.vertcat(ca.DM(codes), p, h))["xf"]
 
     cols = _shoot_intervals(_event_intervals(schedule, t_samples, d_ref), x_now, integrate,

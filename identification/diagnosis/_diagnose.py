@@ -246,14 +246,14 @@ def _sparse(case, baseline, sel):
         return None
     final = sel["final"]
     sparse = {"baseline": sindy.sparse_regression(case.experiments, baseline.params)}
-    if sel["selected"] and not (final.hysteresis or final.thermal):
+    if sel["selected"] and not (final.hysteresis or final.thermal or final.line):
         after = sindy.sparse_regression(case.experiments, final.params)
         sparse["after_selected"] = after
         sparse["unexplained"] = sindy.flag_unexplained(after)
     elif sel["selected"]:
         sparse["unexplained"] = []
-        sparse["note"] = ("not repeated after the selection: the hysteresis or thermal states "
-                          "are not measured")
+        sparse["note"] = ("not repeated after the selection: the hysteresis, thermal or line "
+                          "states are not measured")
     else:
         sparse["unexplained"] = sindy.flag_unexplained(sparse["baseline"])
     return sparse

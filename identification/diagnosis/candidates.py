@@ -2,7 +2,8 @@
 
 Every candidate is an effect of :data:`pam_casadi.effects.EFFECTS`, switched on in the one
 model by freeing its parameters (``hysteresis`` and ``force_hysteresis`` also select the
-model's 6-state variant, ``thermal`` its 8-state variant). Two candidates that free the same
+model's 6-state variant, ``thermal`` its 8-state variant, ``supply_line`` its line
+variant). Two candidates that free the same
 parameter with another law (``hysteresis`` in contraction, ``force_hysteresis`` in
 pressure) exclude each other: once one is selected the other is no longer tried.
 A steady-state table (settled final values after exhaust pulses) cannot show effects that
@@ -38,6 +39,8 @@ class Candidate:
     scale : dict
         Typical magnitude of each free parameter (the fit's scaling), from the effect's
         plausible range.
+    line : bool
+        Whether it needs the model's supply-line state.
     switch : dict
         Parameters set, not freed, to switch the model's law for the effect (the
         pressure-driven hysteresis states of ``force_hysteresis``).
@@ -52,6 +55,7 @@ class Candidate:
     scale: dict = None
     thermal: bool = False
     switch: dict = None
+    line: bool = False
 
     def effect_values(self, params):
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
@@ -60,6 +64,8 @@ class Candidate:
             return [v["p1_sensor_offset_pa"] / 1e3, v["p2_sensor_offset_pa"] / 1e3]
         if self.effect == "supply_droop":
             return [v["supply_droop_pa"] / 1e3]
+        if self.effect == "supply_line":
+            return [v["supply_line_droop_pa"] / 1e3, v["supply_line_volume_m3"] * 1e3]
         if self.effect == "hysteresis":
             return [v["hysteresis_n"], v["hysteresis_width"]]
         if self.effect == "force_hysteresis":
@@ -101,6 +107,9 @@ CANDIDATES = {c.effect: c for c in [
               ("traces", "steady"), scale={"bladder_stiffness_n": 30.0}),
     Candidate("force_hysteresis", ("hysteresis_n",), {"hysteresis_n": 2.0}, hysteresis=True,
               scale={"hysteresis_n": 20.0}, switch={"hysteresis_pressure_driven": 1.0}),
+    Candidate("supply_line", ("supply_line_droop_pa", "supply_line_volume_m3"),
+              {"supply_line_droop_pa": 5e3, "supply_line_volume_m3": 5e-4}, line=True,
+              scale={"supply_line_droop_pa": 3e4, "supply_line_volume_m3": 5e-4}),
 ]}
 
 
@@ -136,6 +145,7 @@ STEADY_BLIND = {
     "thermal": "the steady-state solver settles isothermal rest states (the air back at the "
                "wall's temperature); the pulse's own heat exchange is not modelled there",
     "damping_asymmetry": "the damper does not act in a rest state",
+    "supply_line": "acts only while a valve fills; the table's pulses only exhaust",
     "force_hysteresis": "its rest state depends on the path; on the table's rows both "
                         "pressures fall (muscle 2 exhausted, muscle 1 expanding with its "
                         "valve closed), so both muscles end on the unloading branch and "

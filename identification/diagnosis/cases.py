@@ -111,16 +111,16 @@ class TraceCase:
         return {"unit": "experiment", "train": self.train_names, "holdout": self.holdout}
 
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
-                  scales=None, thermal=False):
-        return fit([self.train.variant(hysteresis, thermal)], start, list(free),
+                  scales=None, thermal=False, line=False):
+        return fit([self.train.variant(hysteresis, thermal, line)], start, list(free),
                    self.fit_settings.replace(max_nfev=max_nfev), progress=None,
                    nuisance_start=nuisance_start, scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False):
+    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False):
         """Held-out residuals of ``params``, each held-out initial state fitted first
         (from ``start``, an :class:`Evaluation` whose offsets are near, e.g. the model's
         that this one extends; default the first samples)."""
-        hold = self.hold.variant(hysteresis, thermal)
+        hold = self.hold.variant(hysteresis, thermal, line)
         x0 = start.x0_offsets if start is not None and start.x0_offsets else None
         nuis = (np.concatenate([x0[n] for n in hold.names()])
                 if x0 and all(n in x0 for n in hold.names()) else None)
@@ -189,11 +189,11 @@ class SteadyCase:
                 "holdout": [int(r) + 1 for r in self.hold_rows]}
 
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
-                  scales=None, thermal=False):
+                  scales=None, thermal=False, line=False):
         return fit([self.data], start, list(free),
                    self.fit_settings.replace(max_nfev=max_nfev), progress=None, scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False):
+    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False):
         pred = predict_steady_table(self.table, params)
         rows = self.hold_rows
         cells, sse, n, rmse_ = [], 0.0, 0, {}

@@ -47,16 +47,16 @@ PRACTICAL_GAIN = 0.10
 
 
 def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None):
-    """Fit and evaluate one model (``states``: the variant's ``(hysteresis, thermal)``);
-    runs in a worker process."""
+    """Fit and evaluate one model (``states``: the variant's ``(hysteresis, thermal,
+    line)``); runs in a worker process."""
     t0 = time.perf_counter()
-    hysteresis, thermal = states
+    hysteresis, thermal, line = states
     try:
         res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales,
-                             thermal=thermal)
+                             thermal=thermal, line=line)
     except (SolverError, RuntimeError) as e:
         return {"ok": False, "error": str(e)[:300], "time_s": time.perf_counter() - t0}
-    ev = case.evaluate(res.params, hysteresis, start=eval_start, thermal=thermal)
+    ev = case.evaluate(res.params, hysteresis, start=eval_start, thermal=thermal, line=line)
     return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
 
 
@@ -102,6 +102,10 @@ class Model:
     @property
     def thermal(self):
         return any(CANDIDATES[e].thermal for e in self.effects)
+
+    @property
+    def line(self):
+        return any(CANDIDATES[e].line for e in self.effects)
 
     @property
     def cv(self):
@@ -265,7 +269,7 @@ class CandidatePool:
 
 
 def fit_many(case, tasks, jobs, echo, label):
-    """Run ``tasks`` (name -> (free, start, (hysteresis, thermal), nuisance_start,
+    """Run ``tasks`` (name -> (free, start, (hysteresis, thermal, line), nuisance_start,
     scales)) on a pool of their own."""
     with CandidatePool(case, min(jobs, len(tasks))) as pool:
         return pool.run(tasks, echo, label)
@@ -291,9 +295,10 @@ def _start_params(base_params, effect_names):
 
 def _expected_cost(effect, last_time):
     """Sort key of a candidate fit, longest first: its previous round's time, else its
-    size (parameters it adds, the hysteresis and thermal states)."""
+    size (parameters it adds, the hysteresis, thermal and line states)."""
     cd = CANDIDATES[effect]
-    return -(last_time.get(effect) or (len(cd.free) + 2 * cd.hysteresis + 4 * cd.thermal)
+    return -(last_time.get(effect) or (len(cd.free) + 2 * cd.hysteresis + 4 * cd.thermal
+                                          + 2 * cd.line)
              * 1e-3)
 
 
@@ -332,7 +337,8 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             for e in sorted(remaining, key=lambda e: _expected_cost(e, times)):
                 free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
                 states = (current.hysteresis or CANDIDATES[e].hysteresis,
-                          current.thermal or CANDIDATES[e].thermal)
+                          current.thermal or CANDIDATES[e].thermal,
+                          current.line or CANDIDATES[e].line)
                 tasks[e] = (free, _start_params(current.params, [e]), states, nuis_vec,
                             scales_of(current.effects + [e]), current.eval)
             label = f"round {len(rounds) + 1}"

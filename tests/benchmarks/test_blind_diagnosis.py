@@ -12,6 +12,7 @@ full targets, which it does not all meet yet):
 * the plant with no effect: nothing selected, and nothing left above the noise floor;
 * the plant with the air's heat exchange (thermal; outside the library until its
   ``thermal`` candidate): thermal selected, nothing else;
+* the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected;
 * no case selects more than one effect that its plant does not have (a regression guard
   at today's level, where Stribeck friction is also taken for hysteresis; the issue asks
   for none).
@@ -34,8 +35,12 @@ def outcomes():
 
 #: comparable magnitudes outside the 25 % target today, with the error they may reach:
 #: case15's plant draws its bladder's rest angle (0.39 rad) apart from its braid's, which
-#: the library's bladder follows (0.44 rad); its stiffness comes out 30 % high
-KNOWN_MAGNITUDE_MISSES = {"case15_bladder": 0.35}
+#: the library's bladder follows (0.44 rad); its stiffness comes out 30 % high. The supply
+#: lines (cases 4, 7, 10): the library's inlet is an ISO 6358 orifice, the plant's laminar;
+#: matched at the settled sag of one choked valve, the orifice refills faster at small sags
+#: (flow ~ sqrt of the sag, not linear), so the fitted droop comes out about 3x the plant's
+KNOWN_MAGNITUDE_MISSES = {"case15_bladder": 0.35, "case04_supply_line": 2.2,
+                          "case07_hysteresis+supply_line": 2.4, "case10_supply_line": 2.4}
 
 
 def test_magnitudes_of_comparable_effects(outcomes):
@@ -43,6 +48,13 @@ def test_magnitudes_of_comparable_effects(outcomes):
     assert len(mags) >= 10, outcomes   # most cases selected their comparable effect
     for name, m in mags:
         assert m["rel_error"] <= KNOWN_MAGNITUDE_MISSES.get(name, MAGNITUDE_TOL), (name, m)
+
+
+def test_supply_line_plants_select_the_line(outcomes):
+    found = {name: chk for name, chk in outcomes.items() if "supply_line" in name}
+    assert len(found) == 3
+    for name, chk in found.items():
+        assert "supply_line" in chk["selected"], (name, chk)
 
 
 def test_second_round_plants_select_their_counterpart_alone(outcomes):
