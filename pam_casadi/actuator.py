@@ -25,6 +25,10 @@ so ``z_i`` tends to ``H sign(dk_i/dt)`` within a contraction change ``delta`` af
 reversal (``H = hysteresis_n``, ``delta = hysteresis_width``); with ``H = 0`` it stays 0.
 With ``hysteresis_pressure_driven = 1`` the same states follow the muscle's pressure instead
 (:func:`hysteresis_rate`): a static branch difference of loading against unloading.
+
+The *thermal variant* (8 states) adds each muscle's air temperature, the *line variant* (7
+states, 9 with the thermal ones) the supply line's pressure (:func:`line_rate`); both carry
+the hysteresis states (:func:`variant_flags`).
 """
 from dataclasses import dataclass
 from functools import lru_cache
