@@ -22,7 +22,9 @@ held-out experiments as evaluated. A candidate is *significant* when
 4. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
    something else) and its fit converged.
 
-Candidates are ranked by their cross-validated RMS ratio.
+Candidates are ranked by their cross-validated RMS ratio. After a round, a candidate that
+showed no sign of its effect (pooled cross-validated ratio <= 1 and no signal cut by
+:data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round (:func:`worth_refitting`).
 """
 import multiprocessing as mp
 import os
@@ -44,6 +46,10 @@ from .crossval import leave_one_out, paired_improvement, pooled_rms
 #: the cut of the cross-validated RMS on the signal an effect helps most that counts as
 #: practical (10 %)
 PRACTICAL_GAIN = 0.10
+#: a candidate is refitted in the next round only if this round it cut the pooled
+#: cross-validated RMS at all, or that of one signal by at least this much (5 %: half the
+#: practical gain); see :func:`worth_refitting`
+SCREEN_SIGNAL_GAIN = 0.05
 
 
 def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None):
@@ -214,6 +220,20 @@ def compare(base, cand, effect, explained_sd=0.0):
             "at_bound": at_bound, "converged": converged}
 
 
+def worth_refitting(score):
+    """Whether a candidate's scores of one round earn it a fit in the next.
+
+    A candidate whose fit made the cross-validated RMS worse (pooled ratio <= 1) and cut no
+    signal's by :data:`SCREEN_SIGNAL_GAIN` showed no sign of its effect: adding another
+    effect first rarely turns that around (it would take the two to mask each other), and
+    its fit would cost as much as one that did. It keeps its last scores, marked
+    ``screened_after`` (the round), and cannot be selected any more.
+    """
+    gains = [v for v in score["cv_ratio_per_signal"].values() if np.isfinite(v)]
+    return bool(score["cv_ratio"] > 1.0
+                or (gains and max(gains) >= 1.0 + SCREEN_SIGNAL_GAIN))
+
+
 def _at_bound(name, value, off):
     """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value."""
     lo, hi = SPEC_BY_NAME[name].bounds
@@ -381,6 +401,14 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             # the same parameters with another law (hysteresis in k or in p) are exclusive
             taken = set(CANDIDATES[best].free)
             remaining = [e for e in remaining if not taken & set(CANDIDATES[e].free)]
+            for e in remaining:
+                if e in scores and not worth_refitting(scores[e][0]):
+                    last[e]["screened_after"] = len(rounds)
+            screened = [e for e in remaining if last.get(e, {}).get("screened_after")]
+            remaining = [e for e in remaining if e not in screened]
+            if echo and screened:
+                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: not refitted "
+                     f"(no sign of their effect this round): {', '.join(screened)}")
             explained_sd = paired_improvement(baseline.cv[0], current.cv[0])["log_ratio_sd"]
             last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected), key=lambda e: -last[e]["cv_ratio"])
