@@ -30,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.blind_cases import COMPARABLE, build_cases, simulate_case  # noqa: E402
+from benchmarks.blind_cases import build_cases, simulate_case  # noqa: E402
 from benchmarks.independent_plant import EFFECTS  # noqa: E402
 from identification.diagnosis import DiagnosisSettings, diagnose  # noqa: E402
 from identification.diagnosis.candidates import CANDIDATES  # noqa: E402

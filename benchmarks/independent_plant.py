@@ -22,8 +22,9 @@ Effects (other forms than :mod:`pam_casadi.effects`):
 
 ``stribeck_friction``
     ``T_f = [T_c + (T_s - T_c) exp(-(omega/omega_s)^2)] tanh(omega/omega_e) + b_v omega``
-    with ``omega_e =`` :data:`FRICTION_SPEED_RAD_S` (0.01 rad/s; library: Coulomb only,
-    tanh at 0.05 rad/s).
+    with ``omega_e =`` :data:`FRICTION_SPEED_RAD_S` (0.01 rad/s; library: Coulomb, or the
+    Tustin form ``(T_c + T_b exp(-|omega|/omega_s)) tanh(omega/omega_f)`` without a
+    viscous part, an exponential decay instead of this Gaussian one).
 ``hysteresis``
     Bouc-Wen in each muscle's force vs contraction: ``F_i -> F_i - z_i``, ``w = z/H``,
     ``dz/dt = (H/delta) [k' - beta |k'| |w|^(n-1) w - gamma k' |w|^n]``, ``|k'|`` smoothed
@@ -108,8 +109,9 @@ EFFECTS = {
         "settings": {"coulomb_nm": ("N m", 0.5, 2.5), "static_nm": ("N m", 0.6, 5.0),
                      "stribeck_speed_rad_s": ("rad/s", 0.05, 0.3),
                      "viscous_nm_s": ("N m s/rad", 0.02, 0.2)},
-        "key": ("coulomb_nm", "coulomb_friction",
-                "library friction_nm [N m] vs the Coulomb (sliding) level T_c")},
+        "key": ("coulomb_nm", "stribeck_friction",
+                "library friction_nm [N m] (the sliding level of its Tustin-form Stribeck "
+                "law) vs the Coulomb (sliding) level T_c")},
     "hysteresis": {
         "description": "Bouc-Wen force hysteresis vs contraction in each muscle",
         "settings": {"amplitude_n": ("N", 10.0, 40.0), "width": ("-", 0.001, 0.005),

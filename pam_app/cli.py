@@ -31,10 +31,12 @@ def cmd_params(args):
     if args.json:
         print(params.to_json())
         return 0
-    print(f"{'name':16s} {'value':>14s}  {'unit':11s} source")
+    wn = max(len(n) for n in NAMES)
+    wu = max(len(SPEC_BY_NAME[n].unit) for n in NAMES)
+    print(f"{'name':{wn}s} {'value':>14s}  {'unit':{wu}s} source")
     for n in NAMES:
         s = SPEC_BY_NAME[n]
-        print(f"{n:16s} {params[n]:14.6g}  {s.unit:11s} {s.source}")
+        print(f"{n:{wn}s} {params[n]:14.6g}  {s.unit:{wu}s} {s.source}")
     return 0
 
 

@@ -2,8 +2,9 @@
 
 The effect library in a seeded random order (trial ``i`` gets ``EFFECT_ORDER[i]``: the first
 round's ten effects in their order of seed 2026, then the second round's in an order of
-seed 2027, the third's of seed 2028, the fourth's (the supply line) of seed 2029, so that
-adding effects leaves every earlier trial as it was), its
+seed 2027, the third's of seed 2028, the fourth's (the supply line) of seed 2029, the
+fifth's (the Stribeck friction) of seed 2030, so that adding effects leaves every earlier
+trial as it was), its
 magnitude drawn by :func:`pam_casadi.effects.draw` from ``default_rng(100 + i)``, the ten
 ``mix`` experiments of ``pam synth`` at 2 ms with :data:`NOISE`. Used by the tests and by
 ``benchmarks/bench_diagnosis.py --sweep``, so both run the same trials.
@@ -22,14 +23,19 @@ FIRST_ROUND = ("coulomb_friction", "dead_volume", "force_scale", "hysteresis", "
 SECOND_ROUND = ("damping_asymmetry", "thermal")
 #: the third round's (issue 12: the bladder and the static branch difference)
 THIRD_ROUND = ("force_hysteresis", "passive_elasticity")
+#: the fourth round's (the supply line) and the fifth's (the Stribeck friction)
+FOURTH_ROUND = ("supply_line",)
+FIFTH_ROUND = ("stribeck_friction",)
 EFFECT_ORDER = ([str(e) for e in np.random.default_rng(2026).permutation(sorted(FIRST_ROUND))]
                 + [str(e) for e in np.random.default_rng(2027).permutation(
                     sorted(SECOND_ROUND))]
                 + [str(e) for e in np.random.default_rng(2028).permutation(
                     sorted(THIRD_ROUND))]
                 + [str(e) for e in np.random.default_rng(2029).permutation(
-                    sorted(set(EFFECTS) - set(FIRST_ROUND) - set(SECOND_ROUND)
-                           - set(THIRD_ROUND)))])
+                    sorted(FOURTH_ROUND))]
+                + [str(e) for e in np.random.default_rng(2030).permutation(
+                    sorted(FIFTH_ROUND))])
+assert sorted(EFFECT_ORDER) == sorted(EFFECTS)
 
 #: sensor noise of the trial plants (standard deviations): an encoder of 0.02 deg,
 #: pressure transducers of 0.5 kPa (0.1 % of a 0-600 kPa range), force gauges of 2 N

@@ -169,8 +169,19 @@ def supply_pressure(w, prm):
 
 
 def friction_torque(omega, prm):
-    """Coulomb friction of the joint, smooth sign: ``T_f tanh(omega / omega_f)`` [N m]."""
-    return prm["friction_nm"] * ca.tanh(omega / prm["friction_speed_rad_s"])
+    """Friction torque of the joint [N m]: Coulomb with a Stribeck excess at low speed (the
+    Tustin form), smooth sign::
+
+        T_f = (T_c + T_b exp(-|omega| / omega_s)) tanh(omega / omega_f)
+
+    ``T_c = friction_nm`` the sliding level, ``T_b = friction_breakaway_nm`` the excess at
+    rest (static friction ``T_c + T_b``), ``omega_s = friction_stribeck_speed_rad_s``,
+    ``omega_f = friction_speed_rad_s`` the smooth sign's width (the presliding range);
+    ``T_b = 0`` (the default) is Coulomb friction alone.
+    """
+    level = prm["friction_nm"] + prm["friction_breakaway_nm"] * ca.exp(
+        -ca.fabs(omega) / prm["friction_stribeck_speed_rad_s"])
+    return level * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
 def hysteresis_rate(z, k_dot, prm, p_dot=0.0):

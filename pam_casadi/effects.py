@@ -103,6 +103,11 @@ EFFECTS = {e.name: e for e in [
            "restriction (values: settled droop with one choked filling valve [kPa], line "
            "volume [l])", "kPa, l", ("supply_line_droop_pa", "supply_line_volume_m3"),
            (10.0, 60.0), 2, to_si=(1e3, 1e-3)),
+    # the fifth round (issue 12), after the fourth (pam_app.trials keeps their order)
+    Effect("stribeck_friction", "joint friction with a Stribeck excess at low speed, "
+           "(T_c + T_b exp(-|w| / 0.1 rad/s)) tanh(w / w_f) (values: sliding level T_c "
+           "[N m][, excess T_b [N m][, the sign's width w_f [rad/s]]])", "N m, N m, rad/s",
+           ("friction_nm", "friction_breakaway_nm", "friction_speed_rad_s"), (0.5, 2.5), 3),
 ]}
 
 
@@ -113,7 +118,8 @@ def draw(name, rng):
     sign. ``force_scale`` draws its pressure dependence s1 (0.2-0.4 per MPa, either sign)
     with s0 = 1 - 0.3 s1 (the scale is 1 near 300 kPa: a pure pressure dependence, the
     paper's suspicion); ``sensor_offset`` draws both sensors' offsets independently;
-    ``supply_line`` its volume uniform in 0.1-1 l.
+    ``supply_line`` its volume uniform in 0.1-1 l; ``stribeck_friction`` its excess
+    0.2-1 times the sliding level and its sign's width uniform in 0.01-0.05 rad/s.
     """
     eff = EFFECTS[name]
     lo, hi = eff.plausible
@@ -126,6 +132,9 @@ def draw(name, rng):
         return [float(rng.choice([-1, 1]) * rng.uniform(0.005, hi))]
     if name == "supply_line":
         return [float(rng.uniform(lo, hi)), float(rng.uniform(0.1, 1.0))]
+    if name == "stribeck_friction":
+        t_c = float(rng.uniform(lo, hi))
+        return [t_c, t_c * float(rng.uniform(0.2, 1.0)), float(rng.uniform(0.01, 0.05))]
     return [float(rng.uniform(lo, hi))]
 
 

@@ -83,7 +83,9 @@ SPECS = [
     ParamSpec("friction_nm", "N m", "Coulomb friction torque of the joint (smooth sign)",
               "0: the paper neglects friction", (0.0, 20.0)),
     ParamSpec("friction_speed_rad_s", "rad/s", "speed scale of the friction's smooth sign, "
-              "T_f = friction_nm tanh(omega / friction_speed)", "0.05 rad/s", (1e-4, 1.0)),
+              "T_f = friction_nm tanh(omega / friction_speed) (the presliding range; bounded "
+              "below so the arm at rest stays non-stiff: J w_f / T_f > 0.1 ms up to 5 N m)",
+              "0.05 rad/s", (5e-3, 1.0)),
     ParamSpec("leak_C_m3_per_s_pa", "m3/(s Pa)", "sonic conductance of a leak from each "
               "muscle to the atmosphere (always open)", "0: no leak", (0.0, 1e-9)),
     ParamSpec("supply_droop_pa", "Pa", "drop of the supply pressure per filling valve "
@@ -175,6 +177,12 @@ SPECS += [
               "with one choked filling valve open: it sets the line's ISO 6358 inlet "
               "(used by the line model variant only; bounded below so the line's time "
               "constant stays above milliseconds)", "20 kPa", (2e3, 2e5)),
+    ParamSpec("friction_breakaway_nm", "N m", "Stribeck excess of the joint's friction at "
+              "rest over its sliding level: T_f = (friction_nm + T_b exp(-|omega| / "
+              "omega_s)) tanh(omega / friction_speed) (the Tustin form)",
+              "0: Coulomb friction only", (0.0, 20.0)),
+    ParamSpec("friction_stribeck_speed_rad_s", "rad/s", "speed omega_s over which the "
+              "Stribeck excess decays", "0.1 rad/s", (0.01, 2.0)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -202,6 +210,8 @@ _JSON_SCALARS = {
     "hysteresis_p_width_pa": "hysteresis_p_width_pa",
     "supply_line_volume_m3": "supply_line_volume_m3",
     "supply_line_droop_pa": "supply_line_droop_pa",
+    "friction_breakaway_nm": "friction_breakaway_nm",
+    "friction_stribeck_speed_rad_s": "friction_stribeck_speed_rad_s",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -216,7 +226,8 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "R_exhaust_factor", "subsonic_index_m", "heat_time_s",
                        "bladder_stiffness_n", "hysteresis_pressure_driven",
                        "hysteresis_p_width_pa", "supply_line_volume_m3",
-                       "supply_line_droop_pa"}
+                       "supply_line_droop_pa", "friction_breakaway_nm",
+                       "friction_stribeck_speed_rad_s"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
@@ -224,7 +235,7 @@ _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
                       "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5,
                       "hysteresis_p_width_pa": 2e4, "supply_line_volume_m3": 5e-4,
-                      "supply_line_droop_pa": 2e4}
+                      "supply_line_droop_pa": 2e4, "friction_stribeck_speed_rad_s": 0.1}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -373,6 +384,7 @@ def datasheet_parameters():
         "heat_time_s": 0.5, "bladder_stiffness_n": 0.0,
         "hysteresis_pressure_driven": 0.0, "hysteresis_p_width_pa": 2e4,
         "supply_line_volume_m3": 5e-4, "supply_line_droop_pa": 2e4,
+        "friction_breakaway_nm": 0.0, "friction_stribeck_speed_rad_s": 0.1,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -528,7 +540,9 @@ def parameters_from_json_dict(d, path="<json>"):
               ("hysteresis_p_width_pa", vals["hysteresis_p_width_pa"] > 0),
               ("supply_line_volume_m3", vals["supply_line_volume_m3"] > 0),
               ("supply_line_droop_pa", 0 < vals["supply_line_droop_pa"]
-               < vals["p_supply_pa"] - vals["p_atm_pa"])]
+               < vals["p_supply_pa"] - vals["p_atm_pa"]),
+              ("friction_breakaway_nm", vals["friction_breakaway_nm"] >= 0),
+              ("friction_stribeck_speed_rad_s", vals["friction_stribeck_speed_rad_s"] > 0)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

@@ -34,7 +34,11 @@ CRITERIA = {"significant": "decided on whole experiments (rows of a steady table
             "ratio above 1; by at least 10 % on the signal it helps most, and the held-out "
             "experiments' weighted RMS by 10 % too; by more than the half-width of the "
             "bootstrap 95 % interval of the improvement already explained by the effects "
-            "selected before it; no parameter on a bound of its range; fit converged",
+            "selected before it; no parameter on a bound of its range; fit converged. Of "
+            "two nested candidates (one's free parameters a subset of the other's) the "
+            "smaller is selected unless the larger cuts the cross-validated RMS by a "
+            "further 10 %; a candidate whose fit made the cross-validated RMS worse and cut "
+            "no signal's by 5 % is not refitted in the next round",
             "improvement": "baseline held-out weighted RMS / candidate's (relative to the "
             "model it extends)",
             "unexplained": "a signal's held-out RMSE at least 1.2 times the noise floor "

@@ -3,9 +3,10 @@
 Every candidate is an effect of :data:`pam_casadi.effects.EFFECTS`, switched on in the one
 model by freeing its parameters (``hysteresis`` and ``force_hysteresis`` also select the
 model's 6-state variant, ``thermal`` its 8-state variant, ``supply_line`` its line
-variant). Two candidates that free the same
-parameter with another law (``hysteresis`` in contraction, ``force_hysteresis`` in
-pressure) exclude each other: once one is selected the other is no longer tried.
+variant). Two candidates that free the same parameter with another law (``hysteresis`` in
+contraction, ``force_hysteresis`` in pressure; ``coulomb_friction`` and
+``stribeck_friction``) exclude each other: once one is selected the other is no longer
+tried.
 A steady-state table (settled final values after exhaust pulses) cannot show effects that
 act only while the arm moves or a valve fills; those are left out of its scope, by name.
 """
@@ -110,6 +111,15 @@ CANDIDATES = {c.effect: c for c in [
     Candidate("supply_line", ("supply_line_droop_pa", "supply_line_volume_m3"),
               {"supply_line_droop_pa": 5e3, "supply_line_volume_m3": 5e-4}, line=True,
               scale={"supply_line_droop_pa": 3e4, "supply_line_volume_m3": 5e-4}),
+    # with the sign's width free (the presliding range: a sharper sign than the default
+    # 0.05 rad/s); the Stribeck speed stays at its default (0.1 rad/s): with the excess
+    # near zero it is undetermined, and a free one would wander to a bound
+    Candidate("stribeck_friction",
+              ("friction_nm", "friction_breakaway_nm", "friction_speed_rad_s"),
+              {"friction_nm": 0.05, "friction_breakaway_nm": 0.05,
+               "friction_speed_rad_s": 0.05},
+              scale={"friction_nm": 1.0, "friction_breakaway_nm": 1.0,
+                     "friction_speed_rad_s": 0.05}),
 ]}
 
 
@@ -139,6 +149,8 @@ STEADY_BLIND = {
     "valve_delay": "a delayed pulse lasts as long, so it ends in the same rest state",
     "coulomb_friction": "acts only while the arm moves (and the table's rest states come "
                         "from the frictionless torque balance)",
+    "stribeck_friction": "acts only while the arm moves (and the table's rest states come "
+                         "from the frictionless torque balance)",
     "hysteresis": "its rest state depends on the path, which a table does not record",
     "leakage": "with a leak there is no rest state to compare: the muscles drain",
     "supply_droop": "acts only while a valve fills; the table's pulses only exhaust",

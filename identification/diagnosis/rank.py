@@ -22,9 +22,12 @@ held-out experiments as evaluated. A candidate is *significant* when
 4. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
    something else) and its fit converged.
 
-Candidates are ranked by their cross-validated RMS ratio. After a round, a candidate that
-showed no sign of its effect (pooled cross-validated ratio <= 1 and no signal cut by
-:data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round (:func:`worth_refitting`).
+Candidates are ranked by their cross-validated RMS ratio; of two nested candidates (one's
+free parameters a subset of the other's) the smaller is selected unless the larger cuts
+the cross-validated RMS by a further :data:`PRACTICAL_GAIN` (:func:`_parsimonious`).
+After a round, a candidate that showed no sign of its effect (pooled cross-validated ratio
+<= 1 and no signal cut by :data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round
+(:func:`worth_refitting`).
 """
 import multiprocessing as mp
 import os
@@ -234,6 +237,28 @@ def worth_refitting(score):
                 or (gains and max(gains) >= 1.0 + SCREEN_SIGNAL_GAIN))
 
 
+def _parsimonious(best, scores):
+    """``best``, or the significant candidate nested in it that predicts nearly as well.
+
+    A candidate nests in another when its free parameters are a strict subset of the
+    other's and neither switches the model's law (``coulomb_friction`` in
+    ``stribeck_friction``: Coulomb friction is the Stribeck law without its excess). The
+    larger one wins only if its cross-validated ratio exceeds the nested one's by the
+    practical gain (:data:`PRACTICAL_GAIN`); else the smaller set, which predicts as
+    well, is taken.
+    """
+    if best is None:
+        return None
+    big = CANDIDATES[best]
+    nested = [e for e in scores if scores[e][0]["significant"] and e != best
+              and not (CANDIDATES[e].switch or big.switch)
+              and set(CANDIDATES[e].free) < set(big.free)]
+    for e in sorted(nested, key=lambda e: len(CANDIDATES[e].free)):
+        if scores[best][0]["cv_ratio"] < (1.0 + PRACTICAL_GAIN) * scores[e][0]["cv_ratio"]:
+            return e
+    return best
+
+
 def _at_bound(name, value, off):
     """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value."""
     lo, hi = SPEC_BY_NAME[name].bounds
@@ -383,7 +408,8 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             fit_times.append({e: res[e]["time_s"] for e in tasks})
             for e in order:
                 last[e] = scores[e][0]
-            best = next((e for e in order if scores[e][0]["significant"]), None)
+            best = _parsimonious(next((e for e in order if scores[e][0]["significant"]),
+                                      None), scores)
             if best is None:
                 if echo:
                     echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: no further "

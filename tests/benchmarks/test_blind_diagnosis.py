@@ -13,9 +13,9 @@ full targets, which it does not all meet yet):
 * the plant with the air's heat exchange (thermal; outside the library until its
   ``thermal`` candidate): thermal selected, nothing else;
 * the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected;
-* no case selects more than one effect that its plant does not have (a regression guard
-  at today's level, where Stribeck friction is also taken for hysteresis; the issue asks
-  for none).
+* the Stribeck-friction plants (cases 1, 8, 11): the library's ``stribeck_friction``
+  selected and its sliding level within the 25 % (through the magnitude test);
+* no case selects an effect that its plant does not have.
 """
 import pytest
 
@@ -50,11 +50,14 @@ def test_magnitudes_of_comparable_effects(outcomes):
         assert m["rel_error"] <= KNOWN_MAGNITUDE_MISSES.get(name, MAGNITUDE_TOL), (name, m)
 
 
-def test_supply_line_plants_select_the_line(outcomes):
-    found = {name: chk for name, chk in outcomes.items() if "supply_line" in name}
+@pytest.mark.parametrize("plant_effect,library", [("supply_line", "supply_line"),
+                                                  ("stribeck_friction", "stribeck_friction")])
+def test_plants_select_their_library_law(plant_effect, library, outcomes):
+    # three plants each (4, 7, 10 and 1, 8, 11): the library's counterpart selected
+    found = {name: chk for name, chk in outcomes.items() if plant_effect in name}
     assert len(found) == 3
     for name, chk in found.items():
-        assert "supply_line" in chk["selected"], (name, chk)
+        assert library in chk["selected"], (name, chk)
 
 
 def test_second_round_plants_select_their_counterpart_alone(outcomes):
@@ -77,7 +80,7 @@ def test_thermal_plant_selects_thermal_alone(outcomes):
         assert chk["selected"] == ["thermal"], (name, chk)
 
 
-def test_at_most_one_false_effect(outcomes):
+def test_no_false_effect(outcomes):
     for name, chk in outcomes.items():
         false = [s for s in chk["selected"] if s not in chk["expected"]]
-        assert len(false) <= 1, (name, chk)
+        assert not false, (name, chk)

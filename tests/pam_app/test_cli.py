@@ -1,5 +1,6 @@
 """Command-line smoke tests and bad-input cases (exit status 2, clear message, no overwrite)."""
 import json
+import re
 import subprocess
 import sys
 
@@ -27,6 +28,9 @@ def test_params_json(capsys):
     assert rc == 0 and d["l0_m"] == 0.25 and len(d["force_poly"]["coefficients"]) == 21
     rc, out, _ = run(["params"], capsys)
     assert rc == 0 and "C_m3_per_s_pa" in out
+    # the columns line up whatever the names' lengths: each value ends at one column
+    ends = {re.match(r"(\S+)\s+(\S+)", ln).end(2) for ln in out.splitlines()}
+    assert len(ends) == 1, ends
 
 
 def test_simulate_writes_trace_and_plot(tmp_path, capsys):

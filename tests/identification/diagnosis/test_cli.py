@@ -88,7 +88,8 @@ def test_table3_runs_and_reports(tmp_path):
     assert set(res["scope"]["not_tested"]) == {"valve_delay", "coulomb_friction",
                                                "hysteresis", "leakage", "supply_droop",
                                                "thermal", "damping_asymmetry",
-                                               "force_hysteresis", "supply_line"}
+                                               "force_hysteresis", "supply_line",
+                                               "stribeck_friction"}
     # the paper's p1 error grows with the opening time; the selected effect must explain
     # most of it on rows it was not fitted to
     trend = next(t for t in res["trend"] if t["model"] == "baseline"

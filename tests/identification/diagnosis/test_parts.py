@@ -28,7 +28,7 @@ def test_steady_tables_leave_out_what_they_cannot_show():
     ok, skipped = applicable(list(CANDIDATES), "steady", ["p1_final_kpa", "theta_final_deg"])
     assert {"valve_delay", "coulomb_friction", "hysteresis", "leakage",
             "supply_droop", "thermal", "damping_asymmetry", "force_hysteresis",
-            "supply_line"} == set(skipped)
+            "supply_line", "stribeck_friction"} == set(skipped)
     assert "passive_elasticity" in ok  # the bladder acts in every rest state
     ok, skipped = applicable(list(CANDIDATES), "traces", ["theta_deg"])
     assert list(skipped) == ["sensor_offset"]
