@@ -1,4 +1,9 @@
 """Errors that the command line reports as one clear message (exit status 2)."""
+import io
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
 
 
 class PamError(Exception):
@@ -34,3 +39,41 @@ class DataError(PamError):
 
 class SolverError(PamError):
     """A numerical solver failed; the message says what was tried."""
+
+
+@contextmanager
+def solver_dump_withheld():
+    """Hold back what CasADi writes to the standard error stream while the block runs: on a
+    failure it prints the failing function's inputs there (hundreds of numbers) before
+    raising, and the exception already says what failed. Both routes are held: file
+    descriptor 2 (its C++ code) and ``sys.stderr`` (its Python printing hook). If the block
+    raises, the held text is dropped; if it succeeds, it is written to the standard error
+    stream after all (warnings are not lost).
+    """
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no usable descriptor 2 (an embedding host): hold sys.stderr only
+        saved = None
+    py_err, held_py = sys.stderr, io.StringIO()
+    with tempfile.TemporaryFile() as held_fd:
+        if saved is not None:
+            os.dup2(held_fd.fileno(), 2)
+        sys.stderr = held_py
+        failed = False
+        try:
+            yield
+        except BaseException:
+            failed = True
+            raise
+        finally:
+            sys.stderr = py_err
+            if saved is not None:
+                os.dup2(saved, 2)
+                os.close(saved)
+            if not failed:
+                held_fd.seek(0)
+                text = held_fd.read().decode(errors="replace") + held_py.getvalue()
+                if text:
+                    sys.stderr.write(text)
+                    sys.stderr.flush()

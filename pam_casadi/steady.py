@@ -16,7 +16,7 @@ import numpy as np
 
 from . import muscle
 from .actuator import build_model, contractions, initial_state
-from .errors import SolverError
+from .errors import SolverError, solver_dump_withheld
 from .measurement import named, state_from_readings
 from .params import symbols
 from .simulate import Simulator
@@ -178,9 +178,14 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
     f = steady_table_function(table["t_open_s"], table["p1_initial_kpa"],
                               table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle)
     try:
-        y = np.array(f(params.vector()))
+        with solver_dump_withheld():
+            y = np.array(f(params.vector()))
     except RuntimeError as e:
-        raise SolverError(f"steady-state prediction failed: {str(e).splitlines()[-1]}") from None
+        last = str(e).splitlines()[-1]
+        why = ("the rest-state rootfinder did not converge for at least one row (the "
+               "parameters may give no torque balance in the muscles' range there, e.g. a "
+               "slack muscle)" if "rootfinder" in last else last)
+        raise SolverError(f"steady-state prediction failed: {why}") from None
     out = {c: np.array(v, float).copy() for c, v in table.items()}
     for j, c in enumerate(STEADY_OUTPUTS):
         out[c] = y[:, j]
