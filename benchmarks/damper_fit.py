@@ -21,8 +21,9 @@ steady error in units of each signal's reading resolution
 can remove, are a hundred times the overshoots' and would otherwise decide alone). Friction lets the arm stop
 anywhere its static torque stays below the friction, so with it both the overshoot's final
 angle and the steady rows come from simulation (4 s after the pulse; each row from its own
-initial pressures), not from the rootfinder. Prints JSON: each free set's values and the
-two overshoots against the plant's.
+initial pressures), not from the rootfinder; the same values are also simulated with a five
+times sharper sign. Prints JSON: each free set's values and the two overshoots against the
+plant's.
 """
 import json
 import sys
@@ -168,6 +169,10 @@ def main():
         "rootfinder": steady_rmse(predict_steady_table(table, base), table),
         "simulation": steady_rmse(steady_rows(table, base, sim), table)}
     r = fit_with_steady(FRICTION_SET, base, sim, table)
+    # the same values with a five times sharper sign (nearer true Coulomb friction)
+    sharp = base.replace(**r["values"]).replace(
+        friction_speed_rad_s=0.2 * base["friction_speed_rad_s"])
+    r["sharper_sign_overshoot_percent"] = overshoots(sharp, sim)
     out["fits"][" + ".join(FRICTION_SET) + " (with Table 3)"] = r
     print(f"{' + '.join(FRICTION_SET) + ' (with Table 3)':45s} " + ", ".join(
         f"T0 = {t}: {v:.1f} %" for t, v in r["overshoot_percent"].items()), file=sys.stderr)
