@@ -15,7 +15,9 @@ diagnosed by :func:`identification.diagnosis.diagnose` with the default settings
 * ``magnitude``: the key magnitude within 25 % of the plant's, where the forms are
   comparable (:data:`benchmarks.blind_cases.COMPARABLE`; how each is compared:
   ``EFFECTS[name]["key"]``);
-* ``cut3``: the held-out weighted error cut at least 3x;
+* ``cut3``: the held-out weighted error cut at least 3x; ``cut3_or_floor``: that, or the
+  selected model within the noise floor's 1.2x in every signal (the plant's effect then
+  left less than 3x to cut);
 * effects the library has no candidate for are expected to end in "unexplained structure
   remains" with nothing false selected (since the ``thermal`` candidate every drawn
   effect has a counterpart).
@@ -28,14 +30,17 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.blind_cases import build_cases, simulate_case  # noqa: E402
-from benchmarks.independent_plant import EFFECTS  # noqa: E402
+from benchmarks.independent_plant import BLADDER_KEY_CONTRACTIONS, EFFECTS  # noqa: E402
 from identification.diagnosis import DiagnosisSettings, diagnose  # noqa: E402
 from identification.diagnosis.candidates import CANDIDATES  # noqa: E402
 from pam_casadi import ActuatorModel, default_parameters  # noqa: E402
 from pam_casadi.experiment import Experiment  # noqa: E402
+from pam_casadi.muscle import bladder_force  # noqa: E402
 
 #: relative magnitude error allowed where the forms are comparable
 MAGNITUDE_TOL = 0.25
@@ -48,8 +53,22 @@ def experiments_of(cols):
     return [Experiment.from_columns(name, c) for name, c in cols.items()]
 
 
-def check_case(case, result):
-    """The case's checks (see the module docstring) from a diagnosis result dict."""
+def library_key(effect, values, params):
+    """The library's counterpart of the plant's key magnitude from the fitted ``values`` of
+    ``effect``: the first value, but for the bladder its force, RMS over the plant's
+    comparison contractions, by the library's own law on ``params``' rest angle."""
+    if effect == "passive_elasticity":
+        prm = params.replace(bladder_stiffness_n=float(values[0]))
+        force = [float(bladder_force(k, prm)) for k in BLADDER_KEY_CONTRACTIONS]
+        return float(np.sqrt(np.mean(np.square(force))))
+    return float(values[0])
+
+
+def check_case(case, result, params=None):
+    """The case's checks (see the module docstring) from a diagnosis result dict
+    (``params``: the nominal set the diagnosis started from, default
+    :func:`pam_casadi.default_parameters`)."""
+    params = default_parameters() if params is None else params
     expected = [EFFECTS[k["effect"]]["key"][1] for k in case["keys"]]
     in_library = [e for e in expected if e in CANDIDATES]
     selected = list(result["selected"])
@@ -69,14 +88,21 @@ def check_case(case, result):
     for k in case["keys"]:
         lib = EFFECTS[k["effect"]]["key"][1]
         if k["comparable"] and lib in values:
-            got = float(values[lib][0])
+            got = library_key(lib, values[lib], params)
             mags.append({"effect": k["effect"], "true": k["value"], "fitted": got,
-                         "rel_error": abs(got - k["value"]) / abs(k["value"])})
+                         "rel_error": abs(got - k["value"]) / abs(k["value"]),
+                         "fitted_values": list(values[lib])})
     out["magnitudes"] = mags
     out["magnitude"] = all(m["rel_error"] <= MAGNITUDE_TOL for m in mags)
     imp = (result.get("how_far") or {}).get("improvement")
     out["improvement"] = imp
     out["cut3"] = (imp is not None and imp >= CUT) if in_library else None
+    # an effect whose misfit is under 3x the noise leaves less than that to cut: then
+    # the selected model reaching the floor in every signal is all the data can show
+    floor = result.get("noise_floor") or {}
+    out["at_floor"] = bool(floor.get("signals")) and not floor.get("remains") and all(
+        v["ratio"] <= floor["ratio_threshold"] for v in floor["signals"].values())
+    out["cut3_or_floor"] = (bool(out["cut3"]) or out["at_floor"]) if in_library else None
     return out
 
 
@@ -87,7 +113,7 @@ def run_case(case, params, params_json, jobs=None):
     rep = diagnose(ActuatorModel(params), experiments_of(cols),
                    DiagnosisSettings(jobs=jobs), source=case["name"], progress=None)
     result = rep.to_json()
-    return result, check_case(case, result), time.perf_counter() - t0
+    return result, check_case(case, result, params), time.perf_counter() - t0
 
 
 def main(argv=None):
@@ -107,14 +133,15 @@ def main(argv=None):
                          f"({100 * m['rel_error']:.0f} %)" for m in chk["magnitudes"])
         imp = chk["improvement"]
         flags = " ".join(f"{k}={'ok' if chk[k] else ('-' if chk[k] is None else 'MISS')}"
-                         for k in ("first", "no_false", "magnitude", "cut3"))
+                         for k in ("first", "no_false", "magnitude", "cut3",
+                                    "cut3_or_floor"))
         print(f"{case['name']:36s} selected {','.join(chk['selected']) or 'none':28s} "
               f"x{imp if imp is None else round(imp, 2)}; {mags or '-'}; "
               f"unexplained={chk['unexplained']}; {flags} ({dt:.0f} s)", flush=True)
+    keys = ("first", "no_false", "magnitude", "cut3", "cut3_or_floor")
     summary = {k: sum(bool(r["checks"][k]) for r in rows if r["checks"][k] is not None)
-               for k in ("first", "no_false", "magnitude", "cut3")}
-    summary["of"] = {k: sum(r["checks"][k] is not None for r in rows)
-                     for k in ("first", "no_false", "magnitude", "cut3")}
+               for k in keys}
+    summary["of"] = {k: sum(r["checks"][k] is not None for r in rows) for k in keys}
     print("summary: " + ", ".join(f"{k} {v}/{summary['of'][k]}" for k, v in summary.items()
                                   if k != "of"))
     if a.out:

@@ -101,6 +101,9 @@ SLIP_EXPONENT = 20
 BLADDER_STEP = 1e-6
 #: Gauge pressure [Pa] at which a laminar leak and the library's orifice leak are matched.
 LEAK_MATCH_GAUGE_PA = 3e5
+#: Contractions [-] over which a bladder's force is compared with the library's: those the
+#: muscles pass in the mix experiments (theta from -35 to +2 deg about k0 = 10.8 %).
+BLADDER_KEY_CONTRACTIONS = np.linspace(0.04, 0.18, 29)
 
 EFFECTS = {
     "stribeck_friction": {
@@ -147,8 +150,10 @@ EFFECTS = {
         "settings": {"stiffness_n": ("N", 10.0, 40.0), "c01_share": ("-", 0.2, 0.6),
                      "alpha0_rad": ("rad", 0.38, 0.48)},
         "key": ("stiffness_n", "passive_elasticity",
-                "library bladder_stiffness_n E = pi D0 t G [N] vs the plant's A_w G (the "
-                "small-strain shear modulus 2 (C10 + C01) times the wall section)")},
+                "the bladder's force [N], RMS over the contractions the experiments pass "
+                "(4-18 %): the library's (neo-Hookean, its fitted E on the force law's rest "
+                "angle) vs the plant's (Mooney-Rivlin on its own rest angle); the material "
+                "constants E and A_w G are not comparable across two rest geometries")},
     "branch_hysteresis": {
         "description": "Maxwell-slip hysteresis of each muscle's force vs its pressure",
         "settings": {"amplitude_n": ("N", 5.0, 25.0), "width_kpa": ("kPa", 5.0, 30.0)},
@@ -207,7 +212,7 @@ def draw(name, rng):
 def key_magnitude(name, settings, params_json):
     """The magnitude to compare with the library's candidate (``EFFECTS[name]["key"]``),
     in the library's units (friction N m, hysteresis N, delay s, droop kPa, leak
-    m3/(s Pa), thermal s, offsets kPa, factors -)."""
+    m3/(s Pa), thermal s, bladder force N, offsets kPa, factors -)."""
     s = settings
     if name == "hysteresis":
         return s["amplitude_n"] * (s["beta"] + s["gamma"]) ** (-1.0 / s["n"])
@@ -217,6 +222,10 @@ def key_magnitude(name, settings, params_json):
         ref = ReferenceModel(params_json)
         p_up = ref.pa + LEAK_MATCH_GAUGE_PA
         return s["G_m3_per_s_pa"] * LEAK_MATCH_GAUGE_PA / (p_up * ref.phi(ref.pa / p_up))
+    if name == "bladder":
+        plant = IndependentPlant(params_json, {"bladder": s})
+        force = [plant.bladder_force(k) for k in BLADDER_KEY_CONTRACTIONS]
+        return float(np.sqrt(np.mean(np.square(force))))
     return s[EFFECTS[name]["key"][0]]
 
 

@@ -274,6 +274,43 @@ def _groups(data, rows, by):
     return [(name, rows[s]) for name, s in bands if s.any()]
 
 
+def repeatability_kpa(data, rows, degree=3):
+    """The pulse table's own scatter [kPa] per rest length: what no deterministic model of
+    the rise can undercut.
+
+    Within one test, contraction and pulse width, the rise is a smooth function of the
+    pressure before the pulse; a polynomial of ``degree`` in ``p_before_kpa`` is fitted to
+    each such group (with more than ``degree + 3`` pulses) and the residuals, scaled by
+    ``sqrt(n / (n - degree - 1))`` for the fitted coefficients, pooled per rest length
+    (RMS). What remains is the pulse-to-pulse variation of the rig itself (the valve's
+    opening, the supply's ripple): a model fitted to other muscles cannot be expected
+    below it.
+
+    Returns
+    -------
+    dict
+        ``{rest length [m]: scatter [kPa]}`` for the lengths with such groups.
+    """
+    rows = np.asarray(rows, int)
+    l0, k, ms = (data[c][rows] for c in ("rest_length_m", "contraction", "pulse_ms"))
+    test = data["test"][rows] if "test" in data else np.zeros(rows.size)
+    p_before = data["p_before_kpa"][rows]
+    rise = data["p_after_kpa"][rows] - p_before
+    keys = np.stack([l0, k, ms, test.astype(float)], axis=1)
+    out = {}
+    for length in np.unique(l0):
+        res = []
+        for key in np.unique(keys[l0 == length], axis=0):
+            s = np.all(keys == key, axis=1)
+            n = int(s.sum())
+            if n > degree + 3:
+                c = np.polyfit(p_before[s], rise[s], degree)
+                res.append((rise[s] - np.polyval(c, p_before[s])) * np.sqrt(n / (n - degree - 1)))
+        if res:
+            out[float(length)] = float(np.sqrt(np.mean(np.concatenate(res) ** 2)))
+    return out
+
+
 def candidate_name(law, flow_form):
     """``"reference+dead"`` or ``"reference+dead, iso6358-2"``: a volume law and flow form."""
     return law if flow_form == "iso6358-1" else f"{law}, {flow_form}"
@@ -324,6 +361,7 @@ def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_F
     final = fit_pulses(data, rows, out[chosen]["volume_law"], start, out[chosen]["flow_form"])
     return {"laws": out, "chosen": chosen, "fit": final, "n_rows": int(rows.size),
             "n_left_out": int(len(data["p_before_kpa"]) - rows.size),
+            "repeatability_kpa": repeatability_kpa(data, rows),
             "time_s": time.perf_counter() - t0}
 
 
@@ -350,8 +388,26 @@ def format_report(res):
                      f"{worst['rmse_kpa']:.2f} ({worst['held_out']}) | "
                      f"{', '.join(hits) or 'none'} |")
     lines += ["", "Target: with a whole rest length held out, rise within 4 kPa RMSE and no "
-              "fitted constant on a bound.", "",
-              f"## {res['chosen']}, fitted to all pulses (RMSE {fit.rmse_kpa:.2f} kPa)", "",
+              "fitted constant on a bound.", ""]
+    floor = res.get("repeatability_kpa") or {}
+    if floor:
+        lines += [f"## {res['chosen']}, each rest length held out in turn", "",
+                  "The table's own scatter: the rise about a smooth curve (cubic in the "
+                  "pressure before) within each test, contraction and pulse width, which no "
+                  "model of the rise can undercut; the model's systematic part is what its "
+                  "held-out RMSE has above it (in quadrature).", "",
+                  "| rest length held out | held-out RMSE [kPa] | the table's scatter [kPa] "
+                  "| systematic part [kPa] |", "| --- | --- | --- | --- |"]
+        for f in res["laws"][res["chosen"]]["length"]["folds"]:
+            l0 = float(f["held_out"].split("=")[1].split()[0])
+            sc = floor.get(l0)
+            if sc is None:
+                continue
+            sys_part = np.sqrt(max(f["rmse_kpa"] ** 2 - sc ** 2, 0.0))
+            lines.append(f"| {f['held_out']} | {f['rmse_kpa']:.2f} | {sc:.2f} | "
+                         f"{sys_part:.2f} |")
+        lines.append("")
+    lines += [f"## {res['chosen']}, fitted to all pulses (RMSE {fit.rmse_kpa:.2f} kPa)", "",
               "| rig constant | value | std error |", "| --- | --- | --- |"]
     units = {"C_m3_per_s_pa": "m3/(s Pa)", "p_supply_pa": "Pa", "t_lost_s": "s", "b_critical": "-",
              "dead_volume_m3": "m3", "subsonic_index_m": "-"}

@@ -120,14 +120,24 @@ def muscle_flows(p_abs, temp_rel, w_fill, w_exhaust, prm, p_supply, flow_scale=1
             (-leak * q_out, t_wall)]
 
 
+def line_inlet_arguments(prm):
+    """The line inlet's constants for :func:`pam_casadi.valve.signed_flow` after its
+    conductance: the valves' critical ratio and temperatures, the inlet's own subsonic
+    index ``supply_line_index_m`` (0.5: an orifice; 1: flow proportional to the sag near
+    the source, ``phi ~ 2 (1 - r) / (1 - b)``, as a laminar line or a regulator's droop)."""
+    return (prm["b_critical"], prm["T0_K"], prm["T1_K"], valve.LAMINAR_RATIO,
+            prm["supply_line_index_m"])
+
+
 def line_inlet_conductance(prm):
     """Sonic conductance [m3/(s Pa)] of the supply line's inlet (the line variant): the
-    ISO 6358 restriction from the source ``P_s = p_supply_pa`` into the line that lets one
-    choked filling valve (conductance ``C``) settle the line ``d = supply_line_droop_pa``
-    below the source, ``C_L P_s phi(1 - d / P_s) = C (P_s - d)``."""
+    ISO 6358-2 restriction (subsonic index ``supply_line_index_m``) from the source
+    ``P_s = p_supply_pa`` into the line that lets one choked filling valve (conductance
+    ``C``) settle the line ``d = supply_line_droop_pa`` below the source,
+    ``C_L P_s phi(1 - d / P_s) = C (P_s - d)``."""
     ps, d = prm["p_supply_pa"], prm["supply_line_droop_pa"]
     phi = valve.flow_function(1 - d / ps, prm["b_critical"], valve.LAMINAR_RATIO,
-                              prm["subsonic_index_m"])
+                              prm["supply_line_index_m"])
     return prm["C_m3_per_s_pa"] * (ps - d) / (ps * phi)
 
 
@@ -141,8 +151,8 @@ def line_rate(line_rel, drawn, prm):
     with normal flows [m3/s] (``q_drawn`` signed: a muscle above the line refills it).
     """
     ps = prm["p_supply_pa"]
-    args = valve_arguments(prm)
-    q_in = valve.signed_flow(ps, ps + line_rel, line_inlet_conductance(prm), *args[1:])
+    q_in = valve.signed_flow(ps, ps + line_rel, line_inlet_conductance(prm),
+                             *line_inlet_arguments(prm))
     return prm["p_atm_pa"] * (q_in - drawn) / prm["supply_line_volume_m3"]
 
 

@@ -45,7 +45,8 @@ class Effect:
         if self.name == "sensor_offset" and len(values) == 1:
             values = values * 2
         out = {}
-        factors = self.to_si if isinstance(self.to_si, tuple) else (self.to_si,) * 2
+        factors = (self.to_si if isinstance(self.to_si, tuple)
+                   else (self.to_si,) * len(self.params))
         for p, v, f in zip(self.params, values, factors):
             v = float(v) * f
             lo, hi = SPEC_BY_NAME[p].bounds
@@ -101,8 +102,9 @@ EFFECTS = {e.name: e for e in [
            ("hysteresis_n",), (5.0, 25.0)),
     Effect("supply_line", "supply line with its own volume, fed through an ISO 6358 inlet "
            "restriction (values: settled droop with one choked filling valve [kPa], line "
-           "volume [l])", "kPa, l", ("supply_line_droop_pa", "supply_line_volume_m3"),
-           (10.0, 60.0), 2, to_si=(1e3, 1e-3)),
+           "volume [l][, the inlet's subsonic index (0.5 orifice, 1 laminar)])", "kPa, l, -",
+           ("supply_line_droop_pa", "supply_line_volume_m3", "supply_line_index_m"),
+           (10.0, 60.0), 3, to_si=(1e3, 1e-3, 1.0)),
     # the fifth round (issue 12), after the fourth (pam_app.trials keeps their order)
     Effect("stribeck_friction", "joint friction with a Stribeck excess at low speed, "
            "(T_c + T_b exp(-|w| / 0.1 rad/s)) tanh(w / w_f) (values: sliding level T_c "

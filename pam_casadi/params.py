@@ -183,6 +183,11 @@ SPECS += [
               "0: Coulomb friction only", (0.0, 20.0)),
     ParamSpec("friction_stribeck_speed_rad_s", "rad/s", "speed omega_s over which the "
               "Stribeck excess decays", "0.1 rad/s", (0.01, 2.0)),
+    ParamSpec("supply_line_index_m", "-", "subsonic index m of the supply line's inlet "
+              "restriction, phi = [1 - ((r - b)/(1 - b))^2]^m (ISO 6358-2): 0.5 an orifice, "
+              "1 a flow proportional to the sag near the source (a laminar line, a "
+              "regulator's linear droop; used by the line model variant only)",
+              "0.5: an ISO 6358-1 orifice", (0.3, 1.5)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -212,6 +217,7 @@ _JSON_SCALARS = {
     "supply_line_droop_pa": "supply_line_droop_pa",
     "friction_breakaway_nm": "friction_breakaway_nm",
     "friction_stribeck_speed_rad_s": "friction_stribeck_speed_rad_s",
+    "supply_line_index_m": "supply_line_index_m",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -227,7 +233,7 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "bladder_stiffness_n", "hysteresis_pressure_driven",
                        "hysteresis_p_width_pa", "supply_line_volume_m3",
                        "supply_line_droop_pa", "friction_breakaway_nm",
-                       "friction_stribeck_speed_rad_s"}
+                       "friction_stribeck_speed_rad_s", "supply_line_index_m"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
@@ -235,7 +241,8 @@ _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "hysteresis_width": 0.002, "braid_alpha0_rad": 0.4398,
                       "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5,
                       "hysteresis_p_width_pa": 2e4, "supply_line_volume_m3": 5e-4,
-                      "supply_line_droop_pa": 2e4, "friction_stribeck_speed_rad_s": 0.1}
+                      "supply_line_droop_pa": 2e4, "friction_stribeck_speed_rad_s": 0.1,
+                      "supply_line_index_m": 0.5}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -385,6 +392,7 @@ def datasheet_parameters():
         "hysteresis_pressure_driven": 0.0, "hysteresis_p_width_pa": 2e4,
         "supply_line_volume_m3": 5e-4, "supply_line_droop_pa": 2e4,
         "friction_breakaway_nm": 0.0, "friction_stribeck_speed_rad_s": 0.1,
+        "supply_line_index_m": 0.5,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -542,7 +550,8 @@ def parameters_from_json_dict(d, path="<json>"):
               ("supply_line_droop_pa", 0 < vals["supply_line_droop_pa"]
                < vals["p_supply_pa"] - vals["p_atm_pa"]),
               ("friction_breakaway_nm", vals["friction_breakaway_nm"] >= 0),
-              ("friction_stribeck_speed_rad_s", vals["friction_stribeck_speed_rad_s"] > 0)]
+              ("friction_stribeck_speed_rad_s", vals["friction_stribeck_speed_rad_s"] > 0),
+              ("supply_line_index_m", 0 < vals["supply_line_index_m"] <= 2)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

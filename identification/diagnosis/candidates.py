@@ -66,7 +66,8 @@ class Candidate:
         if self.effect == "supply_droop":
             return [v["supply_droop_pa"] / 1e3]
         if self.effect == "supply_line":
-            return [v["supply_line_droop_pa"] / 1e3, v["supply_line_volume_m3"] * 1e3]
+            return [v["supply_line_droop_pa"] / 1e3, v["supply_line_volume_m3"] * 1e3,
+                    v["supply_line_index_m"]]
         if self.effect == "hysteresis":
             return [v["hysteresis_n"], v["hysteresis_width"]]
         if self.effect == "force_hysteresis":
@@ -108,9 +109,14 @@ CANDIDATES = {c.effect: c for c in [
               ("traces", "steady"), scale={"bladder_stiffness_n": 30.0}),
     Candidate("force_hysteresis", ("hysteresis_n",), {"hysteresis_n": 2.0}, hysteresis=True,
               scale={"hysteresis_n": 20.0}, switch={"hysteresis_pressure_driven": 1.0}),
-    Candidate("supply_line", ("supply_line_droop_pa", "supply_line_volume_m3"),
-              {"supply_line_droop_pa": 5e3, "supply_line_volume_m3": 5e-4}, line=True,
-              scale={"supply_line_droop_pa": 3e4, "supply_line_volume_m3": 5e-4}),
+    # the inlet's index free: an orifice (0.5) and a laminar line or a regulator's linear
+    # droop (1) refill the line differently at small sags, which sets the fitted droop
+    Candidate("supply_line",
+              ("supply_line_droop_pa", "supply_line_volume_m3", "supply_line_index_m"),
+              {"supply_line_droop_pa": 5e3, "supply_line_volume_m3": 5e-4,
+               "supply_line_index_m": 0.5}, line=True,
+              scale={"supply_line_droop_pa": 3e4, "supply_line_volume_m3": 5e-4,
+                     "supply_line_index_m": 0.5}),
     # with the sign's width free (the presliding range: a sharper sign than the default
     # 0.05 rad/s); the Stribeck speed stays at its default (0.1 rad/s): with the excess
     # near zero it is undetermined, and a free one would wander to a bound

@@ -5,14 +5,16 @@ these tests hold the diagnosis to (the README's table gives every case against t
 full targets, which it does not all meet yet):
 
 * a magnitude the library reports for an effect whose form is comparable with the
-  plant's lies within 25 % of the plant's key magnitude, but for the misses listed in
-  :data:`KNOWN_MAGNITUDE_MISSES` (held at the error they reach today);
+  plant's lies within 25 % of the plant's key magnitude, in every case;
 * the second round's plants (a Mooney-Rivlin bladder, a Maxwell-slip branch hysteresis in
   pressure): the library's counterpart selected, nothing else;
 * the plant with no effect: nothing selected, and nothing left above the noise floor;
 * the plant with the air's heat exchange (thermal; outside the library until its
   ``thermal`` candidate): thermal selected, nothing else;
-* the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected;
+* the held-out error cut 3x, or the selected model at the noise floor in every signal,
+  in every case with a library counterpart but those of :data:`KNOWN_CUT_MISSES`;
+* the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected (its
+  droop within the 25 % through the magnitude test);
 * the Stribeck-friction plants (cases 1, 8, 11): the library's ``stribeck_friction``
   selected and its sliding level within the 25 % (through the magnitude test);
 * no case selects an effect that its plant does not have.
@@ -33,21 +35,34 @@ def outcomes():
     return {c["name"]: run_case(c, params, pj)[1] for c in build_cases(pj)}
 
 
-#: comparable magnitudes outside the 25 % target today, with the error they may reach:
-#: case15's plant draws its bladder's rest angle (0.39 rad) apart from its braid's, which
-#: the library's bladder follows (0.44 rad); its stiffness comes out 30 % high. The supply
-#: lines (cases 4, 7, 10): the library's inlet is an ISO 6358 orifice, the plant's laminar;
-#: matched at the settled sag of one choked valve, the orifice refills faster at small sags
-#: (flow ~ sqrt of the sag, not linear), so the fitted droop comes out about 3x the plant's
-KNOWN_MAGNITUDE_MISSES = {"case15_bladder": 0.35, "case04_supply_line": 2.2,
-                          "case07_hysteresis+supply_line": 2.4, "case10_supply_line": 2.4}
+# How the magnitudes are compared is each effect's ``key`` (benchmarks/independent_plant.py):
+# the supply line's settled droop (within the 25 % since the line inlet's subsonic index
+# is fitted: the plant's inlet is laminar, the library's had been an orifice only); the
+# bladder's force over the contractions the experiments pass (its material constant is
+# not comparable across the plant's and the library's rest geometries: case15's plant
+# draws its bladder's rest angle 0.39 rad apart from the braid's 0.44, and its E comes
+# out 30 % high for a force within 4 %).
+
+#: cases whose held-out error is cut less than 3x with structure left above the noise:
+#: case14's Maxwell-slip branch force builds up linearly and then slips, the library's
+#: Dahl element rises exponentially
+KNOWN_CUT_MISSES = {"case14_branch_hysteresis"}
 
 
 def test_magnitudes_of_comparable_effects(outcomes):
     mags = [(name, m) for name, chk in outcomes.items() for m in chk["magnitudes"]]
     assert len(mags) >= 10, outcomes   # most cases selected their comparable effect
     for name, m in mags:
-        assert m["rel_error"] <= KNOWN_MAGNITUDE_MISSES.get(name, MAGNITUDE_TOL), (name, m)
+        assert m["rel_error"] <= MAGNITUDE_TOL, (name, m)
+
+
+def test_held_out_error_cut_3x_or_to_the_noise_floor(outcomes):
+    """Every case with a library counterpart cuts its held-out error 3x, or its selected
+    model is within 1.2x the noise floor in every signal (the plant's effect left less
+    than 3x to cut: the small supply lines), but for :data:`KNOWN_CUT_MISSES`."""
+    for name, chk in outcomes.items():
+        if chk["cut3_or_floor"] is not None and name not in KNOWN_CUT_MISSES:
+            assert chk["cut3_or_floor"], (name, chk)
 
 
 @pytest.mark.parametrize("plant_effect,library", [("supply_line", "supply_line"),

@@ -149,6 +149,23 @@ def test_bladder_is_relaxed_at_rest_length_and_stiffens_with_the_hoop_stretch(pj
     assert mr.bladder_force(0.2) != pytest.approx(plant.bladder_force(0.2), rel=1e-3)
 
 
+def test_bladder_key_is_its_force_and_meets_the_library_on_a_common_geometry(pj):
+    """The bladder's key magnitude is its force's RMS over the compared contractions; a
+    neo-Hookean plant bladder (C01 = 0) on the library's rest angle with A_w G = E has the
+    library's force there (two codes, one law), and a plant on a smaller rest angle needs a
+    smaller E for the same force (why the material constants are not what is compared)."""
+    from benchmarks.blind_diagnosis import library_key
+    from benchmarks.independent_plant import BLADDER_KEY_CONTRACTIONS
+    params = pam_casadi.default_parameters()
+    b = {"stiffness_n": 30.0, "c01_share": 0.0, "alpha0_rad": params["braid_alpha0_rad"]}
+    plant = IndependentPlant(pj, {"bladder": b})
+    rms = math.sqrt(np.mean([plant.bladder_force(k) ** 2 for k in BLADDER_KEY_CONTRACTIONS]))
+    assert key_magnitude("bladder", b, pj) == pytest.approx(rms, rel=1e-12)
+    assert library_key("passive_elasticity", [30.0], params) == pytest.approx(rms, rel=1e-5)
+    smaller = key_magnitude("bladder", dict(b, alpha0_rad=0.39), pj)
+    assert smaller > 1.1 * rms       # the same A_w G pulls harder on a smaller rest angle
+
+
 def test_branch_hysteresis_saturates_at_the_slip_force(pj):
     """Maxwell-slip elements in pressure: elastic at first (slope H_j / w_j), then slipping
     at +-H_j; the sum settles at +-H after a monotone change of several widths."""

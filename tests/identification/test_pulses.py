@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from identification.pulses import (RIG_SENSOR_OFFSET_KPA, fit_pulses, refit_pulses, usable_rows,
-                                  volume_coefficients)
+from identification.pulses import (RIG_SENSOR_OFFSET_KPA, fit_pulses, refit_pulses,
+                                  repeatability_kpa, usable_rows, volume_coefficients)
 from pam_app.cli import main
 from pam_app.identify import parse_holdout
 from pam_casadi.data import load_pulses
@@ -116,3 +116,40 @@ def test_measured_pulses_need_the_measured_flow_form():
     m, se = res["fit"].values["subsonic_index_m"], res["fit"].std_error["subsonic_index_m"]
     assert m - 3 * se > 0.5
     assert res["n_rows"] == len(usable_rows(data))
+    # no model of the rise beats the table's own scatter on a length it was not fitted to
+    floor = res["repeatability_kpa"]
+    assert len(floor) == 4
+    for f in chosen["length"]["folds"]:
+        l0 = float(f["held_out"].split("=")[1].split()[0])
+        assert f["rmse_kpa"] > floor[l0], (f, floor)
+
+
+def _smooth_pulse_table(sigma, rng):
+    """Pulses whose rise is a smooth curve of the pressure before per (test, contraction,
+    width), plus white noise of deviation ``sigma[l0]`` [kPa]."""
+    cols = {c: [] for c in ("rest_length_m", "contraction", "test", "pulse_ms",
+                            "p_before_kpa", "p_after_kpa")}
+    for l0, sd in sigma.items():
+        for k in (0.0, 0.1):
+            for test, ms in ((1, 10.0), (2, 5.0)):
+                p = np.linspace(120, 600, 40)
+                rise = (60 - 0.09 * p + 4e-5 * (p - 300) ** 2) * ms / 10 * (1 - k) / l0 ** 0.3
+                for c, v in (("rest_length_m", l0), ("contraction", k), ("test", test),
+                             ("pulse_ms", ms)):
+                    cols[c] += [v] * p.size
+                cols["p_before_kpa"] += list(p)
+                cols["p_after_kpa"] += list(p + rise + rng.normal(0, sd, p.size))
+    return {c: np.array(v, float) for c, v in cols.items()}
+
+
+def test_repeatability_is_the_scatter_about_a_smooth_rise():
+    """The estimate recovers the known noise per rest length, and none from a noiseless
+    table."""
+    sigma = {0.1: 4.0, 0.4: 1.5}
+    data = _smooth_pulse_table(sigma, np.random.default_rng(7))
+    got = repeatability_kpa(data, np.arange(data["p_before_kpa"].size))
+    assert set(got) == set(sigma)
+    for l0, sd in sigma.items():
+        assert got[l0] == pytest.approx(sd, rel=0.15)
+    clean = _smooth_pulse_table({0.1: 0.0, 0.4: 0.0}, np.random.default_rng(7))
+    assert max(repeatability_kpa(clean, np.arange(clean["p_before_kpa"].size)).values()) < 1e-9

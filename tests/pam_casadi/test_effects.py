@@ -81,6 +81,17 @@ def test_parse_effect_errors():
                             "supply_droop", "sensor_offset"}
 
 
+def test_every_value_given_sets_its_parameter():
+    """Effects with three values set all three (each value's unit factor is applied)."""
+    assert EFFECTS["stribeck_friction"].changes([1.0, 0.5, 0.02]) == {
+        "friction_nm": 1.0, "friction_breakaway_nm": 0.5, "friction_speed_rad_s": 0.02}
+    assert EFFECTS["supply_line"].changes([30.0, 0.4, 1.0]) == pytest.approx({
+        "supply_line_droop_pa": 3e4, "supply_line_volume_m3": 4e-4,
+        "supply_line_index_m": 1.0})
+    assert set(EFFECTS["supply_line"].changes([30.0, 0.4])) == {
+        "supply_line_droop_pa", "supply_line_volume_m3"}    # the index keeps its 0.5
+
+
 def test_synth_cli(tmp_path, capsys):
     out, steady = tmp_path / "t.csv", tmp_path / "s.csv"
     assert main(["synth", "--out", str(out), "--effect", "dead_volume=6e-5",

@@ -1,6 +1,8 @@
 """The supply-line variant: the line's pressure a state, fed through an ISO 6358 inlet and
 drawn by the filling valves (:func:`pam_casadi.actuator.line_rate`). Checked against the
-inlet's defining balance and the conservation of air between line and muscle."""
+inlet's defining balance, the conservation of air between line and muscle, and the inlet's
+small-sag law (an orifice's flow grows with the square root of the sag, a laminar one's
+with the sag)."""
 import numpy as np
 import pytest
 
@@ -45,7 +47,7 @@ def test_one_choked_valve_settles_the_line_its_droop_below_the_source(prm, model
     ps, c = prm["p_supply_pa"], prm["C_m3_per_s_pa"]
     cl = c_line(prm)
     assert float(line_inlet_conductance(prm)) == pytest.approx(cl, rel=1e-12)
-    q_in = flow_numeric(ps, ps - DROOP, cl, prm["b_critical"], m=prm["subsonic_index_m"])
+    q_in = flow_numeric(ps, ps - DROOP, cl, prm["b_critical"], m=prm["supply_line_index_m"])
     assert q_in == pytest.approx(c * (ps - DROOP), rel=1e-12)
     settled = model.rhs(_state(prm, 5.0, -DROOP), [1, 0])
     assert settled[6] == pytest.approx(0.0, abs=1e-6 * prm["p_atm_pa"] * c * ps / VOLUME)
@@ -60,7 +62,7 @@ def test_the_air_the_muscle_gains_is_what_the_line_gives(prm, model, p1_kpa, lin
     x = _state(prm, p1_kpa, line_rel)
     dx = model.rhs(x, [1, 0])
     cl = c_line(prm)
-    q_in = flow_numeric(ps, ps + line_rel, cl, prm["b_critical"], m=prm["subsonic_index_m"])
+    q_in = flow_numeric(ps, ps + line_rel, cl, prm["b_critical"], m=prm["supply_line_index_m"])
     from pam_casadi.muscle import muscle_volume
     v1 = float(muscle_volume(prm["k0"], prm))
     assert VOLUME * dx[6] + v1 * dx[2] == pytest.approx(prm["p_atm_pa"] * q_in, rel=1e-9)
@@ -68,7 +70,7 @@ def test_the_air_the_muscle_gains_is_what_the_line_gives(prm, model, p1_kpa, lin
 
 def c_line(prm):
     ps, d = prm["p_supply_pa"], prm["supply_line_droop_pa"]
-    phi = flow_numeric(ps, ps - d, 1.0, prm["b_critical"], m=prm["subsonic_index_m"]) / ps
+    phi = flow_numeric(ps, ps - d, 1.0, prm["b_critical"], m=prm["supply_line_index_m"]) / ps
     return prm["C_m3_per_s_pa"] * (ps - d) / (ps * phi)
 
 
@@ -95,3 +97,23 @@ def test_no_filling_no_sag(prm):
     nominal = Simulator("cvodes", dt_out=1e-3).simulate(ValveSchedule.pulse(0.5), 1.0,
                                                         x0[:4], prm)
     assert np.allclose(tr.x[:4], nominal.x, rtol=1e-6, atol=1e-3)
+
+
+@pytest.mark.parametrize("index", [0.5, 1.0])
+def test_the_inlet_index_sets_how_the_refill_grows_with_the_sag(prm, index):
+    """Near the source ``phi ~ (2 s / (1 - b))^m`` with ``s = 1 - P_L / P_s``: doubling a
+    small sag multiplies the line's refill by ``2^m`` (0.5: an orifice, sqrt 2; 1: a
+    laminar line or a regulator's linear droop, 2), while the settled sag of one choked
+    valve stays the droop whatever the index."""
+    p = prm.replace(supply_line_index_m=index)
+    model = ActuatorModel(p, line=True)
+    v_l, pa = p["supply_line_volume_m3"], p["p_atm_pa"]
+
+    def refill(sag):  # valves closed: the line's rate is its inlet's flow alone
+        return model.rhs(_state(p, 548.0, -sag), [0, 0])[6] * v_l / pa
+
+    small = 2e3   # 0.3 % of the source: well inside the subsonic range, above r_lam
+    assert refill(2 * small) / refill(small) == pytest.approx(2 ** index, rel=0.02)
+    settled = model.rhs(_state(p, 5.0, -DROOP), [1, 0])[6]
+    assert settled == pytest.approx(0.0, abs=1e-6 * pa * p["C_m3_per_s_pa"]
+                                    * p["p_supply_pa"] / v_l)
