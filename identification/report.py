@@ -2,7 +2,7 @@
 import numpy as np
 
 from pam_casadi import plots
-from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
+from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_rows
 
 from .datasets import TRACE_SIGNALS, rmse_or_none
 
@@ -15,9 +15,12 @@ UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
 
 
 def steady_scores(table, params, rows, reference=None):
-    """RMSE per final-value column over ``rows`` for the fitted model (and a reference table)."""
-    pred = predict_steady_table(table, params)
-    out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {}}
+    """RMSE per final-value column over ``rows`` for the fitted model (and a reference
+    table); rows where the fitted model has no rest state are named (``no_rest_state``,
+    1-based) and left out of its RMSE."""
+    pred, failed = predict_steady_rows(table, params)
+    out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {},
+           "no_rest_state": [int(r) + 1 for r in failed if r in set(int(x) for x in rows)]}
     for c in STEADY_OUTPUTS:
         out["model"][c] = rmse_or_none(pred[c][rows], table[c][rows]) if len(rows) else None
         if reference is not None and len(rows):
@@ -116,6 +119,9 @@ def format_report(result, scores, title="pam identify"):
                 lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} | {fmt(ref)} |")
             lines.append(f"\nTrain rows {sc['train']['rows']}, held-out rows "
                          f"{sc['holdout']['rows']} (1-based).")
+            lost = sc["train"].get("no_rest_state", []) + sc["holdout"].get("no_rest_state", [])
+            if lost:
+                lines.append("\n" + no_rest_state_text(sorted(lost)))
         else:
             lines += ["| signal | train RMSE | held-out RMSE |", "| --- | --- | --- |"]
             for c in TRACE_SIGNALS:
@@ -124,6 +130,14 @@ def format_report(result, scores, title="pam identify"):
                 fmt = (lambda x: "-" if x is None else f"{x:.3f}")
                 lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} |")
     return "\n".join(lines) + "\n"
+
+
+def no_rest_state_text(rows):
+    """The report's line for steady rows (1-based) the fitted model cannot settle."""
+    return (f"**No rest state** with the fitted parameters on rows {rows} (1-based): the "
+            "rest-state rootfinder finds no torque balance in the muscles' range there (e.g. "
+            "a slack muscle); the model cannot predict these rows, and their RMSE is over the "
+            "others. A failure of the model on those rows, not a result.")
 
 
 def steady_plot(table, pred, train, holdout, path):

@@ -192,6 +192,36 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
     return out
 
 
+def predict_steady_rows(table, params, mode="exhaust", muscle=2, method="cvodes"):
+    """:func:`predict_steady_table` that does not give up a table for one row: a row whose
+    rest state the rootfinder cannot find (no torque balance in the muscles' range, e.g.
+    a slack muscle) gets NaN final values, and is named.
+
+    Returns
+    -------
+    (dict, list of int)
+        The predicted table, and the 0-based rows without a rest state (empty when the
+        whole table settles: then the prediction is :func:`predict_steady_table`'s).
+    """
+    try:
+        return predict_steady_table(table, params, mode, muscle, method), []
+    except SolverError:
+        pass
+    n = len(table["t_open_s"])
+    out = {c: np.array(v, float).copy() for c, v in table.items()}
+    failed = []
+    for i in range(n):
+        row = {c: np.asarray(v, float)[i:i + 1] for c, v in table.items()}
+        try:
+            pred = predict_steady_table(row, params, mode, muscle, method)
+        except SolverError:
+            failed.append(i)
+            pred = {c: [np.nan] for c in STEADY_OUTPUTS}
+        for c in STEADY_OUTPUTS:
+            out[c][i] = pred[c][0]
+    return out, failed
+
+
 def rest_state_at(theta_deg, params, p_high_kpa=548.0):
     """A state at rest at ``theta_deg``: one muscle at ``p_high_kpa``, the other's pressure
     chosen so that the static torque vanishes (negative angles: muscle 2 lower).

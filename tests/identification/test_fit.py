@@ -80,6 +80,21 @@ def test_real_table3_odd_rows_fit_even_rows_held_out(params, table3, table4):
     assert "R_m2s" in res.uncertainty["undetermined"]
 
 
+def test_rows_without_a_rest_state_are_named_in_the_scores(params, table3):
+    """Scores over rows a model cannot settle name those rows and are over the others."""
+    from pam_casadi.metrics import rmse
+    from pam_casadi.steady import predict_steady_table
+    unstable = params.replace(K_S_N=-6000.0)      # rows 4-15 have no torque balance
+    rows = np.arange(0, 15, 2)
+    sc, _ = steady_scores(table3, unstable, rows)
+    assert sc["no_rest_state"] == [5, 7, 9, 11, 13, 15]
+    settled = {c: np.asarray(v)[[0, 2]] for c, v in table3.items()}
+    pred = predict_steady_table(settled, unstable)
+    assert sc["model"]["theta_final_deg"] == pytest.approx(
+        rmse(pred["theta_final_deg"], settled["theta_final_deg"]), rel=1e-9)
+    assert steady_scores(table3, params, rows)[0]["no_rest_state"] == []
+
+
 def test_non_convergence_is_reported(params, synthetic_table):
     with pytest.raises(SolverError, match=r"did not converge.*start 1: status 0"):
         fit([SteadyData(synthetic_table, np.arange(15))], params, ["C_m3_per_s_pa", "K_S_N"],

@@ -1,4 +1,5 @@
 """Command-line smoke tests and bad-input cases (exit status 2, clear message, no overwrite)."""
+import csv
 import json
 import re
 import subprocess
@@ -8,6 +9,7 @@ import pytest
 
 from pam_app.cli import main
 from pam_casadi.data import TRACE_COLUMNS, load_traces
+from pam_casadi.paths import data_file
 
 
 def run(args, capsys):
@@ -110,3 +112,19 @@ def test_reproduce(tmp_path, capsys):
     (out / "notes.txt").write_text("mine")
     rc, _, err = run(["reproduce", "--out", str(out)], capsys)
     assert rc == 2 and "did not write" in err and (out / "notes.txt").read_text() == "mine"
+
+
+def test_predict_leaves_rows_without_a_rest_state_blank(tmp_path, capsys):
+    """pam predict --steady: rows the parameters cannot settle are named on stderr and left
+    blank in the output; the others are predicted (exit 0)."""
+    from pam_casadi import default_parameters
+    pfile = tmp_path / "unstable.json"
+    default_parameters().replace(K_S_N=-6000.0).save(pfile)
+    out = tmp_path / "pred.csv"
+    rc, _, err = run(["predict", "--params", str(pfile), "--steady",
+                      str(data_file("table3_measured.csv")), "--out", str(out)], capsys)
+    assert rc == 0 and "no rest state" in err and "[4, 5," in err
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 15
+    assert all(r["theta_final_deg"] != "" for r in rows[:3])
+    assert all(r["theta_final_deg"] == "" for r in rows[3:])
