@@ -100,8 +100,9 @@ def check_case(case, result, params=None):
     # an effect whose misfit is under 3x the noise leaves less than that to cut: then
     # the selected model reaching the floor in every signal is all the data can show
     floor = result.get("noise_floor") or {}
-    out["at_floor"] = bool(floor.get("signals")) and not floor.get("remains") and all(
-        v["ratio"] <= floor["ratio_threshold"] for v in floor["signals"].values())
+    out["at_floor"] = bool(selected) and bool(floor.get("signals")) and not floor.get(
+        "remains") and all(v["ratio"] <= floor["ratio_threshold"]
+                           for v in floor["signals"].values())
     out["cut3_or_floor"] = (bool(out["cut3"]) or out["at_floor"]) if in_library else None
     return out
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pam_casadi.errors import PamError
+from pam_casadi.steady import predict_steady_rows
 
 from .datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
 from .fit import FitSettings, fit
@@ -188,8 +189,9 @@ def _kfold(td, nominal, free, k, settings, progress):
 def _score(result, steady, train_rows, hold_rows, reference, traces, held, kfold_of):
     scores, pred = {}, None
     if steady is not None:
-        tr_sc, pred = steady_scores(steady, result.params, train_rows, reference)
-        ho_sc, _ = steady_scores(steady, result.params, hold_rows, reference)
+        both = predict_steady_rows(steady, result.params)
+        tr_sc, pred = steady_scores(steady, result.params, train_rows, reference, both)
+        ho_sc, _ = steady_scores(steady, result.params, hold_rows, reference, both)
         scores["steady"] = {"train": tr_sc, "holdout": ho_sc}
     if traces is not None:
         tr_sc, _ = trace_scores(traces, result.params, result.extra.get("x0_offsets"))

@@ -347,7 +347,9 @@ def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_F
                     pred.append(pr)
                     meas.append(data["p_after_kpa"][held])
                     folds.append({"held_out": label, "rmse_kpa": rmse(pr, meas[-1]),
-                                  "on_bound": pf.on_bound, "values": pf.values})
+                                  "on_bound": pf.on_bound, "values": pf.values,
+                                  "rest_length_m": float(data["rest_length_m"][held[0]])
+                                  if by == "length" else None})
                 rec[by] = {"rmse_kpa": rmse(np.concatenate(pred), np.concatenate(meas)),
                            "folds": folds}
             out[candidate_name(name, form)] = rec
@@ -399,8 +401,7 @@ def format_report(res):
                   "| rest length held out | held-out RMSE [kPa] | the table's scatter [kPa] "
                   "| systematic part [kPa] |", "| --- | --- | --- | --- |"]
         for f in res["laws"][res["chosen"]]["length"]["folds"]:
-            l0 = float(f["held_out"].split("=")[1].split()[0])
-            sc = floor.get(l0)
+            sc = floor.get(f["rest_length_m"])
             if sc is None:
                 continue
             sys_part = np.sqrt(max(f["rmse_kpa"] ** 2 - sc ** 2, 0.0))

@@ -14,17 +14,24 @@ UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
 
 
 
-def steady_scores(table, params, rows, reference=None):
+def steady_scores(table, params, rows, reference=None, prediction=None):
     """RMSE per final-value column over ``rows`` for the fitted model (and a reference
-    table); rows where the fitted model has no rest state are named (``no_rest_state``,
-    1-based) and left out of its RMSE."""
-    pred, failed = predict_steady_rows(table, params)
+    table); rows the fitted model cannot predict (its solver fails there) are named
+    (``not_predicted``, 1-based, with ``why``) and left out of both RMSEs, so the two
+    compare the same rows. ``prediction``: the ``(table, failed rows)`` of
+    :func:`pam_casadi.steady.predict_steady_rows` for ``params``, if already at hand."""
+    pred, failed = prediction if prediction is not None else predict_steady_rows(table,
+                                                                                 params)
+    rows = np.asarray(rows, int)
+    kept = np.array([r for r in rows if int(r) not in failed], int)
+    lost = [int(r) for r in rows if int(r) in failed]
     out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {},
-           "no_rest_state": [int(r) + 1 for r in failed if r in set(int(x) for x in rows)]}
+           "not_predicted": [r + 1 for r in lost],
+           "why": {str(r + 1): failed[r] for r in lost}}
     for c in STEADY_OUTPUTS:
-        out["model"][c] = rmse_or_none(pred[c][rows], table[c][rows]) if len(rows) else None
-        if reference is not None and len(rows):
-            out["reference"][c] = rmse_or_none(reference[c][rows], table[c][rows])
+        out["model"][c] = rmse_or_none(pred[c][kept], table[c][kept]) if len(kept) else None
+        if reference is not None and len(kept):
+            out["reference"][c] = rmse_or_none(reference[c][kept], table[c][kept])
     return out, pred
 
 
@@ -119,9 +126,9 @@ def format_report(result, scores, title="pam identify"):
                 lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} | {fmt(ref)} |")
             lines.append(f"\nTrain rows {sc['train']['rows']}, held-out rows "
                          f"{sc['holdout']['rows']} (1-based).")
-            lost = sc["train"].get("no_rest_state", []) + sc["holdout"].get("no_rest_state", [])
-            if lost:
-                lines.append("\n" + no_rest_state_text(sorted(lost)))
+            why = {**sc["train"].get("why", {}), **sc["holdout"].get("why", {})}
+            if why:
+                lines.append("\n" + not_predicted_text(why))
         else:
             lines += ["| signal | train RMSE | held-out RMSE |", "| --- | --- | --- |"]
             for c in TRACE_SIGNALS:
@@ -132,12 +139,14 @@ def format_report(result, scores, title="pam identify"):
     return "\n".join(lines) + "\n"
 
 
-def no_rest_state_text(rows):
-    """The report's line for steady rows (1-based) the fitted model cannot settle."""
-    return (f"**No rest state** with the fitted parameters on rows {rows} (1-based): the "
-            "rest-state rootfinder finds no torque balance in the muscles' range there (e.g. "
-            "a slack muscle); the model cannot predict these rows, and their RMSE is over the "
-            "others. A failure of the model on those rows, not a result.")
+def not_predicted_text(why):
+    """The report's line for steady rows the fitted model cannot predict (``{1-based row
+    (str): reason}``)."""
+    rows = sorted(int(r) for r in why)
+    reasons = "; ".join(sorted(set(why.values())))
+    return (f"**Not predicted** with the fitted parameters: rows {rows} (1-based): {reasons}. "
+            "The model fails on these rows (a failure of the model there, not a result); the "
+            "RMSE is over the others.")
 
 
 def steady_plot(table, pred, train, holdout, path):

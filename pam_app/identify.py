@@ -203,7 +203,8 @@ def _extrapolation_check(nominal, experiments, free, settings, table, echo):
                     holdout_rows=held, reference=_reference(table), progress=None)
     sc = res.scores["steady"]["holdout"]
     return {"holdout_rows": [int(r) + 1 for r in held], "rmse": sc["model"],
-            "reference_rmse": sc["reference"], "no_rest_state": sc["no_rest_state"],
+            "reference_rmse": sc["reference"], "not_predicted": sc["not_predicted"],
+            "why": sc["why"],
             "on_bound": [{"parameter": n, "side": s, "bound": b}
                          for n, s, b in bounds_hit(res.fit)],
             "values": {n: res.params[n] for n in res.free}}
@@ -216,9 +217,9 @@ def _extrapolation_text(ex):
              "| column | held-out RMSE | paper model, same rows |", "| --- | --- | --- |"]
     for c, v in ex["rmse"].items():
         lines.append(f"| {c} | {f(v)} | {f(ex['reference_rmse'].get(c))} |")
-    if ex.get("no_rest_state"):
-        from identification.report import no_rest_state_text
-        lines.append("\n" + no_rest_state_text(ex["no_rest_state"]))
+    if ex.get("why"):
+        from identification.report import not_predicted_text
+        lines.append("\n" + not_predicted_text(ex["why"]))
     if ex["on_bound"]:
         lines.append("\n**Failure of the model structure** in this fit: " + ", ".join(
             f"{b['parameter']} on its {b['side']} bound {b['bound']:g}" for b in ex["on_bound"])
@@ -244,14 +245,13 @@ def predict(params, steady=None, traces=None, out=None, force=False):
         from pam_casadi.steady import predict_steady_rows
         table = load_steady_table(steady, allow_missing=True)
         pred, failed = predict_steady_rows(table, params)
+        reasons = "; ".join(sorted(set(failed.values())))
         if len(failed) == len(table["t_open_s"]):
-            raise SolverError("steady-state prediction failed: the rest-state rootfinder "
-                              "found no torque balance in the muscles' range on any row "
-                              "(e.g. a slack muscle)")
+            raise SolverError(f"steady-state prediction failed on every row: {reasons}")
         if failed:
-            print(f"pam predict: no rest state with these parameters on rows "
-                  f"{[r + 1 for r in failed]} of {steady} (1-based): their final values "
-                  "are left blank", file=sys.stderr)
+            print(f"pam predict: rows {sorted(r + 1 for r in failed)} of {steady} (1-based) "
+                  f"not predicted with these parameters: {reasons}; their final values are "
+                  "left blank", file=sys.stderr)
         write_csv(out, STEADY_COLUMNS, pred, force=force)
         return pred
     trace_dict = load_traces(traces)

@@ -41,6 +41,11 @@ class SolverError(PamError):
     """A numerical solver failed; the message says what was tried."""
 
 
+class NoRestStateError(SolverError):
+    """The rest-state rootfinder found no torque balance in the muscles' range (e.g. a slack
+    muscle): the parameters give the arm no rest state there."""
+
+
 @contextmanager
 def solver_dump_withheld():
     """Hold back what CasADi writes to the standard error stream while the block runs: on a

@@ -498,6 +498,10 @@ def parameters_from_json_dict(d, path="<json>"):
             vals[v] = _number(path, k, d[k])
         else:
             vals[v] = _OPTIONAL_DEFAULTS.get(k, 0.0)
+    if "supply_line_index_m" not in d:
+        # files from before the line inlet had its own index: it took the valves' (within
+        # the inlet index's range)
+        vals["supply_line_index_m"] = min(max(vals["subsonic_index_m"], 0.3), 1.5)
     vals["p_atm_pa"] = _number(path, "p_atm_kpa", d["p_atm_kpa"]) * 1e3
     # p_supply_kpa is gauge, like every pressure in the project's files.
     vals["p_supply_pa"] = _number(path, "p_supply_kpa", d["p_supply_kpa"]) * 1e3 + vals["p_atm_pa"]
@@ -551,7 +555,7 @@ def parameters_from_json_dict(d, path="<json>"):
                < vals["p_supply_pa"] - vals["p_atm_pa"]),
               ("friction_breakaway_nm", vals["friction_breakaway_nm"] >= 0),
               ("friction_stribeck_speed_rad_s", vals["friction_stribeck_speed_rad_s"] > 0),
-              ("supply_line_index_m", 0 < vals["supply_line_index_m"] <= 2)]
+              ("supply_line_index_m", 0.3 <= vals["supply_line_index_m"] <= 1.5)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

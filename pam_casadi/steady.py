@@ -9,6 +9,7 @@ The root is found with CasADi's Newton rootfinder, started from the angle at the
 the valves closed, so it carries exact parametric sensitivities (implicit function
 theorem). A long simulation converges to the same state (tested).
 """
+import re
 from functools import lru_cache
 
 import casadi as ca
@@ -16,7 +17,7 @@ import numpy as np
 
 from . import muscle
 from .actuator import build_model, contractions, initial_state
-from .errors import SolverError, solver_dump_withheld
+from .errors import NoRestStateError, SolverError, solver_dump_withheld
 from .measurement import named, state_from_readings
 from .params import symbols
 from .simulate import Simulator
@@ -182,10 +183,12 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
             y = np.array(f(params.vector()))
     except RuntimeError as e:
         last = str(e).splitlines()[-1]
-        why = ("the rest-state rootfinder did not converge for at least one row (the "
-               "parameters may give no torque balance in the muscles' range there, e.g. a "
-               "slack muscle)" if "rootfinder" in last else last)
-        raise SolverError(f"steady-state prediction failed: {why}") from None
+        if "rootfinder" in last:
+            raise NoRestStateError(
+                "steady-state prediction failed: the rest-state rootfinder did not converge "
+                "for at least one row (the parameters may give no torque balance in the "
+                "muscles' range there, e.g. a slack muscle)") from None
+        raise SolverError(f"steady-state prediction failed: {last}") from None
     out = {c: np.array(v, float).copy() for c, v in table.items()}
     for j, c in enumerate(STEADY_OUTPUTS):
         out[c] = y[:, j]
@@ -193,33 +196,46 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
 
 
 def predict_steady_rows(table, params, mode="exhaust", muscle=2, method="cvodes"):
-    """:func:`predict_steady_table` that does not give up a table for one row: a row whose
-    rest state the rootfinder cannot find (no torque balance in the muscles' range, e.g.
-    a slack muscle) gets NaN final values, and is named.
+    """:func:`predict_steady_table` that does not give up a table for one row: a row on
+    which the solver fails gets NaN final values and is named with the reason: no rest
+    state (the rootfinder finds no torque balance in the muscles' range, e.g. a slack
+    muscle), or an integrator that gives up (e.g. an arm that runs away from an unstable
+    balance).
 
     Returns
     -------
-    (dict, list of int)
-        The predicted table, and the 0-based rows without a rest state (empty when the
-        whole table settles: then the prediction is :func:`predict_steady_table`'s).
+    (dict, dict)
+        The predicted table, and ``{0-based row: reason}`` of the rows not predicted (empty
+        when the whole table settles: then the prediction is :func:`predict_steady_table`'s).
     """
     try:
-        return predict_steady_table(table, params, mode, muscle, method), []
+        return predict_steady_table(table, params, mode, muscle, method), {}
     except SolverError:
         pass
     n = len(table["t_open_s"])
     out = {c: np.array(v, float).copy() for c, v in table.items()}
-    failed = []
+    failed = {}
     for i in range(n):
         row = {c: np.asarray(v, float)[i:i + 1] for c, v in table.items()}
         try:
             pred = predict_steady_table(row, params, mode, muscle, method)
-        except SolverError:
-            failed.append(i)
+        except SolverError as e:
+            failed[i] = _failure_reason(e)
             pred = {c: [np.nan] for c in STEADY_OUTPUTS}
         for c in STEADY_OUTPUTS:
             out[c][i] = pred[c][0]
     return out, failed
+
+
+def _failure_reason(err):
+    """Why a steady row was not predicted, in the model's terms (one short phrase)."""
+    if isinstance(err, NoRestStateError):
+        return "no rest state (no torque balance in the muscles' range, e.g. a slack muscle)"
+    code = re.search(r'CVode returned "(\w+)"', str(err))
+    if code:
+        return (f"the integrator gave up ({code.group(1)}; e.g. an arm that runs away from "
+                "an unstable balance)")
+    return str(err).split("failed: ", 1)[-1]
 
 
 def rest_state_at(theta_deg, params, p_high_kpa=548.0):

@@ -80,19 +80,25 @@ def test_real_table3_odd_rows_fit_even_rows_held_out(params, table3, table4):
     assert "R_m2s" in res.uncertainty["undetermined"]
 
 
-def test_rows_without_a_rest_state_are_named_in_the_scores(params, table3):
+def test_rows_not_predicted_are_named_in_the_scores(params, table3):
     """Scores over rows a model cannot settle name those rows and are over the others."""
     from pam_casadi.metrics import rmse
     from pam_casadi.steady import predict_steady_table
     unstable = params.replace(K_S_N=-6000.0)      # rows 4-15 have no torque balance
     rows = np.arange(0, 15, 2)
     sc, _ = steady_scores(table3, unstable, rows)
-    assert sc["no_rest_state"] == [5, 7, 9, 11, 13, 15]
+    assert sc["not_predicted"] == [5, 7, 9, 11, 13, 15] and set(sc["why"]) == {
+        "5", "7", "9", "11", "13", "15"}
     settled = {c: np.asarray(v)[[0, 2]] for c, v in table3.items()}
     pred = predict_steady_table(settled, unstable)
     assert sc["model"]["theta_final_deg"] == pytest.approx(
         rmse(pred["theta_final_deg"], settled["theta_final_deg"]), rel=1e-9)
-    assert steady_scores(table3, params, rows)[0]["no_rest_state"] == []
+    assert steady_scores(table3, params, rows)[0]["not_predicted"] == []
+    # the reference is scored on the same rows as the model
+    shifted = {c: np.asarray(table3[c], float) + np.arange(15) for c in table3
+               if c.endswith(("_kpa", "_percent", "_deg"))}
+    ref = steady_scores(table3, unstable, rows, shifted)[0]["reference"]
+    assert ref["theta_final_deg"] == pytest.approx(np.sqrt((0 ** 2 + 2 ** 2) / 2))
 
 
 def test_non_convergence_is_reported(params, synthetic_table):

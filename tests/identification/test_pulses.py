@@ -120,8 +120,7 @@ def test_measured_pulses_need_the_measured_flow_form():
     floor = res["repeatability_kpa"]
     assert len(floor) == 4
     for f in chosen["length"]["folds"]:
-        l0 = float(f["held_out"].split("=")[1].split()[0])
-        assert f["rmse_kpa"] > floor[l0], (f, floor)
+        assert f["rmse_kpa"] > floor[f["rest_length_m"]], (f, floor)
 
 
 def _smooth_pulse_table(sigma, rng):

@@ -114,16 +114,16 @@ def test_reproduce(tmp_path, capsys):
     assert rc == 2 and "did not write" in err and (out / "notes.txt").read_text() == "mine"
 
 
-def test_predict_leaves_rows_without_a_rest_state_blank(tmp_path, capsys):
-    """pam predict --steady: rows the parameters cannot settle are named on stderr and left
-    blank in the output; the others are predicted (exit 0)."""
+def test_predict_leaves_rows_it_cannot_predict_blank(tmp_path, capsys):
+    """pam predict --steady: rows the parameters cannot settle are named on stderr with the
+    reason and left blank in the output; the others are predicted (exit 0)."""
     from pam_casadi import default_parameters
     pfile = tmp_path / "unstable.json"
     default_parameters().replace(K_S_N=-6000.0).save(pfile)
     out = tmp_path / "pred.csv"
     rc, _, err = run(["predict", "--params", str(pfile), "--steady",
                       str(data_file("table3_measured.csv")), "--out", str(out)], capsys)
-    assert rc == 0 and "no rest state" in err and "[4, 5," in err
+    assert rc == 0 and "not predicted" in err and "[4, 5," in err
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 15
     assert all(r["theta_final_deg"] != "" for r in rows[:3])

@@ -36,6 +36,21 @@ def test_json_round_trip(params, tmp_path):
         params.save(path)
 
 
+def test_files_without_the_line_inlet_index_keep_the_valves(params):
+    """A file from before ``supply_line_index_m`` existed: its line inlet keeps the valves'
+    subsonic index, as it had (within the inlet index's range)."""
+    d = json.loads(params.replace(subsonic_index_m=1.25).to_json())
+    d.pop("supply_line_index_m")
+    assert parameters_from_json_dict(d, "old.json")["supply_line_index_m"] == 1.25
+    d["subsonic_index_m"] = 1.9
+    assert parameters_from_json_dict(d, "old.json")["supply_line_index_m"] == 1.5
+    d["supply_line_index_m"] = 0.8
+    assert parameters_from_json_dict(d, "new.json")["supply_line_index_m"] == 0.8
+    d["supply_line_index_m"] = 1.8
+    with pytest.raises(DataError, match="supply_line_index_m"):
+        parameters_from_json_dict(d, "bad.json")
+
+
 def test_gear_radius_from_table4(table4):
     theta = np.radians(table4["theta_final_deg"])
     dk = table4["k2_final_percent"] / 100 - 0.108

@@ -53,20 +53,21 @@ def test_steady_needs_holding_valves(params):
         steady_after_schedule(ValveSchedule([0.0], [0], [-1]), params)
 
 
-def test_rows_without_a_rest_state_are_named_not_fatal(params, table3):
-    """A destabilising mounting spring leaves the longer openings without a torque balance:
-    those rows come back NaN and named, the others as the whole-table prediction of the
+def test_rows_the_solver_fails_on_are_named_not_fatal(params, table3):
+    """A destabilising mounting spring leaves the longer openings without a stable balance
+    (the arm runs away): those rows come back NaN and named with a reason, the others as the whole-table prediction of the
     rows that settle gives them; a table that settles is the plain prediction."""
     from pam_casadi.steady import predict_steady_rows
     unstable = params.replace(K_S_N=-6000.0)
     pred, failed = predict_steady_rows(table3, unstable)
-    assert failed == list(range(3, 15))
+    assert sorted(failed) == list(range(3, 15))
+    assert all(isinstance(why, str) and why for why in failed.values())
     first = {c: np.asarray(v)[:3] for c, v in table3.items()}
     ok = predict_steady_table(first, unstable)
     for c in ("theta_final_deg", "p1_final_kpa", "p2_final_kpa", "k2_final_percent"):
         assert np.all(np.isnan(pred[c][3:]))
         assert pred[c][:3] == pytest.approx(ok[c], rel=1e-9, abs=1e-9)
     plain, none = predict_steady_rows(table3, params)
-    assert none == []
+    assert none == {}
     assert plain["theta_final_deg"] == pytest.approx(
         predict_steady_table(table3, params)["theta_final_deg"], rel=1e-12)
