@@ -17,7 +17,10 @@ diagnosed by :func:`identification.diagnosis.diagnose` with the default settings
   ``EFFECTS[name]["key"]``);
 * ``cut3``: the held-out weighted error cut at least 3x; ``cut3_or_floor``: that, or the
   selected model within the noise floor's 1.2x in every signal (the plant's effect then
-  left less than 3x to cut);
+  left less than 3x to cut); ``reachable``: the cut a model at the noise floor in every
+  signal would show (the diagnosis' ``reachable_improvement``: the baseline's held-out
+  weighted RMS over the same residuals at the floor); ``cut3_where_reachable``: the 3x
+  cut in the cases whose reachable cut is at least 3x (elsewhere no model can show it);
 * effects the library has no candidate for are expected to end in "unexplained structure
   remains" with nothing false selected (since the ``thermal`` candidate every drawn
   effect has a counterpart).
@@ -46,6 +49,12 @@ from pam_casadi.muscle import bladder_force  # noqa: E402
 MAGNITUDE_TOL = 0.25
 #: held-out cut required
 CUT = 3.0
+#: the per-case checks, in the order printed
+KEYS = ("first", "no_false", "magnitude", "cut3", "cut3_or_floor", "cut3_where_reachable")
+
+
+def _r2(x):
+    return None if x is None else round(x, 2)
 
 
 def experiments_of(cols):
@@ -104,6 +113,10 @@ def check_case(case, result, params=None):
         "remains") and all(v["ratio"] <= floor["ratio_threshold"]
                            for v in floor["signals"].values())
     out["cut3_or_floor"] = (bool(out["cut3"]) or out["at_floor"]) if in_library else None
+    # the cut a model at the noise floor would show: where under 3x no model can cut 3x
+    out["reachable"] = floor.get("reachable_improvement")
+    out["cut3_where_reachable"] = (bool(out["cut3"]) if in_library and out["reachable"]
+                                   and out["reachable"] >= CUT else None)
     return out
 
 
@@ -134,15 +147,14 @@ def main(argv=None):
                          f"({100 * m['rel_error']:.0f} %)" for m in chk["magnitudes"])
         imp = chk["improvement"]
         flags = " ".join(f"{k}={'ok' if chk[k] else ('-' if chk[k] is None else 'MISS')}"
-                         for k in ("first", "no_false", "magnitude", "cut3",
-                                    "cut3_or_floor"))
+                         for k in KEYS)
         print(f"{case['name']:36s} selected {','.join(chk['selected']) or 'none':28s} "
-              f"x{imp if imp is None else round(imp, 2)}; {mags or '-'}; "
+              f"x{imp if imp is None else round(imp, 2)} (reachable x{_r2(chk['reachable'])}); "
+              f"{mags or '-'}; "
               f"unexplained={chk['unexplained']}; {flags} ({dt:.0f} s)", flush=True)
-    keys = ("first", "no_false", "magnitude", "cut3", "cut3_or_floor")
     summary = {k: sum(bool(r["checks"][k]) for r in rows if r["checks"][k] is not None)
-               for k in keys}
-    summary["of"] = {k: sum(r["checks"][k] is not None for r in rows) for k in keys}
+               for k in KEYS}
+    summary["of"] = {k: sum(r["checks"][k] is not None for r in rows) for k in KEYS}
     print("summary: " + ", ".join(f"{k} {v}/{summary['of'][k]}" for k, v in summary.items()
                                   if k != "of"))
     if a.out:

@@ -307,6 +307,10 @@ def _unexplained(case, baseline, sel, signals, sparse):
     out["whiteness_lag1"] = {"baseline": whiteness(baseline.eval.cells),
                              "final": whiteness(final.eval.cells)}
     out["strongest_term"] = _strongest_term(sparse)
+    # the cut a model with nothing but noise left would show: what the data leave to cut
+    at_floor = noise_floor.floor_rms(baseline.eval, floor)
+    out["reachable_improvement"] = (float(baseline.eval.rms / at_floor) if at_floor
+                                    else None)
     return out
 
 

@@ -49,6 +49,34 @@ def steady_floor(signals):
     return {s: float(STEADY_SIGMA[s]) for s in signals if s in STEADY_SIGMA}
 
 
+def floor_rms(evaluation, floor):
+    """The pooled weighted held-out RMS ``evaluation`` would have with every signal's
+    residuals at its noise floor (same signals, samples and weights)::
+
+        rms_floor^2 = sum_s SSE_s (f_s / RMSE_s)^2 / n
+
+    ``SSE_s``: the signal's sum of squared weighted residuals, ``f_s`` its floor, ``RMSE_s``
+    its RMSE in its unit. ``evaluation.rms / rms_floor`` of the baseline is the largest
+    held-out cut any model can show on these data: what the data leave to explain. None
+    where a signal has no floor.
+    """
+    sse, n = 0.0, 0
+    for s, r in evaluation.rmse.items():
+        if r is None:
+            continue
+        f = floor.get(s)
+        res = [c["resid"][s] for c in evaluation.cells if s in c["resid"]]
+        if not res:
+            continue
+        res = np.concatenate(res)
+        res = res[np.isfinite(res)]
+        if not f or not r:
+            return None
+        sse += float(np.sum(res ** 2)) * (f / r) ** 2
+        n += res.size
+    return float(np.sqrt(sse / n)) if n else None
+
+
 def _phase_of_excess(localization, signal):
     """The phase holding the largest share of ``signal``'s held-out error, if known."""
     rows = [r for r in (localization or []) if r["signal"] == signal]

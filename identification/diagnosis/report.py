@@ -103,7 +103,19 @@ def _sparse_and_trend_lines(result):
     return lines
 
 
-def _noise_floor_lines(u):
+def _reachable_line(u, hf):
+    """What the data leave to cut, against what the selected effects cut."""
+    reach = u.get("reachable_improvement")
+    if not reach:
+        return []
+    text = (f"A model at the noise floor in every signal would cut the baseline's held-out "
+            f"weighted RMS at most x{reach:.3g}")
+    if hf:
+        text += f"; the selected effects cut it x{hf['improvement']:.3g}"
+    return ["", text + "."]
+
+
+def _noise_floor_lines(u, hf=None):
     if not u:
         return []
     lines = ["", "## What remains", "",
@@ -111,7 +123,7 @@ def _noise_floor_lines(u):
               "The held-out error of " + " + ".join(u["model"]) + " is at the noise floor "
               f"(every signal below {u['ratio_threshold']:g}x it): nothing left to explain "
               "at this noise."), "",
-             f"Noise floor from {u['source']}.", "",
+             f"Noise floor from {u['source']}."] + _reachable_line(u, hf) + ["",
              "| signal | held-out RMSE | noise floor | ratio | above the floor | mostly in |",
              "| --- | --- | --- | --- | --- | --- |"]
     for s, r in u["signals"].items():
@@ -130,7 +142,8 @@ def _noise_floor_lines(u):
 def markdown(result):
     """The report text of a diagnosis result (the JSON's content, for a person)."""
     lines = (_baseline_lines(result) + _ranking_lines(result)
-             + _how_far_lines(result["how_far"]) + _noise_floor_lines(result.get("noise_floor"))
+             + _how_far_lines(result["how_far"]) + _noise_floor_lines(result.get("noise_floor"),
+                                                                result["how_far"])
              + _sparse_and_trend_lines(result)
              + ["", f"Total time {result['timing']['total_s']:.1f} s."])
     return "\n".join(lines) + "\n"

@@ -2,7 +2,7 @@
 benchmarks/blind_cases.py (twelve of seed 12, four of the second round's seed 122),
 simulated by the separately written plant and diagnosed with the default settings. What
 these tests hold the diagnosis to (the README's table gives every case against the issue's
-full targets, which it does not all meet yet):
+full targets, with the cut each case's data leave to make):
 
 * a magnitude the library reports for an effect whose form is comparable with the
   plant's lies within 25 % of the plant's key magnitude, in every case;
@@ -11,6 +11,9 @@ full targets, which it does not all meet yet):
 * the plant with no effect: nothing selected, and nothing left above the noise floor;
 * the plant with the air's heat exchange (thermal; outside the library until its
   ``thermal`` candidate): thermal selected, nothing else;
+* the held-out error cut 3x in every case with a library counterpart whose data leave a
+  3x cut to make (the cut a model at the noise floor would show, the diagnosis'
+  ``reachable_improvement``, at least 3x);
 * the held-out error cut 3x, or the selected model at the noise floor in every signal,
   in every case with a library counterpart but those of :data:`KNOWN_CUT_MISSES`;
 * the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected (its
@@ -63,6 +66,16 @@ def test_held_out_error_cut_3x_or_to_the_noise_floor(outcomes):
     for name, chk in outcomes.items():
         if chk["cut3_or_floor"] is not None and name not in KNOWN_CUT_MISSES:
             assert chk["cut3_or_floor"], (name, chk)
+
+
+def test_held_out_error_cut_3x_wherever_the_data_allow_it(outcomes):
+    """Where a model at the noise floor would cut the baseline's held-out error 3x or
+    more, the selected effects do; the cases where it would not are few (two small supply
+    lines and one small Maxwell-slip hysteresis: at most x2.6), so the check is not empty."""
+    reachable = {n: c for n, c in outcomes.items() if c["cut3_where_reachable"] is not None}
+    assert len(reachable) >= 10, outcomes
+    for name, chk in reachable.items():
+        assert chk["cut3_where_reachable"], (name, chk)
 
 
 @pytest.mark.parametrize("plant_effect,library", [("supply_line", "supply_line"),

@@ -1,6 +1,7 @@
 """Experiment-level significance (identification.diagnosis.crossval) against explicit
 refits: on a linear least-squares problem the one-step leave-one-out is exact."""
 import numpy as np
+import pytest
 
 from identification.diagnosis.crossval import (leave_one_out, paired_improvement,
                                                unit_errors, whiteness)
@@ -70,3 +71,25 @@ def test_noise_floor_from_high_frequency_content(rng):
     assert verdict["remains"] and verdict["worst"] == "theta_deg"
     assert verdict["signals"]["theta_deg"]["phase"] == "transient"
     assert verdict["signals"]["p1_kpa"]["ratio"] < 1.2
+
+
+def test_floor_rms_is_the_pooled_rms_at_the_floor(rng):
+    """Residuals of known RMSE per signal, rescaled to their floors, pool to the RMS the
+    function gives (computed here from the rescaled residuals themselves)."""
+    from identification.diagnosis.cases import Evaluation
+    from identification.diagnosis.noise_floor import floor_rms
+    sigma = {"theta_deg": 0.1, "p1_kpa": 1.0}
+    raw = {"theta_deg": [0.3 * rng.normal(size=300), 0.3 * rng.normal(size=200)],
+           "p1_kpa": [2.0 * rng.normal(size=300), 2.0 * rng.normal(size=200)]}
+    cells = [{"resid": {s: raw[s][i] / sigma[s] for s in raw}} for i in range(2)]
+    rmse = {s: float(np.sqrt(np.mean(np.concatenate(v) ** 2))) for s, v in raw.items()}
+    n = sum(v.size for c in cells for v in c["resid"].values())
+    sse = sum(float(np.sum(v ** 2)) for c in cells for v in c["resid"].values())
+    ev = Evaluation(rmse, sse, n, cells)
+    floor = {"theta_deg": 0.02, "p1_kpa": 0.5}
+    at_floor = np.concatenate([r * floor[s] / rmse[s] / sigma[s] for s in raw for r in raw[s]])
+    assert floor_rms(ev, floor) == pytest.approx(np.sqrt(np.mean(at_floor ** 2)), rel=1e-12)
+    # at the floor the theta residuals weigh (0.02 / 0.1)^2, the pressures (0.5 / 1)^2
+    assert floor_rms(ev, floor) == pytest.approx(np.sqrt((0.2 ** 2 + 0.5 ** 2) / 2), rel=1e-12)
+    assert ev.rms / floor_rms(ev, floor) > 1
+    assert floor_rms(ev, {"theta_deg": 0.02}) is None  # a signal without a floor

@@ -55,6 +55,9 @@ def test_withheld_effect_is_ranked_first(i, params, tmp_path):
     at_floor = not floor["remains"] and all(
         v["ratio"] <= floor["ratio_threshold"] for v in floor["signals"].values())
     assert first["improvement"] >= 3.0 or at_floor, (first, floor)
+    # no model cuts the held-out error past the noise: the cut stays under the one a model
+    # at the floor would show (10 %: the floor is an estimate from the same data)
+    assert first["improvement"] <= 1.1 * floor["reachable_improvement"], (first, floor)
     assert set(res["baseline"]["holdout_rmse"]) >= {"theta_deg", "p1_kpa", "p2_kpa"}
     assert {"signal", "phase", "share"} <= set(res["localization"][0])
     assert "round 1 [" in proc.stdout  # progress is shown
