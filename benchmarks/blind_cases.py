@@ -83,8 +83,9 @@ def _keys(effects, params_json):
              "comparable": name in COMPARABLE} for name, s in effects.items()]
 
 
-def build_cases(params_json, seed=SEED):
-    """The blind cases, drawn as the module docstring says.
+def build_cases(params_json, seed=SEED, seed_2=SEED_2):
+    """The blind cases, drawn as the module docstring says (``seed``, ``seed_2``: another
+    draw of the same design, for a check on magnitudes no test was written against).
 
     Returns
     -------
@@ -98,7 +99,7 @@ def build_cases(params_json, seed=SEED):
     groups.append([])
     groups += [[str(n)] for n in rng.choice(DIAGNOSABLE, 3, replace=False)]
     n_first = len(groups)
-    rng_2 = np.random.default_rng(SEED_2)
+    rng_2 = np.random.default_rng(seed_2)
     groups += [[name] for _ in range(2) for name in DIAGNOSABLE_2]
     cases = []
     for i, group in enumerate(groups):

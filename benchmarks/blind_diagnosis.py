@@ -1,6 +1,7 @@
 """Blind diagnoses on the independent plants (issue 12, point 1).
 
-Usage: ``python3 benchmarks/blind_diagnosis.py [--cases N] [--jobs J] [--out FILE.json]``
+Usage: ``python3 benchmarks/blind_diagnosis.py [--cases N] [--jobs J] [--out FILE.json]
+[--seed S] [--seed-2 S2]``
 
 Each case of :func:`benchmarks.blind_cases.build_cases` (seed 12, fixed before any
 outcome was seen) is simulated by the separately written plant
@@ -37,7 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.blind_cases import build_cases, simulate_case  # noqa: E402
+from benchmarks.blind_cases import SEED, SEED_2, build_cases, simulate_case  # noqa: E402
 from benchmarks.independent_plant import BLADDER_KEY_CONTRACTIONS, EFFECTS  # noqa: E402
 from identification.diagnosis import DiagnosisSettings, diagnose  # noqa: E402
 from identification.diagnosis.candidates import CANDIDATES  # noqa: E402
@@ -135,10 +136,14 @@ def main(argv=None):
     ap.add_argument("--cases", type=int, default=None, help="first N cases only")
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--out", metavar="JSON")
+    ap.add_argument("--seed", type=int, default=SEED,
+                    help=f"seed of the first round's draw (default {SEED}, the tested one)")
+    ap.add_argument("--seed-2", type=int, default=SEED_2,
+                    help=f"seed of the second round's draw (default {SEED_2})")
     a = ap.parse_args(argv)
     params = default_parameters()
     params_json = params.to_json_dict()
-    cases = build_cases(params_json)[:a.cases]
+    cases = build_cases(params_json, a.seed, a.seed_2)[:a.cases]
     rows = []
     for case in cases:
         result, chk, dt = run_case(case, params, params_json, a.jobs)

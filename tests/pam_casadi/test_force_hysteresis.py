@@ -45,6 +45,13 @@ def test_the_effect_switches_the_states_to_the_pressure(branch):
     assert PlantEffects({"force_hysteresis": [H]}).needs_hysteresis_states
 
 
+def test_a_second_value_sets_the_build_up_width_in_kpa():
+    """``force_hysteresis=H,w`` (N, kPa) sets the width; one value keeps the nominal one."""
+    ch = EFFECTS["force_hysteresis"].changes([H, 7.5])
+    assert ch["hysteresis_p_width_pa"] == 7.5e3 and ch["hysteresis_n"] == H
+    assert "hysteresis_p_width_pa" not in EFFECTS["force_hysteresis"].changes([H])
+
+
 @pytest.mark.parametrize("dp", [5e3, 2e4, 8e4])
 def test_loading_and_unloading_follow_the_closed_form(branch, dp):
     rate = 1e5  # Pa/s, far above the smoothing scale of |dp/dt|
