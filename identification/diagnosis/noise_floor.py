@@ -56,20 +56,20 @@ def floor_rms(evaluation, floor):
         rms_floor^2 = sum_s SSE_s (f_s / RMSE_s)^2 / n
 
     ``SSE_s``: the signal's sum of squared weighted residuals, ``f_s`` its floor, ``RMSE_s``
-    its RMSE in its unit. ``evaluation.rms / rms_floor`` of the baseline is the largest
-    held-out cut any model can show on these data: what the data leave to explain. None
-    where a signal has no floor.
+    its RMSE in its unit. ``evaluation.rms / rms_floor`` of the baseline estimates the
+    largest held-out cut a model can show on these data (what the data leave to explain;
+    an estimate, as the floor is: a right model may come out a few per cent past it).
+    Signals without a finite held-out residual are left out; None where a measured signal
+    has no floor (or no error at all).
     """
     sse, n = 0.0, 0
     for s, r in evaluation.rmse.items():
-        if r is None:
-            continue
-        f = floor.get(s)
         res = [c["resid"][s] for c in evaluation.cells if s in c["resid"]]
-        if not res:
-            continue
-        res = np.concatenate(res)
+        res = np.concatenate(res) if res else np.zeros(0)
         res = res[np.isfinite(res)]
+        if r is None or not np.isfinite(r) or res.size == 0:
+            continue  # not measured on the held-out part
+        f = floor.get(s)
         if not f or not r:
             return None
         sse += float(np.sum(res ** 2)) * (f / r) ** 2

@@ -108,8 +108,9 @@ def _reachable_line(u, hf):
     reach = u.get("reachable_improvement")
     if not reach:
         return []
-    text = (f"A model at the noise floor in every signal would cut the baseline's held-out "
-            f"weighted RMS at most x{reach:.3g}")
+    text = (f"With every signal at the noise floor above, the baseline's held-out weighted "
+            f"RMS would be cut x{reach:.3g} (about the most any model can show on these "
+            f"data: the floor is an estimate)")
     if hf:
         text += f"; the selected effects cut it x{hf['improvement']:.3g}"
     return ["", text + "."]

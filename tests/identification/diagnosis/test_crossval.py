@@ -93,3 +93,7 @@ def test_floor_rms_is_the_pooled_rms_at_the_floor(rng):
     assert floor_rms(ev, floor) == pytest.approx(np.sqrt((0.2 ** 2 + 0.5 ** 2) / 2), rel=1e-12)
     assert ev.rms / floor_rms(ev, floor) > 1
     assert floor_rms(ev, {"theta_deg": 0.02}) is None  # a signal without a floor
+    # a signal with no finite held-out residual (NaN RMSE) is left out, not a NaN result
+    nan_cells = [{"resid": {**c["resid"], "p2_kpa": np.full(5, np.nan)}} for c in cells]
+    ev_nan = Evaluation({**rmse, "p2_kpa": float("nan")}, sse, n, nan_cells)
+    assert floor_rms(ev_nan, floor) == pytest.approx(floor_rms(ev, floor), rel=1e-12)
