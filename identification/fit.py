@@ -300,7 +300,8 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
                      best["status"], best["message"], starts, n_best, unc, pb.labels, r,
                      time.perf_counter() - t_begin, sum(x["nfev"] for x in results),
                      {"x0_offsets": x0_offsets, "multiple_shooting": ms_stats,
-                      "jacobian": np.asarray(jac), "columns": pb.free.names + pb.nuisance})
+                      "jacobian": np.asarray(jac), "columns": pb.free.names + pb.nuisance,
+                      "scales": np.asarray(pb.free.scale, float)})
 
 
 def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=None,

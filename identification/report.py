@@ -60,19 +60,43 @@ def trace_scores(data, params, dx0=None):
     return {"per_experiment": out, "pooled": pooled}, pred
 
 
-def bounds_hit(result, rel=1e-6):
+#: how near a bound (relative to the bound's span or magnitude) a fitted value counts as
+#: on it: the trust-region solver stays strictly inside its bounds and stops there about
+#: 1e-4 of the span short of a bound it presses against (the diagnosis uses the same)
+BOUND_REL = 1e-3
+
+
+def bounds_hit(result, rel=BOUND_REL):
     """``(name, "lower"/"upper", bound)`` of each fitted parameter on a bound of the
-    parameter table (within ``rel`` of the bound's span or value)."""
+    parameter table.
+
+    On a bound: within ``rel`` of the bound's span or value, and held there: the
+    Gauss-Newton step from the optimum, ``-J^+ r`` (the fit's own Jacobian and residual,
+    every free and nuisance column together; the pseudo-inverse cut at the
+    identifiability check's 1e-3 relative singular value, so a direction the data do not
+    see takes no step), would carry it past the bound: the data ask for more than the
+    bound allows. A value near a bound at an interior optimum (a small dead volume, a
+    small leak: the step stops short of the bound) is a result, not a failure. Without the
+    Jacobian (a result built elsewhere) nearness alone decides.
+    """
     from pam_casadi.params import SPEC_BY_NAME
+    extra = getattr(result, "extra", None) or {}
+    jac, scales = extra.get("jacobian"), extra.get("scales")
+    step = None
+    if jac is not None and len(result.residual) == np.shape(jac)[0]:
+        step = -np.linalg.pinv(np.asarray(jac), rcond=1e-3) @ np.asarray(result.residual)
+        # in the parameters' units where the fit's scales are known (p = scale z, scale >
+        # 0); else only the step's sign is used
+        step = step[:len(result.free)] * (np.asarray(scales) if scales is not None else 1e300)
     out = []
-    for n in result.free:
+    for i, n in enumerate(result.free):
         v = result.params[n]
         lo, hi = SPEC_BY_NAME[n].bounds
         tol = rel * max(abs(lo) if np.isfinite(lo) else 0, abs(hi) if np.isfinite(hi) else 0,
                         (hi - lo) if np.isfinite(hi - lo) else 0, 1e-300)
-        if np.isfinite(lo) and v <= lo + tol:
+        if np.isfinite(lo) and v <= lo + tol and (step is None or v + step[i] < lo):
             out.append((n, "lower", lo))
-        elif np.isfinite(hi) and v >= hi - tol:
+        elif np.isfinite(hi) and v >= hi - tol and (step is None or v + step[i] > hi):
             out.append((n, "upper", hi))
     return out
 

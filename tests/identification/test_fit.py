@@ -1,12 +1,15 @@
 """Identification: recovery, held-out independence, identifiability, real Table 3."""
+from types import SimpleNamespace
+
 import casadi as ca
 import numpy as np
 import pytest
 
 from identification import FreeParameters, SteadyData, TraceData, fit, resolve_free
 from identification.datasets import keep_residual_graphs
-from identification.report import steady_scores
+from identification.report import bounds_hit, steady_scores
 from identification.synthetic import paper_experiments, synthetic_steady_table, synthetic_traces
+from pam_casadi import default_parameters
 from pam_casadi.errors import SolverError
 
 TRUE_CHANGES = dict(C_m3_per_s_pa=1.4e-9, K_S_N=800.0, dead_volume_m3=3e-5, r_m=0.030)
@@ -153,3 +156,34 @@ def test_kept_residual_graphs_serve_every_free_set_of_a_size(params):
             np.testing.assert_array_equal(a, b)
         fixed, sel = pb.affine()
         np.testing.assert_array_equal(pb.full_vector(z), fixed + sel @ z)
+
+
+def _linear_result(value, optimum, name="dead_volume_m3", scale=1e-5):
+    """A fit result of the linear residual ``r = J (z - z*)`` at ``z = value / scale``
+    (the solver stopped there), one free parameter and one nuisance column."""
+    jac = np.array([[1.0, 0.3], [0.5, -1.0], [2.0, 0.2]])
+    z = np.array([value / scale, 0.0])
+    r = jac @ (z - np.array([optimum / scale, 0.0]))
+    return SimpleNamespace(free=[name], params=default_parameters().replace(**{name: value}),
+                           residual=r, extra={"jacobian": jac, "scales": np.array([scale])})
+
+
+def test_a_parameter_pressed_against_its_bound_is_flagged_one_near_it_is_not():
+    """On a bound = near it and held there (the Gauss-Newton step points out): a small
+    dead volume at an interior optimum is a result; the same value with the unconstrained
+    optimum below zero is a failure of the structure; far inside nothing is flagged."""
+    assert bounds_hit(_linear_result(1e-6, -4e-6)) == [("dead_volume_m3", "lower", 0.0)]
+    assert bounds_hit(_linear_result(1e-6, 1e-6)) == []
+    assert bounds_hit(_linear_result(3e-5, -4e-6)) == []
+    top = _linear_result(1.9998, 2.5, "force_scale", 1.0)
+    assert bounds_hit(top) == [("force_scale", "upper", 2.0)]
+    # without a Jacobian nearness alone decides
+    bare = SimpleNamespace(**{**vars(_linear_result(1e-6, 1e-6)), "extra": {}})
+    assert bounds_hit(bare) == [("dead_volume_m3", "lower", 0.0)]
+    # a direction the data do not see takes no step: a parameter drifted onto its bound
+    # along it is not held there
+    blind = SimpleNamespace(**{**vars(_linear_result(1e-6, -4e-6)),
+                               "extra": {"jacobian": np.array([[1e-9, 1.0], [0.0, 2.0]]),
+                                         "scales": np.array([1e-5])},
+                               "residual": np.array([1e-9 * 0.5, 0.0])})
+    assert bounds_hit(blind) == []
