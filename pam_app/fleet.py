@@ -251,13 +251,36 @@ def _identify(kind, data, params, free, decimate):
                     "converged": fit.status != 0, "time_s": fit.time_s}}
 
 
+#: what the hysteresis states follow for each of the two hysteresis effects
+_HYSTERESIS_DRIVER = {"hysteresis": 0.0, "force_hysteresis": 1.0}
+
+
 def _effect_sizes(params, names):
-    """Effect values (in each effect's units) of the fitted effect parameters."""
+    """Key magnitude (each effect's first value, in its units) of every effect whose first
+    parameter was fitted (``names``).
+
+    Effects that share a first parameter (``coulomb_friction`` / ``stribeck_friction``,
+    ``hysteresis`` / ``force_hysteresis``) are told apart: the hysteresis by what drives
+    its states (``hysteresis_pressure_driven``), the friction by which of the effects has
+    the most of its parameters fitted (ties: the one with fewer parameters).
+    """
     from pam_casadi.effects import EFFECTS
-    out = {}
+    by_first = {}
     for e in EFFECTS.values():
-        if e.n_values == 1 and e.params[0] in names:
-            out[e.name] = float(params[e.params[0]]) / e.to_si
+        if e.params[0] not in names:
+            continue
+        if e.name in _HYSTERESIS_DRIVER and (
+                params["hysteresis_pressure_driven"] != _HYSTERESIS_DRIVER[e.name]):
+            continue
+        fitted = sum(p in names for p in e.params)
+        best = by_first.get(e.params[0])
+        if best is None or (fitted, -len(e.params)) > (
+                sum(p in names for p in best.params), -len(best.params)):
+            by_first[e.params[0]] = e
+    out = {}
+    for e in by_first.values():
+        factor = e.to_si[0] if isinstance(e.to_si, tuple) else e.to_si
+        out[e.name] = float(params[e.params[0]]) / factor
     return out
 
 

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from pam_app.cli import main
-from pam_app.fleet import input_hash, load_manifest, plan, result_path, run_task
+from pam_app.fleet import _effect_sizes, input_hash, load_manifest, plan, result_path, run_task
 from pam_app.fleet_report import FIRST, change_point, trend_test
+from pam_casadi import default_parameters
 from pam_casadi.errors import DataError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -129,6 +130,22 @@ def _record(act, date, status="ok", k0=0.108, leak=0.0, se=1e-4):
                                                   "determined": True}},
             "holdout_rmse": {"theta_deg": 0.02, "p1_kpa": 0.5},
             "effects": {"leakage": leak}}
+
+
+def test_effect_sizes_name_the_fitted_effect_in_its_units():
+    """Each fitted effect's key magnitude, in its units; effects sharing a first parameter
+    told apart (what drives the hysteresis states; which friction law is fitted)."""
+    p = default_parameters().replace(hysteresis_n=12.0, hysteresis_p_width_pa=9e3,
+                                     supply_droop_pa=4e3, friction_nm=0.7)
+    assert _effect_sizes(p, ["hysteresis_n", "supply_droop_pa"]) == {
+        "hysteresis": 12.0, "supply_droop": 4.0}
+    branch = p.replace(hysteresis_pressure_driven=1.0)
+    assert _effect_sizes(branch, ["hysteresis_n", "hysteresis_p_width_pa"]) == {
+        "force_hysteresis": 12.0}
+    assert _effect_sizes(p, ["friction_nm"]) == {"coulomb_friction": 0.7}
+    assert _effect_sizes(p, ["friction_nm", "friction_breakaway_nm"]) == {
+        "stribeck_friction": 0.7}
+    assert _effect_sizes(p, ["k0"]) == {}
 
 
 def test_report_is_rebuilt_from_stored_results_alone(tmp_path, capsys):
