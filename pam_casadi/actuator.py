@@ -23,6 +23,8 @@ rate-independent (it depends on the contraction path, not on time)::
 
 so ``z_i`` tends to ``H sign(dk_i/dt)`` within a contraction change ``delta`` after each
 reversal (``H = hysteresis_n``, ``delta = hysteresis_width``); with ``H = 0`` it stays 0.
+``hysteresis_beta`` (1 by default: Dahl) makes it a Bouc-Wen law of exponent 1, whose
+branch after a reversal starts less steep (:func:`hysteresis_rate`).
 With ``hysteresis_pressure_driven = 1`` the same states follow the muscle's pressure instead
 (:func:`hysteresis_rate`): a static branch difference of loading against unloading.
 
@@ -49,6 +51,8 @@ LINE_STATE_NAMES = ["line_rel_pa"]
 _K_DOT_SMOOTH = 1e-3
 #: pressure-rate scale of the smooth |dp/dt| in the pressure-driven hysteresis [Pa/s]
 _P_DOT_SMOOTH = 1e3
+#: force scale of the smooth |z| in the hysteresis law's reversal shape [N]
+_Z_SMOOTH = 1e-3
 INPUT_NAMES = ["valve1", "valve2"]
 WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
 OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
@@ -195,10 +199,18 @@ def friction_torque(omega, prm):
 
 
 def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
-    """Dahl hysteresis force rate [N/s] (smooth |.|), driven by the contraction or by the
-    pressure (``d = hysteresis_pressure_driven``, 0 or 1)::
+    """Hysteresis force rate [N/s] (smooth |.|) of a Bouc-Wen law with exponent 1, driven
+    by the contraction or by the pressure (``d = hysteresis_pressure_driven``, 0 or 1)::
 
-        dz/dt = (1 - d) (H k_dot - |k_dot| z) / delta + d (H p_dot - |p_dot| z) / w_p
+        dz/dt = (1 - d) g(k_dot) / delta + d g(p_dot) / w_p,
+        g(v) = H v - beta |v| z - (1 - beta) v |z|
+
+    ``beta = hysteresis_beta`` sets the reversal shape, not the amplitude (``z -> +-H``
+    for every beta): while loading (``v z > 0``) ``g = H v (1 - |z| / H)``; right after a
+    reversal (``v z < 0``) ``g = H v (1 + (2 beta - 1) |z| / H)``: ``beta = 1`` (the
+    default) is Dahl's law, twice the loading slope at the reversal; ``beta = 0.5`` starts
+    elastic (slope ``H / delta`` until ``z`` crosses 0), as the first elements of a
+    Maxwell-slip (Prandtl-Ishlinskii) model do.
 
     Driven by the contraction (``d = 0``): the braid's friction as the muscle moves.
     Driven by the pressure (``d = 1``, ``w_p = hysteresis_p_width_pa``): after a pressure
@@ -206,10 +218,14 @@ def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
     (loading), ``-H`` after exhausting (unloading), and stays there while the pressure
     holds, even at fixed contraction (the branch difference ``2 H`` of an isometric test).
     """
-    abs_k_dot = k_dot * ca.tanh(k_dot / _K_DOT_SMOOTH)
-    by_k = (prm["hysteresis_n"] * k_dot - abs_k_dot * z) / prm["hysteresis_width"]
-    abs_p_dot = p_dot * ca.tanh(p_dot / _P_DOT_SMOOTH)
-    by_p = (prm["hysteresis_n"] * p_dot - abs_p_dot * z) / prm["hysteresis_p_width_pa"]
+    amp, beta = prm["hysteresis_n"], prm["hysteresis_beta"]
+    abs_z = ca.sqrt(z * z + _Z_SMOOTH ** 2)
+
+    def g(v, abs_v):
+        return amp * v - beta * abs_v * z - (1 - beta) * v * abs_z
+
+    by_k = g(k_dot, k_dot * ca.tanh(k_dot / _K_DOT_SMOOTH)) / prm["hysteresis_width"]
+    by_p = g(p_dot, p_dot * ca.tanh(p_dot / _P_DOT_SMOOTH)) / prm["hysteresis_p_width_pa"]
     d = prm["hysteresis_pressure_driven"]
     return (1 - d) * by_k + d * by_p
 

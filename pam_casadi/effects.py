@@ -98,9 +98,11 @@ EFFECTS = {e.name: e for e in [
            (10.0, 40.0)),
     Effect("force_hysteresis", "static branch difference of each muscle's force, loading "
            "(filled) against unloading (exhausted): the hysteresis states driven by the "
-           "pressure, z -> +-H (a Dahl model in p; values: H [N][, the build-up width "
-           "[kPa], nominal 20 kPa])", "N, kPa",
-           ("hysteresis_n", "hysteresis_p_width_pa"), (5.0, 25.0), 2, to_si=(1.0, 1e3)),
+           "pressure, z -> +-H (a Bouc-Wen law in p, Dahl's by default; values: H [N][, "
+           "the build-up width [kPa], nominal 20 kPa[, the reversal shape beta, 1 = "
+           "Dahl]])", "N, kPa, -",
+           ("hysteresis_n", "hysteresis_p_width_pa", "hysteresis_beta"), (5.0, 25.0), 3,
+           to_si=(1.0, 1e3, 1.0)),
     Effect("supply_line", "supply line with its own volume, fed through an ISO 6358 inlet "
            "restriction (values: settled droop with one choked filling valve [kPa], line "
            "volume [l][, the inlet's subsonic index (0.5 orifice, 1 laminar)])", "kPa, l, -",

@@ -188,6 +188,16 @@ SPECS += [
               "1 a flow proportional to the sag near the source (a laminar line, a "
               "regulator's linear droop; used by the line model variant only)",
               "0.5: an ISO 6358-1 orifice", (0.3, 1.5)),
+    # the hysteresis' reversal shape (issue 12: a Maxwell-slip plant's branches start
+    # elastic after a reversal, not at Dahl's doubled slope)
+    ParamSpec("hysteresis_beta", "-", "reversal shape of the hysteresis law, Bouc-Wen beta "
+              "with gamma = 1 - beta and exponent 1: slope (1 + (2 beta - 1) |z| / H) H / "
+              "width right after a reversal at |z| = H, (1 - |z| / H) H / width while "
+              "loading; 1 = Dahl (twice the slope after a reversal), 0.5 = elastic until "
+              "z = 0; within [0.25, 1]: [-H, H] is invariant for every beta >= 0, but the "
+              "smooth |rate| lets the force creep past H at slow rates, where above 1 it "
+              "runs away (no saturation) and below 0.5 it does once past H / (1 - 2 beta)",
+              "1: Dahl", (0.25, 1.0)),
 ]
 NAMES = [s.name for s in SPECS]
 SPEC_BY_NAME = {s.name: s for s in SPECS}
@@ -218,6 +228,7 @@ _JSON_SCALARS = {
     "friction_breakaway_nm": "friction_breakaway_nm",
     "friction_stribeck_speed_rad_s": "friction_stribeck_speed_rad_s",
     "supply_line_index_m": "supply_line_index_m",
+    "hysteresis_beta": "hysteresis_beta",
 }
 _JSON_KPA = {"p_supply_kpa": "p_supply_pa", "p_atm_kpa": "p_atm_pa"}
 REQUIRED_JSON_KEYS = (list(_JSON_SCALARS) + list(_JSON_KPA)
@@ -233,7 +244,8 @@ _OPTIONAL_JSON_KEYS = {"k0_offset", "dead_volume_m3", "load_torque_nm", "force_s
                        "bladder_stiffness_n", "hysteresis_pressure_driven",
                        "hysteresis_p_width_pa", "supply_line_volume_m3",
                        "supply_line_droop_pa", "friction_breakaway_nm",
-                       "friction_stribeck_speed_rad_s", "supply_line_index_m"}
+                       "friction_stribeck_speed_rad_s", "supply_line_index_m",
+                       "hysteresis_beta"}
 #: keys of the force-law choice (optional; without them the file means eq. (3))
 _FORCE_LAW_KEYS = ("force_law", "braid_p_th_kpa")
 _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
@@ -242,7 +254,7 @@ _OPTIONAL_DEFAULTS = {"force_scale": 1.0, "friction_speed_rad_s": 0.05,
                       "braid_mu": 1.0, "subsonic_index_m": 0.5, "heat_time_s": 0.5,
                       "hysteresis_p_width_pa": 2e4, "supply_line_volume_m3": 5e-4,
                       "supply_line_droop_pa": 2e4, "friction_stribeck_speed_rad_s": 0.1,
-                      "supply_line_index_m": 0.5}
+                      "supply_line_index_m": 0.5, "hysteresis_beta": 1.0}
 
 #: Experiment settings of the paper (not model parameters).
 P0_KPA = 548.0  # initial gauge pressure of both muscles, Table 2
@@ -392,7 +404,7 @@ def datasheet_parameters():
         "hysteresis_pressure_driven": 0.0, "hysteresis_p_width_pa": 2e4,
         "supply_line_volume_m3": 5e-4, "supply_line_droop_pa": 2e4,
         "friction_breakaway_nm": 0.0, "friction_stribeck_speed_rad_s": 0.1,
-        "supply_line_index_m": 0.5,
+        "supply_line_index_m": 0.5, "hysteresis_beta": 1.0,
     }
     # the braid law, inactive here, at the ideal braid with the datasheet's rest angle
     vals.update({"force_law_braid": 0.0, "braid_mu": 1.0, "braid_K_el_N": 0.0,
@@ -555,7 +567,8 @@ def parameters_from_json_dict(d, path="<json>"):
                < vals["p_supply_pa"] - vals["p_atm_pa"]),
               ("friction_breakaway_nm", vals["friction_breakaway_nm"] >= 0),
               ("friction_stribeck_speed_rad_s", vals["friction_stribeck_speed_rad_s"] > 0),
-              ("supply_line_index_m", 0.3 <= vals["supply_line_index_m"] <= 1.5)]
+              ("supply_line_index_m", 0.3 <= vals["supply_line_index_m"] <= 1.5),
+              ("hysteresis_beta", 0.25 <= vals["hysteresis_beta"] <= 1)]
     for key, ok in checks:
         if not ok:
             raise DataError(path, f"key '{key}' is out of its physical range")

@@ -71,7 +71,7 @@ class Candidate:
         if self.effect == "hysteresis":
             return [v["hysteresis_n"], v["hysteresis_width"]]
         if self.effect == "force_hysteresis":
-            return [v["hysteresis_n"], v["hysteresis_p_width_pa"] / 1e3]
+            return [v["hysteresis_n"], v["hysteresis_p_width_pa"] / 1e3, v["hysteresis_beta"]]
         return [v[n] for n in EFFECTS[self.effect].params]
 
 
@@ -108,10 +108,14 @@ CANDIDATES = {c.effect: c for c in [
     Candidate("passive_elasticity", ("bladder_stiffness_n",), {"bladder_stiffness_n": 1.0},
               ("traces", "steady"), scale={"bladder_stiffness_n": 30.0}),
     # with its build-up width free: a branch that settles within a few kPa and one that
-    # needs tens of kPa are the same amplitude seen through another width
-    Candidate("force_hysteresis", ("hysteresis_n", "hysteresis_p_width_pa"),
-              {"hysteresis_n": 2.0, "hysteresis_p_width_pa": 2e4}, hysteresis=True,
-              scale={"hysteresis_n": 20.0, "hysteresis_p_width_pa": 2e4},
+    # needs tens of kPa are the same amplitude seen through another width; and its
+    # reversal shape (Bouc-Wen beta, 1 = Dahl): elasto-slip elements start elastic after
+    # a reversal, at half Dahl's slope
+    Candidate("force_hysteresis", ("hysteresis_n", "hysteresis_p_width_pa", "hysteresis_beta"),
+              {"hysteresis_n": 2.0, "hysteresis_p_width_pa": 2e4, "hysteresis_beta": 1.0},
+              hysteresis=True,
+              scale={"hysteresis_n": 20.0, "hysteresis_p_width_pa": 2e4,
+                     "hysteresis_beta": 0.5},
               switch={"hysteresis_pressure_driven": 1.0}),
     # the inlet's index free: an orifice (0.5) and a laminar line or a regulator's linear
     # droop (1) refill the line differently at small sags, which sets the fitted droop

@@ -20,7 +20,7 @@ def test_every_effect_is_a_candidate_with_its_parameters():
 def test_effect_values_round_trip_through_the_effects_units(params):
     """A candidate's fitted values, in ``pam synth --effect`` units, set the same parameters
     again (the force hysteresis' width in kPa, the supply line's droop in kPa, volume in l)."""
-    for name, values in [("force_hysteresis", [12.0, 7.5]), ("supply_line", [20.0, 0.4, 0.8]),
+    for name, values in [("force_hysteresis", [12.0, 7.5, 0.5]), ("supply_line", [20.0, 0.4, 0.8]),
                          ("hysteresis", [20.0, 0.003])]:
         prm = params.replace(**EFFECTS[name].changes(values))
         assert CANDIDATES[name].effect_values(prm) == pytest.approx(values, rel=1e-12), name
