@@ -1,0 +1,102 @@
+"""Which force law lets Table 3 extrapolate? The force law alone, at the measured pressures.
+
+Usage: ``python benchmarks/extrapolation_laws.py [--out DIR]`` (default ``bench_out``)
+
+Issue 11 asks for Table 3 fitted on its ten shortest openings to predict the five longest
+within 0.5 deg with the force law measured on real muscles. Here the valve, the volume law
+and the air's dynamics are taken out of the question: each row's rest angle is solved from
+the model's static torque at the row's *measured* final pressures
+(:mod:`identification.static_balance`), so only the force law, the geometry (``k0``, ``r``,
+the mounting offset) and the mounting spring ``K_S`` remain, and the geometry and spring are
+fitted to the rest angles and ``k2`` of the ten shortest openings. Force laws: the
+datasheet surface (eq. (3)), the braid law fitted to all four rest lengths of the rig
+(``data/festo20_plateaus.csv``) and to three of them with each held out in turn (all of
+them agree with the rig's muscles; the held-out validation of ``pam identify --force-map``).
+Each law is also fitted to all fifteen rows, to tell a law that cannot describe the
+actuator from one the short openings cannot pin down. With ``--scale-slope`` the law's
+pressure-dependent scale ``force_scale_per_mpa`` is free too.
+
+Prints the tables (markdown) and writes ``extrapolation_laws.png``: the plant's rest angles
+and each law's, fitted on the ten shortest openings.
+"""
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from identification import static_balance as sb  # noqa: E402
+from pam_casadi.data import load_force_map, load_steady_table  # noqa: E402
+from pam_casadi.params import default_parameters  # noqa: E402
+from pam_casadi.paths import data_file  # noqa: E402
+
+TRAIN, TEST, ALL = np.arange(10), np.arange(10, 15), np.arange(15)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bench_out")
+    ap.add_argument("--scale-slope", action="store_true",
+                    help="free force_scale_per_mpa too")
+    args = ap.parse_args(argv)
+    free = sb.GEOMETRY_FREE + (("force_scale_per_mpa",) if args.scale_slope else ())
+    table = load_steady_table(data_file("table3_measured.csv"))
+    fmap = load_force_map(data_file("festo20_plateaus.csv"))
+    t0 = time.perf_counter()
+    laws = [("datasheet surface (eq. (3))", default_parameters())] + sb.law_family(fmap)
+    extrap = [sb.fit_balance(p, table, TRAIN, TEST, free, label) for label, p in laws]
+    every = [sb.fit_balance(p, table, ALL, ALL, free, label) for label, p in laws]
+    print(f"free: {', '.join(free)}; {time.perf_counter() - t0:.1f} s\n")
+    print("| force law | rows 1-10 fitted: theta [deg] / k2 [%] | rows 11-15 predicted: "
+          "theta / k2 | K_S [N] | all 15 rows fitted: theta / k2 | on a bound |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for a, b in zip(extrap, every):
+        bound = sorted(set(a.on_bound) | {n + " (all rows)" for n in b.on_bound})
+        print(f"| {a.label} | {a.train_rmse['theta_final_deg']:.2f} / "
+              f"{a.train_rmse['k2_final_percent']:.2f} | {a.test_rmse['theta_final_deg']:.2f}"
+              f" / {a.test_rmse['k2_final_percent']:.2f} | {a.values['K_S_N']:.0f} | "
+              f"{b.train_rmse['theta_final_deg']:.2f} / {b.train_rmse['k2_final_percent']:.2f}"
+              f" | {', '.join(bound) or '-'} |")
+    print("\nRest angle of the five longest openings [deg], fitted on the ten shortest:\n")
+    print("| force law | " + " | ".join(f"row {i + 1}" for i in TEST) + " |")
+    print("| --- |" + " --- |" * TEST.size)
+    print("| plant (Table 3) | " + " | ".join(f"{v:.2f}" for v in
+                                            table["theta_final_deg"][TEST]) + " |")
+    for a in extrap:
+        print(f"| {a.label} | " + " | ".join("no rest" if np.isnan(v) else f"{v:.2f}"
+                                             for v in a.theta_deg[TEST]) + " |")
+    spread = np.nanmax([a.theta_deg[TEST] for a in extrap], axis=0) \
+        - np.nanmin([a.theta_deg[TEST] for a in extrap], axis=0)
+    print("\nSpread of the laws' predictions [deg]: "
+          + ", ".join(f"row {i + 1} {s:.2f}" for i, s in zip(TEST, spread)))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / ("extrapolation_laws" + ("_slope" if args.scale_slope else "") + ".png")
+    _plot(table, extrap, path)
+    print(f"\nwrote {path}")
+
+
+def _plot(table, fits, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = table["t_open_s"]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.axvspan(t[TEST[0]] - 0.05, t[-1] + 0.05, color="0.9", label="predicted rows")
+    ax.plot(t, table["theta_final_deg"], "ko", label="plant (Table 3)")
+    for f in fits:
+        ax.plot(t, f.theta_deg, "-", label=f.label)
+    ax.set_xlabel("t_open_s [s]")
+    ax.set_ylabel("theta_final_deg [deg]")
+    ax.set_title("Rest angle at the measured pressures, fitted on the ten shortest openings")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
