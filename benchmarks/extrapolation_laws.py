@@ -14,7 +14,10 @@ datasheet surface (eq. (3)), the braid law fitted to all four rest lengths of th
 them agree with the rig's muscles; the held-out validation of ``pam identify --force-map``).
 Each law is also fitted to all fifteen rows, to tell a law that cannot describe the
 actuator from one the short openings cannot pin down. With ``--scale-slope`` the law's
-pressure-dependent scale ``force_scale_per_mpa`` is free too.
+pressure-dependent scale ``force_scale_per_mpa`` is free too. With ``--full`` each law is
+also given to the full fit (``pam identify --holdout 11-15``: valve, volume and pressures
+fitted and predicted, the default free set with the law's scale), to check that what the
+balance shows holds where the pressures are the model's.
 
 Prints the tables (markdown) and writes ``extrapolation_laws.png``: the plant's rest angles
 and each law's, fitted on the ten shortest openings.
@@ -41,6 +44,9 @@ def main(argv=None):
     ap.add_argument("--out", default="bench_out")
     ap.add_argument("--scale-slope", action="store_true",
                     help="free force_scale_per_mpa too")
+    ap.add_argument("--full", action="store_true",
+                    help="also each law's full fit (pam identify --holdout 11-15, the "
+                         "default free set, one start): pressures predicted, not given")
     args = ap.parse_args(argv)
     free = sb.GEOMETRY_FREE + (("force_scale_per_mpa",) if args.scale_slope else ())
     table = load_steady_table(data_file("table3_measured.csv"))
@@ -72,11 +78,33 @@ def main(argv=None):
         - np.nanmin([a.theta_deg[TEST] for a in extrap], axis=0)
     print("\nSpread of the laws' predictions [deg]: "
           + ", ".join(f"row {i + 1} {s:.2f}" for i, s in zip(TEST, spread)))
+    if args.full:
+        _full_fits(laws)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / ("extrapolation_laws" + ("_slope" if args.scale_slope else "") + ".png")
     _plot(table, extrap, path)
     print(f"\nwrote {path}")
+
+
+def _full_fits(laws):
+    """Each law's full model fitted to rows 1-10 (``pam identify --holdout 11-15``)."""
+    from pam_app.identify import identify
+    print("\nFull model (`pam identify --holdout 11-15`, default free set, one start), "
+          "rows 11-15 predicted (RMSE):\n")
+    print("| force law | theta [deg] | k2 [%] | p1 [kPa] | p2 [kPa] | rows without a rest "
+          "state | on a bound |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
+    for label, p in laws:
+        _, rec = identify(p, steady=data_file("table3_measured.csv"), holdout="11-15",
+                          n_starts=1, echo=lambda *a: None)
+        h = rec["scores"]["steady"]["holdout"]
+        m = h["model"]
+        bound = ", ".join(f"{b['parameter']} ({b['bound']:g})" for b in rec["on_bound"])
+        print(f"| {label} | {f(m['theta_final_deg'])} | {f(m['k2_final_percent'])} | "
+              f"{f(m['p1_final_kpa'])} | {f(m['p2_final_kpa'])} | "
+              f"{', '.join(map(str, h['not_predicted'])) or '-'} | {bound or '-'} |")
 
 
 def _plot(table, fits, path):

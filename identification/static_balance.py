@@ -73,12 +73,14 @@ def rest_angles(params, table, rows=None):
     -------
     theta_deg, k2_percent : numpy.ndarray
         NaN where the torque does not change sign within 90 deg of the start (both muscles
-        slack, or one too weak to hold the arm anywhere).
+        slack, or one too weak to hold the arm anywhere) and where a pressure is missing.
     """
     rows = np.arange(len(table["theta_final_deg"])) if rows is None else np.asarray(rows, int)
     torque, torques = _torque_at(params)
     theta_out = np.full(rows.size, np.nan)
     for j, i in enumerate(rows):
+        if not (np.isfinite(table["p1_final_kpa"][i]) and np.isfinite(table["p2_final_kpa"][i])):
+            continue  # a missing pressure: no balance to solve
         x = state_from_readings(0.0, table["p1_final_kpa"][i], table["p2_final_kpa"][i],
                                 params)
         p1, p2 = x[2], x[3]

@@ -207,7 +207,27 @@ def _extrapolation_check(nominal, experiments, free, settings, table, echo):
             "why": sc["why"],
             "on_bound": [{"parameter": n, "side": s, "bound": b}
                          for n, s, b in bounds_hit(res.fit)],
-            "values": {n: res.params[n] for n in res.free}}
+            "values": {n: res.params[n] for n in res.free},
+            "at_measured_pressures": _at_measured_pressures(res, table, held)}
+
+
+def _at_measured_pressures(res, table, rows):
+    """Where the extrapolation fit's force law, geometry and K_S alone put the held-out
+    rows: their rest angles at the plant's measured final pressures
+    (:mod:`identification.static_balance`), against the plant's and the full model's."""
+    from identification.static_balance import rest_angles
+    from pam_casadi.metrics import rmse
+    rows = np.asarray(rows, int)
+    theta, k2 = rest_angles(res.params, table, rows)
+    sim = np.asarray(res.steady_prediction["theta_final_deg"], float)[rows]
+    ok = np.isfinite(theta) & np.isfinite(sim)  # the rows both predict: one comparison
+    clean = lambda v: None if not np.isfinite(v) else float(v)  # noqa: E731
+    return {"rows": [int(r) + 1 for r in rows[ok]],
+            "theta_final_deg": clean(rmse(theta[ok], table["theta_final_deg"][rows[ok]])),
+            "k2_final_percent": clean(rmse(k2[ok], table["k2_final_percent"][rows[ok]])),
+            "model_theta_final_deg": clean(rmse(sim[ok], table["theta_final_deg"][rows[ok]])),
+            "theta_vs_model_deg": clean(rmse(theta[ok], sim[ok])),
+            "no_rest": [int(r) + 1 for r, v in zip(rows, theta) if not np.isfinite(v)]}
 
 
 def _extrapolation_text(ex):
@@ -220,6 +240,17 @@ def _extrapolation_text(ex):
     if ex.get("why"):
         from identification.report import not_predicted_text
         lines.append("\n" + not_predicted_text(ex["why"]))
+    mp = ex.get("at_measured_pressures")
+    if mp and mp["theta_final_deg"] is not None:
+        lines.append(
+            f"\nAt the plant's measured final pressures (the force law, geometry and K_S "
+            f"alone, no valve or volume law) the same fit puts rows {mp['rows']}' rest "
+            f"angle {f(mp['theta_final_deg'])} deg RMSE from the plant's (k2 "
+            f"{f(mp['k2_final_percent'])} %; the full simulation "
+            f"{f(mp['model_theta_final_deg'])} deg, at its own predicted pressures, "
+            f"{f(mp['theta_vs_model_deg'])} deg from the balance's)"
+            + (f"; no rest angle at the measured pressures on rows {mp['no_rest']}"
+               if mp["no_rest"] else "") + ".")
     if ex["on_bound"]:
         lines.append("\n**Failure of the model structure** in this fit: " + ", ".join(
             f"{b['parameter']} on its {b['side']} bound {b['bound']:g}" for b in ex["on_bound"])

@@ -46,3 +46,32 @@ def test_no_law_measured_on_real_muscles_extrapolates_table3(table3):
     assert max(train) < 0.3
     assert min(test) > 0.5
     assert max(test) - min(test) > 2.0
+
+
+def test_identify_reports_the_extrapolation_at_the_measured_pressures(params, table3,
+                                                                         tmp_path):
+    """``pam identify``'s extrapolation check gives the held-out rows' rest angles at the
+    table's own pressures: on rows the model itself made, balance and simulation agree."""
+    from pam_app.identify import identify
+    from pam_casadi.data import STEADY_COLUMNS, write_csv
+    truth = params.replace(K_S_N=900.0, C_m3_per_s_pa=1.4e-9)
+    sim = predict_steady_table(table3, truth)
+    path = tmp_path / "sim.csv"
+    write_csv(path, STEADY_COLUMNS, sim)
+    _, record = identify(params, steady=path, free=["K_S_N", "C_m3_per_s_pa"], n_starts=1,
+                         echo=lambda *a: None)
+    mp = record["extrapolation"]["at_measured_pressures"]
+    assert mp["rows"] == [11, 12, 13, 14, 15] and not mp["no_rest"]
+    assert mp["theta_vs_model_deg"] < 1e-4
+    assert mp["theta_final_deg"] < 1e-3
+    assert mp["model_theta_final_deg"] < 1e-3
+
+
+def test_rows_without_a_pressure_or_a_balance_have_no_rest_angle(params, table3):
+    """A missing pressure, and a load no angle within 90 deg balances, give NaN."""
+    t = {c: np.array(v, float).copy() for c, v in table3.items()}
+    t["p2_final_kpa"][0] = np.nan
+    theta, k2 = sb.rest_angles(params, t, [0, 1])
+    assert np.isnan(theta[0]) and np.isnan(k2[0]) and np.isfinite(theta[1])
+    theta, _ = sb.rest_angles(params.replace(load_torque_nm=1e4), t, [1])
+    assert np.isnan(theta).all()
