@@ -78,6 +78,7 @@ def main(argv=None):
         - np.nanmin([a.theta_deg[TEST] for a in extrap], axis=0)
     print("\nSpread of the laws' predictions [deg]: "
           + ", ".join(f"row {i + 1} {s:.2f}" for i, s in zip(TEST, spread)))
+    _k2_floor(table)
     if args.full:
         _full_fits(laws)
     out = Path(args.out)
@@ -85,6 +86,22 @@ def main(argv=None):
     path = out / ("extrapolation_laws" + ("_slope" if args.scale_slope else "") + ".png")
     _plot(table, extrap, path)
     print(f"\nwrote {path}")
+
+
+def _k2_floor(table):
+    """Every model's ``k2`` is linear in its angle (``k2 = k0 + dk0 + r theta / l0``): the
+    line through the plant's own (theta, k2) of rows 1-10, at the plant's angles of rows
+    11-15, is the best any model with the right angles can do."""
+    th = np.radians(table["theta_final_deg"])
+    a = np.c_[np.ones(th.size), th]
+    c = np.linalg.lstsq(a[TRAIN], table["k2_final_percent"][TRAIN], rcond=None)[0]
+    miss = a @ c - table["k2_final_percent"]
+    fit, pred = (float(np.sqrt(np.mean(miss[rows] ** 2))) for rows in (TRAIN, TEST))
+    room = np.sqrt(max(0.2 ** 2 - pred ** 2, 0.0)) / np.radians(c[1])
+    print(f"\nk2 against the plant's own angle: k2 = {c[0]:.2f} % + {c[1]:.2f} %/rad theta "
+          f"(r = {c[1] / 100 * 0.25 * 1e3:.1f} mm at l0 = 0.25 m) fits rows 1-10 to "
+          f"{fit:.3f} % and, at the plant's angles, predicts rows 11-15 to {pred:.3f} %: "
+          f"the 0.2 % target leaves the angle {room:.2f} deg RMSE (added in quadrature).")
 
 
 def _full_fits(laws):
