@@ -139,7 +139,8 @@ def cmd_identify(args):
         raise PamError("give one of --force-map, --pulses or --series, alone (not with "
                        "--steady or --traces)")
     # the steady/trace default stays the calibrated set: from the measured force law
-    # (--start measured) Table 3's extrapolation target is not met (README, issue 11)
+    # (--start measured) Table 3's extrapolation target is not met, and --select finds
+    # no admissible free set (README, issue 11)
     from pam_casadi.params import measured_start_parameters
     if args.params:
         nominal = load_parameters(args.params)
@@ -388,9 +389,10 @@ def _parser_identify(sub):
                    "default R_m2s,k0,C_m3_per_s_pa,dead_volume_m3,r_m,k0_offset,K_S_N plus "
                    "the force surface as --force-poly says")
     p.add_argument("--force-poly", choices=["correction", "full", "scale", "none"],
-                   default="correction",
-                   help="force surface: 2-parameter scale correction (default), all 21 "
-                   "coefficients, its scale only, or fixed (a braid law in the file: scale)")
+                   default=None,
+                   help="force law: its scale and the scale's pressure slope (correction, "
+                   "the default), all 21 coefficients of eq. (3), its scale only (the "
+                   "default for a braid law), or fixed")
     p.add_argument("--select", action="store_true",
                    help="choose the free set by cross-validated model selection (row folds "
                    "and an extrapolation fold, one-standard-error rule) and report the "
@@ -398,7 +400,7 @@ def _parser_identify(sub):
     p.add_argument("--start", choices=["calibrated", "measured"], default="calibrated",
                    help="without --params: start from the calibrated set (default) or the "
                    "measured braid force law on the calibrated actuator quantities "
-                   "(its scale free)")
+                   "(its scale free; --force-poly correction: its pressure slope too)")
     p.add_argument("--holdout", metavar="SPEC",
                    help="held-out 1-based rows or ranges (11-15) and/or experiment names, "
                    "comma separated, or even / odd / none (default: even rows of a steady "

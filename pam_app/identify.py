@@ -93,7 +93,7 @@ def _reference(table):
         return None
 
 
-def identify(nominal, steady=None, traces=None, free=None, force_poly="correction",
+def identify(nominal, steady=None, traces=None, free=None, force_poly=None,
              holdout=None, kfold=None, sigma=None, steady_weight=1.0, traces_weight=1.0,
              n_starts=5, seed=0, max_nfev=60, decimate=1, out=None, report=None, plot=None,
              force=False, echo=print, method="single", ms_interval=0.1, select=False):
@@ -115,14 +115,13 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly="correctio
             check_writable(path, force)
     if steady is None and traces is None:
         steady = str(data_file("table3_measured.csv"))
+    if force_poly is None:
+        # a measured law keeps its shape: the actuator's data determine at most a scale
+        # (an explicit force_poly, "correction" included, is the user's choice)
+        force_poly = "scale" if nominal["force_law_braid"] > 0.5 else "correction"
     settings = _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed,
                          max_nfev, decimate, method, ms_interval, kfold)
     resolve_free(free, force_poly)  # names checked before any file is read
-    if nominal["force_law_braid"] > 0.5 and force_poly == "correction":
-        # a measured law keeps its shape: the actuator's data determine at most a scale
-        # (force_poly "scale": the free set keeps force_scale; "none" used to strip it)
-        force_poly = "scale"
-        settings.force_poly = "scale"
     table = load_steady_table(steady, allow_missing=True) if steady else None
     experiments = experiments_from_traces(load_traces(traces)) if traces else []
     n_rows = len(table["t_open_s"]) if table else 0

@@ -130,3 +130,16 @@ def test_missing_columns_are_missing(tmp_path, capsys, params):
     assert rc == 0, err
     assert json.loads((tmp_path / "t.json").read_text())["C_m3_per_s_pa"] == \
         pytest.approx(1.3e-9, rel=0.02)
+
+
+@pytest.mark.parametrize("extra, slope", [([], False), (["--force-poly", "correction"], True)])
+def test_measured_law_frees_its_scale_and_the_slope_only_when_asked(tmp_path, capsys,
+                                                                    extra, slope):
+    """A braid law keeps its shape: by default only its scale is freed; an explicit
+    ``--force-poly correction`` adds the scale's pressure slope."""
+    out = tmp_path / "m.json"
+    rc, _, err = run(["identify", "--start", "measured", "--free", "K_S_N", "--starts", "1",
+                      "--holdout", "none", "--out", str(out)] + extra, capsys)
+    assert rc == 0, err
+    free = json.loads(out.read_text())["identification"]["free"]
+    assert "force_scale" in free and ("force_scale_per_mpa" in free) == slope
