@@ -74,6 +74,14 @@ def main(argv=None):
     for a in extrap:
         print(f"| {a.label} | " + " | ".join("no rest" if np.isnan(v) else f"{v:.2f}"
                                              for v in a.theta_deg[TEST]) + " |")
+    print("\nTorque each law leaves at the plant's own rest state (measured angle and "
+          "pressures) [N m], fitted on the ten shortest openings (negative: the law's muscle "
+          "1 out-pulls muscle 2):\n")
+    print("| force law | " + " | ".join(f"row {i + 1}" for i in TEST) + " |")
+    print("| --- |" + " --- |" * TEST.size)
+    for a in extrap:
+        print(f"| {a.label} | " + " | ".join(f"{v:.2f}" for v in
+                                             sb.torque_left(a.params, table, TEST)) + " |")
     spread = np.nanmax([a.theta_deg[TEST] for a in extrap], axis=0) \
         - np.nanmin([a.theta_deg[TEST] for a in extrap], axis=0)
     print("\nSpread of the laws' predictions [deg]: "

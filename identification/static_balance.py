@@ -95,6 +95,22 @@ def rest_angles(params, table, rows=None):
     return np.degrees(theta_out), 100.0 * np.asarray(k2)
 
 
+def torque_left(params, table, rows=None):
+    """Static torque [N m] the model leaves at each row's measured angle *and* pressures
+    (0 where the force law balances the plant's own rest state; negative: the model's
+    muscle 1 out-pulls muscle 2 there and would carry the arm further towards negative
+    angles). NaN where a reading is missing."""
+    rows = np.arange(len(table["theta_final_deg"])) if rows is None else np.asarray(rows, int)
+    torque, _ = _torque_at(params)
+    out = np.full(rows.size, np.nan)
+    for j, i in enumerate(rows):
+        x = state_from_readings(table["theta_final_deg"][i], table["p1_final_kpa"][i],
+                                table["p2_final_kpa"][i], params)
+        if np.all(np.isfinite(x[:4])):
+            out[j] = torque(x[0], x[2], x[3])
+    return out
+
+
 @dataclass
 class BalanceFit:
     """The geometry and spring fitted to some rows' rest angles, and the prediction of

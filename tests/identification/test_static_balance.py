@@ -15,6 +15,10 @@ def test_rest_angles_at_simulated_pressures_are_the_simulated_rest_angles(params
     theta, k2 = sb.rest_angles(params, sim)
     assert np.max(np.abs(theta - sim["theta_final_deg"])) < 1e-6
     assert np.max(np.abs(k2 - sim["k2_final_percent"])) < 1e-6
+    # and at the simulated rest states the static torque is nil; moved off them it is not
+    assert np.max(np.abs(sb.torque_left(params, sim))) < 1e-6
+    off = {**sim, "theta_final_deg": sim["theta_final_deg"] - 1.0}
+    assert np.all(sb.torque_left(params, off) > 0.05)  # muscle 2 stretched pulls back
 
 
 def test_fit_balance_recovers_the_geometry_and_predicts_rows_not_fitted(params, table3):
