@@ -217,7 +217,10 @@ def _at_measured_pressures(res, table, rows):
     from identification.static_balance import rest_angles
     from pam_casadi.metrics import rmse
     rows = np.asarray(rows, int)
-    theta, k2 = rest_angles(res.params, table, rows)
+    try:
+        theta, k2 = rest_angles(res.params, table, rows)
+    except (RuntimeError, ValueError):  # a diagnostic line: never the fit's failure
+        return None
     sim = np.asarray(res.steady_prediction["theta_final_deg"], float)[rows]
     ok = np.isfinite(theta) & np.isfinite(sim)  # the rows both predict: one comparison
     clean = lambda v: None if not np.isfinite(v) else float(v)  # noqa: E731
