@@ -37,6 +37,8 @@ from pam_casadi.params import default_parameters  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
 
 TRAIN, TEST, ALL = np.arange(10), np.arange(10, 15), np.arange(15)
+#: The fidelity issue's k2 target on the five longest openings [%].
+K2_TARGET = 0.2
 
 
 def main(argv=None):
@@ -105,11 +107,12 @@ def _k2_floor(table):
     c = np.linalg.lstsq(a[TRAIN], table["k2_final_percent"][TRAIN], rcond=None)[0]
     miss = a @ c - table["k2_final_percent"]
     fit, pred = (float(np.sqrt(np.mean(miss[rows] ** 2))) for rows in (TRAIN, TEST))
-    room = np.sqrt(max(0.2 ** 2 - pred ** 2, 0.0)) / np.radians(c[1])
+    room = np.sqrt(max(K2_TARGET ** 2 - pred ** 2, 0.0)) / np.radians(c[1])
+    l0 = default_parameters()["l0_m"]
     print(f"\nk2 against the plant's own angle: k2 = {c[0]:.2f} % + {c[1]:.2f} %/rad theta "
-          f"(r = {c[1] / 100 * 0.25 * 1e3:.1f} mm at l0 = 0.25 m) fits rows 1-10 to "
+          f"(r = {c[1] / 100 * l0 * 1e3:.1f} mm at l0 = {l0:g} m) fits rows 1-10 to "
           f"{fit:.3f} % and, at the plant's angles, predicts rows 11-15 to {pred:.3f} %: "
-          f"the 0.2 % target leaves the angle {room:.2f} deg RMSE (added in quadrature).")
+          f"the {K2_TARGET} % target leaves the angle {room:.2f} deg RMSE (added in quadrature).")
 
 
 def _full_fits(laws):
