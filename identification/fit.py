@@ -290,12 +290,10 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
     unc["undetermined"] = [n for n in unc["undetermined"] if n not in pb.nuisance]
     unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
     starts = [{k: v for k, v in rec.items() if k not in ("z", "at_z")} for rec in results]
-    x0_offsets = {}
+    x0_offsets = {}  # grouped by the unit before ":" (traces: three per experiment)
     for ds in datasets:
-        names = ds.nuisance_names()
-        for i, nm in enumerate(names[::3]):
-            x0_offsets[nm.split(":")[0]] = [unc["nuisance"][names[3 * i + j]]["value"]
-                                            for j in range(3)]
+        for nm in ds.nuisance_names():
+            x0_offsets.setdefault(nm.split(":")[0], []).append(unc["nuisance"][nm]["value"])
     return FitResult(pb.free.params_of(z[:n_model]), pb.free.names, float(r @ r),
                      best["status"], best["message"], starts, n_best, unc, pb.labels, r,
                      time.perf_counter() - t_begin, sum(x["nfev"] for x in results),

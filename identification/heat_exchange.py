@@ -33,10 +33,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pam_casadi.actuator import muscle_flows, muscle_inflow
-from pam_casadi.errors import PamError
+from pam_casadi.errors import DataError, PamError
 from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
 from pam_casadi.metrics import rmse
-from pam_casadi.muscle import pressure_rate, thermal_rates
+from pam_casadi.muscle import closed_hold, pressure_rate, thermal_rates
 from pam_casadi.params import NAMES, default_parameters, symbols
 from pam_casadi.simulate import rk4
 from .pulses import RIG_SENSOR_OFFSET_KPA, volume_coefficients
@@ -105,8 +105,9 @@ class Series:
                f"test {self.test:g}"
 
 
-def prepare(data):
-    """The series of :func:`pam_casadi.data.load_pressure_series` data that can be fitted."""
+def prepare(data, path=None):
+    """The series of :func:`pam_casadi.data.load_pressure_series` data that can be fitted
+    (``path`` names the file in the error raised when none can)."""
     out = []
     t, pm, pr = data["t_s"], data["pulse_ms"], data["pressure_kpa"]
     for l0, k, test, rows in data["_series"]:
@@ -128,62 +129,193 @@ def prepare(data):
         if fit_rows.size:
             out.append(Series(l0, k, test, start, cmds, fit_rows))
     if not out:
-        raise PamError(f"no series has an inlet command after a reading of at least "
-                       f"{MIN_START_KPA:g} kPa")
+        raise DataError(path or "<series>", "no series has an inlet command after a "
+                        f"reading of at least {MIN_START_KPA:g} kPa (column pressure_kpa) "
+                        "followed by a reading outside the sensor's blind time")
     return out
 
 
-def _simulate(s, data, thermal, pvec, t_lost, temp0):
-    """Readings [kPa] at ``s.fit_rows`` (MX or numeric, as the arguments)."""
-    hold, pulse, read = step_functions(thermal)
+#: RK4 sub-steps of every hold interval between two events of a plateau (an interval is
+#: at most ``HOLD_SUBSTEPS * HOLD_STEP_S`` long: longer gaps get events that read nothing)
+HOLD_SUBSTEPS = 4
+#: RK4 steps of the hold from the valve's closing to the end of the sensor's blind time
+BLIND_STEPS = 3
+
+
+@dataclass
+class SeriesPlan:
+    """One series cut into plateaus (inlet command, then the readings it starts), the
+    numbers :func:`plateau_function` takes per plateau, one column each.
+
+    Attributes
+    ----------
+    anchor : numpy.ndarray
+        1 where the plateau starts from the reading just before its command.
+    p_read_kpa : numpy.ndarray
+        That reading [kPa] (0 where not anchored).
+    dt_anchor, dt_pre : numpy.ndarray
+        Hold from the last event to the anchoring reading, and from it to the valve's
+        opening [s].
+    width_s : numpy.ndarray
+        The commanded opening [s].
+    dts : numpy.ndarray
+        ``kmax x n`` hold before each event [s] (0-padded).
+    read : numpy.ndarray
+        ``kmax x n``: the fitted row an event reads, -1 for none.
+    """
+
+    anchor: np.ndarray
+    p_read_kpa: np.ndarray
+    dt_anchor: np.ndarray
+    dt_pre: np.ndarray
+    width_s: np.ndarray
+    dts: np.ndarray
+    read: np.ndarray
+
+    @property
+    def kmax(self):
+        return self.dts.shape[0]
+
+
+def plan_series(s: Series, data: dict) -> SeriesPlan:
+    """The plateaus of series ``s``: what :func:`heat_exchange.simulate_series` does
+    reading by reading (each pulse started from the plateau just read, the air's
+    temperature carried on), grouped per inlet command."""
     t, reading = data["t_s"], data["pressure_kpa"]
-    prm = dict(zip(NAMES, ca.vertsplit(pvec) if isinstance(pvec, ca.MX) else pvec))
+    max_gap = HOLD_SUBSTEPS * HOLD_STEP_S
+    cols, now = [], float(t[s.start])
+    plateau = plateau_of_rows(s, t)
+    for ci, (tc, width, before) in enumerate(s.commands):
+        rows = s.fit_rows[plateau == ci]
+        if not rows.size and ci > plateau.max():
+            break
+        anchor, p_read, dt_anchor = 0.0, 0.0, 0.0
+        if before >= 0 and t[before] >= now:
+            dt_anchor = float(t[before] - now)
+            now = float(t[before])
+            if np.isfinite(reading[before]):
+                anchor, p_read = 1.0, float(reading[before])
+        dt_pre = max(0.0, tc + OPEN_DELAY_S - now)
+        now = tc + SENSOR_BLIND_S
+        dts, read = [], []
+        for r in rows:
+            gap = max(0.0, float(t[r] - now))
+            n_extra = int(np.ceil(gap / max_gap - 1e-9)) - 1
+            for _ in range(max(n_extra, 0)):
+                dts.append(gap / (n_extra + 1))
+                read.append(-1)
+            dts.append(gap / (max(n_extra, 0) + 1))
+            read.append(int(r))
+            now = float(t[r])
+        cols.append((anchor, p_read, dt_anchor, dt_pre, width, dts, read))
+    kmax = max(1, max(len(c[5]) for c in cols))
+    dts = np.zeros((kmax, len(cols)))
+    read = -np.ones((kmax, len(cols)), int)
+    for j, c in enumerate(cols):
+        dts[:len(c[5]), j] = c[5]
+        read[:len(c[6]), j] = c[6]
+    a = np.array([c[:5] for c in cols], float).T
+    return SeriesPlan(a[0], a[1], a[2], a[3], a[4], dts, read)
 
-    def anchored(x, row):
-        """The state with its pressure set to the reading of ``row`` (the temperature, which
-        no sensor reads, carried on)."""
-        if row < 0 or not np.isfinite(reading[row]):
-            return x
-        p_read = pressure_from_reading_pa(reading[row], prm, 1)
-        return ca.vertcat(p_read, x[1]) if thermal else p_read
 
-    x = anchored(ca.vertcat(0.0, temp0) if thermal else ca.DM(0.0), s.start)
-    now = t[s.start]
-    k = s.contraction
+_PLATEAU_FUNCTIONS = {}
 
-    def hold_for(x, dt):
-        if isinstance(dt, (float, np.floating)):
-            if dt <= 0:
-                return x
-            n = int(np.ceil(dt / HOLD_STEP_S - 1e-9))
-        else:
-            n = 3
+
+def plateau_function(thermal: bool, kmax: int, exact_hold: bool = False,
+                     n_sub: int = HOLD_SUBSTEPS) -> ca.Function:
+    """SX ``(x, p, k, t_lost, anchor, p_read_kpa, dt_anchor, dt_pre, width, dts) -> (x_next,
+    y)``: one plateau of a series (hold, anchor at the reading, hold to the opening, the
+    pulse of ``width - t_lost``, the blind hold, then ``kmax`` holds each followed by a
+    reading ``y`` [kPa]); ``x = [P]`` or ``[P, T/T_w - 1]``.
+
+    ``exact_hold``: the holds by :func:`pam_casadi.muscle.closed_hold` (exact where nothing
+    leaks: the valve is closed and the muscle clamped), else by ``n_sub`` RK4 steps of the
+    rates per interval between events."""
+    key = (bool(thermal), int(kmax), bool(exact_hold), int(n_sub))
+    if key in _PLATEAU_FUNCTIONS:
+        return _PLATEAU_FUNCTIONS[key]
+    hold, pulse, read = step_functions(thermal)
+    p, prm = symbols()
+    nx = 2 if thermal else 1
+    x = ca.SX.sym("x", nx)
+    k, t_lost, anchor, p_read, dt_anchor, dt_pre, width = (
+        ca.SX.sym(n) for n in ("k", "t_lost", "anchor", "p_read", "dt_anchor", "dt_pre",
+                               "width"))
+    dts = ca.SX.sym("dts", kmax)
+
+    def hold_for(xx, dt, n):
+        if exact_hold:
+            if not thermal:
+                return xx
+            return ca.vertcat(*closed_hold(xx[0], xx[1], dt, prm))
         for _ in range(n):
-            x = hold(x, k, dt / n, pvec)
-        return x
+            xx = hold(xx, k, dt / n, p)
+        return xx
 
-    out, ci = [], 0
-    for r in s.fit_rows:
-        while ci < len(s.commands) and s.commands[ci][0] < t[r]:
-            tc, width, before = s.commands[ci]
-            if before >= 0 and t[before] >= now:  # anchored at the reading's own time
-                x = anchored(hold_for(x, float(t[before] - now)), before)
-                now = t[before]
-            x = hold_for(x, float(tc + OPEN_DELAY_S - now))
-            t_open = width - t_lost
-            x = pulse(x, k, t_open, pvec)
-            x = hold_for(x, SENSOR_BLIND_S - OPEN_DELAY_S - ca.fmax(t_open, 0)
-                         if not isinstance(t_open, float) else
-                         float(SENSOR_BLIND_S - OPEN_DELAY_S - max(t_open, 0)))
-            now = tc + SENSOR_BLIND_S
-            ci += 1
-        x = hold_for(x, float(t[r] - now))
-        now = t[r]
-        out.append(read(x, pvec))
-    return ca.vertcat(*out)
+    xx = hold_for(x, dt_anchor, n_sub)
+    p_anchor = pressure_from_reading_pa(p_read, prm, 1)
+    p0 = anchor * p_anchor + (1 - anchor) * xx[0]
+    xx = ca.vertcat(p0, xx[1]) if thermal else p0
+    xx = hold_for(xx, dt_pre, n_sub)
+    t_open = width - t_lost
+    xx = pulse(xx, k, t_open, p)
+    xx = hold_for(xx, SENSOR_BLIND_S - OPEN_DELAY_S - ca.fmax(t_open, 0), BLIND_STEPS)
+    ys = []
+    for j in range(kmax):
+        xx = hold_for(xx, dts[j], n_sub)
+        ys.append(read(xx, p))
+    f = ca.Function("series_plateau", [x, p, k, t_lost, anchor, p_read, dt_anchor, dt_pre,
+                                       width, dts], [xx, ca.vertcat(*ys)])
+    _PLATEAU_FUNCTIONS[key] = f
+    return f
 
 
-def _base(start):
+def simulate_plan(plan: SeriesPlan, s: Series, data: dict, thermal: bool, pvec, t_lost,
+                  temp0, exact_hold: bool = False, n_sub: int = HOLD_SUBSTEPS):
+    """Readings [kPa] of series ``s`` at its fitted rows, in their order: the plateaus of
+    ``plan`` chained (MX where any argument is MX, else numeric); ``exact_hold`` and
+    ``n_sub`` as :func:`plateau_function` (exact holds only where the parameter vector has
+    no leak)."""
+    n = plan.anchor.size
+    f = plateau_function(thermal, plan.kmax, exact_hold, n_sub).mapaccum("series_plateaus", n)
+    symbolic = any(isinstance(v, ca.MX) for v in (pvec, t_lost, temp0))
+    prm = dict(zip(NAMES, ca.vertsplit(pvec) if isinstance(pvec, ca.MX) else
+                   np.asarray(pvec, float).ravel()))
+    reading0 = data["pressure_kpa"][s.start]
+    p0 = pressure_from_reading_pa(reading0, prm, 1) if np.isfinite(reading0) else 0.0
+    x0 = ca.vertcat(p0, temp0) if thermal else ca.vertcat(p0)
+    rep = ca.repmat(pvec if symbolic else ca.DM(np.asarray(pvec, float)), 1, n)
+    ones = np.ones((1, n))
+    _, y = f(x0, rep, s.contraction * ones, t_lost * ca.DM(ones) if symbolic else
+             float(t_lost) * ones, plan.anchor[None, :], plan.p_read_kpa[None, :],
+             plan.dt_anchor[None, :], plan.dt_pre[None, :], plan.width_s[None, :], plan.dts)
+    # y: kmax x n; the events that read a fitted row, in time order (column-major)
+    flat = plan.read.ravel(order="F")
+    idx = np.flatnonzero(flat >= 0)
+    order = np.argsort(flat[idx], kind="stable")
+    pick = (idx[order]).tolist()
+    y_flat = ca.vec(y)
+    return y_flat[pick] if symbolic else np.array(y_flat, float).ravel()[pick]
+
+
+def plateau_of_rows(series: Series, t_s: np.ndarray) -> np.ndarray:
+    """Index of the inlet command each fitted reading of ``series`` follows (its plateau)."""
+    ct = np.array([c[0] for c in series.commands])
+    return np.searchsorted(ct, t_s[series.fit_rows], side="right") - 1
+
+
+def simulate_series(s, data, thermal, pvec, t_lost, temp0):
+    """Readings [kPa] of series ``s`` at its fitted rows ``s.fit_rows``, simulated pulse by
+    pulse with the full parameter vector ``pvec``, lost opening ``t_lost`` [s] and initial
+    relative air temperature ``temp0`` (MX or numeric, as the arguments): before each
+    pulse the pressure is set to the plateau just read, the air's temperature carries on
+    (:func:`plan_series`, :func:`simulate_plan`)."""
+    return simulate_plan(plan_series(s, data), s, data, thermal, pvec, t_lost, temp0)
+
+
+def rig_base(start):
+    """``start`` as the isometric rig's: its pressure reading at atmosphere as the sensor
+    offset, no dead volume, leak or flow scale, isothermal air."""
     return start.replace(p1_sensor_offset_pa=RIG_SENSOR_OFFSET_KPA * 1e3, dead_volume_m3=0.0,
                          leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0)
 
@@ -223,7 +355,7 @@ def _graph(series, data, thermal, base, free, fixed=None):
         t_lost = (z[free.index("t_lost_s")] * scale["t_lost_s"] if "t_lost_s" in free
                   else float((fixed or {}).get("t_lost_s", 0.0)))
         temp0 = z[len(free) + j] * TEMP0[0] if thermal else 0.0
-        parts.append(_simulate(s, data, thermal, pvec, t_lost, temp0))
+        parts.append(simulate_series(s, data, thermal, pvec, t_lost, temp0))
         meas.append(data["pressure_kpa"][s.fit_rows])
     r = ca.vertcat(*parts) - ca.DM(np.concatenate(meas))
     return z, r
@@ -236,7 +368,7 @@ def fit_series(data, series, model="thermal", start=None, fixed=None):
         raise PamError(f"unknown model {model!r}; use one of {list(MODELS)}")
     t0 = time.perf_counter()
     thermal = model == "thermal"
-    base = _base(start or default_parameters("datasheet"))
+    base = rig_base(start or default_parameters("datasheet"))
     free = [] if fixed else [n for n in FREE if thermal or n != "heat_time_s"]
     if fixed and not thermal:
         pred = np.array(ca.Function("r", [], [_graph(series, data, False, base, [], fixed)[1]])()
@@ -322,14 +454,14 @@ def refit_series(data, start=None, echo=None):
 def predicted_readings(data, series, fit, start=None):
     """Model readings [kPa] at each series' fitted rows, from a :class:`SeriesFit`."""
     thermal = fit.model == "thermal"
-    base = _base(start or default_parameters("datasheet"))
+    base = rig_base(start or default_parameters("datasheet"))
     out = {}
     for s in series:
         base_s = base.replace(**{n: v for n, v in fit.values.items() if n != "t_lost_s"})
         pv = base_s.vector()
         pv[[NAMES.index(n) for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]] = \
             volume_coefficients(VOLUME_LAW, s.rest_length_m, base["braid_alpha0_rad"])
-        y = _simulate(s, data, thermal, pv, float(fit.values.get("t_lost_s", 0.0)),
+        y = simulate_series(s, data, thermal, pv, float(fit.values.get("t_lost_s", 0.0)),
                       fit.temp0.get(s.label, 0.0))
         out[s.label] = np.array(ca.evalf(y) if isinstance(y, (ca.SX, ca.MX)) else y).ravel()
     return out

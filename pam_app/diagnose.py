@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 
-from pam_casadi.data import load_steady_table, load_traces
+from pam_casadi.data import load_pressure_series, load_steady_table, load_traces
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.experiment import experiments_from_traces
 from pam_casadi.io import check_writable, write_text_safely
@@ -93,8 +93,39 @@ def _plots_dir(path, force):
 PLOT_FILES = ["localization.png", "ranking.png", "responses.png"]
 
 
+def _series_holdout(spec, series, path):
+    """``--holdout`` for pressure series: ``L0=<m>``, ``k=<fraction>`` or ``test=<n>``
+    (comma-separated, all must hold), or None for the default."""
+    if spec is None:
+        return None
+    keys = {"L0": lambda s: s.rest_length_m, "k": lambda s: s.contraction,
+            "test": lambda s: s.test}
+    conds = []
+    for tok in (t.strip() for t in spec.split(",") if t.strip()):
+        name, _, value = tok.partition("=")
+        try:
+            conds.append((keys[name.strip()], float(value)))
+        except (KeyError, ValueError):
+            raise DataError(path, f"--holdout: '{tok}' is not L0=<m>, k=<fraction> or "
+                            "test=<n>") from None
+    hold = [s.label for s in series
+            if all(abs(float(f(s)) - v) <= 1e-9 + 1e-6 * abs(v) for f, v in conds)]
+    if not hold:
+        raise DataError(path, f"--holdout {spec}: no series matches")
+    return hold
+
+
 def _data(data_path, kind, holdout):
-    """Experiments or table of the file, and the held-out experiments or rows."""
+    """Experiments, table or series of the file, and the held-out part."""
+    if kind == "series":
+        from identification.heat_exchange import prepare
+        data = load_pressure_series(data_path)
+        series = prepare(data, data_path)
+        if len(series) < 2:
+            raise DataError(data_path, f"has {len(series)} series that can be fitted: a "
+                            "diagnosis needs at least two, to hold whole series out")
+        return {"series": (data, series),
+                "holdout": _series_holdout(holdout, series, data_path)}
     if kind == "traces":
         experiments = experiments_from_traces(load_traces(data_path))
         return {"experiments": experiments,
@@ -105,8 +136,7 @@ def _data(data_path, kind, holdout):
             "holdout": _holdout(holdout, kind, [], len(table["t_open_s"]), data_path)}
 
 
-MEASURED_LOADERS = {"force_map": "load_force_map", "pulses": "load_pulses",
-                    "series": "load_pressure_series"}
+MEASURED_LOADERS = {"force_map": "load_force_map", "pulses": "load_pulses"}
 
 
 def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, echo,

@@ -227,6 +227,36 @@ def thermal_rates(p_abs, temp_rel, k, k_dot, flows, prm):
     return p_dot, temp_dot / t_wall
 
 
+def closed_hold(p_abs, temp_rel, dt, prm):
+    """Pressure and temperature of a muscle's air after ``dt`` [s] at rest with its valve
+    closed and no leak: the exact solution of :func:`thermal_rates` (and of eq. (8)) with
+    no flow and ``dV/dt = 0``::
+
+        dT/dt = (T_w - T) / tau   ->   T(dt) - T_w = (T - T_w) exp(-dt / tau)
+        dP/dt = P (T_w - T) / (T tau) = P dT/dt / T   ->   P / T constant
+
+    (the isothermal eq. (8) keeps ``P``: ``temp_rel`` stays 0).
+
+    Parameters
+    ----------
+    p_abs : casadi.SX or float
+        Absolute pressure [Pa].
+    temp_rel : casadi.SX or float
+        ``T / T_w - 1`` [-].
+    dt : casadi.SX or float
+        Hold time [s] (>= 0).
+    prm : dict
+        Name -> value of the parameter vector (``heat_time_s``).
+
+    Returns
+    -------
+    (casadi.SX, casadi.SX)
+        ``P`` [Pa] and ``T / T_w - 1`` after the hold.
+    """
+    temp_after = temp_rel * ca.exp(-dt / prm["heat_time_s"])
+    return p_abs * (1 + temp_after) / (1 + temp_rel), temp_after
+
+
 def muscle_volume(k, prm):
     """Air volume of one muscle including the dead volume [m3]."""
     coeffs = [prm[n] for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]

@@ -52,10 +52,14 @@ PA, T0 = 101325.0, 293.15
 
 
 def _independent_series(l0, k, tau, n_pulses=22, ms=10.0, c=6e-9, p_sup=PA + 6.2e5,
-                        v_dead=3e-5, b=0.433, m=0.9, gamma=1.4, dt_read=0.04, seed=0):
+                        v_dead=3e-5, b=0.433, m=0.9, gamma=1.4, dt_read=0.04, seed=0,
+                        leak_c=0.0):
     """Readings of a rigid muscle filled by inlet pulses every 0.5 s, written here apart
     from the model: states R m and R m T (mass and internal energy), ideal gas,
-    ``Q = m c_v (T_w - T) / tau``, ISO 6358 inflow at the wall's temperature."""
+    ``Q = m c_v (T_w - T) / tau``, ISO 6358 inflow at the wall's temperature
+    (``tau=None``: isothermal air, ``gamma`` 1 and no heat term); ``leak_c``: an orifice
+    to the atmosphere (ISO 6358 with the ideal index 0.5, sonic below ``b``), the air
+    leaving at the muscle's temperature."""
     vol = np.polyval(volume_coefficients(VOLUME_LAW, l0, 0.44), k) + v_dead
     rng = np.random.default_rng(seed)
 
@@ -68,7 +72,13 @@ def _independent_series(l0, k, tau, n_pulses=22, ms=10.0, c=6e-9, p_sup=PA + 6.2
             phi = 1.0 if r <= b else max(1 - ((r - b) / (1 - b)) ** 2, 0.0) ** m
             q = c * p_sup * phi if open_ else 0.0
             drm = PA * q / T0
-            return [drm, gamma * T0 * drm + rm * (T0 - temp) / tau]
+            ra = PA / p
+            phi_out = 1.0 if ra <= b else max(1 - ((ra - b) / (1 - b)) ** 2, 0.0) ** 0.5
+            drm_out = PA * leak_c * p * phi_out * np.sqrt(T0 / temp) / T0
+            if tau is None:
+                return [drm - drm_out, T0 * (drm - drm_out)]
+            return [drm - drm_out, gamma * (T0 * drm - temp * drm_out)
+                    + rm * (T0 - temp) / tau]
         return f
     p0 = PA + 1.2e5
     y = [p0 * vol / T0, p0 * vol]
@@ -110,3 +120,23 @@ def synthetic_series(tmp_path_factory):
         series[(l0, k, 1)] = _independent_series(l0, k, tau, n_pulses=22, seed=2 * j + 1)
         series[(l0, k, 2)] = _independent_series(l0, k, tau, n_pulses=32, ms=5.0, seed=2 * j + 2)
     return tau, _write(tmp_path_factory.mktemp("hx") / "series.csv", series)
+
+
+@pytest.fixture(scope="session")
+def independent_series_plants(tmp_path_factory):
+    """Name -> path of raw pressure series of two isometric muscles (both pulse widths
+    each) from :func:`_independent_series`: ``thermal`` (tau 0.5 s), ``isothermal``, and
+    ``leak`` (isothermal air, an orifice of 5e-12 m3/(s Pa): the plateaus fall as after a
+    pulse's heating, but without relaxing)."""
+    plants = {"thermal": {"tau": 0.5}, "isothermal": {"tau": None},
+              "leak": {"tau": None, "leak_c": 5e-12}}
+    out = {}
+    folder = tmp_path_factory.mktemp("series_plants")
+    for name, kw in plants.items():
+        series = {}
+        for j, (l0, k) in enumerate(((0.2, 0.0), (0.3, 0.05), (0.4, 0.1))):
+            series[(l0, k, 1)] = _independent_series(l0, k, n_pulses=16, seed=10 * j + 1, **kw)
+            series[(l0, k, 2)] = _independent_series(l0, k, n_pulses=24, ms=5.0,
+                                                     seed=10 * j + 2, **kw)
+        out[name] = _write(folder / f"{name}.csv", series)
+    return out

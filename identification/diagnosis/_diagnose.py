@@ -25,25 +25,29 @@ from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
 from .crossval import whiteness
 from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERANCES,
-                    TOLERANCES, SteadyCase, TraceCase, default_trace_holdout)
+                    TOLERANCES, SeriesCase, SteadyCase, TraceCase, default_series_holdout,
+                    default_trace_holdout, series_start)
 from .rank import Model, effect_parameters, forward_selection
 
-CRITERIA = {"significant": "decided on whole experiments (rows of a steady table): the "
-            "cross-validated RMS (training experiments left out one at a time, held-out ones "
-            "as evaluated) falls, with the experiment-level bootstrap 95 % interval of the "
-            "ratio above 1; by at least 10 % on the signal it helps most, and the held-out "
-            "experiments' weighted RMS by 10 % too; by more than the half-width of the "
-            "bootstrap 95 % interval of the improvement already explained by the effects "
-            "selected before it; no parameter on a bound of its range; fit converged. Of "
-            "two nested candidates (one's free parameters a subset of the other's) the "
-            "smaller is selected unless the larger cuts the cross-validated RMS by a "
-            "further 10 %; a candidate whose fit made the cross-validated RMS worse and cut "
-            "no signal's by 5 % is not refitted in the next round",
+CRITERIA = {"significant": "decided on whole units (experiments, rows of a steady table, "
+            "series) and on the cell the candidate helps most (a signal, or a part of one: "
+            "a series' plateau levels or the shape within its plateaus): there, the "
+            "cross-validated RMS (training units left out one at a time, held-out ones as "
+            "evaluated) falls with the unit-level bootstrap 95 % interval of the ratio above "
+            "1, by at least 10 %, and the held-out units' RMS in that cell by 10 % too while "
+            "theirs over everything does not grow; no other cell worse beyond its own "
+            "interval; the pooled log ratio beyond the half-width of the bootstrap 95 % "
+            "interval of the improvement already explained by the effects selected before "
+            "it; no parameter on a bound of its range; fit converged. Of two nested "
+            "candidates (one's free parameters a subset of the other's) the smaller is "
+            "selected unless the larger cuts the cross-validated RMS by a further 10 %; a "
+            "candidate whose fit made the cross-validated RMS worse and cut no cell's by 5 % "
+            "is not refitted in the next round",
             "improvement": "baseline held-out weighted RMS / candidate's (relative to the "
             "model it extends)",
             "unexplained": "a signal's held-out RMSE at least 1.2 times the noise floor "
             "estimated from the data (high-frequency content of traces; the assumed reading "
-            "resolution of a steady table)"}
+            "resolution of a steady table; the pressure channel's count for a series)"}
 
 
 @dataclass
@@ -147,10 +151,18 @@ class DiagnosisReport:
                              "with " + ", ".join(sel), folder / "responses.png", self.kind)
 
 
-def _case(experiments, steady, holdout, source, settings):
+def _case(experiments, steady, holdout, source, settings, series=None):
     """The training / held-out split of the data, and the scope notes it implies."""
-    if (experiments is None) == (steady is None):
-        raise PamError("give either experiments or a steady table")
+    if sum(x is not None for x in (experiments, steady, series)) != 1:
+        raise PamError("give one of experiments, a steady table or pressure series")
+    if series is not None:
+        data, prepared = series
+        hold = default_series_holdout(prepared) if holdout is None else list(holdout)
+        note = ("isometric pressure series: a clamped muscle filled by inlet pulses, read by "
+                "an inlet-side sensor (readings within the sensor's blind time after each "
+                "command are left out); each plateau starts from the reading before its "
+                "pulse")
+        return SeriesCase(data, prepared, hold, source, fit_tol=settings.fit_tol), [note]
     if experiments is not None:
         names = [e.name for e in experiments]
         hold = default_trace_holdout(names) if holdout is None else list(holdout)
@@ -213,8 +225,8 @@ def _baseline(case, nominal, base_free, clock):
     t_fit = clock.stage("baseline_fit")
     clock.echo(f"baseline: fitted ({res.nfev} evaluations, {t_fit:.1f} s); held-out "
                "initial states ...")
-    ev = case.evaluate(res.params)
-    n_nuis = 3 * len(case.train_names) if case.kind == "traces" else 0
+    ev = case.evaluate(res.params, fit_result=res)
+    n_nuis = len(res.extra["columns"]) - len(base_free)
     baseline = Model([], base_free, res, ev, case.n_train, n_nuis)
     t_ev = clock.stage("baseline_holdout")
     clock.echo(f"baseline: held-out weighted RMS {ev.rms:.3g} ({t_ev:.1f} s)")
@@ -236,6 +248,9 @@ def _where(case, baseline):
     if case.kind == "traces":
         loc, regions = localize.localize_traces(baseline.eval, baseline.params)
         osc, trend = localize.oscillation_summary(baseline.eval), []
+    elif case.kind == "series":
+        loc, regions = localize.localize_series(baseline.eval)
+        osc, trend = None, []
     else:
         loc, regions = localize.localize_steady(baseline.eval)
         osc, trend = None, _trends(baseline.eval, "baseline")
@@ -298,6 +313,9 @@ def _unexplained(case, baseline, sel, signals, sparse):
         floor = noise_floor.trace_floor(case.experiments, signals)
         loc = localize.localize_traces(final.eval, final.params)[0]
         source = "high-frequency content of the traces (second differences)"
+    elif case.kind == "series":
+        floor, source = noise_floor.series_floor(signals)
+        loc = localize.localize_series(final.eval)[0]
     else:
         floor = noise_floor.steady_floor(signals)
         loc = localize.localize_steady(final.eval)[0]
@@ -346,8 +364,8 @@ def _how_far(case, baseline, sel, trend):
                        for e in sel["selected"]}}
 
 
-def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=None,
-             source="<experiments>", progress=print):
+def diagnose(model, experiments=None, settings=None, *, steady=None, series=None,
+             holdout=None, source="<experiments>", progress=print):
     """Where ``model`` misses the data, which candidate effect explains it, how far.
 
     Parameters
@@ -359,9 +377,14 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
     settings : DiagnosisSettings, optional
     steady : dict, optional
         A steady-state table instead (rows are held out).
+    series : (dict, list), optional
+        Isometric pressure series instead: the columns of
+        :func:`pam_casadi.data.load_pressure_series` and the series of
+        :func:`identification.heat_exchange.prepare` (whole series are held out).
     holdout : list, optional
-        Held-out experiment names, or 0-based rows of ``steady``; default every third
-        experiment from the second, or the even rows (1-based).
+        Held-out experiment names, 0-based rows of ``steady`` or series labels; default
+        every third experiment from the second, the even rows (1-based), or the series
+        of the second rest length (:func:`.cases.default_series_holdout`).
     source : str
         What the data are called in messages and in ``result["data"]["path"]``.
     progress : callable or None
@@ -377,13 +400,14 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
     """
     settings = (settings or DiagnosisSettings()).validate()
     clock = _Clock(progress)
-    case, notes = _case(experiments, steady, holdout, source, settings)
+    case, notes = _case(experiments, steady, holdout, source, settings, series)
     signals, cands, skipped, base_free = _scope(case, settings, notes)
+    start = series_start(model.params) if case.kind == "series" else model.params
     if progress:
         progress(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
     clock.stage("setup")
     with single_thread(settings.blas_threads), keep_residual_graphs():
-        baseline, t_base = _baseline(case, model.params, base_free, clock)
+        baseline, t_base = _baseline(case, start, base_free, clock)
         where = _where(case, baseline)
         clock.stage("where")
         clock.echo("where: " + where["where"])
@@ -407,6 +431,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, holdout=Non
             clock.echo(unexplained["verdict"])
     res = baseline.fit
     result = {
+        "kind": case.kind,
         "data": {"path": str(source), "kind": case.kind, "signals": signals},
         "split": case.split(),
         "scope": {"candidates": cands, "not_tested": skipped, "notes": notes},

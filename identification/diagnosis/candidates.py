@@ -30,7 +30,7 @@ class Candidate:
         Start values (SI) of ``free``: small but inside the bounds, so the fit sees a
         gradient even when the true value is zero.
     kinds : tuple
-        Data the effect is visible in: ``"traces"`` and/or ``"steady"``.
+        Data the effect is visible in: ``"traces"``, ``"steady"``, ``"series"``.
     needs : tuple
         Signals without which it cannot be told (any one of them).
     hysteresis : bool
@@ -42,6 +42,9 @@ class Candidate:
         plausible range.
     line : bool
         Whether it needs the model's supply-line state.
+    other_starts : tuple of dict
+        Further starts of ``free`` (SI) for a law whose fit can stop in a local optimum
+        near the first start; the fit with the lowest cost is kept.
     switch : dict
         Parameters set, not freed, to switch the model's law for the effect (the
         pressure-driven hysteresis states of ``force_hysteresis``).
@@ -57,6 +60,7 @@ class Candidate:
     thermal: bool = False
     switch: dict = None
     line: bool = False
+    other_starts: tuple = ()
 
     def effect_values(self, params):
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
@@ -75,7 +79,7 @@ class Candidate:
         return [v[n] for n in EFFECTS[self.effect].params]
 
 
-PRESSURES = ("p1_kpa", "p2_kpa", "p1_final_kpa", "p2_final_kpa")
+PRESSURES = ("p1_kpa", "p2_kpa", "p1_final_kpa", "p2_final_kpa", "pressure_kpa")
 
 CANDIDATES = {c.effect: c for c in [
     Candidate("dead_volume", ("dead_volume_m3",), {"dead_volume_m3": 5e-6},
@@ -86,10 +90,11 @@ CANDIDATES = {c.effect: c for c in [
               scale={"friction_nm": 1.0}),
     Candidate("hysteresis", ("hysteresis_n",), {"hysteresis_n": 2.0}, hysteresis=True,
               scale={"hysteresis_n": 20.0}),
-    Candidate("polytropic", ("polytropic_n",), {"polytropic_n": 1.05}, ("traces", "steady"),
+    Candidate("polytropic", ("polytropic_n",), {"polytropic_n": 1.05},
+              ("traces", "steady", "series"),
               scale={"polytropic_n": 1.0}),
     Candidate("leakage", ("leak_C_m3_per_s_pa",), {"leak_C_m3_per_s_pa": 5e-13},
-              scale={"leak_C_m3_per_s_pa": 1e-11}),
+              ("traces", "series"), scale={"leak_C_m3_per_s_pa": 1e-11}),
     Candidate("mounting_asymmetry", ("k0_offset",), {"k0_offset": 0.0}, ("traces", "steady"),
               scale={"k0_offset": 0.01}),
     Candidate("force_scale", ("force_scale", "force_scale_per_mpa"),
@@ -98,11 +103,14 @@ CANDIDATES = {c.effect: c for c in [
     Candidate("supply_droop", ("supply_droop_pa",), {"supply_droop_pa": 1e3},
               scale={"supply_droop_pa": 3e4}),
     Candidate("sensor_offset", ("p1_sensor_offset_pa", "p2_sensor_offset_pa"),
-              {"p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0}, ("traces", "steady"),
-              needs=PRESSURES, scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
+              {"p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0},
+              ("traces", "steady", "series"), needs=PRESSURES, scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
     # "off" is the isothermal model: the start is a fast heat exchange (nearly isothermal)
-    Candidate("thermal", ("heat_time_s",), {"heat_time_s": 0.05}, thermal=True,
-              scale={"heat_time_s": 0.5}),
+    # a second start at a slow exchange: from the fast one the fit can stop where the
+    # air relaxes within the pulse (tau ~ 0.04 s on the rig's series), a local optimum
+    Candidate("thermal", ("heat_time_s",), {"heat_time_s": 0.05}, ("traces", "series"),
+              thermal=True, scale={"heat_time_s": 0.5},
+              other_starts=({"heat_time_s": 0.5},)),
     Candidate("damping_asymmetry", ("R_exhaust_factor",), {"R_exhaust_factor": 0.05},
               scale={"R_exhaust_factor": 1.0}),
     Candidate("passive_elasticity", ("bladder_stiffness_n",), {"bladder_stiffness_n": 1.0},
@@ -179,13 +187,35 @@ STEADY_BLIND = {
 }
 
 
+_CLAMPED = "the muscle is clamped (isometric): nothing moves"
+_NO_FORCE = ("a pressure series reads no force and no angle: the force law does not act "
+             "on the air of a clamped muscle")
+#: why an isometric pressure series (inlet pulses into a clamped muscle) cannot show an
+#: effect, or cannot tell it from the series' baseline
+SERIES_BLIND = {
+    "dead_volume": "part of the series' baseline: the rig's tubing and fittings are a "
+                   "constant of the rig, fitted with its valve and supply",
+    "valve_delay": "a delayed pulse lasts as long, and the readings within the sensor's "
+                   "blind time after a command (where a delay would show) are left out",
+    "coulomb_friction": _CLAMPED, "stribeck_friction": _CLAMPED,
+    "damping_asymmetry": _CLAMPED, "hysteresis": _NO_FORCE, "force_hysteresis": _NO_FORCE,
+    "force_scale": _NO_FORCE, "passive_elasticity": _NO_FORCE,
+    "mounting_asymmetry": "an isometric rig has no antagonist and no mounting spring",
+    "supply_droop": "with one valve filling at a time, a droop per filling valve is a "
+                    "lower supply pressure, which the baseline fits",
+    "supply_line": "the series simulation has no supply-line state (the line's refilling "
+                   "between pulses 0.5 s apart is not modelled there)",
+}
+
+
 def applicable(names, kind, signals):
     """Split ``names`` into those the data can show and ``{name: reason}`` for the rest."""
     ok, skipped = [], {}
+    blind = SERIES_BLIND if kind == "series" else STEADY_BLIND
     for n in names:
         c = CANDIDATES[n]
         if kind not in c.kinds:
-            skipped[n] = STEADY_BLIND.get(n, "a steady-state table does not show it")
+            skipped[n] = blind.get(n, f"not visible in {kind} data")
         elif c.needs and not any(s in signals for s in c.needs):
             skipped[n] = "needs a measured pressure"
         else:

@@ -1,7 +1,8 @@
 """The data a diagnosis works on: a training part to fit, a held-out part to score.
 
-Two kinds: trace files (whole experiments held out) and steady-state tables (rows held
-out). Both give the same three operations, so the ranking does not care which it has:
+Three kinds: trace files (whole experiments held out), steady-state tables (rows held
+out) and isometric pressure series (whole series held out: by rest length, test or
+contraction). All give the same three operations, so the ranking does not care which it has:
 ``fit_model`` (least squares on the training part, :func:`identification.fit.fit`),
 ``evaluate`` (residuals on the held-out part) and ``signals``.
 
@@ -22,12 +23,20 @@ from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
 from ..datasets import (STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData,
                         rmse_or_none as rmse)
 from ..fit import FitSettings, fit
+from ..heat_exchange import rig_base
+from ..series_data import LOST_RANGE_S, SERIES_SIGMA_KPA, SIGNAL as SERIES_SIGNAL, SeriesData
 
 #: The baseline's free parameters: the paper's model with its uncertain quantities (the
 #: damper R, the initial contraction, the effective valve conductance, the spring K_S);
 #: every effect parameter stays at its "off" value.
+#: A pressure series' baseline is the rig's pneumatics with eq. (8): its valve's
+#: conductance and subsonic index, the supply pressure and the dead volume of its tubing
+#: and fittings (constants of the rig, not effects of the muscle), plus the valve's lost
+#: opening (:class:`~identification.series_data.SeriesData`).
 BASELINE_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N"],
-                 "steady": ["k0", "C_m3_per_s_pa", "K_S_N"]}
+                 "steady": ["k0", "C_m3_per_s_pa", "K_S_N"],
+                 "series": ["C_m3_per_s_pa", "p_supply_pa", "subsonic_index_m",
+                            "dead_volume_m3"]}
 
 
 #: CVODES tolerances of the diagnosis' simulations and the fits' stopping tolerance
@@ -116,7 +125,8 @@ class TraceCase:
                    self.fit_settings.replace(max_nfev=max_nfev), progress=None,
                    nuisance_start=nuisance_start, scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False):
+    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
+                 fit_result=None):
         """Held-out residuals of ``params``, each held-out initial state fitted first
         (from ``start``, an :class:`Evaluation` whose offsets are near, e.g. the model's
         that this one extends; default the first samples)."""
@@ -193,7 +203,8 @@ class SteadyCase:
         return fit([self.data], start, list(free),
                    self.fit_settings.replace(max_nfev=max_nfev), progress=None, scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False):
+    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
+                 fit_result=None):
         pred = predict_steady_table(self.table, params)
         rows = self.hold_rows
         cells, sse, n, rmse_ = [], 0.0, 0, {}
@@ -212,12 +223,146 @@ class SteadyCase:
         return Evaluation(rmse_, sse, n, cells)
 
 
+class SeriesCase:
+    """Isometric pressure series (:class:`~identification.series_data.SeriesData`) split
+    into training and held-out series.
+
+    On held-out series the model parameters and the rig valve's lost opening are those of
+    the training fit; only each series' initial air temperature (thermal variant) is
+    estimated, as a held-out experiment's initial state is.
+    """
+
+    kind = "series"
+    #: parameters a candidate's start leaves at the case's value: the rig's own reading at
+    #: atmosphere is where a sensor offset starts
+    keep_start = ("p1_sensor_offset_pa", "p2_sensor_offset_pa")
+
+    def __init__(self, data, series, holdout, path="<series>", fit_tol=FIT_TOL):
+        self.path = path
+        self.data = data
+        self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
+        self.all = SeriesData(data, list(series))
+        names = self.all.names()
+        unknown = [h for h in holdout if h not in names]
+        if unknown:
+            raise DataError(path, f"held-out series {unknown} not in the file")
+        self.holdout = [n for n in names if n in holdout]
+        self.train_names = [n for n in names if n not in holdout]
+        if not self.train_names or not self.holdout:
+            raise DataError(path, f"needs at least one training and one held-out series "
+                            f"(train {self.train_names}, held out {self.holdout})")
+        self.train = self.all.subset(self.train_names)
+        self.hold = self.all.subset(self.holdout)
+        self.n_train = self.train.n_measured()
+        self.segments = self.all.segments()
+        self.series = {s.label: s for s in self.all.series}
+
+    def signals(self):
+        return [SERIES_SIGNAL]
+
+    def split(self):
+        return {"unit": "series", "train": self.train_names, "holdout": self.holdout}
+
+    @staticmethod
+    def _nuisance_start(ds, given):
+        """The nuisance start for ``ds`` from a fit of another variant (``given``: the
+        lost opening first, then any initial temperatures)."""
+        n = len(ds.nuisance_names())
+        if given is None or n == 0:
+            return None
+        given = np.asarray(given, float).ravel()
+        if given.size == n:
+            return given
+        out = np.zeros(n)
+        if ds.lost_opening_s is None and given.size:
+            out[0] = given[0]
+        return out
+
+    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
+                  scales=None, thermal=False, line=False):
+        ds = self.train.variant(thermal=thermal)
+        return fit([ds], start, list(free), self.fit_settings.replace(max_nfev=max_nfev),
+                   progress=None, nuisance_start=self._nuisance_start(ds, nuisance_start),
+                   scales=scales)
+
+    @staticmethod
+    def lost_opening_of(fit_result):
+        """The lost opening [s] a series fit found."""
+        if fit_result is None:
+            return 0.0
+        v = fit_result.uncertainty["nuisance"].get("lost_opening", {}).get("value", 0.0)
+        return float(LOST_RANGE_S * np.tanh(v))
+
+    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
+                 fit_result=None):
+        """Held-out residuals of ``params`` with the lost opening of ``fit_result``, each
+        held-out series' initial air temperature fitted first (thermal variant)."""
+        hold = self.hold.variant(thermal=thermal).with_lost_opening(
+            self.lost_opening_of(fit_result))
+        zn = None
+        if hold.nuisance_names():
+            try:
+                st = fit([hold], params, [], self.fit_settings.replace(max_nfev=8),
+                         progress=None)
+                zn = [st.uncertainty["nuisance"][n]["value"] for n in hold.nuisance_names()]
+            except (SolverError, RuntimeError):
+                zn = None
+        pred = hold.predictions(params, zn)
+        cells, sse, n = [], 0.0, 0
+        ys, ms = [], []
+        for s in hold.series:
+            m = self.data["pressure_kpa"][s.fit_rows]
+            y = pred[s.label]
+            r = (y - m) / SERIES_SIGMA_KPA
+            ok = np.isfinite(r)
+            sse += float(np.sum(r[ok] ** 2))
+            n += int(ok.sum())
+            ys.append(y)
+            ms.append(m)
+            cells.append({"name": s.label, "t_s": self.data["t_s"][s.fit_rows],
+                          "resid": {SERIES_SIGNAL: r}, "meas": {SERIES_SIGNAL: m},
+                          "pred": {SERIES_SIGNAL: y},
+                          "segments": {SERIES_SIGNAL: self.segments[s.label]},
+                          "rest_length_m": s.rest_length_m, "contraction": s.contraction,
+                          "test": s.test})
+        rmse_ = {SERIES_SIGNAL: rmse(np.concatenate(ys), np.concatenate(ms))}
+        return Evaluation(rmse_, sse, n, cells)
+
+
+#: where a series baseline starts (SI): the rig valve's conductance, supply, subsonic index
+#: and tubing volume of the order the rig's pulse data give
+SERIES_START = {"C_m3_per_s_pa": 6e-9, "p_supply_pa": 7.4e5, "subsonic_index_m": 1.2,
+                "dead_volume_m3": 2.5e-5}
+
+
+def series_start(nominal):
+    """The start of a series diagnosis from a parameter set: the rig's pressure reading
+    at atmosphere as the sensor offset (:data:`identification.pulses.
+    RIG_SENSOR_OFFSET_KPA`), every effect off, :data:`SERIES_START`."""
+    return rig_base(nominal).replace(**SERIES_START)
+
+
+def default_series_holdout(series):
+    """The held-out series: those of the second rest length (sorted) when the data hold
+    several lengths; else the one series of the largest contraction and the last test
+    (the training part keeps every other contraction and protocol: with one contraction
+    the valve's conductance and the dead volume are one ratio, with one pulse width the
+    conductance and the lost opening); empty when there is one series."""
+    lengths = sorted({s.rest_length_m for s in series})
+    if len(lengths) > 1:
+        return [s.label for s in series if s.rest_length_m == lengths[1]]
+    if len(series) < 2:
+        return []
+    last = max(series, key=lambda s: (s.contraction, s.test))
+    return [last.label]
+
+
 def default_trace_holdout(names):
     """Every third experiment, starting with the second (a documented, fixed split)."""
     return list(names[1::3])
 
 
-UNITS = {"theta_deg": "deg", "p1_kpa": "kPa", "p2_kpa": "kPa", "force1_n": "N",
+UNITS = {"theta_deg": "deg", "p1_kpa": "kPa", "pressure_kpa": "kPa", "p2_kpa": "kPa", "force1_n": "N",
          "force2_n": "N", "p1_final_kpa": "kPa", "p2_final_kpa": "kPa",
          "k2_final_percent": "%", "theta_final_deg": "deg"}
-SIGMA = {**TRACE_SIGMA, **STEADY_SIGMA}
+SIGMA = {**TRACE_SIGMA, **STEADY_SIGMA, SERIES_SIGNAL: SERIES_SIGMA_KPA}

@@ -21,6 +21,11 @@ error, not noise, dominates.
 """
 import numpy as np
 
+#: singular values of the rest's Jacobian below this share of its largest are cut in the
+#: leave-one-out step (the identifiability check's cut, :mod:`identification.uncertainty`):
+#: a direction only the left-out unit determines is not moved (the linear step along it
+#: would be unbounded, the refit it stands for is not)
+LOO_RCOND = 1e-3
 #: bootstrap resamples of the units (fixed seed: the interval is reproducible)
 N_BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 12
@@ -58,7 +63,7 @@ def leave_one_out(jac, resid, units, own_columns=None):
         cols_own = np.asarray(own.get(u, []), int)
         keep = np.setdiff1d(np.arange(jac.shape[1]), cols_own)
         j_rest, r_rest = jac[np.ix_(rest, keep)], resid[rest]
-        delta = -np.linalg.lstsq(j_rest, r_rest, rcond=1e-12)[0]
+        delta = -np.linalg.lstsq(j_rest, r_rest, rcond=LOO_RCOND)[0]
         r_i = resid[rows] + jac[np.ix_(rows, keep)] @ delta
         if cols_own.size:
             j_own = jac[np.ix_(rows, cols_own)]

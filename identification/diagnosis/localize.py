@@ -221,3 +221,32 @@ def describe(localization, regions, osc=None, trend=None):
                      f"{trend['slope_per_s']:.3g} {trend['unit']}/s (correlation "
                      f"{trend['correlation']:.2f}).")
     return " ".join(words)
+
+
+def localize_series(evaluation):
+    """Shares for isometric pressure series: by cell of each series' readings (each
+    plateau's level, which the pulse that starts it sets, and the shape within it, the
+    relaxation after the pulse: :func:`identification.series_data.cell_components`), and
+    by operating region (pressure band, rest length, contraction)."""
+    from .rank import cells_of
+    by_cell, by_region, total = {}, {}, 0.0
+    for cell in evaluation.cells:
+        for c, r in cells_of(cell["resid"], cell.get("segments")).items():
+            by_cell[c] = by_cell.get(c, 0.0) + float(np.nansum(r ** 2))
+        for s, r in cell["resid"].items():
+            r2 = np.where(np.isfinite(r), r ** 2, 0.0)
+            total += r2.sum()
+            p = cell["meas"][s]
+            for lo, hi in PRESSURE_BANDS_KPA:
+                key = (s, "pressure " + _band_name(lo, hi, "kPa"))
+                by_region[key] = by_region.get(key, 0.0) + r2[(p >= lo) & (p < hi)].sum()
+            for key in ((s, f"rest length {100 * cell['rest_length_m']:.1f} cm"),
+                        (s, f"contraction {100 * cell['contraction']:.1f} %")):
+                by_region[key] = by_region.get(key, 0.0) + r2.sum()
+    total = max(total, 1e-300)
+    loc = [{"signal": c.split(": ")[0], "phase": c.split(": ")[1] if ": " in c else "all",
+            "share": float(v / total)}
+           for c, v in sorted(by_cell.items(), key=lambda kv: -kv[1])]
+    reg = [{"signal": s, "region": rg, "share": float(v / total)}
+           for (s, rg), v in sorted(by_region.items(), key=lambda kv: -kv[1]) if v > 0]
+    return loc, reg

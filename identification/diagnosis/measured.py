@@ -1,17 +1,17 @@
-"""Diagnosis of measured muscle data: force maps, pulse tables, raw pressure series.
+"""Diagnosis of measured muscle tables: force maps and pulse tables (raw pressure series go
+through the one diagnosis pipeline, :func:`._diagnose.diagnose` with ``series=``).
 
 The candidates here are structures of the one model that a static or isometric test can
 tell apart, each fitted on all rest lengths but one and scored on the one held out
 (:func:`identification.force_map.refit_force_map`, :func:`identification.pulses.
-refit_pulses`, :func:`identification.heat_exchange.refit_series`):
+refit_pulses`):
 
 * force map: the parameter file's static force law as it is (the baseline) against eq. (3)
   refitted, the braid law refitted, and the braid law with either new candidate of the
   effects library: the bladder's passive elasticity (``passive_elasticity``) or a static
   branch difference of loading against unloading (``force_hysteresis``, settled: +-H);
 * pulse table: the paper's structure (geometric volume, no dead volume, ISO 6358-1) against
-  every volume law with either flow form;
-* pressure series: the isothermal eq. (8) against the thermal variant.
+  every volume law with either flow form.
 
 The rule, on whole rest lengths as the units (the experiment-level rule of the trace
 diagnosis, :mod:`.rank`, with the units there are): a candidate is accepted when it cuts
@@ -22,20 +22,19 @@ verdict is the accepted candidate with the lowest pooled held-out RMSE.
 What remains: the floor is the data's own repeatability (force map: the scatter of
 repeated tests of one configuration and branch at equal pressure, which includes the
 repeats' drift, or without a ``test`` column the force channel's 1.74 N count,
-``1.74 / sqrt(12)``) or the reading resolution (pulse table and
-series: the pressure channel's 0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)``
-that for a rise); when the verdict's held-out RMSE is at least :data:`RATIO` times it,
+``1.74 / sqrt(12)``) or the reading resolution (pulse table: the pressure channel's
+0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)`` that for a rise); when the verdict's held-out RMSE is at least :data:`RATIO` times it,
 "unexplained structure remains".
 """
 import numpy as np
 
-from .noise_floor import RATIO
+from .noise_floor import PRESSURE_COUNT_KPA, RATIO
 from .rank import PRACTICAL_GAIN
 
-#: the rig's pressure and force channels: kPa and N per ADC count (source README)
-PRESSURE_COUNT_KPA = 0.7654
+#: the rig's force channel: N per ADC count (source README; the pressure channel's:
+#: :data:`.noise_floor.PRESSURE_COUNT_KPA`)
 FORCE_COUNT_N = 1.7444
-KINDS = ("force_map", "pulses", "series")
+KINDS = ("force_map", "pulses")
 #: the force map's candidate structures (:func:`identification.force_map.fit_law`)
 STRUCTURES = ("polynomial", "braid", "braid+bladder", "braid+branch")
 
@@ -188,35 +187,9 @@ def diagnose_pulses(data, nominal):
             "floor_source": "the pressure channel's count, for a rise of two readings"}
 
 
-def diagnose_series(data, nominal):
-    from identification.heat_exchange import refit_series
-    res = refit_series(data, None)
-
-    def rec(model):
-        h = res["held_out"][model]
-        return {"pooled": h["pooled"], "folds": [f["rmse_kpa"] for f in h["folds"]],
-                "on_bound": sorted({b for f in h["folds"] for b in f["on_bound"]}
-                                   | set(res["fits"][model].on_bound))}
-    baseline = dict(rec("isothermal"), name="isothermal (eq. (8))")
-    rows, verdict = _verdict(baseline, {"thermal": rec("thermal")})
-    floor = PRESSURE_COUNT_KPA / np.sqrt(12)
-    best = res["held_out"][verdict]["pooled"] if verdict != "none" else baseline["pooled"]
-    out = {"kind": "series", "unit": "rest length", "n_points": res["n_readings"],
-           "baseline": baseline, "ranking": rows, "verdict": verdict,
-           "noise_floor": _remains(best, floor, "kPa"),
-           "floor_source": "the pressure channel's count, per reading",
-           "plateau_fall": res["drops"],
-           "plateau_fall_held_out_rmse_kpa": {m: res["held_out"][m]["plateau_fall_rmse_kpa"]
-                                              for m in res["held_out"]},
-           "heat_time_s": res["fits"]["thermal"].values["heat_time_s"],
-           "heat_time_std_error_s": res["fits"]["thermal"].std_error["heat_time_s"]}
-    return out
-
-
 def diagnose_measured(kind, data, nominal):
     """The diagnosis of one measured table (``kind`` in :data:`KINDS`), as a JSON dict."""
-    return {"force_map": diagnose_force_map, "pulses": diagnose_pulses,
-            "series": diagnose_series}[kind](data, nominal)
+    return {"force_map": diagnose_force_map, "pulses": diagnose_pulses}[kind](data, nominal)
 
 
 def markdown(res, source):
@@ -261,14 +234,4 @@ def markdown(res, source):
                         "force_hysteresis, cannot describe it)"
                         if all(v is not None for v in bd.values())
                         and np.sign(bd["k = 0"]) != np.sign(bd["k > 0"]) else "") + ".")
-    if "heat_time_s" in res:
-        lines.append(f"\nHeat-exchange time constant: {res['heat_time_s']:.3f} +- "
-                     f"{res['heat_time_std_error_s']:.3f} s; plateau fall measured "
-                     f"{res['plateau_fall']['thermal']['measured_mean_kpa']:.2f} kPa, thermal "
-                     f"model {res['plateau_fall']['thermal']['model_mean_kpa']:.2f} kPa "
-                     f"(correlation {res['plateau_fall']['thermal']['correlation']:.2f}); "
-                     "held out by rest length, RMSE of the plateau fall: " + ", ".join(
-                         f"{m} {v:.2f} kPa" for m, v in
-                         res["plateau_fall_held_out_rmse_kpa"].items()) + " (the rule "
-                     "above scores the readings, which the rise per pulse dominates).")
     return "\n".join(lines) + "\n"

@@ -49,6 +49,18 @@ def steady_floor(signals):
     return {s: float(STEADY_SIGMA[s]) for s in signals if s in STEADY_SIGMA}
 
 
+#: the rig's pressure channel: kPa per count of its 10-bit ADC (festo20 data README)
+PRESSURE_COUNT_KPA = 0.7654
+
+
+def series_floor(signals):
+    """Signal -> noise floor of an isometric pressure series [kPa], and its source: the
+    pressure channel's count, ``0.77 / sqrt(12)`` per reading (the series hold no
+    repeated protocol to measure a scatter from)."""
+    floor = {s: PRESSURE_COUNT_KPA / np.sqrt(12) for s in signals}
+    return floor, "the pressure channel's count (0.77 kPa / sqrt(12) per reading)"
+
+
 def floor_rms(evaluation, floor):
     """The pooled weighted held-out RMS ``evaluation`` would have with every signal's
     residuals at its noise floor (same signals, samples and weights)::

@@ -1,32 +1,38 @@
 """Which effect: refit each candidate with the baseline's parameters, score it on whole
 experiments, add the best one and rank the rest again (forward selection).
 
-The unit of evidence is the experiment (a row for a steady table), not the sample: the
-samples of one experiment are autocorrelated, and tests on thousands of them (BIC, F,
-still reported) accept almost anything. Every model gets a cross-validated error per
-unit (:mod:`.crossval`): the training experiments left out one at a time (one
-Gauss-Newton step from the fit, their initial states refitted on their own data), the
-held-out experiments as evaluated. A candidate is *significant* when
+The unit of evidence is the experiment (a row for a steady table, a series for isometric
+pressure series), not the sample: the samples of one experiment are autocorrelated, and
+tests on thousands of them (BIC, F, still reported) accept almost anything. Every model
+gets a cross-validated error per unit (:mod:`.crossval`): the training units left out one
+at a time (one Gauss-Newton step from the fit, their initial states refitted on their own
+data), the held-out units as evaluated. The errors are kept per *cell* (:func:`cells_of`):
+each signal, and where the data kind defines them the parts of a signal a physicist
+scores apart (a pressure series: each plateau's level, which the pulse sets, and the shape
+within it, the relaxation after the pulse). A candidate is *significant* when
 
-1. its experiment-level bootstrap 95 % interval of the cross-validated RMS ratio (the
-   model it extends over the candidate) lies above 1: it predicts left-out experiments
-   better, beyond the spread between experiments;
-2. on the signal it helps most, it cuts the cross-validated RMS by at least
-   :data:`PRACTICAL_GAIN` (a practical threshold: a real effect shows where it acts), and
-   the held-out experiments' weighted RMS (never fitted, the initial states aside) by as
-   much (the one-step leave-one-out is a linearisation: the held-out experiments check it);
-3. its log ratio exceeds the half-width of the bootstrap 95 % interval (1.96 standard
-   deviations) of the log ratio already explained by the effects selected before it (a
-   further effect must improve beyond the uncertainty of the improvement already
+1. in the cell it helps most, its experiment-level bootstrap 95 % interval of the
+   cross-validated RMS ratio (the model it extends over the candidate) lies above 1: it
+   predicts left-out units better there, beyond the spread between units;
+2. in that cell it cuts the cross-validated RMS by at least :data:`PRACTICAL_GAIN` (a
+   practical threshold: a real effect shows where it acts), and the held-out units'
+   weighted RMS in that cell by as much, while the held-out units' weighted RMS over
+   everything does not grow (the one-step leave-one-out is a linearisation: the held-out
+   units check it);
+3. no other cell gets worse beyond its own interval (its interval of the ratio wholly
+   below 1);
+4. its pooled log ratio exceeds the half-width of the bootstrap 95 % interval (1.96
+   standard deviations) of the log ratio already explained by the effects selected before
+   it (a further effect must improve beyond the uncertainty of the improvement already
    explained);
-4. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
+5. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
    something else) and its fit converged.
 
 Candidates are ranked by their cross-validated RMS ratio; of two nested candidates (one's
 free parameters a subset of the other's) the smaller is selected unless the larger cuts
 the cross-validated RMS by a further :data:`PRACTICAL_GAIN` (:func:`_parsimonious`).
 After a round, a candidate that showed no sign of its effect (pooled cross-validated ratio
-<= 1 and no signal cut by :data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round
+<= 1 and no cell cut by :data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round
 (:func:`worth_refitting`).
 """
 import multiprocessing as mp
@@ -44,6 +50,7 @@ from pam_casadi.params import SPEC_BY_NAME
 from ..datasets import keep_residual_graphs
 from ._blas import set_threads
 from .candidates import CANDIDATES, scales_of
+from ..series_data import cell_components
 from .crossval import leave_one_out, paired_improvement, pooled_rms
 
 #: the cut of the cross-validated RMS on the signal an effect helps most that counts as
@@ -55,17 +62,27 @@ PRACTICAL_GAIN = 0.10
 SCREEN_SIGNAL_GAIN = 0.05
 
 
-def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None):
+def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None,
+              other_starts=()):
     """Fit and evaluate one model (``states``: the variant's ``(hysteresis, thermal,
-    line)``); runs in a worker process."""
+    line)``), from ``start`` and from each of ``other_starts`` (changes to it), keeping
+    the lowest cost; runs in a worker process."""
     t0 = time.perf_counter()
     hysteresis, thermal, line = states
-    try:
-        res = case.fit_model(free, start, hysteresis, nuisance_start, scales=scales,
-                             thermal=thermal, line=line)
-    except (SolverError, RuntimeError) as e:
-        return {"ok": False, "error": str(e)[:300], "time_s": time.perf_counter() - t0}
-    ev = case.evaluate(res.params, hysteresis, start=eval_start, thermal=thermal, line=line)
+    res, error = None, None
+    for changes in ({}, *other_starts):
+        try:
+            r = case.fit_model(free, start.replace(**changes), hysteresis, nuisance_start,
+                               scales=scales, thermal=thermal, line=line)
+        except (SolverError, RuntimeError) as e:
+            error = error or str(e)[:300]
+            continue
+        if res is None or r.cost < res.cost:
+            res = r
+    if res is None:
+        return {"ok": False, "error": error, "time_s": time.perf_counter() - t0}
+    ev = case.evaluate(res.params, hysteresis, start=eval_start, thermal=thermal, line=line,
+                       fit_result=res)
     return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
 
 
@@ -135,28 +152,42 @@ def cv_errors(fit_result, evaluation):
 
     Returns
     -------
-    (dict, dict)
-        ``unit -> (sse, n)`` over every signal, and ``signal -> {unit -> (sse, n)}``.
+    (dict, dict, dict)
+        ``unit -> (sse, n)`` over every signal, ``signal -> {unit -> (sse, n)}``, and the
+        same per cell (:func:`cells_of`): ``cell -> {unit -> (sse, n)}``.
     """
     units = [lab[1] for lab in fit_result.labels]
     signals = np.array([lab[2] for lab in fit_result.labels], dtype=object)
+    segments = np.array([lab[3] if len(lab) > 3 else -1 for lab in fit_result.labels])
     own = {}
     for j, c in enumerate(fit_result.extra["columns"]):
         if ":" in c:
             own.setdefault(c.rsplit(":", 1)[0], []).append(j)
     own = {u: own.get(str(u), []) for u in set(units)}
     loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own)
-    pooled, by_signal = {}, {}
+    pooled, by_signal, by_cell = {}, {}, {}
     unit_arr = np.array(units, dtype=object)
     for u, r in loo.items():
-        sig = signals[unit_arr == u]
-        _add(pooled, by_signal, u, {s: r[sig == s] for s in np.unique(sig)})
+        sig, seg = signals[unit_arr == u], segments[unit_arr == u]
+        resid = {s: r[sig == s] for s in np.unique(sig)}
+        segs = {s: seg[sig == s] for s in resid} if (seg >= 0).any() else None
+        _add(pooled, by_signal, by_cell, u, resid, segs)
     for cell in evaluation.cells:
-        _add(pooled, by_signal, cell["name"], cell["resid"])
-    return pooled, by_signal
+        _add(pooled, by_signal, by_cell, cell["name"], cell["resid"], cell.get("segments"))
+    return pooled, by_signal, by_cell
 
 
-def _add(pooled, by_signal, unit, resid):
+def cells_of(resid, segments=None):
+    """The cells a unit's residuals are scored in: each signal, or where the residuals lie
+    on segments (a series' plateaus) each segment's level and the shape within it
+    (:func:`identification.series_data.cell_components`)."""
+    out = {}
+    for s, r in resid.items():
+        out.update(cell_components(s, r, None if segments is None else segments.get(s)))
+    return out
+
+
+def _add(pooled, by_signal, by_cell, unit, resid, segments=None):
     for s, r in resid.items():
         r = np.asarray(r, float)
         ok = np.isfinite(r)
@@ -164,6 +195,20 @@ def _add(pooled, by_signal, unit, resid):
         a, b = pooled.get(unit, (0.0, 0))
         pooled[unit] = (a + sse, b + n)
         by_signal.setdefault(s, {})[unit] = (sse, n)
+    for c, r in cells_of(resid, segments).items():
+        ok = np.isfinite(r)
+        by_cell.setdefault(c, {})[unit] = (float(np.sum(r[ok] ** 2)), int(ok.sum()))
+
+
+def held_out_cells(evaluation):
+    """``cell -> (sse, n)`` of the held-out residuals of ``evaluation``."""
+    out = {}
+    for cell in evaluation.cells:
+        for c, r in cells_of(cell["resid"], cell.get("segments")).items():
+            ok = np.isfinite(r)
+            a, b = out.get(c, (0.0, 0))
+            out[c] = (a + float(np.sum(r[ok] ** 2)), b + int(ok.sum()))
+    return out
 
 
 def effect_parameters(fit_result, names):
@@ -196,13 +241,22 @@ def compare(base, cand, effect, explained_sd=0.0):
     cd = CANDIDATES[effect]
     at_bound = [n for n in cd.free if _at_bound(n, cand.params[n], base.params[n])]
     converged = cand.fit.status != 0  # 0: the fit used up its evaluations
-    (pb, sb), (pc, sc) = base.cv, cand.cv
+    (pb, sb, cb), (pc, sc, cc) = base.cv, cand.cv
     cv = paired_improvement(pb, pc)
     cv_signal = {s: pooled_rms(sb[s]) / max(pooled_rms(sc[s]), 1e-300) for s in sb if s in sc}
     best_signal = max(cv_signal, key=cv_signal.get)
-    rule = {"interval_above_1": cv["ci95_ratio"][0] > 1.0,
-            "practical": cv_signal[best_signal] >= 1.0 + PRACTICAL_GAIN,
-            "held_out_practical": improvement >= 1.0 + PRACTICAL_GAIN,
+    cells = {c: paired_improvement(cb[c], cc[c]) for c in cb if c in cc}
+    best_cell = max(cells, key=lambda c: cells[c]["ratio"])
+    worse = sorted(c for c, v in cells.items() if v["ci95_ratio"][1] < 1.0)
+    hb, hc = held_out_cells(base.eval), held_out_cells(cand.eval)
+    held_cell = {c: float(np.sqrt(hb[c][0] / max(hc[c][0], 1e-300)))
+                 for c in hb if c in hc and hb[c][1]}
+    held_best = held_cell.get(best_cell, improvement)
+    rule = {"interval_above_1": cells[best_cell]["ci95_ratio"][0] > 1.0,
+            "practical": cells[best_cell]["ratio"] >= 1.0 + PRACTICAL_GAIN,
+            "held_out_practical": (held_best >= 1.0 + PRACTICAL_GAIN
+                                   and improvement >= 1.0),
+            "no_cell_worse": not worse,
             "beyond_explained": float(np.log(max(cv["ratio"], 1e-300))) > 1.96 * explained_sd,
             "not_at_bound": not at_bound, "converged": converged}
     significant = bool(all(rule.values()))
@@ -217,6 +271,10 @@ def compare(base, cand, effect, explained_sd=0.0):
             "cv_ratio": cv["ratio"], "cv_ci95": cv["ci95_ratio"], "cv_units": cv["units"],
             "cv_units_improved": cv["wins"], "cv_log_ratio_sd": cv["log_ratio_sd"],
             "cv_ratio_per_signal": cv_signal, "cv_best_signal": best_signal,
+            "cv_ratio_per_cell": {c: v["ratio"] for c, v in cells.items()},
+            "cv_ci95_per_cell": {c: v["ci95_ratio"] for c, v in cells.items()},
+            "cv_best_cell": best_cell, "cells_worse": worse,
+            "holdout_improvement_per_cell": held_cell,
             "explained_sd": float(explained_sd), "rule": rule,
             "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
             "holdout_delta_bic": h_bic, "added_parameters": q, "relative_to": base.effects,
@@ -227,12 +285,12 @@ def worth_refitting(score):
     """Whether a candidate's scores of one round earn it a fit in the next.
 
     A candidate whose fit made the cross-validated RMS worse (pooled ratio <= 1) and cut no
-    signal's by :data:`SCREEN_SIGNAL_GAIN` showed no sign of its effect: adding another
+    cell's by :data:`SCREEN_SIGNAL_GAIN` showed no sign of its effect: adding another
     effect first rarely turns that around (it would take the two to mask each other), and
     its fit would cost as much as one that did. It keeps its last scores, marked
     ``screened_after`` (the round), and cannot be selected any more.
     """
-    gains = [v for v in score["cv_ratio_per_signal"].values() if np.isfinite(v)]
+    gains = [v for v in score["cv_ratio_per_cell"].values() if np.isfinite(v)]
     return bool(score["cv_ratio"] > 1.0
                 or (gains and max(gains) >= 1.0 + SCREEN_SIGNAL_GAIN))
 
@@ -259,9 +317,18 @@ def _parsimonious(best, scores):
     return best
 
 
+#: a positive range wider than this ratio is judged on a log scale (:func:`_at_bound`)
+LOG_RANGE_RATIO = 100.0
+
+
 def _at_bound(name, value, off):
-    """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value."""
+    """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value:
+    within 1e-3 of the range, measured on a log scale for a positive range spanning more
+    than :data:`LOG_RANGE_RATIO` (a time constant of 0.04 s is not on the bound 0.005 s
+    of a range that reaches 100 s)."""
     lo, hi = SPEC_BY_NAME[name].bounds
+    if lo > 0 and hi / lo > LOG_RANGE_RATIO and value > 0 and off > 0:
+        value, off, lo, hi = np.log(value), np.log(off), np.log(lo), np.log(hi)
     span = hi - lo
     return any(abs(value - b) <= 1e-3 * span and abs(b - off) > 1e-3 * span
                for b in (lo, hi))
@@ -330,12 +397,13 @@ def _report(echo, label, i, n, name, r, t_begin):
         echo(f"{head}: fit failed ({r['error'][:80]})")
 
 
-def _start_params(base_params, effect_names):
+def _start_params(base_params, effect_names, keep=()):
+    """``base_params`` with the candidates' start values (those in ``keep`` left)."""
     changes = {}
     for e in effect_names:
         changes.update(CANDIDATES[e].start)
         changes.update(CANDIDATES[e].switch or {})
-    return base_params.replace(**changes)
+    return base_params.replace(**{n: v for n, v in changes.items() if n not in keep})
 
 
 def _expected_cost(effect, last_time):
@@ -373,6 +441,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
     current, selected, rounds, last, failed = baseline, [], [], {}, {}
     explained_sd = 0.0
     remaining, times, round_times, fit_times = list(candidates), {}, [], []
+    keep = getattr(case, "keep_start", ())
     with CandidatePool(case, min(jobs, len(remaining)), blas_threads) as pool:
         while remaining and len(selected) < max_effects:
             t_round = time.perf_counter()
@@ -384,8 +453,9 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                 states = (current.hysteresis or CANDIDATES[e].hysteresis,
                           current.thermal or CANDIDATES[e].thermal,
                           current.line or CANDIDATES[e].line)
-                tasks[e] = (free, _start_params(current.params, [e]), states, nuis_vec,
-                            scales_of(current.effects + [e]), current.eval)
+                tasks[e] = (free, _start_params(current.params, [e], keep), states, nuis_vec,
+                            scales_of(current.effects + [e]), current.eval,
+                            CANDIDATES[e].other_starts)
             label = f"round {len(rounds) + 1}"
             if echo:
                 echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: fitting "

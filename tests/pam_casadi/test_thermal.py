@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pam_casadi import ActuatorModel, Simulator, default_parameters
-from pam_casadi.muscle import GAMMA_AIR, muscle_volume, thermal_rates
+from pam_casadi.muscle import GAMMA_AIR, closed_hold, muscle_volume, thermal_rates
 from pam_casadi.params import symbols
 from pam_casadi.schedule import ValveSchedule
 
@@ -116,3 +116,15 @@ def test_thermal_state_names_and_padding():
     assert m.state_names[-2:] == ["temp1_rel", "temp2_rel"]
     x0 = m.initial_state()
     assert x0.shape == (8,) and np.all(x0[4:] == 0)
+
+
+@pytest.mark.parametrize("tau,temp_rel,dt", [(0.4, 0.08, 0.3), (0.04, -0.05, 0.1),
+                                             (2.0, 0.2, 0.02)])
+def test_closed_hold_is_the_solution_of_the_rates(tau, temp_rel, dt):
+    """With the valve closed, no leak and the muscle at rest, :func:`closed_hold` is the
+    solution of :func:`thermal_rates` integrated to 1e-11 here."""
+    prm = default_parameters().replace(heat_time_s=tau)
+    end = _integrate(prm, [PA + 3e5, temp_rel], 0.1, 0.0, 0.0, dt)
+    p, tr = closed_hold(PA + 3e5, temp_rel, dt, prm)
+    assert float(p) == pytest.approx(end[0], rel=1e-9)
+    assert float(tr) == pytest.approx(end[1], abs=1e-10)

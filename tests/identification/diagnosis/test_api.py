@@ -28,15 +28,19 @@ def test_table3_object_api(params, table3):
         DiagnosisSettings(max_effects=0).validate()
 
 
-def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=(), unit_sse=None):
+def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=(), unit_sse=None,
+           cells=None):
     """A fitted model of known numbers; ``unit_sse``: its cross-validated sum of squares
-    per unit (10 residuals each, one signal)."""
+    per unit (10 residuals each, one signal); ``cells``: cell -> per-unit sums of squares
+    (default the signal as its one cell)."""
     fit = SimpleNamespace(cost=sse, params=params, status=status,
                           uncertainty={"parameters": {}})
     ev = Evaluation({"p1_final_kpa": float(np.sqrt(hold_sse / n_hold))}, hold_sse, n_hold, [])
     m = Model(list(effects), ["k0"] * k_free, fit, ev, n_train, 0)
     per_unit = {u: (float(v), 10) for u, v in enumerate(unit_sse)}
-    m._cv = (per_unit, {"p1_final_kpa": per_unit})
+    by_cell = ({c: {u: (float(v), 5) for u, v in enumerate(vals)} for c, vals in cells.items()}
+               if cells else {"p1_final_kpa": per_unit})
+    m._cv = (per_unit, {"p1_final_kpa": per_unit}, by_cell)
     return m
 
 
@@ -72,6 +76,31 @@ def test_compare_on_known_numbers(params, rng):
                    unit_sse=base_sse * np.r_[[0.3] * 3, [1.4] * 7])
     r = compare(base, mixed, "dead_volume")
     assert r["cv_ci95"][0] < 1.0 and not r["significant"]
+
+
+def test_compare_judges_the_cell_an_effect_acts_on(params, rng):
+    """Two cells of one signal (a plateau's level and the shape within it): a candidate that
+    cuts the shape 2x while leaving the level, whose error dominates, as it is is judged
+    on the shape (its best cell) and significant, although the pooled ratio is only
+    ~1.05; one that also makes the level worse beyond that cell's interval is not."""
+    level = 36.0 * (1 + 0.2 * rng.random(10))
+    shape = 4.0 * (1 + 0.2 * rng.random(10))
+    cells = {"p: plateau level": level, "p: within plateau": shape}
+    base = _model(params, 100.0, 50, 3, 40.0, 10, unit_sse=level + shape, cells=cells)
+    # held out: the same split, the shape cut 2x there too
+    good = {"p: plateau level": level, "p: within plateau": shape / 4}
+    cand = _model(params.replace(dead_volume_m3=5e-5), 95.0, 50, 4, 37.0, 10,
+                  effects=["dead_volume"], unit_sse=level + shape / 4, cells=good)
+    s = compare(base, cand, "dead_volume")
+    assert s["cv_best_cell"] == "p: within plateau"
+    assert s["cv_ratio_per_cell"]["p: within plateau"] == pytest.approx(2.0)
+    assert s["cv_ratio"] < 1.1 and s["rule"]["practical"] and s["rule"]["no_cell_worse"]
+    assert s["rule"]["interval_above_1"]
+    worse = {"p: plateau level": level * 1.3, "p: within plateau": shape / 4}
+    bad = _model(params.replace(dead_volume_m3=5e-5), 95.0, 50, 4, 37.0, 10,
+                 effects=["dead_volume"], unit_sse=level * 1.3 + shape / 4, cells=worse)
+    r = compare(base, bad, "dead_volume")
+    assert r["cells_worse"] == ["p: plateau level"] and not r["significant"]
 
 
 def test_residual_rates_vanish_through_both_edges(params):
