@@ -58,8 +58,10 @@ the sensor offsets of the parameter set (an offset error shows in both halves).
 significant, torque not), "both", "neither" (within noise), "unknown" (a reading or the
 prediction missing); contiguous rows with one verdict form a range. The sentence names
 the runs of rows with a significant torque (their torque span, where it passes the
-friction allowance, and, with a family of force laws, whether any carries them), then
-the runs with a significant pressure (each muscle's span), and the rows within noise.
+friction allowance, and, with a family of force laws, whether any carries them) and
+the runs with a significant pressure (each muscle's span), the mechanics first when a
+torque passes the friction allowance, the air first otherwise (a torque within it may be
+the joint's friction: "mechanics (or joint friction)"), then the rows within noise.
 
 In a diagnosis: ``rest_state_balance(table, report.final.params)`` (or
 ``report.baseline.params``) for a steady table; the result's ``sentence`` opens the
@@ -459,12 +461,17 @@ def _sentence(out_rows, friction_nm, laws):
         clauses.append(f"{_span(run)}: the model's air misses the pressures at the measured "
                        f"angle ({', '.join(parts)})")
     air_text = "; ".join(clauses + faint) if clauses else ", ".join(faint)
+    # a torque nowhere beyond the friction may be the joint's friction (still mechanics,
+    # but not evidence against the force law): then the air, if it misses, leads
+    past_friction = any(r["beyond_friction"] for run in mech for r in run)
+    mech_label = "mechanics" if past_friction else "mechanics (or joint friction)"
     if mech and air:
-        text = f"{mech_text}: mechanics; {air_text}: air"
+        text = (f"{mech_text}: {mech_label}; {air_text}: air" if past_friction else
+                f"{air_text}: air; {mech_text}: {mech_label}")
     elif mech:
         h = max(max(r["pressure_ci95"]["p1"][1], r["pressure_ci95"]["p2"][1])
                 for run in mech for r in run)
-        text = (f"{mech_text}: mechanics, not air (pressures at the measured angle within "
+        text = (f"{mech_text}: {mech_label}, not air (pressures at the measured angle within "
                 f"{h:.2g} kPa of the readings)")
     elif air:
         h = max(r["torque_ci95"][1] for run in air for r in run)

@@ -49,7 +49,12 @@ def test_a_wrong_force_law_is_the_mechanics(params, table3):
     assert verdicts[4:] == ["mechanics"] * 11
     assert set(verdicts[:4]) == {"neither"}  # 0.04-0.13 N m, inside +-0.16 N m
     assert res["sentence"].startswith("Rows 5-15: a torque of 0.16 to 0.48 N m")
-    assert "mechanics, not air" in res["sentence"]
+    # all of it within the joint friction the overshoots allow: named so
+    assert "(within the 0.52 N m friction allowance): mechanics (or joint friction), not " \
+        "air" in res["sentence"]
+    stronger = ss.rest_state_balance(sim, plant.replace(force_scale=0.9), friction_nm=0.3)
+    assert "(above the 0.30 N m friction allowance from row 10): mechanics, not air" \
+        in stronger["sentence"]
     # the force law is not in the air's residual where the valve stays shut (to the
     # integrator's tolerance along a different path: reltol 1e-8 of 650 kPa)
     assert max(abs(r["pressure_kpa"]["p1"]) for r in res["rows"]) < 1e-3
@@ -107,7 +112,8 @@ def test_table3_closed_muscle_tests_the_volume_law_alone(params, table3):
     the measured p1 above the model's (its volume grows too much with contraction); a
     dead volume of 40 cm3 closes it on every row."""
     res = ss.rest_state_balance(table3, params)
-    vol = lambda k: float(muscle_volume(k, params))  # noqa: E731
+    def vol(k):
+        return float(muscle_volume(k, params))
     k1 = params["k0"] - params["r_m"] * np.radians(table3["theta_final_deg"]) \
         / params["l0_m"]
     ratio = np.array([vol(params["k0"]) / vol(k) for k in k1])
