@@ -309,8 +309,10 @@ def simulate_series(s, data, thermal, pvec, t_lost, temp0):
     pulse with the full parameter vector ``pvec``, lost opening ``t_lost`` [s] and initial
     relative air temperature ``temp0`` (MX or numeric, as the arguments): before each
     pulse the pressure is set to the plateau just read, the air's temperature carries on
-    (:func:`plan_series`, :func:`simulate_plan`)."""
-    return simulate_plan(plan_series(s, data), s, data, thermal, pvec, t_lost, temp0)
+    (:func:`plan_series`, :func:`simulate_plan`). The rig's parameters (:func:`rig_base`)
+    have no leak, so the holds are exact (:func:`pam_casadi.muscle.closed_hold`)."""
+    return simulate_plan(plan_series(s, data), s, data, thermal, pvec, t_lost, temp0,
+                         exact_hold=True)
 
 
 def rig_base(start):
@@ -333,32 +335,51 @@ class SeriesFit:
     time_s: float
 
 
-def _graph(series, data, thermal, base, free, fixed=None):
-    """MX residual ``z -> readings - measured`` over ``series``: ``z`` = the scaled
-    ``free`` constants, then (thermal) one scaled initial temperature per series; values
-    in ``fixed`` (SI) replace free constants that are not in ``free``."""
+def _residual_functions(series, data, thermal, base, free, fixed=None):
+    """Numeric ``q -> readings - measured`` over ``series`` and its Jacobian, with ``q`` =
+    the scaled ``free`` constants, then (thermal) one scaled initial temperature per
+    series; values in ``fixed`` (SI) replace free constants that are not in ``free``. One
+    graph per series (its readings depend on the shared constants and its own
+    temperature), the Jacobian assembled from theirs."""
     names = [n for n in free if n != "t_lost_s"]
-    nz = len(free) + (len(series) if thermal else 0)
-    z = ca.MX.sym("z", nz)
+    n_shared = len(free)
     scale = {n: FREE[n][0] for n in free}
-    parts, meas = [], []
+    parts = []
     for j, s in enumerate(series):
+        zj = ca.MX.sym("z", n_shared + (1 if thermal else 0))
         pv = base.replace(**{n: v for n, v in (fixed or {}).items() if n != "t_lost_s"}).vector()
         pv[[NAMES.index(n) for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]] = \
             volume_coefficients(VOLUME_LAW, s.rest_length_m, base["braid_alpha0_rad"])
-        sel = np.zeros((len(NAMES), nz))
+        sel = np.zeros((len(NAMES), zj.numel()))
         for i, n in enumerate(free):
             if n in names:
                 pv[NAMES.index(n)] = 0.0
                 sel[NAMES.index(n), i] = scale[n]
-        pvec = ca.DM(pv) + ca.mtimes(ca.DM(sel), z)
-        t_lost = (z[free.index("t_lost_s")] * scale["t_lost_s"] if "t_lost_s" in free
+        pvec = ca.DM(pv) + ca.mtimes(ca.DM(sel), zj)
+        t_lost = (zj[free.index("t_lost_s")] * scale["t_lost_s"] if "t_lost_s" in free
                   else float((fixed or {}).get("t_lost_s", 0.0)))
-        temp0 = z[len(free) + j] * TEMP0[0] if thermal else 0.0
-        parts.append(simulate_series(s, data, thermal, pvec, t_lost, temp0))
-        meas.append(data["pressure_kpa"][s.fit_rows])
-    r = ca.vertcat(*parts) - ca.DM(np.concatenate(meas))
-    return z, r
+        temp0 = zj[n_shared] * TEMP0[0] if thermal else 0.0
+        r = simulate_series(s, data, thermal, pvec, t_lost, temp0) \
+            - ca.DM(data["pressure_kpa"][s.fit_rows])
+        cols = list(range(n_shared)) + ([n_shared + j] if thermal else [])
+        parts.append((ca.Function("r", [zj], [r]),
+                      ca.Function("J", [zj], [ca.densify(ca.jacobian(r, zj))]), cols))
+    n_q = n_shared + (len(series) if thermal else 0)
+
+    def rf(q):
+        q = np.asarray(q, float)
+        return np.concatenate([np.array(f(q[c])).ravel() for f, _, c in parts])
+
+    def jf(q):
+        q = np.asarray(q, float)
+        blocks = []
+        for _, g, c in parts:
+            jj = np.array(g(q[c]))
+            full = np.zeros((jj.shape[0], n_q))
+            full[:, c] = jj
+            blocks.append(full)
+        return np.vstack(blocks)
+    return rf, jf
 
 
 def fit_series(data, series, model="thermal", start=None, fixed=None):
@@ -370,14 +391,11 @@ def fit_series(data, series, model="thermal", start=None, fixed=None):
     thermal = model == "thermal"
     base = rig_base(start or default_parameters("datasheet"))
     free = [] if fixed else [n for n in FREE if thermal or n != "heat_time_s"]
+    rf, jf = _residual_functions(series, data, thermal, base, free, fixed)
     if fixed and not thermal:
-        pred = np.array(ca.Function("r", [], [_graph(series, data, False, base, [], fixed)[1]])()
-                        ["o0"]).ravel()
+        pred = rf(np.zeros(0))
         return SeriesFit(model, dict(fixed), {}, {}, [], float(np.sqrt(np.mean(pred ** 2))),
                          time.perf_counter() - t0)
-    z, r = _graph(series, data, thermal, base, free, fixed)
-    rf = ca.Function("r", [z], [r])
-    jf = ca.Function("J", [z], [ca.jacobian(r, z)])
     lo = np.array([FREE[n][1][0] / FREE[n][0] for n in free] + [TEMP0[1][0] / TEMP0[0]]
                   * (len(series) if thermal else 0))
     hi = np.array([FREE[n][1][1] / FREE[n][0] for n in free] + [TEMP0[1][1] / TEMP0[0]]
@@ -386,7 +404,7 @@ def fit_series(data, series, model="thermal", start=None, fixed=None):
              "subsonic_index_m": 2.4, "t_lost_s": 0.0, "heat_time_s": 1.0}
     z0 = np.clip([first[n] for n in free] + [0.5] * (len(series) if thermal else 0),
                  lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))
-    sol = least_squares(lambda q: np.array(rf(q)).ravel(), z0, jac=lambda q: np.array(jf(q)),
+    sol = least_squares(rf, z0, jac=jf,
                         bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=100)
     scale = np.array([FREE[n][0] for n in free] + [TEMP0[0]] * (len(series) if thermal else 0))
     jac = np.array(jf(sol.x)) / scale

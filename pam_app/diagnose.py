@@ -8,6 +8,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 
 from pam_casadi.data import load_pressure_series, load_steady_table, load_traces
 from pam_casadi.errors import DataError, PamError
@@ -150,6 +151,10 @@ def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, ec
         raise PamError(f"{', '.join(given)} do(es) not apply to a {kind.replace('_', ' ')}: "
                        "its candidates and hold-out (by rest length) are fixed")
     data = getattr(data_mod, MEASURED_LOADERS[kind])(data_path)
+    measured = {"pulses": "p_after_kpa", "force_map": "force_n"}[kind]
+    if not np.isfinite(data[measured]).any():
+        raise DataError(data_path, f"column {measured} has no value: nothing measured to "
+                        "diagnose against", column=measured)
     echo = echo or (lambda *a: None)
     echo(f"diagnosing {data_path} as a {kind.replace('_', ' ')} (each rest length held out "
          "in turn) ...")

@@ -20,14 +20,14 @@ import numpy as np
 from pam_casadi.errors import PamError
 
 from ..datasets import keep_residual_graphs
-from . import localize, noise_floor, report, sindy
+from . import localize, noise_floor, report, sindy, subsystem
 from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
 from .crossval import whiteness
 from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERANCES,
                     TOLERANCES, SeriesCase, SteadyCase, TraceCase, default_series_holdout,
                     default_trace_holdout, series_start)
-from .rank import Model, effect_parameters, forward_selection
+from .rank import Model, effect_parameters, forward_selection, held_out_cells
 
 CRITERIA = {"significant": "decided on whole units (experiments, rows of a steady table, "
             "series) and on the cell the candidate helps most (a signal, or a part of one: "
@@ -347,6 +347,48 @@ def _unexplained_text(u):
     return text
 
 
+def _balance(case, baseline, sel):
+    """The rest states' static balance (:func:`.subsystem.rest_state_balance`) of a steady
+    table, for the baseline and for the model with the selected effects: where the gap
+    lies, mechanics or air, row by row."""
+    if case.kind != "steady":
+        return None
+    out = {"baseline": subsystem.rest_state_balance(case.table, baseline.params,
+                                                    sigma=case.sigma)}
+    if sel["selected"]:
+        out["final"] = subsystem.rest_state_balance(case.table, sel["final"].params,
+                                                    sigma=case.sigma)
+    return out
+
+
+def _headline(case, where, sel, how_far, unexplained, balance):
+    """One sentence that says where the gap lies, with its number, first in the report."""
+    selected = sel["selected"]
+    after = f"With {', '.join(selected)}: " if selected else ""
+    if balance:
+        b = balance.get("final") or balance["baseline"]
+        return after + b["sentence"]
+    loc = where["localization"]
+    if not loc:
+        return "No held-out residual to localise."
+    top = loc[0]
+    text = (f"The baseline's held-out error lies most in {top['signal']} while "
+            f"{top['phase']} ({100 * top['share']:.0f} %)")
+    if selected and how_far:
+        first = sel["ranking"][0]
+        cell = first.get("cv_best_cell")
+        gain = (first.get("holdout_improvement_per_cell") or {}).get(cell)
+        text += (f"; {selected[0]} cuts {cell} x{gain:.2f} on the held-out units"
+                 if cell and gain else f"; {selected[0]} is selected")
+        text += f" (x{how_far['improvement']:.2f} overall)"
+    u = unexplained
+    if u.get("remains") and u.get("worst"):
+        w = u["signals"][u["worst"]]
+        text += (f"; what remains is {w['ratio']:.1f}x the noise floor in {u['worst']}"
+                 + (f", mostly {w['phase']}" if w.get("phase") else ""))
+    return text + "."
+
+
 def _how_far(case, baseline, sel, trend):
     """Held-out RMSE before and after the selected effects, and their fitted values."""
     if not sel["selected"]:
@@ -355,9 +397,14 @@ def _how_far(case, baseline, sel, trend):
     pnames = [n for e in sel["selected"] for n in CANDIDATES[e].free]
     if case.kind == "steady":
         trend += _trends(final.eval, "with " + ", ".join(sel["selected"]))
+    before, after = held_out_cells(baseline.eval), held_out_cells(final.eval)
+    per_cell = {c: {"before": float(np.sqrt(before[c][0] / before[c][1])),
+                    "after": float(np.sqrt(after[c][0] / after[c][1]))}
+                for c in before if c in after and before[c][1] and after[c][1]}
     return {"effects": sel["selected"],
             "holdout_rmse_before": baseline.eval.rmse,
             "holdout_rmse_after": final.eval.rmse,
+            "holdout_rms_per_cell": per_cell,
             "improvement": baseline.eval.rms / final.eval.rms,
             "parameters": effect_parameters(final.fit, pnames),
             "values": {e: [float(v) for v in CANDIDATES[e].effect_values(final.params)]
@@ -429,9 +476,12 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
         unexplained["verdict"] = _unexplained_text(unexplained)
         if unexplained["verdict"]:
             clock.echo(unexplained["verdict"])
+        balance = _balance(case, baseline, sel)
+        headline = _headline(case, where, sel, how_far, unexplained, balance)
+        clock.echo("where it lies: " + headline)
     res = baseline.fit
     result = {
-        "kind": case.kind,
+        "kind": case.kind, "headline": headline,
         "data": {"path": str(source), "kind": case.kind, "signals": signals},
         "split": case.split(),
         "scope": {"candidates": cands, "not_tested": skipped, "notes": notes},
@@ -444,7 +494,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
         "ranking": sel["ranking"], "rounds": sel["rounds"], "selected": sel["selected"],
         "failed": sel["failed"], "verdict": sel["selected"][0] if sel["selected"] else "none",
         "verdict_caveat": caveat, "how_far": how_far, "sparse_regression": sparse,
-        "noise_floor": unexplained,
+        "noise_floor": unexplained, "rest_state_balance": balance,
         "criteria": dict(CRITERIA),
     }
     clock.stage("how_far")

@@ -230,6 +230,8 @@ def localize_series(evaluation):
     by operating region (pressure band, rest length, contraction)."""
     from .rank import cells_of
     by_cell, by_region, total = {}, {}, 0.0
+    several = {k: len({c[k] for c in evaluation.cells}) > 1
+               for k in ("rest_length_m", "contraction")}
     for cell in evaluation.cells:
         for c, r in cells_of(cell["resid"], cell.get("segments")).items():
             by_cell[c] = by_cell.get(c, 0.0) + float(np.nansum(r ** 2))
@@ -240,9 +242,11 @@ def localize_series(evaluation):
             for lo, hi in PRESSURE_BANDS_KPA:
                 key = (s, "pressure " + _band_name(lo, hi, "kPa"))
                 by_region[key] = by_region.get(key, 0.0) + r2[(p >= lo) & (p < hi)].sum()
-            for key in ((s, f"rest length {100 * cell['rest_length_m']:.1f} cm"),
-                        (s, f"contraction {100 * cell['contraction']:.1f} %")):
-                by_region[key] = by_region.get(key, 0.0) + r2.sum()
+            groups = [("rest_length_m", f"rest length {100 * cell['rest_length_m']:.1f} cm"),
+                      ("contraction", f"contraction {100 * cell['contraction']:.1f} %")]
+            for k, name in groups:
+                if several[k]:
+                    by_region[(s, name)] = by_region.get((s, name), 0.0) + r2.sum()
     total = max(total, 1e-300)
     loc = [{"signal": c.split(": ")[0], "phase": c.split(": ")[1] if ": " in c else "all",
             "share": float(v / total)}

@@ -13,7 +13,7 @@ def _f(x, digits=3):
 def _baseline_lines(result):
     b = result["baseline"]
     lines = [f"# pam diagnose: {result['data']['path']}", "",
-             f"Data: {result['data']['kind']}; training {result['split']['unit']}s "
+             f"Data: {result['data']['kind']}; training {result['split']['unit']} units "
              f"{result['split']['train']}, held out {result['split']['holdout']}.", ""]
     for note in result["scope"]["notes"]:
         lines.append(f"- Scope: {note}")
@@ -39,9 +39,10 @@ def _ranking_lines(result):
                 if len(result["selected"]) > 1 else ""), "",
              *([f"Caveat: {result['verdict_caveat']}.", ""] if result.get("verdict_caveat")
                else []),
-             "| rank | effect | added to | values | CV RMS ratio (95 %) | experiments "
-             "improved | held-out improvement | significant |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| rank | effect | added to | values | CV RMS ratio (95 %) | units "
+             "improved | held-out improvement | cell it helps most: CV (95 %), held out | "
+             "significant |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, r in enumerate(result["ranking"]):
         vals = ", ".join(f"{v:.4g}" for v in r["values"])
         if r.get("at_bound"):
@@ -51,10 +52,17 @@ def _ranking_lines(result):
         base = ", ".join(r["relative_to"]) or "baseline"
         why = "" if r["significant"] else " (" + ", ".join(
             k.replace("_", " ") for k, ok in r["rule"].items() if not ok) + ")"
+        cell = r.get("cv_best_cell")
+        cell_text = "-"
+        if cell:
+            lo, hi = r["cv_ci95_per_cell"][cell]
+            held = r["holdout_improvement_per_cell"].get(cell)
+            cell_text = (f"{cell}: x{r['cv_ratio_per_cell'][cell]:.3g} ({lo:.3g}-{hi:.3g}), "
+                         + (f"x{held:.3g}" if held is not None else "-"))
         lines.append(f"| {i + 1} | {r['effect']} | {base} | {vals} | x{r['cv_ratio']:.3g} "
                      f"({r['cv_ci95'][0]:.3g}-{r['cv_ci95'][1]:.3g}) | "
                      f"{r['cv_units_improved']}/{r['cv_units']} | x{r['improvement']:.3g} | "
-                     f"{'yes' if r['significant'] else 'no' + why} |")
+                     f"{cell_text} | {'yes' if r['significant'] else 'no' + why} |")
     lines += ["", "Rule: " + result["criteria"]["significant"]]
     if result.get("failed"):
         lines += ["", "Fits that failed: " + "; ".join(f"{k} ({v})"
@@ -75,6 +83,13 @@ def _how_far_lines(hf):
         if v is None or a is None:
             continue
         lines.append(f"| {s} [{UNITS[s]}] | {v:.3g} | {a:.3g} | x{v / a:.3g} |")
+    cells = {c: v for c, v in (hf.get("holdout_rms_per_cell") or {}).items()
+             if c not in hf["holdout_rmse_before"]}
+    if cells:
+        lines += ["", "| cell | held-out weighted RMS, baseline | with the effect(s) | ratio |",
+                  "| --- | --- | --- | --- |"]
+        lines += [f"| {c} | {v['before']:.3g} | {v['after']:.3g} | "
+                  f"x{v['before'] / v['after']:.3g} |" for c, v in cells.items()]
     lines += ["", "| parameter | value | 95 % interval | unit |", "| --- | --- | --- | --- |"]
     for n, p in hf["parameters"].items():
         ci = p["ci95"]
@@ -140,11 +155,25 @@ def _noise_floor_lines(u, hf=None):
     return lines
 
 
+def _balance_lines(balance):
+    """The rest states' static balance (steady tables), of the final model if any."""
+    if not balance:
+        return []
+    from .subsystem import markdown_lines
+    which = "final" if balance.get("final") else "baseline"
+    return ["", f"## Where it lies: mechanics or air ({which} model)", "",
+            *markdown_lines(balance[which])]
+
+
 def markdown(result):
-    """The report text of a diagnosis result (the JSON's content, for a person)."""
-    lines = (_baseline_lines(result) + _ranking_lines(result)
+    """The report text of a diagnosis result (the JSON's content, for a person): the
+    sentence that says where the gap lies first."""
+    head = result.get("headline")
+    lines = (_baseline_lines(result)[:2] + ([f"**{head}**", ""] if head else [])
+             + _baseline_lines(result)[2:] + _ranking_lines(result)
              + _how_far_lines(result["how_far"]) + _noise_floor_lines(result.get("noise_floor"),
                                                                 result["how_far"])
+             + _balance_lines(result.get("rest_state_balance"))
              + _sparse_and_trend_lines(result)
              + ["", f"Total time {result['timing']['total_s']:.1f} s."])
     return "\n".join(lines) + "\n"
