@@ -372,8 +372,8 @@ def _headline(case, where, sel, how_far, unexplained, balance):
     if not loc:
         return "No held-out residual to localise."
     top = loc[0]
-    text = (f"The baseline's held-out error lies most in {top['signal']} while "
-            f"{top['phase']} ({100 * top['share']:.0f} %)")
+    text = (f"The baseline's held-out error lies most in {top['signal']}, "
+            f"{top['phase']} ({100 * top['share']:.0f} % of it)")
     if selected and how_far:
         first = sel["ranking"][0]
         cell = first.get("cv_best_cell")

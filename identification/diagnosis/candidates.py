@@ -104,7 +104,8 @@ CANDIDATES = {c.effect: c for c in [
               scale={"supply_droop_pa": 3e4}),
     Candidate("sensor_offset", ("p1_sensor_offset_pa", "p2_sensor_offset_pa"),
               {"p1_sensor_offset_pa": 0.0, "p2_sensor_offset_pa": 0.0},
-              ("traces", "steady", "series"), needs=PRESSURES, scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
+              ("traces", "steady", "series"), needs=PRESSURES,
+              scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
     # "off" is the isothermal model: the start is a fast heat exchange (nearly isothermal)
     # a second start at a slow exchange: from the fast one the fit can stop where the
     # air relaxes within the pulse (tau ~ 0.04 s on the rig's series), a local optimum

@@ -362,7 +362,8 @@ def default_trace_holdout(names):
     return list(names[1::3])
 
 
-UNITS = {"theta_deg": "deg", "p1_kpa": "kPa", "pressure_kpa": "kPa", "p2_kpa": "kPa", "force1_n": "N",
+UNITS = {"theta_deg": "deg", "p1_kpa": "kPa", "pressure_kpa": "kPa", "p2_kpa": "kPa",
+         "force1_n": "N",
          "force2_n": "N", "p1_final_kpa": "kPa", "p2_final_kpa": "kPa",
          "k2_final_percent": "%", "theta_final_deg": "deg"}
 SIGMA = {**TRACE_SIGMA, **STEADY_SIGMA, SERIES_SIGNAL: SERIES_SIGMA_KPA}

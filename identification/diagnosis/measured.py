@@ -23,7 +23,8 @@ What remains: the floor is the data's own repeatability (force map: the scatter 
 repeated tests of one configuration and branch at equal pressure, which includes the
 repeats' drift, or without a ``test`` column the force channel's 1.74 N count,
 ``1.74 / sqrt(12)``) or the reading resolution (pulse table: the pressure channel's
-0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)`` that for a rise); when the verdict's held-out RMSE is at least :data:`RATIO` times it,
+0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)`` that for a rise); when the
+verdict's held-out RMSE is at least :data:`RATIO` times it,
 "unexplained structure remains".
 """
 import numpy as np

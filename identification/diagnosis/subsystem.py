@@ -12,7 +12,8 @@ steady row reads the arm's rest angle ``theta_m`` and the muscles' pressures
     k1 = k0 - r theta / l0,   k2 = k0 + dk0 + r theta / l0,
 
 (``F_S`` the static tension, :func:`pam_casadi.muscle.static_force`: the scaled force law,
-eq. (3) or the braid law, plus the mounting spring ``K_S``) must vanish (the arm is at rest there). No air parameter enters it: valve, volume law,
+eq. (3) or the braid law, plus the mounting spring ``K_S``) must vanish (the arm is at
+rest there). No air parameter enters it: valve, volume law,
 dead volume and the air's dynamics cannot make it non-zero. A joint friction up to
 ``T_f`` holds the arm anywhere ``|T| <= T_f``, so a torque inside that allowance may be
 friction rather than force law (both are mechanics).

@@ -1,4 +1,5 @@
-"""pam diagnose on measured muscle tables: force map, pulse table, pressure series."""
+"""pam diagnose on measured muscle tables: force map and pulse table (pressure series go
+through the one pipeline: ``test_series.py``)."""
 import json
 
 import pytest
@@ -71,16 +72,6 @@ def test_options_of_trace_diagnosis_refused_for_measured_tables(tmp_path):
     assert main(["diagnose", str(data_file("festo20_plateaus.csv")), "--json",
                  str(tmp_path / "d.json"), "--effects", "thermal"]) == 2
     assert not (tmp_path / "d.json").exists()
-
-
-@pytest.mark.slow
-def test_series_diagnosis_finds_the_heat_exchange(synthetic_series, tmp_path):
-    tau, path = synthetic_series
-    out = tmp_path / "d.json"
-    assert main(["diagnose", str(path), "--json", str(out)]) == 0
-    res = json.loads(out.read_text())
-    assert res["verdict"] == "thermal"
-    assert res["heat_time_s"] == pytest.approx(tau, rel=0.05)
 
 
 @pytest.mark.slow

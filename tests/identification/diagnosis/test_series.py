@@ -84,3 +84,24 @@ def test_measured_series_name_the_heat_exchange(tmp_path):
     assert th["cv_ci95"][0] > 1.0
     nf = res["noise_floor"]
     assert nf["remains"] and nf["signals"]["pressure_kpa"]["phase"] == "plateau level"
+    assert res["headline"].startswith("The baseline's held-out error lies most in "
+                                      "pressure_kpa, plateau level")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("l0", ["0.120", "0.228", "0.397"])
+def test_measured_series_of_one_rest_length(tmp_path, l0):
+    """One rest length of the rig's series alone (one series of the largest contraction and
+    the last test held out): thermal again, its time constant determined. The shortest
+    muscle (9.8 cm) alone gives none: its three training series' cross-validation puts
+    the thermal model's gain in the plateau levels, the held-out series in the shape
+    within the plateaus (x1.26), and the rule asks both of one cell."""
+    rows = [r for r in data_file("festo20_series.csv").read_text().splitlines()[1:]
+            if r.split(",")[0] == l0]
+    path = tmp_path / "one.csv"
+    path.write_text(data_file("festo20_series.csv").read_text().splitlines()[0] + "\n"
+                    + "\n".join(rows) + "\n")
+    res = _diagnose(path)
+    assert res["verdict"] == "thermal"
+    tau = res["ranking"][0]["params"]["heat_time_s"]
+    assert tau["determined"] and tau["ci95"][0] > 0.02
