@@ -88,6 +88,6 @@ def calibrate(table=None, candidates=CANDIDATES, max_rounds=30, progress=print):
 
 def write_calibration(result, path=None, force=False):
     from pam_casadi.io import write_text_safely
-    from pam_casadi.paths import DATA_DIR
-    path = path or DATA_DIR / "calibration.json"
+    from pam_casadi.paths import data_dir
+    path = path or data_dir() / "calibration.json"
     return write_text_safely(path, json.dumps(result, indent=2) + "\n", force=force)

@@ -21,4 +21,17 @@ __all__ = ["build_model", "initial_state", "DataError", "PamError", "SolverError
            "Experiment", "Actuation", "Sensors", "ValveLine", "ActuatorModel",
            "ParameterSet", "default_parameters", "load_parameters", "ValveSchedule",
            "Simulator", "Trace", "simulate"]
-__version__ = "0.1.0"
+
+
+def _installed_version() -> str:
+    """The version of the installed distribution ``pam-casadi`` (its metadata), or
+    ``"0+unknown"`` when the package runs from a source tree that was never installed."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("pam-casadi")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+#: the package version, from the installed distribution's metadata (``pyproject.toml``)
+__version__ = _installed_version()

@@ -55,14 +55,15 @@ from .actuator import OUTPUT_NAMES, STATE_NAMES, build_model
 from .errors import PamError
 from .export import generate_c
 from .io import check_writable
+from .paths import template_file
 from .params import NAMES, P0_KPA, SPEC_BY_NAME
 from .simulate import rk4_step_function
 
 MODEL_IDENTIFIER = "pam_actuator"
-FMI_DIR = Path(__file__).resolve().parent / "fmi"
 FMI_HEADERS = ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"]
-#: the Modelica Association's FMI 2.0 headers and their licence, as published (third party)
-FMI_VENDOR = FMI_DIR / "vendor"
+#: the Modelica Association's FMI 2.0 headers and their licence, as published (third party),
+#: package data in ``fmi/vendor/``
+FMI_VENDOR = "vendor"
 WRAPPER = "pam_fmu.c"
 GENERATED = "pam_fmu_model"
 KINDS = ("me", "cs", "both")
@@ -465,7 +466,7 @@ def _write_tree(folder, params, kind, cs_step_s):
     """Write the FMU's files under ``folder``; returns the archive names, in order."""
     functions = fmu_functions()
     source, header = generate_c(functions, GENERATED)
-    wrapper = (FMI_DIR / WRAPPER).read_text()
+    wrapper = template_file(WRAPPER).read_text()
     variables = fmu_variables(params, cs_step_s)
     digest = hashlib.md5("\0".join([source, wrapper, kind, _fmt(cs_step_s)]
                                    + [_fmt(v) for v in params.vector()]).encode()).hexdigest()
@@ -476,8 +477,8 @@ def _write_tree(folder, params, kind, cs_step_s):
         (folder / sub).mkdir(parents=True)
     texts = {f"{GENERATED}.c": source, f"{GENERATED}.h": header, WRAPPER: wrapper,
              "pam_fmu_config.h": config_header(variables, functions, kind, guid),
-             "LICENSE_FMI_HEADERS.txt": (FMI_VENDOR / "LICENSE.txt").read_text()}
-    texts.update({h: (FMI_VENDOR / h).read_text() for h in FMI_HEADERS})
+             "LICENSE_FMI_HEADERS.txt": template_file(FMI_VENDOR, "LICENSE.txt").read_text()}
+    texts.update({h: template_file(FMI_VENDOR, h).read_text() for h in FMI_HEADERS})
     for name, text in texts.items():
         (src / name).write_text(text)
     (folder / "modelDescription.xml").write_text(
