@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pam_casadi.errors import PamError
+from pam_casadi.errors import InputError, PamError
 from pam_casadi.steady import predict_steady_rows
 
 from .datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
@@ -59,7 +59,7 @@ class IdentifySettings:
                   ("kfold", self.kfold is None or self.kfold >= 2)]
         for name, ok in checks:
             if not ok:
-                raise ValueError(f"IdentifySettings.{name} = {getattr(self, name)!r} is out "
+                raise InputError(f"IdentifySettings.{name} = {getattr(self, name)!r} is out "
                                  "of range (see the IdentifySettings docstring)")
         return self
 

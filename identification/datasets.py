@@ -11,6 +11,7 @@ import casadi as ca
 import numpy as np
 
 from pam_casadi.actuator import build_model, state_count
+from pam_casadi.errors import InputError
 from pam_casadi.experiment import experiments_from_traces
 from pam_casadi.measurement import SIGNALS, named, state_from_readings
 from pam_casadi.metrics import rmse
@@ -68,7 +69,7 @@ class SteadyData:
     def __post_init__(self):
         unknown = [c for c in self.columns if c not in STEADY_OUTPUTS]
         if unknown or not self.columns:
-            raise ValueError(f"SteadyData.columns must be some of {STEADY_OUTPUTS}, got "
+            raise InputError(f"SteadyData.columns must be some of {STEADY_OUTPUTS}, got "
                              f"{list(self.columns)}")
 
     def subset(self, rows):

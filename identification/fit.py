@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from pam_casadi.errors import SolverError
+from pam_casadi.errors import InputError, SolverError
 
 from .problem import FreeParameters
 from .uncertainty import analyze
@@ -67,7 +67,7 @@ class FitSettings:
                   ("method", self.method in ("single", "multiple"))]
         for name, ok in checks:
             if not ok:
-                raise ValueError(f"FitSettings.{name} = {getattr(self, name)!r} is out of "
+                raise InputError(f"FitSettings.{name} = {getattr(self, name)!r} is out of "
                                  "range (see the FitSettings docstring)")
         return self
 

@@ -1,16 +1,26 @@
 """The ``pam`` command line: parses, calls the library, prints. No physics here."""
 import argparse
 import sys
+import traceback
 from pathlib import Path
 
-from pam_casadi.errors import PamError
+from pam_casadi.errors import InputError, PamError, SolverError
 
 from .argtypes import count, finite, gauge_kpa, nonnegative, positive
 
 EPILOG = """Units: pressures are gauge kPa in files and on screen, angles in degrees,
 contractions in % on screen. Every command takes --params FILE, a parameter JSON written
-by `pam params --json`. Bad input gives one message naming the file, row and column, and
-exit status 2; no existing file is overwritten without --force."""
+by `pam params --json`. No existing file is overwritten without --force.
+
+Exit status:
+  0  success
+  1  internal error (a bug): one line; run again with --debug for the traceback
+  2  bad input: one message naming the file, row and column (or the argument)
+  3  a solver failed or did not converge: the message says what was tried
+  (pam fleet: 1 also when some rows failed; 130: interrupted)"""
+
+#: exit status of each outcome (``pam --help`` and docs/cli.md list them)
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
 def _add_params(p):
@@ -45,7 +55,7 @@ def _schedule_from_args(args):
     if args.valve_file:
         return ValveSchedule.from_file(args.valve_file)
     if args.t_open < 0:
-        raise PamError(f"--t-open must be >= 0 s, got {args.t_open}")
+        raise InputError(f"--t-open must be >= 0 s, got {args.t_open}")
     return ValveSchedule.pulse(args.t_open, args.muscle, args.mode)
 
 
@@ -103,10 +113,10 @@ def cmd_export_c(args):
     params = _load_params(args)
     if args.mpc:
         if args.baked or args.substeps != 1:
-            raise PamError("--baked and --substeps are options of the dynamics export, not "
-                           "of --mpc")
+            raise InputError("--baked and --substeps are options of the dynamics export, not "
+                             "of --mpc")
     elif args.estimator != "ekf":
-        raise PamError("--estimator is an option of --mpc")
+        raise InputError("--estimator is an option of --mpc")
     if args.mpc:
         from mpc import OcpSettings
         from mpc.export_c import export_mpc_c
@@ -136,8 +146,8 @@ def cmd_identify(args):
     from pam_casadi.params import default_parameters, load_parameters
     measured = sum(bool(x) for x in (args.force_map, args.pulses, args.series))
     if measured and (args.steady or args.traces or measured > 1):
-        raise PamError("give one of --force-map, --pulses or --series, alone (not with "
-                       "--steady or --traces)")
+        raise InputError("give one of --force-map, --pulses or --series, alone (not with "
+                         "--steady or --traces)")
     # the steady/trace default stays the calibrated set: from the measured force law
     # (--start measured) Table 3's extrapolation target is not met, and --select finds
     # no admissible free set (README, issue 11)
@@ -176,9 +186,9 @@ def cmd_identify(args):
 def cmd_diagnose(args):
     from .diagnose import diagnose
     if args.jobs is not None and args.jobs < 1:
-        raise PamError("--jobs must be at least 1")
+        raise InputError("--jobs must be at least 1")
     if args.decimate < 1:
-        raise PamError("--decimate must be at least 1")
+        raise InputError("--decimate must be at least 1")
     diagnose(args.data, _load_params(args), effects=args.effects, holdout=args.holdout,
              json_out=args.json, report_out=args.report, plots=args.plots, jobs=args.jobs,
              decimate=args.decimate, free=args.free.split(",") if args.free else None,
@@ -190,7 +200,7 @@ def cmd_predict(args):
     from .identify import predict, predict_force_map, predict_pulses
     given = [x for x in (args.steady, args.traces, args.force_map, args.pulses) if x]
     if len(given) != 1:
-        raise PamError("give exactly one of --steady, --traces, --force-map or --pulses")
+        raise InputError("give exactly one of --steady, --traces, --force-map or --pulses")
     if args.force_map:
         predict_force_map(_load_params(args), args.force_map, args.out, args.force)
     elif args.pulses:
@@ -208,14 +218,14 @@ def _check_targets(targets_deg, option):
     lo, hi = OcpSettings().theta_bounds_deg
     bad = [t for t in targets_deg if not lo < t < hi]
     if bad:
-        raise PamError(f"{option}: target(s) {bad} deg outside the arm's range "
-                       f"({lo:g}, {hi:g}) deg")
+        raise InputError(f"{option}: target(s) {bad} deg outside the arm's range "
+                         f"({lo:g}, {hi:g}) deg")
 
 
 def cmd_schedule(args):
     from .mpc_jobs import schedule_command
     if args.target_deg is None:
-        raise PamError("--target-deg is required")
+        raise InputError("--target-deg is required")
     _check_targets([args.target_deg], "--target-deg")
     schedule_command(_load_params(args), args.target_deg, args.from_deg, args.horizon, args.dt,
                      args.solver, args.rounding, args.max_switches, args.min_dwell, args.bonmin,
@@ -252,11 +262,11 @@ def cmd_fleet(args):
     if args.report:
         from .fleet_report import write_report
         if args.manifest:
-            raise PamError("--report DIR rebuilds the report only: give no MANIFEST")
+            raise InputError("--report DIR rebuilds the report only: give no MANIFEST")
         write_report(args.report)
         return 0
     if not args.manifest or not args.out:
-        raise PamError("give MANIFEST.csv and --out DIR (or --report DIR)")
+        raise InputError("give MANIFEST.csv and --out DIR (or --report DIR)")
     summary = run_fleet(args.manifest, args.out, args.job,
                         args.free.split(",") if args.free else None, args.scheduler,
                         args.workers)
@@ -694,6 +704,10 @@ def build_parser():
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
         "actuator (two FESTO MAS-20 muscles, two on/off 3/3 valves), built in CasADi.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from pam_casadi import __version__
+    ap.add_argument("--version", action="version", version=f"pam {__version__}")
+    ap.add_argument("--debug", action="store_true",
+                    help="on an error, print the full traceback as well")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for add in PARSERS:
@@ -716,20 +730,62 @@ def _join_negative_lists(argv):
     return out
 
 
-def main(argv=None):
+def exit_status(exc: BaseException) -> int:
+    """The exit status of a command that raised ``exc``.
+
+    Parameters
+    ----------
+    exc : BaseException
+
+    Returns
+    -------
+    int
+        3 for :class:`~pam_casadi.errors.SolverError`, 2 for any other
+        :class:`~pam_casadi.errors.PamError` (bad input) and for an :class:`OSError` (a file
+        that cannot be read or written), 130 for an interrupt, 1 for anything else (a bug).
+    """
+    if isinstance(exc, SolverError):
+        return EXIT_SOLVER
+    if isinstance(exc, (PamError, OSError)):
+        return EXIT_INPUT
+    if isinstance(exc, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    return EXIT_INTERNAL
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``pam`` with ``argv`` (default ``sys.argv[1:]``) and return its exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+
+    Returns
+    -------
+    int
+        See :data:`EPILOG` and :func:`exit_status`.
+    """
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = ap.parse_args(_join_negative_lists(argv))
+    debug = "--debug" in argv  # accepted after the command too
+    args = ap.parse_args(_join_negative_lists([a for a in argv if a != "--debug"]))
+    args.debug = debug
     try:
         return args.func(args)
-    except (PamError, OSError, ValueError) as e:
-        # PamError: bad input or a failed solver, said as such; OSError: a file that
-        # cannot be read or written; ValueError: a value the library refused
-        print(f"pam: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("pam: interrupted", file=sys.stderr)
-        return 130
+    except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 -- every outcome has a status
+        status = exit_status(e)
+        if args.debug:
+            traceback.print_exc()
+        if status == EXIT_INTERRUPTED:
+            print("pam: interrupted", file=sys.stderr)
+        elif status == EXIT_INTERNAL:
+            first = (str(e).strip().splitlines() or [""])[0]
+            print(f"pam: internal error: {type(e).__name__}: {first}"
+                  + ("" if args.debug else " (run again with --debug for the traceback)"),
+                  file=sys.stderr)
+        else:
+            print(f"pam: error: {e}", file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":

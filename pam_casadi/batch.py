@@ -17,8 +17,10 @@ import casadi as ca
 import numpy as np
 
 from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state
+from .errors import InputError
 from .measurement import Actuation
 from .simulate import rk4_step_function
+
 
 @dataclass
 class BatchResult:
@@ -115,12 +117,12 @@ def simulate_batch(schedules, params_list, t_end, dt=1e-3, x0s=None, substeps=1,
     schedules = list(schedules)
     n = len(schedules)
     if n == 0:
-        raise ValueError("simulate_batch needs at least one schedule")
+        raise InputError("simulate_batch needs at least one schedule")
     plist = list(params_list) if isinstance(params_list, (list, tuple)) else [params_list] * n
     if len(plist) != n:
-        raise ValueError(f"{len(plist)} parameter sets for {n} schedules")
+        raise InputError(f"{len(plist)} parameter sets for {n} schedules")
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_end) and t_end >= dt):
-        raise ValueError(f"need 0 < dt <= t_end, got dt {dt}, t_end {t_end}")
+        raise InputError(f"need 0 < dt <= t_end, got dt {dt}, t_end {t_end}")
     n_steps = int(round(t_end / dt))
     mid = (np.arange(n_steps) + 0.5) * dt
     U = np.empty((2, n_steps * n))

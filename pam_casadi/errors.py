@@ -1,4 +1,10 @@
-"""Errors that the command line reports as one clear message (exit status 2)."""
+"""Errors that the command line reports as one clear message, without a traceback.
+
+``pam`` exits with status 2 for :class:`PamError` (bad input: :class:`DataError` naming the
+file, row and column, :class:`InputError` naming the argument or value) and 3 for
+:class:`SolverError` (a solver that failed or did not converge). Any other exception is a
+bug: status 1.
+"""
 import io
 import os
 import sys
@@ -35,6 +41,13 @@ class DataError(PamError):
         if column is not None:
             where += f", column '{column}'"
         super().__init__(f"{where}: {message}")
+
+
+class InputError(PamError, ValueError):
+    """A bad argument or value (an option, a setting, a schedule): the message names it.
+
+    Also a :class:`ValueError`, so code that catches the builtin keeps working.
+    """
 
 
 class SolverError(PamError):

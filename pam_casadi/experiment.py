@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .measurement import SIGNAL_UNITS, SIGNALS, state_from_readings
+from .errors import InputError
 from .params import P0_KPA
 from .schedule import ValveSchedule
 
@@ -49,13 +50,13 @@ class Experiment:
         self.t_s = np.asarray(self.t_s, float).ravel()
         unknown = set(self.signals) - set(SIGNAL_UNITS)
         if unknown:
-            raise ValueError(f"unknown signal(s) {sorted(unknown)}; known: {SIGNALS}")
+            raise InputError(f"unknown signal(s) {sorted(unknown)}; known: {SIGNALS}")
         self.signals = {k: np.asarray(v, float).ravel() for k, v in self.signals.items()}
         for k, v in self.signals.items():
             if v.size != self.t_s.size:
-                raise ValueError(f"signal {k} has {v.size} samples, t_s has {self.t_s.size}")
+                raise InputError(f"signal {k} has {v.size} samples, t_s has {self.t_s.size}")
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"experiment {self.name}: duration must be positive")
+            raise InputError(f"experiment {self.name}: duration must be positive")
 
     # -- construction -----------------------------------------------------------------------
     @classmethod

@@ -12,6 +12,7 @@ a set into planned :class:`~pam_casadi.experiment.Experiment` objects.
 """
 import numpy as np
 
+from .errors import InputError
 from .experiment import Experiment
 from .schedule import ValveSchedule
 
@@ -42,7 +43,7 @@ def deflate_then_fill(t_deflate, t_inflate):
     :data:`FILL_START_S`; ``(schedule, duration)``."""
     t_fill = FILL_START_S
     if not 0 < t_deflate < t_fill:
-        raise ValueError(f"the deflation must end before the fill starts at {t_fill} s")
+        raise InputError(f"the deflation must end before the fill starts at {t_fill} s")
     sched = ValveSchedule([0.0, t_deflate, t_fill, t_fill + t_inflate], [0, 0, 0, 0],
                           [-1, 0, 1, 0])
     return sched, t_fill + t_inflate + FILL_SETTLE_S
@@ -86,7 +87,7 @@ def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
     and three random sequences.
     """
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}")
+        raise InputError(f"kind must be one of {', '.join(KINDS)}")
     if kind == "mix":
         return {**paper_pulses(MIX_T_OPEN_S, duration), **fills(), **random_sequences(3, seed)}
     exps = {}

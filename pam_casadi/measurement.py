@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .errors import InputError
 from .params import NAMES
 from .schedule import ValveSchedule
 
@@ -86,7 +87,7 @@ class Actuation:
 
     def __post_init__(self):
         if not (np.isfinite(self.delay_s) and self.delay_s >= 0):
-            raise ValueError(f"valve delay must be a finite number >= 0 s, got {self.delay_s}")
+            raise InputError(f"valve delay must be a finite number >= 0 s, got {self.delay_s}")
 
     @classmethod
     def of(cls, params):
@@ -130,7 +131,7 @@ class ValveLine:
     def send(self, t, codes):
         """Record command ``codes`` (valve1, valve2) sent at time ``t`` [s]."""
         if self._t and t < self._t[-1] - 1e-12:
-            raise ValueError(f"commands must be sent in time order ({t} < {self._t[-1]})")
+            raise InputError(f"commands must be sent in time order ({t} < {self._t[-1]})")
         self._t.append(float(t))
         self._codes.append((int(codes[0]), int(codes[1])))
 
@@ -199,9 +200,9 @@ class Sensors:
     def __post_init__(self):
         for k, v in self.noise.items():
             if k not in SIGNAL_UNITS:
-                raise ValueError(f"unknown signal {k!r}; known: {', '.join(SIGNALS)}")
+                raise InputError(f"unknown signal {k!r}; known: {', '.join(SIGNALS)}")
             if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"noise of {k} must be a finite number >= 0, got {v}")
+                raise InputError(f"noise of {k} must be a finite number >= 0, got {v}")
         self.rng = np.random.default_rng(self.seed)
 
     def measure(self, readings):

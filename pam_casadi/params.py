@@ -13,7 +13,7 @@ import numpy as np
 
 from . import force as force_mod
 from . import force_laws
-from .errors import DataError
+from .errors import DataError, InputError
 from .paths import data_file
 from .volume import VolumeGeometry, braid_angle_from_datasheet, D0_M
 
@@ -475,7 +475,7 @@ def default_parameters(preset="calibrated"):
     if preset == "measured":
         return measured_force_parameters(base)
     if preset != "calibrated":
-        raise ValueError(f"unknown preset {preset!r}: use 'calibrated', 'datasheet' or "
+        raise InputError(f"unknown preset {preset!r}: use 'calibrated', 'datasheet' or "
                          "'measured'")
     path = data_file(CALIBRATION_FILE)
     with open(path) as f:

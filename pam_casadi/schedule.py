@@ -4,6 +4,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .data import VALVE_CODES, load_valve_file
+from .errors import InputError
 
 
 @dataclass
@@ -29,12 +30,12 @@ class ValveSchedule:
         self.valve1 = np.asarray(self.valve1, int).ravel()
         self.valve2 = np.asarray(self.valve2, int).ravel()
         if not (len(self.t_s) == len(self.valve1) == len(self.valve2)) or len(self.t_s) == 0:
-            raise ValueError("t_s, valve1 and valve2 must have the same, non-zero length")
+            raise InputError("t_s, valve1 and valve2 must have the same, non-zero length")
         if np.any(np.diff(self.t_s) <= 0) or self.t_s[0] < 0:
-            raise ValueError("schedule times must be >= 0 and strictly increasing")
+            raise InputError("schedule times must be >= 0 and strictly increasing")
         for v in (self.valve1, self.valve2):
             if not np.all(np.isin(v, VALVE_CODES)):
-                raise ValueError("valve codes must be -1, 0 or +1")
+                raise InputError("valve codes must be -1, 0 or +1")
 
     @classmethod
     def pulse(cls, t_open, muscle=2, mode="exhaust"):

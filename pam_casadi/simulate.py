@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 
 from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state, variant_flags
-from .errors import SolverError
+from .errors import InputError, SolverError
 from .measurement import SIGNALS, Actuation, ValveLine, named
 from .model import ActuatorModel
 from .params import default_parameters
@@ -152,9 +152,9 @@ class Simulator:
         else:
             self.actuator = None
         if method not in METHODS:
-            raise ValueError(f"unknown method {method!r}; choose one of {METHODS}")
+            raise InputError(f"unknown method {method!r}; choose one of {METHODS}")
         if not (np.isfinite(dt_out) and dt_out > 0 and np.isfinite(rk4_dt) and rk4_dt > 0):
-            raise ValueError(f"sample period and RK4 step must be positive (dt_out {dt_out}, "
+            raise InputError(f"sample period and RK4 step must be positive (dt_out {dt_out}, "
                              f"rk4_dt {rk4_dt})")
         self.method = method
         self.dt_out = float(dt_out)
@@ -162,7 +162,7 @@ class Simulator:
         self.decimate = int(round(self.dt_out / self.rk4_dt))
         if method == "rk4" and (self.decimate < 1 or
                                 abs(self.decimate * self.rk4_dt - self.dt_out) > 1e-12):
-            raise ValueError(f"the output period {self.dt_out:g} s must be a whole multiple "
+            raise InputError(f"the output period {self.dt_out:g} s must be a whole multiple "
                              f"of the RK4 step {self.rk4_dt:g} s")
         self.model = build_model(smooth, hysteresis, thermal, line)
         self.reltol, self.abstol = reltol, abstol
@@ -263,7 +263,7 @@ class Simulator:
         """
         params = self._params(params)
         if not (np.isfinite(t_end) and t_end > 0):
-            raise ValueError(f"the duration must be positive, got {t_end}")
+            raise InputError(f"the duration must be positive, got {t_end}")
         return self._run(Actuation.of(params).applied(schedule), schedule, t_end, x0, params)
 
     def _params(self, params):
@@ -345,10 +345,10 @@ class Simulator:
         self._require_stepper()
         dt = self.dt_out if dt is None else float(dt)
         if not dt > 0:
-            raise ValueError(f"the step must be positive, got {dt}")
+            raise InputError(f"the step must be positive, got {dt}")
         codes = tuple(int(c) for c in np.asarray(u).ravel())
         if len(codes) != 2 or any(c not in (-1, 0, 1) for c in codes):
-            raise ValueError(f"a valve command is two codes in {{-1, 0, +1}}, got {u}")
+            raise InputError(f"a valve command is two codes in {{-1, 0, +1}}, got {u}")
         st = self._stepper
         st["line"].send(st["t"], codes)
         acting = st["line"].applied_over(st["t"], st["t"] + dt)

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import muscle
 from .actuator import build_model, contractions, initial_state
-from .errors import NoRestStateError, SolverError, solver_dump_withheld
+from .errors import InputError, NoRestStateError, SolverError, solver_dump_withheld
 from .measurement import named, state_from_readings
 from .params import symbols
 from .simulate import Simulator
@@ -69,7 +69,7 @@ def steady_after_schedule(schedule, params, x0=None, method="cvodes", simulator=
         ``k2_final_percent``.
     """
     if not schedule.holds_at_end():
-        raise ValueError("a steady state needs both valves holding after the last switch")
+        raise InputError("a steady state needs both valves holding after the last switch")
     x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
     t_close = schedule.last_switch() + params["valve_delay_s"]  # when the valves close
     if t_close > 0:

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import InputError
+
 D0_M = 0.020  # [m] inner diameter of the MAS-20 (the "20" in its name)
 #: The public re-implementation's cubic ``[a, b, c, d]`` [m3] for a 0.25 m muscle.
 REFERENCE_COEFFICIENTS_M3 = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
@@ -74,7 +76,7 @@ def braid_angle_from_datasheet(k, p_kpa, force_n, d0_m=D0_M):
     k, p, f = (np.asarray(v, float) for v in (k, p_kpa, force_n))
     sel = (np.abs(k) < 1e-12) & (p > 0)
     if sel.sum() < 1:
-        raise ValueError("datasheet has no points at zero contraction")
+        raise InputError("datasheet has no points at zero contraction")
     p_pa = p[sel] * 1e3
     a_eff = float(p_pa @ f[sel] / (p_pa @ p_pa))  # [m2]
     g = a_eff / (np.pi * d0_m ** 2 / 4.0)

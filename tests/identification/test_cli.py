@@ -78,19 +78,19 @@ def test_identify_and_predict_traces(tmp_path, capsys, params):
 HEADER = ",".join(STEADY_COLUMNS) + "\n"
 
 
-@pytest.mark.parametrize("body, args, fragment", [
+@pytest.mark.parametrize("body, args, fragment, status", [
     (HEADER.replace("theta_final_deg", "theta") + "0.1,548,548,540,500,10,-2\n", [],
-     "unknown column(s) ['theta']"),
+     "unknown column(s) ['theta']", 2),
     (HEADER + "0.1,548,548,540,500,10,nan\n0.2,548,548,530,450,9,-4\n", [],
-     "row 1, column 'theta_final_deg'"),
+     "row 1, column 'theta_final_deg'", 2),
     (HEADER + "0.1,548,548,540,600,10,-2\n0.2,548,548,530,450,9,-4\n", [],
-     "row 1, column 'p2_final_kpa'"),
+     "row 1, column 'p2_final_kpa'", 2),
     (HEADER + "0.1,548,548,540,500,10,-2\n0.2,548,548,530,450,9,-4\n", ["--holdout", "7"],
-     "row 7, which does not exist"),
+     "row 7, which does not exist", 2),
     (None, ["--max-nfev", "1", "--starts", "1", "--holdout", "none"],
-     "did not converge"),
+     "did not converge", 3),  # a solver that did not converge, not bad input
 ])
-def test_identify_bad_input(tmp_path, capsys, body, args, fragment):
+def test_identify_bad_input(tmp_path, capsys, body, args, fragment, status):
     path = tmp_path / "t.csv"
     if body is None:
         path = data_file("table3_measured.csv")
@@ -98,7 +98,7 @@ def test_identify_bad_input(tmp_path, capsys, body, args, fragment):
         path.write_text(body)
     out = tmp_path / "o.json"
     rc, _, err = run(["identify", "--steady", str(path), "--out", str(out)] + args, capsys)
-    assert rc == 2 and fragment in err and "Traceback" not in err
+    assert rc == status and fragment in err and "Traceback" not in err
     assert not out.exists()
 
 
