@@ -11,10 +11,11 @@ set, :func:`identification.identify`) or ``diagnose`` (the full
 :func:`identification.diagnosis.diagnose`). The client reads each row's files, sends their
 bytes with the task (the workers need no shared file system) and writes the task's result
 file ``DIR/results/ACTUATOR__DATE.json`` atomically as soon as it comes back. Each result
-records the content hash of its inputs (data bytes, params bytes, job, free set, code
-version): a rerun skips every row whose result is ``ok`` with the same hash, so an
-interrupted run loses only the tasks in flight. A task that fails becomes a ``failed``
-result with its error; the others go on.
+records the content hash of its inputs (data bytes, the parameter set: its file or the
+built-in set, job, free set, and :func:`code_version`: the code, the built-in data files and
+the versions of the package, CasADi, NumPy and SciPy): a rerun skips every row whose result
+is ``ok`` with the same hash, so an interrupted run loses only the tasks in flight. A task
+that fails becomes a ``failed`` result with its error; the others go on.
 """
 import datetime
 import hashlib
@@ -27,6 +28,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+from pam_casadi import paths
 from pam_casadi.data import read_columns
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import write_text_safely
@@ -125,20 +127,74 @@ def load_manifest(path):
 
 
 # -- hashing and skipping ---------------------------------------------------------------------
-def code_version():
-    """Content hash of the code that computes a result: the model package, identification
-    and this module (any change there redoes every row; the report and CLI do not count)."""
+#: the libraries whose versions change a result (with the package's own version)
+CACHE_DEPENDENCIES = ("casadi", "numpy", "scipy")
+
+
+def environment_versions() -> dict:
+    """Versions that change a result: the package's and :data:`CACHE_DEPENDENCIES`'.
+
+    Returns
+    -------
+    dict
+        ``{"pam-casadi": ..., "casadi": ..., "numpy": ..., "scipy": ...}``.
+    """
+    import importlib
+
+    import pam_casadi
+    out = {"pam-casadi": pam_casadi.__version__}
+    for name in CACHE_DEPENDENCIES:
+        out[name] = str(getattr(importlib.import_module(name), "__version__", "unknown"))
+    return out
+
+
+def code_version() -> str:
+    """Content hash of everything besides a row's own files that changes its result.
+
+    The code that computes it (the model package, identification and this module; the
+    report and CLI do not count), every built-in data file (the tables, ``calibration.json``
+    and ``force_law_measured.json``, from which the default parameter sets are built), and
+    :func:`environment_versions`. A change in any of them redoes every row.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits.
+    """
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     files = [f for pkg in ("pam_casadi", "identification") for f in (root / pkg).rglob("*.py")]
     for f in sorted(files) + [Path(__file__).resolve()]:
         h.update(str(f.relative_to(root)).encode())
         h.update(f.read_bytes())
+    folder = paths.data_dir()
+    for name in paths.data_files():
+        h.update(f"data/{name}".encode())
+        h.update(hashlib.sha256((folder / name).read_bytes()).digest())
+    h.update(json.dumps(environment_versions(), sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
-def input_hash(data_bytes, params_bytes, job, free, version):
-    """Content hash of one task's inputs: data bytes, params bytes, job, free set, code."""
+def input_hash(data_bytes: bytes, params_bytes: bytes | None, job: str, free, version: str,
+               ) -> str:
+    """Content hash of one task's inputs.
+
+    Parameters
+    ----------
+    data_bytes : bytes
+        The data file.
+    params_bytes : bytes or None
+        The parameter set the task starts from: its file, or the built-in set's JSON.
+    job : str
+    free : list of str or None
+        The free set.
+    version : str
+        :func:`code_version`.
+
+    Returns
+    -------
+    str
+    """
     h = hashlib.sha256()
     for part in (data_bytes, params_bytes or b"", job.encode(),
                  ",".join(free or []).encode(), version.encode()):
@@ -162,12 +218,14 @@ def read_result(path):
 def plan(rows, out, job, free, version=None):
     """Tasks to run and rows already done: ``(todo, done)``, each a list of
     ``(row, task dict)``; a row is done when its result is ``ok`` with the same hash."""
+    from pam_casadi.params import default_parameters
     version = version or code_version()
+    builtin = default_parameters().to_json().encode()  # what a row without params starts from
     todo, done = [], []
     for row in rows:
         data = row.data.read_bytes()
         params = row.params.read_bytes() if row.params else None
-        h = input_hash(data, params, job, free, version)
+        h = input_hash(data, params if params is not None else builtin, job, free, version)
         task = {"actuator": row.actuator, "date": row.date.isoformat(), "row": row.line,
                 "job": job, "free": list(free) if free else None, "hash": h,
                 "data_name": str(row.data), "data": data,

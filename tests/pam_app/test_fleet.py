@@ -83,9 +83,56 @@ def test_rerun_skips_only_unchanged_ok_rows(tmp_path):
     (tmp_path / "b.csv").write_text("changed")                              # data bytes
     assert len(plan(rows, out, "identify", None, version="v1")[0]) == 2
     # a failed result is redone even with the same hash
-    h = input_hash(b"changed", None, "identify", None, "v1")
+    h = input_hash(b"changed", default_parameters().to_json().encode(), "identify", None, "v1")
+    assert plan(rows, out, "identify", None, version="v1")[0][1][1]["hash"] == h
     result_path(out, rows[1]).write_text(json.dumps({"status": "failed", "hash": h}))
     assert len(plan(rows, out, "identify", None, version="v1")[0]) == 2
+
+
+def test_cache_key_changes_with_every_input_of_a_result(tmp_path, monkeypatch):
+    """Each of: a built-in table, calibration.json, force_law_measured.json, the built-in
+    parameter set, the package version and the casadi/numpy/scipy versions invalidates a
+    stored ok result; with none changed the row is skipped."""
+    import shutil
+
+    import casadi
+    import numpy
+    import scipy
+
+    import pam_casadi
+    from pam_casadi import paths
+    import pam_casadi.params as params_mod
+    data = tmp_path / "data"
+    shutil.copytree(paths.data_dir(), data)
+    monkeypatch.setattr(paths, "data_dir", lambda: data)
+    m = _manifest(tmp_path, "actuator,date,data\nA,2026-01-01,a.csv\n", files=("a.csv",))
+    rows = load_manifest(m)
+    out = tmp_path / "out"
+
+    def skipped():
+        """Whether the row is skipped; its result is stored as ok with the current hash."""
+        todo, done = plan(rows, out, "identify", None)
+        for row, task in todo + done:
+            p = result_path(out, row)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_text(json.dumps({"status": "ok", "hash": task["hash"]}))
+        return bool(done)
+
+    assert not skipped() and skipped()           # stored once, then skipped
+    for name in ("table4_paper_model.csv", "calibration.json", "force_law_measured.json"):
+        with open(data / name, "a") as f:
+            f.write("\n")
+        assert not skipped(), name
+        assert skipped(), name
+    builtin = params_mod.default_parameters()
+    changed = builtin.replace(K_S_N=builtin["K_S_N"] * 1.01)
+    monkeypatch.setattr(params_mod, "default_parameters", lambda *a, **k: changed)
+    assert not skipped() and skipped()           # the built-in parameter set
+    for mod, attr in ((pam_casadi, "__version__"), (casadi, "__version__"),
+                      (numpy, "__version__"), (scipy, "__version__")):
+        monkeypatch.setattr(mod, attr, getattr(mod, attr) + ".post1")
+        assert not skipped(), mod.__name__
+        assert skipped(), mod.__name__
 
 
 def test_a_failing_task_returns_its_error_naming_the_original_file(tmp_path):
