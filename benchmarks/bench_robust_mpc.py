@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop  # noqa: E402
+from mpc.pulse import step_plant  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 
 #: Seed of the plant draw (the issue's number, fixed before any run).
@@ -118,7 +119,7 @@ def independent(nominal, estimator, seed=SEED):
     effects = {name: draw(name, rng) for name in INDEPENDENT_EFFECTS}
     lag = effects["valve_lag"]
     ctrl = nominal.replace(valve_delay_s=lag["dead_time_s"] + lag["tau_s"])
-    plant = _IndependentAdapter(IndependentPlant(
+    plant = IndependentAdapter(IndependentPlant(
         nominal.to_json_dict(), effects, noise={"theta_deg": 0.05, "p1_kpa": 1.0,
                                                 "p2_kpa": 1.0}, seed=seed))
     r = run(ctrl, plant, estimator, seed)
@@ -126,9 +127,10 @@ def independent(nominal, estimator, seed=SEED):
     return r
 
 
-class _IndependentAdapter:
+class IndependentAdapter:
     """The independent plant with the members of :class:`mpc.loop.SimulatedPlant` (no
-    air count, no known truth of the disturbances)."""
+    air count, no known truth of the disturbances); a command opening a valve for part
+    of the interval is sent as its edges (:func:`mpc.pulse.step_plant`)."""
 
     params = None
     air_m3 = 0.0
@@ -143,7 +145,7 @@ class _IndependentAdapter:
         return self.plant.readings(self.plant.x, noisy=False)
 
     def step(self, u, dt):
-        return self.plant.step(u, dt)
+        return step_plant(self.plant.step, u, dt)
 
 
 def markdown(result):

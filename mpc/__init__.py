@@ -18,6 +18,9 @@ The objects a notebook drives, in the style of do-mpc::
 
 :func:`run_closed_loop` is that loop with logging and :func:`loop_metrics`; :func:`plan`
 an open-loop schedule (relaxed OCP, CIA rounding, optional bonmin reference).
+``RoundingSettings.valve_timing("pulse")`` lets a valve open for part of an interval
+(:mod:`mpc.pulse`); then pass ``ctrl.command`` (a :class:`ValveCommand`) to
+``sim.make_step`` segment by segment (:func:`mpc.pulse.step_plant`) and to the estimator.
 """
 from .controller import Controller, Reference
 from .disturbance import DISTURBANCE_NAMES, DisturbanceModel
@@ -26,6 +29,7 @@ from .estimator import (EkfSettings, Estimator, EstimatorSettings, ExtendedKalma
 from .loop import ClosedLoopResult, LoopSettings, SimulatedPlant, loop_metrics, run_closed_loop
 from .minlp import solve_minlp
 from .ocp import OcpDescription, OcpSettings, OcpSolution, RelaxedOCP
+from .pulse import PulseRounding, ValveCommand
 from .rounding import RoundingSettings, SumUpRounding, cia_milp, round_schedule, sum_up_rounding
 from .rti import RtiOCP, solve_gauss_newton
 from .schedule import plan, single_pulse
@@ -34,7 +38,8 @@ __all__ = ["ClosedLoopResult", "Controller", "DISTURBANCE_NAMES", "DisturbanceMo
            "EkfSettings", "Estimator", "EstimatorSettings", "ExtendedKalmanFilter",
            "LoopSettings", "MheSettings", "MovingHorizonEstimator", "SimulatedPlant",
            "make_estimator",
-           "OcpDescription", "OcpSettings", "OcpSolution", "Reference", "RelaxedOCP",
+           "OcpDescription", "OcpSettings", "OcpSolution", "PulseRounding", "Reference",
+           "RelaxedOCP", "ValveCommand",
            "RoundingSettings", "RtiOCP", "SumUpRounding", "cia_milp", "loop_metrics", "plan",
            "round_schedule", "run_closed_loop", "single_pulse", "solve_gauss_newton",
            "solve_minlp", "sum_up_rounding"]

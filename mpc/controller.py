@@ -29,13 +29,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from pam_casadi.actuator import code_to_weights
 from pam_casadi.errors import PamError
 from pam_casadi.measurement import Actuation, ValveLine
 
 from .disturbance import acting_segments
 
 from .ocp import HOLD, OcpSettings, RelaxedOCP
+from .pulse import PulseRounding, ValveCommand, send_command
 from .rounding import RoundingSettings, SumUpRounding
 
 
@@ -128,6 +128,9 @@ class Controller:
         Samples held in the deadband; failed warm solves that a cold start rescued.
     solve_times_s : list of float
         Wall time of each :meth:`make_step` [s] (solves and rounding).
+    command : mpc.pulse.ValveCommand
+        The last command sent: its codes (what :meth:`make_step` returns) and, with
+        ``RoundingSettings.pulse_resolution_s`` > 0, how long each valve opens.
     delay_s : float
         The valve delay the prediction accounts for [s] (the model's ``valve_delay_s``).
     """
@@ -143,7 +146,9 @@ class Controller:
         else:
             from .rti import RtiOCP
             self.ocp = RtiOCP(model, self.settings)
-        self.rounder = SumUpRounding(self.settings.dt)
+        r = self.rounding
+        self.rounder = (PulseRounding(self.settings.dt, r.pulse_resolution_s, r.min_pulse_s)
+                        if r.pulse_resolution_s > 0 else SumUpRounding(self.settings.dt))
         self.delay_s = float(self.ocp.params["valve_delay_s"])
         self._hold_fn = _hold_prediction_function(self.ocp.problem, self.settings.n)
         self.reset()
@@ -156,6 +161,7 @@ class Controller:
         self.deadband_holds = self.cold_start_retries = 0
         self.solution = None
         self.line, self._k = ValveLine(Actuation(self.delay_s)), 0
+        self.command = ValveCommand((0, 0))
         self._held_for = None  # the target the deadband holds for (hysteresis)
 
     def _solve(self, x, ref, d):
@@ -180,11 +186,13 @@ class Controller:
         self._held_for = ref[0] if inside else None
         return inside
 
-    def hold_prediction(self, x, disturbance=None):
+    def hold_prediction(self, x, disturbance=None, w_first=HOLD):
         """Angles [deg] at the horizon's N+1 points with both valves held from ``x`` [SI]
-        (the OCP's discretisation, disturbances ``disturbance``, default nominal)."""
+        (the OCP's discretisation, disturbances ``disturbance``, default nominal), after a
+        first interval with the mode weights ``w_first`` (6; default both held)."""
         d = self.ocp.problem.disturbances.of(disturbance)
-        return np.degrees(np.array(self._hold_fn(np.asarray(x, float), d, HOLD)).ravel())
+        return np.degrees(np.array(self._hold_fn(np.asarray(x, float), d,
+                                                 np.asarray(w_first, float))).ravel())
 
     def hold_predicted(self, x, ref, disturbance=None):
         """Whether holding both valves from ``x`` keeps the predicted angle within the hold
@@ -230,13 +238,14 @@ class Controller:
         Returns
         -------
         (int, int)
-            Codes of valve 1 and valve 2 in {-1, 0, +1}.
+            Codes of valve 1 and valve 2 in {-1, 0, +1} sent at the interval's start
+            (with openings shorter than the interval, :attr:`command` says for how long).
         """
         t0 = time.perf_counter()
         d = self.ocp.problem.disturbances.of(disturbance)
         x = self.predict_arrival(x, d)
         ref = self.ocp.reference(reference)
-        codes = (0, 0)
+        codes = ValveCommand((0, 0))
         predictive = self.rounding.predictive_hold and disturbance is not None
         if predictive and self.hold_predicted(x, ref, d):
             self.solution, self.warm = None, None   # the plan is to hold: no solve needed
@@ -257,16 +266,20 @@ class Controller:
             w0 = (cancel_opposed(sol.w[:, 0]) if predictive and self.rounding.cancel_opposed
                   else sol.w[:, 0])
             codes = self.rounder.make_step(w0)
+            if not isinstance(codes, ValveCommand):
+                codes = ValveCommand(codes)
             self.warm = self.ocp.shift(sol)
         return self._send(codes, t0)
 
-    def _send(self, codes, t0):
+    def _send(self, command, t0):
         """Record the time and the command sent; the codes."""
         self.solve_times_s.append(time.perf_counter() - t0)
-        self.w_prev = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
-        self.line.send(self._k * self.settings.dt, codes)
+        dt = self.settings.dt
+        self.command = command
+        self.w_prev = command.weights(dt)
+        send_command(self.line, self._k * dt, command, dt)
         self._k += 1
-        return codes
+        return command.codes
 
 
 def cancel_opposed(w):

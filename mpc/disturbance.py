@@ -129,16 +129,17 @@ class DisturbanceModel:
         return x
 
     def sample(self, z, segments, dt):
-        """One sample of the augmented model over ``dt`` under ``segments`` (at most two,
-        covering ``dt``): ``(z_next, A)`` of :attr:`interval`."""
-        if len(segments) > 2:
-            raise ValueError(f"at most two valve segments per sample, got {len(segments)}")
+        """One sample of the augmented model over ``dt`` under ``segments`` (covering
+        ``dt``): ``(z_next, A)``, :attr:`interval` over the segments two at a time, the
+        Jacobians chained."""
         segs = list(segments) or [(weights((0, 0)), dt)]
-        if len(segs) == 1:
-            segs.append((segs[0][0], 0.0))
-        (wa, ha), (wb, hb) = segs
-        zn, a = self.interval(z, wa, wb, ha, hb)
-        return np.array(zn).ravel(), np.array(a)
+        if len(segs) % 2:
+            segs.append((segs[-1][0], 0.0))
+        z, a = np.asarray(z, float), np.eye(4 + self.n_d)
+        for (wa, ha), (wb, hb) in zip(segs[::2], segs[1::2]):
+            zn, ak = self.interval(z, wa, wb, ha, hb)
+            z, a = np.array(zn).ravel(), np.array(ak) @ a
+        return z, a
 
 
 def true_disturbance(ctrl_params, plant_params):

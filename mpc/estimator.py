@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from pam_casadi.actuator import code_to_weights
 from pam_casadi.errors import PamError
 from pam_casadi.measurement import (Actuation, ValveLine, pressure_reading_kpa,
                                     state_from_readings)
@@ -23,6 +22,7 @@ from pam_casadi.simulate import rk4_step_function
 
 from .disturbance import DisturbanceModel, acting_segments
 from .ocp import params_of
+from .pulse import as_command, send_command
 
 
 @dataclass
@@ -87,8 +87,9 @@ class Estimator:
         self.x = None
 
     def predict(self, x, codes):
-        """The one-step prediction ``F(x, w(codes))`` [SI] over ``dt``."""
-        w = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
+        """The one-step prediction ``F(x, w(codes))`` [SI] over ``dt`` (a
+        :class:`mpc.pulse.ValveCommand` by its modes' shares of the interval)."""
+        w = as_command(codes).weights(self.settings.dt)
         return np.array(self._step(np.asarray(x, float), w, self._pv,
                                    self.settings.dt)).ravel()
 
@@ -99,8 +100,8 @@ class Estimator:
         ----------
         readings : dict
             ``theta_deg`` [deg], ``p1_kpa``, ``p2_kpa`` [kPa, sensor readings].
-        applied : (int, int), optional
-            The valve codes sent since the previous sample (None at the first sample).
+        applied : (int, int) or mpc.pulse.ValveCommand, optional
+            The valve command sent since the previous sample (None at the first sample).
         """
         meas = state_from_readings(readings["theta_deg"], readings["p1_kpa"],
                                    readings["p2_kpa"], self.params)
@@ -272,7 +273,7 @@ class ExtendedKalmanFilter:
         one (scaled covariance), the valves acting as the delay makes them."""
         dt = self.settings.dt
         t0 = (self._k - 1) * dt
-        self.line.send(t0, applied)
+        send_command(self.line, t0, applied, dt)
         segs = acting_segments(self.line, t0, t0 + dt)
         z_pred, a = self.model.sample(self.z, segs, dt)
         a_s = a * Z_SCALE[None, :] / Z_SCALE[:, None]
@@ -482,6 +483,8 @@ class MovingHorizonEstimator:
         segs = []
         for sg in self._segs:
             sg = list(sg) or [(np.array(HOLD_W), dt)]
+            if len(sg) > 2:   # openings within the sample: their modes' shares of it
+                sg = [(sum(w * h for w, h in sg) / dt, dt)]
             segs.append(sg if len(sg) == 2 else sg + [(sg[0][0], 0.0)])
         wa = np.array([s[0][0] for s in segs]).T
         wb = np.array([s[1][0] for s in segs]).T

@@ -28,6 +28,7 @@ from .controller import Controller
 from .disturbance import DISTURBANCE_NAMES, true_disturbance
 from .estimator import ESTIMATORS, make_estimator
 from .ocp import OcpSettings
+from .pulse import as_command, step_plant
 from .rounding import RoundingSettings
 
 #: the logged columns (the trace CSV's, less the experiment name)
@@ -118,6 +119,9 @@ class ClosedLoopResult:
         ``t_s`` and the disturbance estimates per sample (empty for ``none``).
     solve_times_s : list of float
         The controller's wall time of each sample [s] (:attr:`mpc.Controller.solve_times_s`).
+    edges : dict
+        Every valve code sent, ``t_s``, ``valve1``, ``valve2`` (the sample starts and, with
+        openings shorter than the interval, the closing edges within the samples).
     """
 
     tracking_rmse_deg: float
@@ -133,12 +137,13 @@ class ClosedLoopResult:
     log: dict = field(default_factory=dict, repr=False)
     estimates: dict = field(default_factory=dict, repr=False)
     solve_times_s: list = field(default_factory=list, repr=False)
+    edges: dict = field(default_factory=dict, repr=False)
 
     def to_dict(self):
         """The figures of merit as a dict (the ``pam mpc --json`` keys)."""
         d = asdict(self)
-        d.pop("log")
-        d.pop("estimates")
+        for key in ("log", "estimates", "edges"):
+            d.pop(key)
         return d
 
     def to_json(self, **kwargs):
@@ -182,12 +187,17 @@ class SimulatedPlant:
         return self.sim.readings(noisy=False)
 
     def step(self, u, dt):
-        """Send ``u``, advance ``dt`` [s]; the noisy readings at the end."""
+        """Send ``u`` (codes, or a :class:`mpc.pulse.ValveCommand` opening a valve for
+        part of the interval), advance ``dt`` [s]; the noisy readings at the end."""
+        return step_plant(self._segment, u, dt)
+
+    def _segment(self, codes, h):
+        """Send ``codes``, advance ``h`` [s]; the air of the segment by the trapezoid rule."""
         flow, pv = self.model.functions.supply_flow, self.model.p
-        w = np.r_[code_to_weights(u[0]), code_to_weights(u[1])]
+        w = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
         q0 = float(flow(self.sim.x, w, pv))
-        y = self.sim.make_step(u, dt)
-        self.air_m3 += 0.5 * (q0 + float(flow(self.sim.x, w, pv))) * dt
+        y = self.sim.make_step(codes, h)
+        self.air_m3 += 0.5 * (q0 + float(flow(self.sim.x, w, pv))) * h
         return y
 
 
@@ -246,14 +256,19 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
         x_hat = est.make_step(y, u)
         _record_estimate(estimates, t, est.disturbance)
         ref = reference.horizon(t, s.n, s.dt, loop.preview)
-        u = ctrl.make_step(x_hat, ref, t, est.disturbance)
-        _record(log, t, u, plant.clean_readings())
+        ctrl.make_step(x_hat, ref, t, est.disturbance)
+        u = ctrl.command
+        _record(log, t, u.codes, plant.clean_readings())
         y = plant.step(u, s.dt)
         if progress and (k + 1) % 50 == 0:
             progress(f"  t = {t + s.dt:5.2f} s: theta {log['theta_deg'][-1]:7.2f} deg, ref "
                      f"{ref[0]:7.2f}, solve {1e3 * ctrl.solve_times_s[-1]:.1f} ms")
     _record(log, n_steps * s.dt, (0, 0), plant.clean_readings())
     metrics = loop_metrics(log, reference, loop.settle_band_deg)
+    sent = ctrl.line.commands()
+    edges = {"t_s": sent.t_s.tolist(), "valve1": sent.valve1.tolist(),
+             "valve2": sent.valve2.tolist()}
+    metrics["switches"] = {v: int(np.sum(np.diff(edges[v]) != 0)) for v in ("valve1", "valve2")}
     ms = 1e3 * np.array(ctrl.solve_times_s)
     truth = (true_disturbance(model.params, plant.params) if plant.params is not None
              else None)
@@ -267,7 +282,7 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
                   "noise_deg": loop.noise_deg, "noise_kpa": loop.noise_kpa, "seed": loop.seed,
                   "estimator": est.kind, "valve_delay_s": ctrl.delay_s},
         estimator={"kind": est.kind, "disturbance": est.disturbance, "truth": truth},
-        log=log, estimates=estimates, solve_times_s=list(ctrl.solve_times_s))
+        log=log, estimates=estimates, solve_times_s=list(ctrl.solve_times_s), edges=edges)
 
 
 def _record_estimate(estimates, t, disturbance):
@@ -303,7 +318,8 @@ def step_metrics(t, theta, a, b, target, band):
 
 def loop_metrics(log, reference, settle_band_deg=0.5):
     """Tracking RMSE [deg], per-step steady error and settling time, valve switches of a
-    closed-loop log (the last row, the final state, has no command of its own)."""
+    closed-loop log (the last row, the final state, has no command of its own; the
+    switches counted at the sample starts: :func:`run_closed_loop` counts every edge sent)."""
     th, tt = np.asarray(log["theta_deg"], float), np.asarray(log["t_s"], float)
     steps = [step_metrics(tt, th, a, b, target, settle_band_deg) for a, b, target in
              (reference.steps or [(0.0, reference.duration, float(reference(0)))])]

@@ -113,6 +113,13 @@ class RoundingSettings:
         cancel): on the tuning plants they were 60-75 % of all switches. Cancelling keeps
         the net direction of the valve's action and the larger part of it (it is not
         flow-exact: fill and exhaust flows differ).
+    pulse_resolution_s : float
+        Time resolution [s] of a valve opening shorter than the control interval
+        (:class:`mpc.pulse.PulseRounding`: the relaxed weight of a mode is the share of
+        the interval the valve opens for, from the interval's start); 0 (default) rounds
+        whole intervals by sum-up rounding.
+    min_pulse_s : float
+        Shortest opening sent with ``pulse_resolution_s`` > 0 [s].
     """
 
     method: str = "sur"
@@ -122,12 +129,27 @@ class RoundingSettings:
     predictive_hold: bool = True
     hold_band_deg: float = 0.25
     cancel_opposed: bool = True
+    pulse_resolution_s: float = 0.0
+    min_pulse_s: float = 0.002
+
+    @classmethod
+    def valve_timing(cls, kind="interval"):
+        """The settings of a valve timing: ``interval`` (the defaults: each opening a
+        whole control interval) or ``pulse`` (openings of part of the interval at 1 ms
+        resolution, 2 ms shortest, with the predictive hold's bands narrowed to 0.1 deg
+        entry / 0.2 deg exit: the smallest correction is now a tenth of a 20 ms pulse)."""
+        if kind == "interval":
+            return cls()
+        if kind == "pulse":
+            return cls(pulse_resolution_s=0.001, min_pulse_s=0.002, hold_band_deg=0.1,
+                       deadband_exit_deg=0.2)
+        raise PamError(f"unknown valve timing {kind!r}: 'interval' or 'pulse'")
 
     def validate(self):
         if self.method != "sur":
             raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
         for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg",
-                     "hold_band_deg"):
+                     "hold_band_deg", "pulse_resolution_s", "min_pulse_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise PamError(f"{name} must be a finite number >= 0, got {v}")

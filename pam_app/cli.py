@@ -233,7 +233,8 @@ def cmd_mpc(args):
     _check_targets(list(ref.theta_deg), "--reference")
     mpc_command(ctrl, plant, ref, args.horizon, args.dt, args.solver, args.noise_deg,
                 args.noise_kpa, args.seed, args.json, args.csv, args.plot, args.force,
-                args.scheme, settle_band=args.settle_band, estimator=args.estimator)
+                args.scheme, settle_band=args.settle_band, estimator=args.estimator,
+                valve_timing=args.valve_timing)
     return 0
 
 
@@ -510,6 +511,12 @@ def _parser_mpc(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--settle-band", type=positive, default=0.5, metavar="DEG",
                    help="band around each target for its settling time (default 0.5 deg)")
+    p.add_argument("--valve-timing", choices=["interval", "pulse"], default="interval",
+                   help="interval (default): each valve opening lasts whole control "
+                   "intervals; pulse: a valve may open for part of an interval (1 ms "
+                   "resolution, 2 ms shortest opening), the relaxed weight being the share "
+                   "of the interval it opens for (the Python controller only: pam export-c "
+                   "--mpc exports interval timing)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--csv", metavar="OUT", help="closed-loop trace in the trace CSV columns")
     p.add_argument("--plot", metavar="PNG")

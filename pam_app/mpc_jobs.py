@@ -10,7 +10,8 @@ from pam_casadi.errors import PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from mpc import LoopSettings, OcpSettings, Reference, plan, run_closed_loop, single_pulse
+from mpc import (LoopSettings, OcpSettings, Reference, RoundingSettings, plan, run_closed_loop,
+                 single_pulse)
 from mpc.schedule import valve_rows
 
 
@@ -98,18 +99,20 @@ def parse_reference(spec, dwell):
 
 def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solver="ipopt",
                 noise_deg=0.05, noise_kpa=1.0, seed=0, json_out=None, csv_out=None, plot=None,
-                force=False, scheme="rti", echo=print, settle_band=0.5, estimator="ekf"):
+                force=False, scheme="rti", echo=print, settle_band=0.5, estimator="ekf",
+                valve_timing="interval"):
     for p in (json_out, csv_out, plot):
         if p:
             check_writable(p, force)
     s = OcpSettings(horizon_s=horizon, dt=dt, solver=solver)
     loop = LoopSettings(noise_deg=noise_deg, noise_kpa=noise_kpa, seed=seed,
                         settle_band_deg=settle_band, estimator=estimator)
+    rounding = RoundingSettings.valve_timing(valve_timing)
     echo(f"closed loop: {reference.duration:g} s at {1 / dt:g} Hz, horizon {horizon:g} s, "
-         f"{solver}, scheme {scheme}, estimator {estimator}, valve delay "
-         f"{1e3 * ctrl_params['valve_delay_s']:g} ms in the prediction")
+         f"{solver}, scheme {scheme}, estimator {estimator}, valve timing {valve_timing}, "
+         f"valve delay {1e3 * ctrl_params['valve_delay_s']:g} ms in the prediction")
     result = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,
-                             progress=echo)
+                             progress=echo, rounding=rounding)
     res, log = result.to_dict(), result.log
     echo(f"tracking RMSE {res['tracking_rmse_deg']:.3f} deg; solve time median "
          f"{res['solve_time_ms']['median']:.2f} ms, p95 {res['solve_time_ms']['p95']:.2f}, max "
