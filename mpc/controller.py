@@ -147,7 +147,8 @@ class Controller:
             from .rti import RtiOCP
             self.ocp = RtiOCP(model, self.settings)
         r = self.rounding
-        self.rounder = (PulseRounding(self.settings.dt, r.pulse_resolution_s, r.min_pulse_s)
+        self.rounder = (PulseRounding(self.settings.dt, r.pulse_resolution_s, r.min_pulse_s,
+                                      r.min_pause_s)
                         if r.pulse_resolution_s > 0 else SumUpRounding(self.settings.dt))
         self.delay_s = float(self.ocp.params["valve_delay_s"])
         self._hold_fn = _hold_prediction_function(self.ocp.problem, self.settings.n)

@@ -114,8 +114,9 @@ class PulseRounding:
         acc_m <- acc_m + a_m dt,   m = argmax(acc_fill, acc_exhaust),
         on = dt q(min(acc_m, dt) / dt),   acc_m <- acc_m - on,
 
-    ``q`` rounding to ``resolution_s``, to 0 below ``min_on_s`` and to the whole interval
-    within ``min_on_s`` of it; the memory is kept in ``[-resolution_s, dt]``. A partial
+    ``q`` rounding to ``resolution_s``, to 0 below ``min_on_s`` (or while the valve has
+    been closed for less than ``min_off_s``) and to the whole interval within ``min_on_s``
+    of it; the memory is kept in ``[-resolution_s, dt]``. A partial
     opening continues the valve's opening of the previous interval where that one was
     still open at its end (in the same mode): it then starts at the interval's start;
     otherwise it ends at the interval's end, so that the next interval's opening can
@@ -130,20 +131,31 @@ class PulseRounding:
         Time resolution of a valve edge [s], at most ``dt``.
     min_on_s : float
         Shortest opening [s]; shorter ones are not sent (their time stays in the memory).
+    min_off_s : float
+        Shortest time a valve stays closed after it closed [s] (the memory accumulates
+        meanwhile, so the next opening is the longer): without it, on a plant whose arm
+        sticks (static friction) the loop sends a train of short openings that each move
+        the arm too little, two valve edges apiece.
     """
 
-    def __init__(self, dt, resolution_s, min_on_s=0.0):
+    def __init__(self, dt, resolution_s, min_on_s=0.0, min_off_s=0.0):
         self.dt = float(dt)
         if not (0 < resolution_s <= self.dt) or not (0 <= min_on_s <= self.dt):
             raise PamError(f"pulse resolution {resolution_s} s must be in (0, dt = {dt} s] "
                            f"and the shortest opening {min_on_s} s in [0, dt]")
         self.resolution_s, self.min_on_s = float(resolution_s), float(min_on_s)
-        self.reset()
-
-    def reset(self):
-        """Forget the memory (and that a valve was left open)."""
+        self.min_off_s = float(min_off_s)
         self.memory = np.zeros(4)   # fill1, exhaust1, fill2, exhaust2 [s]
         self.open_at_end = [0, 0]   # the code each valve had at the previous interval's end
+        self.closed_for = [np.inf, np.inf]   # how long each valve has been closed [s]
+
+    def reset(self):
+        """Forget the memory: both valves hold over this interval (a hold the controller
+        sends without rounding); the time since each valve closed runs on."""
+        self.memory = np.zeros(4)
+        for v in range(2):
+            self.closed_for[v] = (0.0 if self.open_at_end[v] else self.closed_for[v]) + self.dt
+        self.open_at_end = [0, 0]
 
     def make_step(self, w_first):
         """:class:`ValveCommand` for the first interval's weights ``w_first`` (6)."""
@@ -155,7 +167,8 @@ class PulseRounding:
             acc += np.array([w[3 * v], w[3 * v + 2]]) * dt
             m = int(np.argmax(acc))
             t_on = res * np.round(min(acc[m], dt) / res)
-            if t_on < lo - 1e-12:
+            resting = self.open_at_end[v] == 0 and self.closed_for[v] < self.min_off_s - 1e-9
+            if t_on < lo - 1e-12 or resting:
                 t_on = 0.0
             elif t_on > dt - lo + 1e-12:
                 t_on = dt
@@ -167,4 +180,8 @@ class PulseRounding:
             on.append(float(t_on) if 0 < t_on < dt else np.inf)
             start.append(float(a) if 0 < t_on < dt else 0.0)
             self.open_at_end[v] = code if (t_on >= dt or a > 0) else 0
+            if self.open_at_end[v]:
+                self.closed_for[v] = 0.0
+            else:
+                self.closed_for[v] = (self.closed_for[v] + dt if t_on == 0 else dt - t_on)
         return ValveCommand(tuple(codes), tuple(on), tuple(start))

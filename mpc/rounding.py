@@ -120,6 +120,9 @@ class RoundingSettings:
         whole intervals by sum-up rounding.
     min_pulse_s : float
         Shortest opening sent with ``pulse_resolution_s`` > 0 [s].
+    min_pause_s : float
+        With ``pulse_resolution_s`` > 0: shortest time a valve stays closed after closing
+        [s] (:class:`mpc.pulse.PulseRounding` ``min_off_s``).
     """
 
     method: str = "sur"
@@ -131,25 +134,26 @@ class RoundingSettings:
     cancel_opposed: bool = True
     pulse_resolution_s: float = 0.0
     min_pulse_s: float = 0.002
+    min_pause_s: float = 0.0
 
     @classmethod
     def valve_timing(cls, kind="interval"):
-        """The settings of a valve timing: ``interval`` (the defaults: each opening a
-        whole control interval) or ``pulse`` (openings of part of the interval at 1 ms
-        resolution, 2 ms shortest, with the predictive hold's bands narrowed to 0.1 deg
-        entry / 0.2 deg exit: the smallest correction is now a tenth of a 20 ms pulse)."""
+        """The settings of a valve timing: ``interval`` (the defaults: each opening lasts
+        whole control intervals) or ``pulse`` (openings of part of the interval at 1 ms
+        resolution, 5 ms shortest, a valve closed for at least 100 ms after it closed;
+        the predictive hold's bands unchanged)."""
         if kind == "interval":
             return cls()
         if kind == "pulse":
-            return cls(pulse_resolution_s=0.001, min_pulse_s=0.002, hold_band_deg=0.1,
-                       deadband_exit_deg=0.2)
+            return cls(pulse_resolution_s=0.001, min_pulse_s=0.005, min_pause_s=0.1)
         raise PamError(f"unknown valve timing {kind!r}: 'interval' or 'pulse'")
 
     def validate(self):
         if self.method != "sur":
             raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
         for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg",
-                     "hold_band_deg", "pulse_resolution_s", "min_pulse_s"):
+                     "hold_band_deg", "pulse_resolution_s", "min_pulse_s",
+                     "min_pause_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise PamError(f"{name} must be a finite number >= 0, got {v}")

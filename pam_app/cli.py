@@ -514,9 +514,9 @@ def _parser_mpc(sub):
     p.add_argument("--valve-timing", choices=["interval", "pulse"], default="interval",
                    help="interval (default): each valve opening lasts whole control "
                    "intervals; pulse: a valve may open for part of an interval (1 ms "
-                   "resolution, 2 ms shortest opening), the relaxed weight being the share "
-                   "of the interval it opens for (the Python controller only: pam export-c "
-                   "--mpc exports interval timing)")
+                   "resolution, 5 ms shortest opening, 100 ms shortest pause), the relaxed "
+                   "weight being the share of the interval it opens for (the Python "
+                   "controller only: pam export-c --mpc exports interval timing)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--csv", metavar="OUT", help="closed-loop trace in the trace CSV columns")
     p.add_argument("--plot", metavar="PNG")

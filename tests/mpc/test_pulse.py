@@ -147,3 +147,35 @@ def test_controller_sends_partial_openings_near_the_target(params):
     sent = ctrl.line.commands()
     off_grid = np.abs(sent.t_s / DT - np.round(sent.t_s / DT)) > 1e-6
     assert np.any(off_grid)
+
+
+def test_a_closed_valve_pauses_and_the_memory_makes_the_next_opening_longer():
+    """With a 60 ms pause, a valve asked for 4 ms of fill every sample stays closed at
+    least 60 ms after each closing and then opens for the time accumulated meanwhile."""
+    w = [0.2, 0.8, 0.0, 0.0, 1.0, 0.0]
+    openings = {}
+    for pause in (0.0, 0.06):
+        r = PulseRounding(DT, 0.001, 0.002, pause)
+        line = ValveLine(Actuation(0.0))
+        sent = 0.0
+        for k in range(24):
+            cmd = r.make_step(w)
+            send_command(line, k * DT, cmd, DT)
+            sent += cmd.weights(DT)[0] * DT
+        c = line.commands()
+        t, v = c.t_s, c.valve1
+        rises = t[1:][(v[1:] == 1) & (v[:-1] == 0)]
+        falls = t[1:][(v[1:] == 0) & (v[:-1] == 1)]
+        openings[pause] = rises.size + (v[0] == 1)
+        if pause:
+            gaps = [r_ - falls[falls < r_][-1] for r_ in rises if np.any(falls < r_)]
+            assert min(gaps) >= pause - 1e-9
+        # no opening time is lost: what is not sent stays in the memory (at most dt)
+        assert sent + r.memory[0] == pytest.approx(24 * 0.2 * DT, abs=0.0011)
+    assert openings[0.06] < openings[0.0]
+    # a hold sent without rounding counts as closed time
+    r = PulseRounding(DT, 0.001, 0.002, 0.04)
+    r.make_step([0.2, 0.8, 0.0, 0.0, 1.0, 0.0])
+    r.reset()
+    r.reset()
+    assert r.make_step([0.2, 0.8, 0.0, 0.0, 1.0, 0.0]).codes[0] == 1
