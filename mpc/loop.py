@@ -28,7 +28,7 @@ from .controller import Controller
 from .disturbance import DISTURBANCE_NAMES, true_disturbance
 from .estimator import ESTIMATORS, make_estimator
 from .ocp import OcpSettings
-from .pulse import as_command, step_plant
+from .pulse import step_plant
 from .rounding import RoundingSettings
 
 #: the logged columns (the trace CSV's, less the experiment name)

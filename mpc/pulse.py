@@ -1,11 +1,12 @@
 """Valve openings shorter than the control interval: the command and its rounding.
 
 An on/off valve driven at 50 Hz whose commands only change on the 20 ms grid moves the
-arm by a whole quantum per correction (on the nominal model at the steps' co-contraction
-0.2-1.1 deg per 20 ms pulse, more than a 0.5 deg band). A controller board times a valve
-edge to well below a millisecond, so a command can open a valve for part of the interval:
+arm by a whole quantum per correction (on the nominal model at the targets of the steps
+-10, -25, -5 deg, 0.11-0.99 deg per 20 ms opening, as much as a 0.5 deg band). A
+controller board times a valve edge to well below a millisecond, so a command can open a
+valve for part of the interval:
 
-    valve v acts with code c_v over [t_k, t_k + on_v], then holds until t_{k+1}.
+    valve v acts with code c_v over [t_k + a_v, t_k + a_v + on_v] and holds otherwise.
 
 :class:`ValveCommand` is that command and :meth:`ValveCommand.edges` its one expansion
 into the plain code changes ``(offset, (code1, code2))`` that a
@@ -18,8 +19,8 @@ relaxed weight of a valve's fill (or exhaust) mode is the share of the interval 
 the relaxed model lets that mode act, so the opening time is that share of ``dt``,
 quantised to ``resolution_s`` with the quantisation error carried to the next sample (the
 sum-up rounding memory on the fine grid), openings below ``min_on_s`` dropped (kept in the
-memory). A valve whose weight is 1 stays open the whole interval, as with plain sum-up
-rounding.
+memory), a valve kept closed for ``min_off_s`` after it closed. A valve whose weight is 1
+stays open the whole interval, as with plain sum-up rounding.
 """
 from dataclasses import dataclass
 
@@ -47,7 +48,7 @@ class ValveCommand:
     on_s: tuple = (np.inf, np.inf)
     start_s: tuple = (0.0, 0.0)
 
-    def edges(self, dt):
+    def edges(self, dt: float) -> list:
         """The code changes within an interval of ``dt`` [s]: ``[(offset [s], (c1, c2)),
         ...]`` starting at offset 0, in time order, each differing from the one before."""
         spans = [(float(a), float(a) + float(o)) if c != 0 else (0.0, np.inf)
@@ -61,13 +62,13 @@ class ValveCommand:
                 out.append((t, codes))
         return out
 
-    def segments(self, dt):
+    def segments(self, dt: float) -> list:
         """``[(codes, duration [s]), ...]`` covering ``dt``: :meth:`edges` with lengths."""
         e = self.edges(dt)
         ends = [t for t, _ in e[1:]] + [dt]
         return [(c, b - a) for (a, c), b in zip(e, ends) if b - a > 1e-12]
 
-    def weights(self, dt):
+    def weights(self, dt: float) -> np.ndarray:
         """The mode weights (6) of the interval: each mode's share of ``dt`` (what the
         relaxed model sees of this command)."""
         w = np.zeros(6)
@@ -77,26 +78,21 @@ class ValveCommand:
         return w
 
 
-def as_command(u):
+def as_command(u) -> "ValveCommand":
     """``u`` as a :class:`ValveCommand` (a pair of codes acts over the whole interval)."""
     if isinstance(u, ValveCommand):
         return u
     return ValveCommand((int(u[0]), int(u[1])))
 
 
-def codes_of(u):
-    """The codes ``(c1, c2)`` sent at the start of the interval of command ``u``."""
-    return as_command(u).codes
-
-
-def send_command(line, t, u, dt):
+def send_command(line, t: float, u, dt: float) -> None:
     """Send command ``u`` (codes or :class:`ValveCommand`) at ``t`` [s] on a
     :class:`pam_casadi.measurement.ValveLine`: one send per edge of the interval ``dt``."""
     for offset, codes in as_command(u).edges(dt):
         line.send(t + offset, codes)
 
 
-def step_plant(step, u, dt):
+def step_plant(step, u, dt: float):
     """Advance a stepped plant by ``dt`` [s] under command ``u``: ``step(codes, h)`` is
     called once per segment (:meth:`ValveCommand.segments`); the last call's readings."""
     y = None
@@ -138,7 +134,8 @@ class PulseRounding:
         the arm too little, two valve edges apiece.
     """
 
-    def __init__(self, dt, resolution_s, min_on_s=0.0, min_off_s=0.0):
+    def __init__(self, dt: float, resolution_s: float, min_on_s: float = 0.0,
+                 min_off_s: float = 0.0):
         self.dt = float(dt)
         if not (0 < resolution_s <= self.dt) or not (0 <= min_on_s <= self.dt):
             raise PamError(f"pulse resolution {resolution_s} s must be in (0, dt = {dt} s] "
@@ -149,7 +146,7 @@ class PulseRounding:
         self.open_at_end = [0, 0]   # the code each valve had at the previous interval's end
         self.closed_for = [np.inf, np.inf]   # how long each valve has been closed [s]
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the memory: both valves hold over this interval (a hold the controller
         sends without rounding); the time since each valve closed runs on."""
         self.memory = np.zeros(4)
@@ -157,7 +154,7 @@ class PulseRounding:
             self.closed_for[v] = (0.0 if self.open_at_end[v] else self.closed_for[v]) + self.dt
         self.open_at_end = [0, 0]
 
-    def make_step(self, w_first):
+    def make_step(self, w_first) -> ValveCommand:
         """:class:`ValveCommand` for the first interval's weights ``w_first`` (6)."""
         w = np.asarray(w_first, float).ravel()
         res, dt, lo = self.resolution_s, self.dt, self.min_on_s

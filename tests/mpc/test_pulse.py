@@ -8,7 +8,7 @@ from mpc.controller import Controller
 from mpc.disturbance import DisturbanceModel, weights
 from mpc.estimator import EkfSettings, ExtendedKalmanFilter
 from mpc.loop import SimulatedPlant
-from mpc.pulse import PulseRounding, ValveCommand, as_command, send_command, step_plant
+from mpc.pulse import PulseRounding, ValveCommand, as_command, send_command
 from pam_casadi.errors import PamError
 from pam_casadi.measurement import Actuation, ValveLine
 from pam_casadi.model import ActuatorModel
