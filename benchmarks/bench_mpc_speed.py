@@ -476,7 +476,12 @@ def main(argv=None):
     ap.add_argument("--skip-diagnosis", action="store_true")
     ap.add_argument("--skip-nominal", action="store_true")
     ap.add_argument("--out", metavar="JSON")
+    ap.add_argument("--markdown", metavar="JSON", nargs="+",
+                    help="print the README tables of finished runs' JSON and stop")
     a = ap.parse_args(argv)
+    if a.markdown:
+        print(markdown([json.loads(Path(p).read_text()) for p in a.markdown]))
+        return 0
     t_start = time.perf_counter()
     nominal = default_parameters()
     out = {"targets": TARGETS, "controllers": {k: vars(v) for k, v in CONTROLLERS.items()}}
@@ -547,6 +552,70 @@ def main(argv=None):
         Path(a.out).write_text(json.dumps(out, indent=2, default=_json_default) + "\n")
         print(f"wrote {a.out}")
     return 0
+
+
+def markdown(results):
+    """The README's tables of finished runs (their JSON dicts, e.g. the nominal and the
+    mismatched half): per nominal step the open-loop and closed-loop times, then the
+    summaries."""
+    lines = []
+    for res in results:
+        for label in ("steps", "random"):
+            sec = res.get(f"nominal_{label}")
+            if not sec:
+                continue
+            runs, ol = sec["runs"], sec["open_loop"]
+            if label == "steps":
+                lines += ["| target [deg] | open loop 1 / 0.5 / 0.3 deg [s] | "
+                          + " | ".join(f"{c}: 1 / 0.5 / 0.3 deg [s], ratio 0.5 / 0.3, "
+                                       "overshoot, steady error [deg], edges, air [NL]"
+                                       for c in runs) + " |",
+                          "| --- | --- | " + " | ".join("---" for _ in runs) + " |"]
+                for i, o in enumerate(ol):
+                    cells = []
+                    for c, r in runs.items():
+                        st = r["steps"][i]
+                        t = [st["settle_s"][str(b)] for b in BANDS]
+                        rat = [None if t[k] is None or o[str(b)]["time_s"] is None else
+                               t[k] / o[str(b)]["time_s"] for k, b in ((1, 0.5), (2, 0.3))]
+                        cells.append(" / ".join(_r(v) for v in t) + ", "
+                                     + " / ".join(_r(v) for v in rat)
+                                     + f", {st['overshoot_deg']:.2f}, "
+                                     f"{st['steady_error_deg']:.2f}, {st['switches']}, "
+                                     f"{st['air_nl']:.3f}")
+                    lines.append(f"| {runs['previous']['steps'][i]['target_deg']:g} | "
+                                 + " / ".join(_r(o[str(b)]["time_s"]) for b in BANDS)
+                                 + " | " + " | ".join(cells) + " |")
+                lines.append("")
+            for c, sm in sec["summary"].items():
+                worst_steady = max(s["steady_error_deg"] for s in runs[c]["steps"])
+                worst_os = max(s["overshoot_deg"] for s in runs[c]["steps"])
+                lines.append(
+                    f"- {label}, {c}: {sm['steps_meeting']} of {sm['steps']} steps meet "
+                    "every target; closed / open loop median (max) "
+                    + ", ".join(f"{b:g} deg {_r(sm['median_ratio'][str(b)])} "
+                                f"({_r(sm['max_ratio'][str(b)])})" for b in BANDS)
+                    + f"; overshoot <= {worst_os:.2f} deg, steady error <= "
+                    f"{worst_steady:.2f} deg; {sm['switches']} edges (per step at most "
+                    f"{sm['switch_growth_max']:.2f}x previous), air {sm['air_nl']:.3f} NL; "
+                    f"controller step median {sm['solve_time_ms']['median']:.2f} ms, max "
+                    f"{sm['solve_time_ms']['max']:.2f} ms")
+        mm = res.get("mismatched")
+        if mm:
+            for c, sm in mm["summary"].items():
+                steady = max(s["steady_error_deg"] for p in mm["plants"]
+                             for s in p["runs"][c]["steps"])
+                missed = [f"{i + 1} ({', '.join(sorted({m for ms in p['missed'][c] for m in ms}))})"
+                          for i, p in enumerate(mm["plants"]) if any(p["missed"][c])]
+                lines.append(
+                    f"- mismatched, {c}: {sm['plants_meeting']} of {sm['plants']} plants meet "
+                    f"both targets on every step; worst time to 0.5 deg "
+                    f"{sm['settle_0.5_worst_s']:.2f} s, worst steady error {steady:.2f} deg; "
+                    f"edges per step at most {sm['switch_growth_max']:.2f}x previous; "
+                    f"controller step median <= {sm['solve_median_ms_max']:.2f} ms, max <= "
+                    f"{sm['solve_max_ms_max']:.2f} ms; missing: "
+                    + (", ".join(missed) or "none"))
+    return "\n".join(lines)
 
 
 def _ol_json(ol):
