@@ -4,7 +4,8 @@ Usage: ``python benchmarks/bench_mpc_speed.py [--plants N] [--random-steps N]
 [--skip-mismatched] [--out FILE] [--markdown FILE]``
 
 For each step the **open-loop time to a band** is the shortest horizon ``H`` (a multiple
-of the 20 ms interval, bisection over ``H`` up to :data:`H_MAX_S`) on which the rounded
+of the 20 ms interval, bisection over ``H`` up to :data:`H_MAX_S`, from the first of a
+0.1 s grid that stays if :data:`H_MAX_S` does not) on which the rounded
 schedule to the target, started from the plant's state at the step's start, ends within
 the band and stays in it over :data:`TAIL_S` of holding afterwards, replayed on the plant
 itself. The schedule is ``pam schedule``'s (Gauss-Newton SQP of the same relaxed OCP, CIA
@@ -204,13 +205,18 @@ def open_loop_times(plan_params, replay, x0, target, bands=BANDS):
 
     n_max, out, lo = int(round(H_MAX_S / DT)), {}, 1
     for band in sorted(bands, reverse=True):
-        if miss(n_max) > band:
-            out[band] = (None, miss(n_max))
-            continue
         if miss(lo - 1) <= band:
             out[band] = ((lo - 1) * DT, miss(lo - 1))
             continue
-        a, b = lo - 1, n_max              # miss(a) > band, miss(b) <= band
+        # an upper end that stays in the band: H_MAX_S, else the first of a 0.1 s grid
+        # (the long horizons' Gauss-Newton SQP may not converge in its 30 steps)
+        b = n_max if miss(n_max) <= band else next(
+            (n for n in range(lo + 4, n_max, 5) if miss(n) <= band), None)
+        if b is None:
+            out[band] = (None, miss(n_max))
+            continue
+        a = max([n for n in cache if n < b and cache[n] > band], default=lo - 1)
+        # miss(a) > band, miss(b) <= band
         while b - a > 1:
             m = (a + b) // 2
             a, b = (a, m) if miss(m) <= band else (m, b)
