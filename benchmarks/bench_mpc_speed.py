@@ -5,16 +5,15 @@ Usage: ``python benchmarks/bench_mpc_speed.py [--plants N] [--random-steps N]
 
 For each step the **open-loop time to a band** is the shortest horizon ``H`` (a multiple
 of the 20 ms interval, bisection over ``H`` up to :data:`H_MAX_S`, from the first of a
-0.1 s grid that stays if :data:`H_MAX_S` does not) on which the rounded
-schedule to the target, started from the plant's state at the step's start, ends within
-the band and stays in it over :data:`TAIL_S` of holding afterwards, replayed on the plant
-itself. The schedule is ``pam schedule``'s (Gauss-Newton SQP of the same relaxed OCP, CIA
-rounding) with the valves' holding after ``H`` written into the OCP (0.2 s of held
-intervals, :class:`HeldTailOCP`): ``pam schedule`` alone plans to pass the target at
-``H`` with valves still open, and the arm then drifts 0.2-0.5 deg away from it (e.g. the
--10 deg step from the set-up: at -10.04 deg at 0.5 s, at rest at -10.51 deg). The closed loop's settling time to the same
-band is the first sample from which the angle stays inside it until the step ends. Bands
-1, 0.5 and 0.3 deg; the ratio closed / open loop is printed for each.
+0.1 s grid that stays if :data:`H_MAX_S` does not) on which the rounded schedule to the
+target, started from the plant's state at the step's start, ends within the band and
+stays in it over :data:`TAIL_S` of holding afterwards, replayed on the plant itself. The
+schedule is ``pam schedule``'s (Gauss-Newton SQP of the same relaxed OCP, CIA rounding)
+with the valves' holding after ``H`` written into the OCP (0.2 s of held intervals,
+:class:`HeldTailOCP`): ``pam schedule`` alone plans to pass the target at ``H`` with
+valves still open, and the arm then drifts on. The closed loop's settling time to the
+same band is the first sample from which the angle stays inside it until the step ends.
+Bands 1, 0.5 and 0.3 deg; the ratio closed / open loop is printed for each.
 
 Controllers (:data:`CONTROLLERS`, all with the default EKF, RTI, 50 Hz, 0.5 s horizon):
 ``previous``, the default settings (each valve opening a whole 20 ms interval), and
