@@ -30,19 +30,20 @@ from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERAN
 from .rank import Model, effect_parameters, forward_selection, held_out_cells
 
 CRITERIA = {"significant": "decided on whole units (experiments, rows of a steady table, "
-            "series) and on the cell the candidate helps most (a signal, or a part of one: "
-            "a series' plateau levels or the shape within its plateaus): there, the "
+            "series), on the whole or on the part of a signal the candidate helps most (a "
+            "series' plateau levels or the shape within its plateaus). On the whole: the "
             "cross-validated RMS (training units left out one at a time, held-out ones as "
-            "evaluated) falls with the unit-level bootstrap 95 % interval of the ratio above "
-            "1, by at least 10 %, and the held-out units' RMS in that cell by 10 % too while "
-            "theirs over everything does not grow; no other cell worse beyond its own "
-            "interval; the pooled log ratio beyond the half-width of the bootstrap 95 % "
-            "interval of the improvement already explained by the effects selected before "
-            "it; no parameter on a bound of its range; fit converged. Of two nested "
-            "candidates (one's free parameters a subset of the other's) the smaller is "
-            "selected unless the larger cuts the cross-validated RMS by a further 10 %; a "
-            "candidate whose fit made the cross-validated RMS worse and cut no cell's by 5 % "
-            "is not refitted in the next round",
+            "evaluated) falls, with the unit-level bootstrap 95 % interval of the ratio above "
+            "1; by at least 10 % on the signal it helps most, and the held-out units' "
+            "weighted RMS by 10 % too. On a part: the same interval, cut and held-out cut "
+            "in that part, the held-out RMS over everything not grown, and no other part "
+            "worse beyond its own interval. Either way: the pooled log ratio beyond the "
+            "half-width of the bootstrap 95 % interval of the improvement already explained "
+            "by the effects selected before it; no parameter on a bound of its range; fit "
+            "converged. Of two nested candidates (one's free parameters a subset of the "
+            "other's) the smaller is selected unless the larger cuts the cross-validated RMS "
+            "by a further 10 %; a candidate whose fit made the cross-validated RMS worse and "
+            "cut no cell's by 5 % is not refitted in the next round",
             "improvement": "baseline held-out weighted RMS / candidate's (relative to the "
             "model it extends)",
             "unexplained": "a signal's held-out RMSE at least 1.2 times the noise floor "
@@ -376,7 +377,8 @@ def _headline(case, where, sel, how_far, unexplained, balance):
             f"{top['phase']} ({100 * top['share']:.0f} % of it)")
     if selected and how_far:
         first = sel["ranking"][0]
-        cell = first.get("cv_best_cell")
+        cell = (first.get("cv_best_part") if first.get("route") == "part of a signal"
+                else first.get("cv_best_signal"))
         gain = (first.get("holdout_improvement_per_cell") or {}).get(cell)
         text += (f"; {selected[0]} cuts {cell} x{gain:.2f} on the held-out units"
                  if cell and gain else f"; {selected[0]} is selected")

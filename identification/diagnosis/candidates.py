@@ -42,9 +42,10 @@ class Candidate:
         plausible range.
     line : bool
         Whether it needs the model's supply-line state.
-    other_starts : tuple of dict
-        Further starts of ``free`` (SI) for a law whose fit can stop in a local optimum
-        near the first start; the fit with the lowest cost is kept.
+    other_starts : dict
+        Data kind -> further starts of ``free`` (SI, a tuple of dicts) where the fit can
+        stop in a local optimum near the first start; the fit with the lowest cost is
+        kept.
     switch : dict
         Parameters set, not freed, to switch the model's law for the effect (the
         pressure-driven hysteresis states of ``force_hysteresis``).
@@ -60,7 +61,11 @@ class Candidate:
     thermal: bool = False
     switch: dict = None
     line: bool = False
-    other_starts: tuple = ()
+    other_starts: dict = None
+
+    def __post_init__(self):
+        if self.other_starts is None:
+            object.__setattr__(self, "other_starts", {})
 
     def effect_values(self, params):
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
@@ -107,11 +112,11 @@ CANDIDATES = {c.effect: c for c in [
               ("traces", "steady", "series"), needs=PRESSURES,
               scale={"p1_sensor_offset_pa": 1e4, "p2_sensor_offset_pa": 1e4}),
     # "off" is the isothermal model: the start is a fast heat exchange (nearly isothermal)
-    # a second start at a slow exchange: from the fast one the fit can stop where the
-    # air relaxes within the pulse (tau ~ 0.04 s on the rig's series), a local optimum
+    # on a series a second start at a slow exchange: from the fast one the fit can stop
+    # where the air relaxes within the pulse's blind time, a local optimum
     Candidate("thermal", ("heat_time_s",), {"heat_time_s": 0.05}, ("traces", "series"),
               thermal=True, scale={"heat_time_s": 0.5},
-              other_starts=({"heat_time_s": 0.5},)),
+              other_starts={"series": ({"heat_time_s": 0.5},)}),
     Candidate("damping_asymmetry", ("R_exhaust_factor",), {"R_exhaust_factor": 0.05},
               scale={"R_exhaust_factor": 1.0}),
     Candidate("passive_elasticity", ("bladder_stiffness_n",), {"bladder_stiffness_n": 1.0},

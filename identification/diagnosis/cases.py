@@ -278,12 +278,21 @@ class SeriesCase:
             out[0] = given[0]
         return out
 
+    #: the leave-one-out step's cut (:func:`.crossval.leave_one_out`): the identifiability
+    #: check's 1e-3. With one series left out, the rest may lose a direction only it
+    #: determined (the valve's conductance against the dead volume when it is the only
+    #: other contraction of its muscle, against the lost opening when the only other
+    #: pulse width): the linear step along it is unbounded, the refit it stands for is not
+    LOO_RCOND = 1e-3
+
     def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
                   scales=None, thermal=False, line=False):
         ds = self.train.variant(thermal=thermal)
-        return fit([ds], start, list(free), self.fit_settings.replace(max_nfev=max_nfev),
-                   progress=None, nuisance_start=self._nuisance_start(ds, nuisance_start),
-                   scales=scales)
+        res = fit([ds], start, list(free), self.fit_settings.replace(max_nfev=max_nfev),
+                  progress=None, nuisance_start=self._nuisance_start(ds, nuisance_start),
+                  scales=scales)
+        res.extra["loo_rcond"] = self.LOO_RCOND
+        return res
 
     @staticmethod
     def lost_opening_of(fit_result):

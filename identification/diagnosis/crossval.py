@@ -22,16 +22,15 @@ error, not noise, dominates.
 import numpy as np
 
 #: singular values of the rest's Jacobian below this share of its largest are cut in the
-#: leave-one-out step (the identifiability check's cut, :mod:`identification.uncertainty`):
-#: a direction only the left-out unit determines is not moved (the linear step along it
-#: would be unbounded, the refit it stands for is not)
-LOO_RCOND = 1e-3
+#: leave-one-out step (a fit may ask for the identifiability check's 1e-3 instead, see
+#: :attr:`identification.diagnosis.cases.SeriesCase.LOO_RCOND`)
+LOO_RCOND = 1e-12
 #: bootstrap resamples of the units (fixed seed: the interval is reproducible)
 N_BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 12
 
 
-def leave_one_out(jac, resid, units, own_columns=None):
+def leave_one_out(jac, resid, units, own_columns=None, rcond=None):
     """Approximate leave-one-unit-out residuals of a least-squares fit.
 
     Parameters
@@ -45,6 +44,10 @@ def leave_one_out(jac, resid, units, own_columns=None):
     own_columns : dict, optional
         Unit -> indices of the columns that belong to that unit alone (its nuisance
         parameters).
+    rcond : float, optional
+        Singular values of the remaining units' Jacobian below ``rcond`` times the largest
+        are cut (default :data:`LOO_RCOND`): a direction only the left-out unit determines
+        is then not moved.
 
     Returns
     -------
@@ -63,7 +66,7 @@ def leave_one_out(jac, resid, units, own_columns=None):
         cols_own = np.asarray(own.get(u, []), int)
         keep = np.setdiff1d(np.arange(jac.shape[1]), cols_own)
         j_rest, r_rest = jac[np.ix_(rest, keep)], resid[rest]
-        delta = -np.linalg.lstsq(j_rest, r_rest, rcond=LOO_RCOND)[0]
+        delta = -np.linalg.lstsq(j_rest, r_rest, rcond=rcond or LOO_RCOND)[0]
         r_i = resid[rows] + jac[np.ix_(rows, keep)] @ delta
         if cols_own.size:
             j_own = jac[np.ix_(rows, cols_own)]

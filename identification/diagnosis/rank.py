@@ -9,23 +9,27 @@ at a time (one Gauss-Newton step from the fit, their initial states refitted on 
 data), the held-out units as evaluated. The errors are kept per *cell* (:func:`cells_of`):
 each signal, and where the data kind defines them the parts of a signal a physicist
 scores apart (a pressure series: each plateau's level, which the pulse sets, and the shape
-within it, the relaxation after the pulse). A candidate is *significant* when
+within it, the relaxation after the pulse). A candidate is *significant* when it is
+judged so on the whole or on the part of a signal it acts on:
 
-1. in the cell it helps most, its experiment-level bootstrap 95 % interval of the
-   cross-validated RMS ratio (the model it extends over the candidate) lies above 1: it
-   predicts left-out units better there, beyond the spread between units;
-2. in that cell it cuts the cross-validated RMS by at least :data:`PRACTICAL_GAIN` (a
+1. *on the whole*: its experiment-level bootstrap 95 % interval of the cross-validated RMS
+   ratio (the model it extends over the candidate) lies above 1, it cuts the
+   cross-validated RMS of the signal it helps most by at least :data:`PRACTICAL_GAIN` (a
    practical threshold: a real effect shows where it acts), and the held-out units'
-   weighted RMS in that cell by as much, while the held-out units' weighted RMS over
-   everything does not grow (the one-step leave-one-out is a linearisation: the held-out
+   weighted RMS by as much (the one-step leave-one-out is a linearisation: the held-out
    units check it);
-3. no other cell gets worse beyond its own interval (its interval of the ratio wholly
-   below 1);
-4. its pooled log ratio exceeds the half-width of the bootstrap 95 % interval (1.96
+2. or *on a part of a signal* (where the data kind has parts): in the part it helps most,
+   the same interval above 1 and the same practical cut of the cross-validated RMS and of
+   the held-out units' RMS, the held-out RMS over everything not grown, and no other part
+   worse beyond its own interval (its interval of the ratio wholly below 1);
+
+and in either case
+
+3. its pooled log ratio exceeds the half-width of the bootstrap 95 % interval (1.96
    standard deviations) of the log ratio already explained by the effects selected before
    it (a further effect must improve beyond the uncertainty of the improvement already
    explained);
-5. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
+4. no parameter ends on a bound of its physical range (``at_bound``: it then absorbs
    something else) and its fit converged.
 
 Candidates are ranked by their cross-validated RMS ratio; of two nested candidates (one's
@@ -164,7 +168,8 @@ def cv_errors(fit_result, evaluation):
         if ":" in c:
             own.setdefault(c.rsplit(":", 1)[0], []).append(j)
     own = {u: own.get(str(u), []) for u in set(units)}
-    loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own)
+    loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own,
+                        fit_result.extra.get("loo_rcond"))
     pooled, by_signal, by_cell = {}, {}, {}
     unit_arr = np.array(units, dtype=object)
     for u, r in loo.items():
@@ -247,19 +252,31 @@ def compare(base, cand, effect, explained_sd=0.0):
     best_signal = max(cv_signal, key=cv_signal.get)
     cells = {c: paired_improvement(cb[c], cc[c]) for c in cb if c in cc}
     best_cell = max(cells, key=lambda c: cells[c]["ratio"])
-    worse = sorted(c for c, v in cells.items() if v["ci95_ratio"][1] < 1.0)
     hb, hc = held_out_cells(base.eval), held_out_cells(cand.eval)
     held_cell = {c: float(np.sqrt(hb[c][0] / max(hc[c][0], 1e-300)))
                  for c in hb if c in hc and hb[c][1]}
-    held_best = held_cell.get(best_cell, improvement)
-    rule = {"interval_above_1": cells[best_cell]["ci95_ratio"][0] > 1.0,
-            "practical": cells[best_cell]["ratio"] >= 1.0 + PRACTICAL_GAIN,
-            "held_out_practical": (held_best >= 1.0 + PRACTICAL_GAIN
-                                   and improvement >= 1.0),
-            "no_cell_worse": not worse,
-            "beyond_explained": float(np.log(max(cv["ratio"], 1e-300))) > 1.96 * explained_sd,
-            "not_at_bound": not at_bound, "converged": converged}
-    significant = bool(all(rule.values()))
+    # the parts of a signal (cells that are not whole signals): the cell route's scope
+    parts = {c: v for c, v in cells.items() if c not in sb}
+    best_part = max(parts, key=lambda c: parts[c]["ratio"]) if parts else None
+    worse = sorted(c for c, v in parts.items() if v["ci95_ratio"][1] < 1.0)
+    rule = {"interval_above_1": cv["ci95_ratio"][0] > 1.0,
+            "practical": cv_signal[best_signal] >= 1.0 + PRACTICAL_GAIN,
+            "held_out_practical": improvement >= 1.0 + PRACTICAL_GAIN}
+    route = "whole" if all(rule.values()) else None
+    if best_part is not None:
+        held_part = held_cell.get(best_part, 0.0)
+        part_rule = {"part_interval_above_1": parts[best_part]["ci95_ratio"][0] > 1.0,
+                     "part_practical": parts[best_part]["ratio"] >= 1.0 + PRACTICAL_GAIN,
+                     "part_held_out_practical": (held_part >= 1.0 + PRACTICAL_GAIN
+                                                 and improvement >= 1.0),
+                     "no_part_worse": not worse}
+        rule.update(part_rule)
+        if route is None and all(part_rule.values()):
+            route = "part of a signal"
+    common = {"beyond_explained": float(np.log(max(cv["ratio"], 1e-300))) > 1.96 * explained_sd,
+              "not_at_bound": not at_bound, "converged": converged}
+    rule.update(common)
+    significant = bool(route is not None and all(common.values()))
     return {"effect": effect, "params": effect_parameters(cand.fit, cd.free),
             "values": [float(v) for v in cd.effect_values(cand.params)],
             "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
@@ -273,7 +290,8 @@ def compare(base, cand, effect, explained_sd=0.0):
             "cv_ratio_per_signal": cv_signal, "cv_best_signal": best_signal,
             "cv_ratio_per_cell": {c: v["ratio"] for c, v in cells.items()},
             "cv_ci95_per_cell": {c: v["ci95_ratio"] for c, v in cells.items()},
-            "cv_best_cell": best_cell, "cells_worse": worse,
+            "cv_best_cell": best_cell, "cv_best_part": best_part, "parts_worse": worse,
+            "route": route if significant else None,
             "holdout_improvement_per_cell": held_cell,
             "explained_sd": float(explained_sd), "rule": rule,
             "significant": significant, "train_delta_bic": d_bic, "lr_p_value": p_lr,
@@ -455,7 +473,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                           current.line or CANDIDATES[e].line)
                 tasks[e] = (free, _start_params(current.params, [e], keep), states, nuis_vec,
                             scales_of(current.effects + [e]), current.eval,
-                            CANDIDATES[e].other_starts)
+                            CANDIDATES[e].other_starts.get(case.kind, ()))
             label = f"round {len(rounds) + 1}"
             if echo:
                 echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: fitting "
@@ -490,7 +508,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                 echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: adding {best} "
                      f"(cross-validated RMS /{sc['cv_ratio']:.3g}, 95 % "
                      f"{sc['cv_ci95'][0]:.3g}-{sc['cv_ci95'][1]:.3g} over "
-                     f"{sc['cv_units']} experiments; {round_times[-1]:.1f} s)")
+                     f"{sc['cv_units']} units; {round_times[-1]:.1f} s)")
             selected.append(best)
             current = scores[best][1]
             remaining.remove(best)

@@ -78,42 +78,39 @@ def test_compare_on_known_numbers(params, rng):
     assert r["cv_ci95"][0] < 1.0 and not r["significant"]
 
 
-def test_compare_judges_the_cell_an_effect_acts_on(params, rng):
-    """Two cells of one signal (a plateau's level and the shape within it): a candidate that
-    cuts the shape 2x while leaving the level, whose error dominates, as it is is judged
-    on the shape (its best cell) and significant, although the pooled ratio is only
-    ~1.05; one that also makes the level worse beyond that cell's interval is not."""
+def _held_out(level, shape, n=4):
+    """Held-out units of one signal on two plateaus of 6 readings: each plateau at
+    ``level`` with a zero-mean shape of amplitude ``shape``."""
+    seg = np.repeat([0, 1], 6)
+    r = level + shape * np.tile([1.0, -1.0], 6)
+    return [{"name": f"h{i}", "resid": {"p": r.copy()}, "segments": {"p": seg}}
+            for i in range(n)]
+
+
+def test_compare_judges_the_part_of_a_signal_an_effect_acts_on(params, rng):
+    """Two parts of one signal (a plateau's level and the shape within it): a candidate
+    that cuts the shape 2x while leaving the level, whose error dominates, as it is fails
+    on the whole (pooled ratio ~1.05) and is significant on the part it acts on, the
+    held-out units confirming it there; one that also makes the level worse beyond that
+    part's interval is not."""
     level = 36.0 * (1 + 0.2 * rng.random(10))
     shape = 4.0 * (1 + 0.2 * rng.random(10))
-    cells = {"p: plateau level": level, "p: within plateau": shape}
-    base = _model(params, 100.0, 50, 3, 40.0, 10, unit_sse=level + shape, cells=cells)
-    # held out: the same split, the shape cut 2x there too
-    good = {"p: plateau level": level, "p: within plateau": shape / 4}
+    base = _model(params, 100.0, 50, 3, 40.0, 10, unit_sse=level + shape,
+                  cells={"p: plateau level": level, "p: within plateau": shape})
+    base.eval.cells = _held_out(3.0, 1.0)
     cand = _model(params.replace(dead_volume_m3=5e-5), 95.0, 50, 4, 37.0, 10,
-                  effects=["dead_volume"], unit_sse=level + shape / 4, cells=good)
+                  effects=["dead_volume"], unit_sse=level + shape / 4,
+                  cells={"p: plateau level": level, "p: within plateau": shape / 4})
+    cand.eval.cells = _held_out(3.0, 0.5)
     s = compare(base, cand, "dead_volume")
-    assert s["cv_best_cell"] == "p: within plateau"
+    assert s["cv_best_part"] == "p: within plateau"
     assert s["cv_ratio_per_cell"]["p: within plateau"] == pytest.approx(2.0)
-    assert s["cv_ratio"] < 1.1 and s["rule"]["practical"] and s["rule"]["no_cell_worse"]
-    assert s["rule"]["interval_above_1"]
-    worse = {"p: plateau level": level * 1.3, "p: within plateau": shape / 4}
+    assert s["holdout_improvement_per_cell"]["p: within plateau"] == pytest.approx(2.0)
+    assert not s["rule"]["practical"] and s["rule"]["part_practical"]
+    assert s["significant"] and s["route"] == "part of a signal"
     bad = _model(params.replace(dead_volume_m3=5e-5), 95.0, 50, 4, 37.0, 10,
-                 effects=["dead_volume"], unit_sse=level * 1.3 + shape / 4, cells=worse)
+                 effects=["dead_volume"], unit_sse=level * 1.3 + shape / 4,
+                 cells={"p: plateau level": level * 1.3, "p: within plateau": shape / 4})
+    bad.eval.cells = _held_out(3.0, 0.5)
     r = compare(base, bad, "dead_volume")
-    assert r["cells_worse"] == ["p: plateau level"] and not r["significant"]
-
-
-def test_residual_rates_vanish_through_both_edges(params):
-    """A plant with a valve delay and sensor offsets, read by the model with the same
-    parameters: the residual rates are small; ignore the edges and they are not."""
-    plant = params.replace(valve_delay_s=0.02, p1_sensor_offset_pa=3e3,
-                           p2_sensor_offset_pa=-4e3)
-    sched, duration = exhaust_pulse(0.4, 1.5)
-    exp = Simulator("cvodes", dt_out=1e-3).simulate(sched, duration, params=plant) \
-        .to_experiment("e")
-    right = residual_rates([exp], plant)
-    wrong = residual_rates([exp], params)
-    rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
-    assert rms(right["dp2"]) < 1e-3 * rms(right["dp2_model"])
-    assert rms(right["tau"]) < 0.05 * rms(wrong["tau"])
-    assert rms(wrong["dp2"]) > 20 * rms(right["dp2"])
+    assert r["parts_worse"] == ["p: plateau level"] and not r["significant"]

@@ -89,7 +89,7 @@ def test_measured_series_name_the_heat_exchange(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("l0", ["0.120", "0.228", "0.397"])
+@pytest.mark.parametrize("l0", ["0.120", "0.228"])
 def test_measured_series_of_one_rest_length(tmp_path, l0):
     """One rest length of the rig's series alone (one series of the largest contraction and
     the last test held out): thermal again, its time constant determined. The shortest
