@@ -168,6 +168,8 @@ def run_draw(i, kind, nominal=None, jobs=None, seed=SEED):
             "ranking": [_scores(e) for e in r["ranking"]],
             "failed": r["failed"],
             "unexplained": bool((r.get("noise_floor") or {}).get("remains")),
+            "noise_floor_ratio": {k: v["ratio"] for k, v in
+                                  ((r.get("noise_floor") or {}).get("signals") or {}).items()},
             "baseline": {n: {"value": u["value"], "std_error": u["std_error"]}
                          for n, u in r["baseline"]["params"].items()},
             "baseline_holdout_rms_weighted": r["baseline"]["holdout_rms_weighted"],
@@ -189,8 +191,12 @@ def _flags(analysis, n_days):
     flags = [{"actuator": act, "parameter": p, "reason": t["reason"]}
              for act, pars in trends.items() for p, t in pars.items() if t["flagged"]]
     return {"actuator_days": n_days, "actuators": len(trends),
-            "series_tested": sum(len(p) for p in trends.values()), "flags": flags,
+            "series_tested": sum(t["n"] >= 3 for p in trends.values() for t in p.values()),
+            "flags": flags,
             "flagged_actuators": sorted({f["actuator"] for f in flags}),
+            # not flags: the report's "largest change from its first days" (>= 3 s.e.)
+            "changes_beyond_3se": {r["actuator"]: r["own"] for r in analysis["ranking"]
+                                   if r["own"]["parameter"]},
             "p_values": {act: {p: t["p_value"] for p, t in pars.items()}
                          for act, pars in trends.items()}}
 
@@ -227,6 +233,7 @@ def summarize(rows):
                      "wilson95": [lo, hi], "meets_target": k / len(rs) >= TARGET,
                      "false_selections": by_effect,
                      "unexplained": sum(r["unexplained"] for r in rs),
+                     "unexplained_draws": [r["draw"] for r in rs if r["unexplained"]],
                      "median_time_s": statistics.median(r["time_s"] for r in rs),
                      "median_simulation_s": statistics.median(r["simulation_s"] for r in rs)}
     return out
@@ -255,8 +262,8 @@ def summary_text(summary):
         lines.append(f"{kind}: verdict none in {s['none']}/{s['draws']} = "
                      f"{100 * s['share_none']:.1f} % (Wilson 95 % {100 * lo:.1f}-{100 * hi:.1f} %;"
                      f" target >= {100 * TARGET:.0f} %: {'met' if s['meets_target'] else 'MISSED'});"
-                     f" false selections: {false}; unexplained structure flagged in "
-                     f"{s['unexplained']}; median {s['median_time_s']:.1f} s per diagnosis "
+                     f" false selections: {false}; 'unexplained structure remains' in "
+                     f"{s['unexplained']} (draws {s['unexplained_draws']}); median {s['median_time_s']:.1f} s per diagnosis "
                      f"(+ {s['median_simulation_s']:.1f} s simulation)")
     return "\n".join(lines)
 
@@ -265,8 +272,12 @@ def fleet_text(f, label):
     """One line on a clean fleet's flags."""
     flags = "; ".join(f"{x['actuator']} {x['parameter']} ({x['reason']})" for x in f["flags"])
     return (f"{label}: {f['actuator_days']} clean actuator-days of {f['actuators']} "
-            f"actuators, {f['series_tested']} parameter series tested, "
+            f"actuators, {f['series_tested']} parameter series of three days or more "
+            "tested, "
             f"{len(f['flags'])} flagged by the trend test" + (": " + flags if flags else "")
+            + "; the report's largest change from the first days beyond 3 s.e.: "
+            + (", ".join(f"{a} {o['parameter']} {o['change_percent']:.2g} % ({o['z']:.1f} "
+                         "s.e.)" for a, o in f["changes_beyond_3se"].items()) or "none")
             + (f"; failed rows: {f['failed']}" if f.get("failed") else ""))
 
 
