@@ -1,7 +1,7 @@
 """The controller's estimator and prediction parts of the C export (``pam export-c --mpc``).
 
 :mod:`mpc.export_c` writes the controller step; this module gives it what the default
-robust controller of :class:`mpc.Controller` adds to the RTI (issue 16):
+robust controller of :class:`mpc.Controller` adds to the RTI:
 
 * the extended Kalman filter of :class:`mpc.estimator.ExtendedKalmanFilter` (augmented
   state ``z = [theta, omega, p1, p2, T_L, s1, s2]``): the generated segment function

@@ -84,14 +84,14 @@ EFFECTS = {e.name: e for e in [
     Effect("hysteresis", "rate-independent force hysteresis in the muscles, Dahl model "
            "(values: amplitude[,width]: force [N], contraction change of build-up [-])",
            "N, -", ("hysteresis_n", "hysteresis_width"), (10.0, 40.0), 2),
-    # the second round (issue 12), after the ten above (pam_app.trials keeps their order)
+    # the second round, after the ten above (pam_app.trials keeps their order)
     Effect("thermal", "air temperature of each muscle a state, heat exchange with the walls "
            "of time constant tau (nearly adiabatic while a valve flows fast)", "s",
            ("heat_time_s",), (0.2, 1.5)),
     Effect("damping_asymmetry", "damping while a muscle extends relative to contracting "
            "(filling/exhausting asymmetry): R -> R (1 + f) for dk/dt < 0", "-",
            ("R_exhaust_factor",), (0.5, 3.0)),
-    # the third round (issue 12), after the second (pam_app.trials keeps their order)
+    # the third round, after the second (pam_app.trials keeps their order)
     Effect("passive_elasticity", "the rubber bladder's own stiffness E (neo-Hookean tube "
            "on the braid): pressure-independent force -E dW/dk, pulling below the rest "
            "length, opposing contraction above it", "N", ("bladder_stiffness_n",),
@@ -108,7 +108,7 @@ EFFECTS = {e.name: e for e in [
            "volume [l][, the inlet's subsonic index (0.5 orifice, 1 laminar)])", "kPa, l, -",
            ("supply_line_droop_pa", "supply_line_volume_m3", "supply_line_index_m"),
            (10.0, 60.0), 3, to_si=(1e3, 1e-3, 1.0)),
-    # the fifth round (issue 12), after the fourth (pam_app.trials keeps their order)
+    # the fifth round, after the fourth (pam_app.trials keeps their order)
     Effect("stribeck_friction", "joint friction with a Stribeck excess at low speed, "
            "(T_c + T_b exp(-|w| / 0.1 rad/s)) tanh(w / w_f) (values: sliding level T_c "
            "[N m][, excess T_b [N m][, the sign's width w_f [rad/s]]])", "N m, N m, rad/s",

@@ -139,7 +139,7 @@ SPECS = [
     ParamSpec("F_min_n", "N", "lower limit of the static force approximator", "paper (0 N)"),
     ParamSpec("F_max_n", "N", "upper limit of the static force approximator", "paper (1200 N)"),
 ]
-#: Amplitude-dependent damper (issue 11, point 5), appended so every earlier index stays.
+#: Amplitude-dependent damper, appended so every earlier index stays.
 SPECS += [
     ParamSpec("R_quad_m2s2", "m2 s2", "quadratic (velocity-squared) damping of each muscle, "
               "F_D = -P (R dk/dt + R_quad |dk/dt| dk/dt): the turbulent pressure loss of "
@@ -149,16 +149,16 @@ SPECS += [
               "volume grows: exhausting side) relative to contracting: R -> R (1 + f) for "
               "dk/dt < 0 (filling/exhausting asymmetry, paper Figs. 17-18)",
               "0: symmetric, eq. (5)", (-0.9, 10.0)),
-    # the valve's flow form (issue 11, point 2: the rig's pulses), appended likewise
+    # the valve's flow form, appended likewise
     ParamSpec("subsonic_index_m", "-", "subsonic index m of the valves' flow function, "
               "phi = [1 - ((r - b)/(1 - b))^2]^m (ISO 6358-2:2013; pam_casadi.valve)",
               "0.5: ISO 6358-1 and the paper's eq. (6)", (0.2, 2.0)),
-    # the air's heat exchange (issue 12, candidate thermal), appended likewise
+    # the air's heat exchange, appended likewise
     ParamSpec("heat_time_s", "s", "time constant of the heat exchange between each "
               "muscle's air and its walls, Q = m c_v (T_w - T) / tau (used by the thermal "
               "model variant only; the other variants are isothermal, or polytropic_n)",
               "0.5 s (not used by the paper's isothermal model)", (0.005, 100.0)),
-    # the bladder's own stiffness (issue 12, candidate passive_elasticity), likewise
+    # the bladder's own stiffness, likewise
     ParamSpec("bladder_stiffness_n", "N", "passive elasticity: the rubber bladder's own "
               "stiffness E = pi D0 t G of a neo-Hookean tube on the braid's geometry, "
               "force -E dW/dk (pam_casadi.muscle.bladder_force)",
@@ -188,7 +188,7 @@ SPECS += [
               "1 a flow proportional to the sag near the source (a laminar line, a "
               "regulator's linear droop; used by the line model variant only)",
               "0.5: an ISO 6358-1 orifice", (0.3, 1.5)),
-    # the hysteresis' reversal shape (issue 12: a Maxwell-slip plant's branches start
+    # the hysteresis' reversal shape (a Maxwell-slip plant's branches start
     # elastic after a reversal, not at Dahl's doubled slope)
     ParamSpec("hysteresis_beta", "-", "reversal shape of the hysteresis law, Bouc-Wen beta "
               "with gamma = 1 - beta and exponent 1: slope (1 + (2 beta - 1) |z| / H) H / "
