@@ -96,7 +96,9 @@ def _pulse_integrator(reltol=1e-8, abstol=1e-6):
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
                          0.0, 1.0, {"reltol": reltol, "abstol": abstol,
                                     "linear_multistep_method": "adams",
-                                    "max_num_steps": 100000})
+                                    # a table row takes ~100 steps; an arm running away
+                                    # from an unstable balance would take all it is given
+                                    "max_num_steps": 5000})
 
 
 @lru_cache(maxsize=None)

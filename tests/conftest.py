@@ -1,10 +1,13 @@
 """Shared fixtures: the parameter sets, the model, the paper's tables."""
 import os
 
-import numpy as np
-import pytest
-
+# Two test workers on two cores (pyproject's addopts): one BLAS thread each, set before
+# numpy loads OpenBLAS; the subprocesses of the CLI tests inherit it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 import csv  # noqa: E402
 

@@ -110,6 +110,7 @@ def spring_force_branches(pj, effects):
     return float(np.mean(np.interp(grid, k[down][idn], f[down][idn])
                          - np.interp(grid, k[up][iu], f[up][iu])))
 
+@pytest.mark.slow
 
 def test_hysteresis_makes_a_loop(pj):
     h = {"amplitude_n": 25.0, "width": 0.002, "n": 2.0, "beta": 0.7, "gamma": 0.3}

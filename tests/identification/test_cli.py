@@ -28,6 +28,7 @@ def run(args, capsys):
     return rc, out.out, out.err
 
 
+@pytest.mark.slow
 def test_identify_then_predict_round_trip(tmp_path, capsys):
     out = tmp_path / "fit.json"
     rc, text, _ = run(["identify", "--out", str(out), "--starts", "2"], capsys)
@@ -132,6 +133,7 @@ def test_missing_columns_are_missing(tmp_path, capsys, params):
         pytest.approx(1.3e-9, rel=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extra, slope", [([], False), (["--force-poly", "correction"], True)])
 def test_measured_law_frees_its_scale_and_the_slope_only_when_asked(tmp_path, capsys,
                                                                     extra, slope):

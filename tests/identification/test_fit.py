@@ -30,6 +30,7 @@ def test_recovers_known_parameters_from_steady_states(params, synthetic_table):
         assert ci[0] <= true <= ci[1], (name, true, ci)
         assert res.params[name] == pytest.approx(true, rel=0.1)
 
+@pytest.mark.slow
 
 def test_recovers_R_from_traces(params):
     true = params.replace(R_m2s=0.0009, C_m3_per_s_pa=1.35e-9, K_S_N=900.0, force_scale=1.05)
@@ -42,6 +43,7 @@ def test_recovers_R_from_traces(params):
         assert ci[0] <= true[name] <= ci[1], (name, true[name], ci)
     assert res.uncertainty["undetermined"] == []
 
+@pytest.mark.slow
 
 def test_steady_states_do_not_determine_R(params, synthetic_table):
     res = fit([SteadyData(synthetic_table, np.arange(15))], params,
@@ -70,6 +72,7 @@ def test_missing_cells_are_missing_not_zero(params):
     assert all(lab[2] != "p1_final_kpa" for lab in res.labels)
     assert res.params["C_m3_per_s_pa"] == pytest.approx(1.4e-9, rel=0.05)
 
+@pytest.mark.slow
 
 def test_real_table3_odd_rows_fit_even_rows_held_out(params, table3, table4):
     odd, even = np.arange(0, 15, 2), np.arange(1, 15, 2)
@@ -114,6 +117,7 @@ def test_too_few_data(params, synthetic_table):
     with pytest.raises(SolverError, match="cannot determine"):
         fit([SteadyData(synthetic_table, np.arange(1))], params, resolve_free(), progress=None)
 
+@pytest.mark.slow
 
 def test_multiple_shooting_agrees_with_single_shooting(params):
     true = params.replace(C_m3_per_s_pa=1.35e-9, K_S_N=900.0)

@@ -89,6 +89,7 @@ def test_measured_preset_is_the_refit(tmp_path):
     for n, v in rec["values"].items():
         assert stored["values"][n] == pytest.approx(v, rel=1e-6)
 
+@pytest.mark.slow
 
 def test_cli_identify_and_predict_keep_the_input_columns(tmp_path, capsys):
     src = tmp_path / "map.csv"
@@ -125,6 +126,7 @@ def test_cli_identify_and_predict_keep_the_input_columns(tmp_path, capsys):
     assert float(got[3][fi]) == pytest.approx(expect, rel=1e-8)
     assert [g[:fi] for g in got[1:]] == [g[:fi] for g in given[1:]]
 
+@pytest.mark.slow
 
 def test_cli_writes_and_uses_the_braid_law_with_the_bladder(tmp_path, capsys):
     """``--force-law braid+bladder``: the file carries the braid law and the bladder's

@@ -53,6 +53,7 @@ def test_recovers_known_rig_constants(m):
     assert pf.rmse_kpa < 0.05 and not pf.on_bound
 
 
+@pytest.mark.slow
 def test_cli_pulses_identify_and_predict(tmp_path, capsys):
     with open(data_file("festo20_pulses.csv")) as fh:
         rows = list(csv.reader(fh))

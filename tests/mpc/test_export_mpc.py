@@ -195,6 +195,7 @@ def test_c_rti_matches_python_on_200_cases(params, rti, lib, rng):
     assert worst <= 1e-6, worst
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_valve_codes_match_python_controller(params, settings, lib, rng):
     """The whole controller step (RTI, deadband, rounding) from a fresh start on 200
@@ -214,6 +215,7 @@ def test_c_valve_codes_match_python_controller(params, settings, lib, rng):
 
 
 @needs_cc
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["lib", "lib_delay", "set_delay"])
 def test_c_controller_with_disturbances_matches_python(request, params, delayed, settings,
                                                         which, rng):
@@ -251,6 +253,7 @@ def _filter_state(lib, mem):
     return z, p.reshape(7, 7, order="F")
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_filter_matches_python_ekf(delayed, lib_delay, rng):
     """The C filter (pam_mpc_ekf.c) against mpc.ExtendedKalmanFilter over 300 samples of
@@ -278,6 +281,7 @@ def test_c_filter_matches_python_ekf(delayed, lib_delay, rng):
     assert abs(ekf.disturbance["load_torque_nm"]) > 0.1   # the filter had work to do
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_step_matches_python_sample_by_sample(delayed, settings, lib_delay):
     """The whole C step (pam_mpc_step: filter, prediction through the 13 ms valve delay,
@@ -334,6 +338,7 @@ def _compare(c_err, c_sw, result):
         assert abs(a - b) <= max(1, 0.05 * b), (c_sw, py_sw)
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_closed_loop_reproduces_python_noise_free(params, settings, exported):
     """Noise-free on both sides: the C loop (exported RK4 plant) and run_closed_loop (the

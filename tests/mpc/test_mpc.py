@@ -86,6 +86,7 @@ def test_closed_loop_reaches_target(params, scheme):
     assert set(res.log["valve1"]) <= {-1, 0, 1} and set(res.log["valve2"]) <= {-1, 0, 1}
     assert res.switches["valve1"] + res.switches["valve2"] >= 1
 
+@pytest.mark.slow
 
 def test_solver_failure_falls_back_to_hold(params, monkeypatch):
     from mpc import ocp as ocp_mod
@@ -114,6 +115,7 @@ def test_single_pulse_inverts_the_model_mapping(params, table3):
     with pytest.raises(PamError, match="unreachable"):
         single_pulse(params, -85.0)
 
+@pytest.mark.slow
 
 def test_schedule_cli_json_and_replay(tmp_path, capsys):
     js, vc = tmp_path / "s.json", tmp_path / "v.csv"

@@ -39,7 +39,8 @@ def _estimate_open_loop(estimator, plant, codes, seed=1):
 SEEDS = range(8)
 
 
-@pytest.mark.parametrize("kind", ["ekf", pytest.param("mhe", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["ekf", "mhe"])
 def test_estimates_converge_to_a_load_torque_and_conductance_bias(params, kind):
     """From the nominal guess (0 N m, flow scales 1), in each of eight noise realisations:
     every disturbance estimate, averaged over 0.1 s (5 samples), is within 5 % of the
@@ -170,6 +171,7 @@ def test_disturbance_model_jacobian_matches_finite_differences(params):
         fd = (dm.sample(z + dz, segs, 0.02)[0] - dm.sample(z - dz, segs, 0.02)[0]) / (2 * dz[i])
         np.testing.assert_allclose(a[:, i], fd, rtol=1e-4, atol=1e-8 * np.max(np.abs(fd)))
 
+@pytest.mark.slow
 
 def test_offset_free_with_a_constant_load_torque(params):
     """An unmodelled constant load of 2 N m: with the EKF's disturbance estimate the
@@ -282,6 +284,7 @@ def test_predictive_hold_sees_a_swing_that_the_instantaneous_deadband_misses(par
     assert fresh.in_deadband(moving, ref)
 
 
+@pytest.mark.slow
 def test_ekf_default_settles_the_nominal_steps_without_a_limit_cycle(params):
     """The default loop (EKF) on the nominal plant, the CLI's steps and seed: every step
     within 0.5 deg and settled (within 1 deg) in under 1 s, and no more valve switches than

@@ -106,6 +106,7 @@ def test_both_schemes_refuse_a_nan_reference(accurate, params):
         with pytest.raises(PamError, match="NaN"):
             ocp.solve(initial_state(params), np.r_[-10.0, np.nan, np.zeros(14)])
 
+@pytest.mark.slow
 
 def test_bonmin_finds_the_enumerated_optimum(params):
     ocp = RelaxedOCP(params, OcpSettings(horizon_s=0.06))  # 3 intervals: 9^3 schedules

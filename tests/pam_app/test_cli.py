@@ -92,6 +92,7 @@ def test_bad_params_json(tmp_path, capsys):
     assert rc == 2 and "not valid JSON" in err and "p.json" in err
 
 
+@pytest.mark.slow
 def test_reproduce(tmp_path, capsys):
     out = tmp_path / "rep"
     rc, text, _ = run(["reproduce", "--out", str(out)], capsys)

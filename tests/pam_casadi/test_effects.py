@@ -145,6 +145,7 @@ def test_sensor_offsets_are_in_the_outputs_only(params):
     np.testing.assert_allclose(off.x, plain.x)
 
 
+@pytest.mark.slow
 def test_hysteresis_variant(params):
     """H = 0: the 6-state variant is the 4-state model. H > 0: the hysteresis force is rate
     independent (the same contraction path at half the speed gives the same loop) and

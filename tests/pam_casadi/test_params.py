@@ -83,6 +83,7 @@ def test_unreadable_json(tmp_path):
         load_parameters(tmp_path / "absent.json")
 
 
+@pytest.mark.slow
 def test_stored_calibration_is_reproducible():
     # data/calibration.json is what `pam calibrate` computes, not a typed-in number
     stored = json.loads(data_file("calibration.json").read_text())

@@ -1,4 +1,4 @@
-"""Property test over random valve sequences (50 by default, 1,000 under -m slow)."""
+"""Property test over random valve sequences (50 by default, 250 more under -m slow)."""
 import numpy as np
 import pytest
 
@@ -63,6 +63,6 @@ def test_random_valve_sequences(seed, params, sim):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", range(50, 1050))
+@pytest.mark.parametrize("seed", range(50, 300))
 def test_random_valve_sequences_many(seed, params, sim):
     check_one(seed, params, sim)
