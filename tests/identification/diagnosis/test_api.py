@@ -9,10 +9,7 @@ from scipy import stats
 from identification.diagnosis import DiagnosisSettings, diagnose
 from identification.diagnosis.cases import Evaluation
 from identification.diagnosis.rank import Model, compare
-from identification.diagnosis.sindy import residual_rates
-from pam_casadi.experiments import exhaust_pulse
 from pam_casadi.model import ActuatorModel
-from pam_casadi.simulate import Simulator
 
 
 def test_table3_object_api(params, table3):
