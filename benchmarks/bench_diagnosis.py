@@ -13,7 +13,7 @@ Usage: ``python benchmarks/bench_diagnosis.py [--repeats N] [--jobs J] [--sweep]
    machine shared with other work the wall time also holds their share), the stages
    (baseline fit, held-out initial states, localisation, each forward-selection round,
    sparse regression), each candidate fit's time, and the findings. Target: <= 20 s wall
-   on 2 cores (issues 12 and 13).
+   on 2 cores.
 2. The paper's measured Table 3 (``data/table3_measured.csv``): verdict, the baseline's
    and the selected model's held-out RMSE, and the p1 error trend over the opening time.
 3. ``--sweep``: every effect of the library at a seeded plausible magnitude (the tests'

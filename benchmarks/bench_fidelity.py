@@ -1,4 +1,4 @@
-"""Benchmarks of issue 11 (not timed tests): one force-map refit of all shared points and
+"""Benchmarks of the measured-muscle fits (not timed tests): one force-map refit of all shared points and
 one pulse refit, each timed, with their fit figures.
 
     python3 benchmarks/bench_fidelity.py [--shared ../shared/data/festo20_isometric]

@@ -11,14 +11,14 @@ the C step; scheme rti): the wall time of ``Controller.make_step`` (the RTI step
 that plus the filter's ``make_step`` (what the C step does). Also the
 controller's RAM (``sizeof(pam_mpc_mem)``: all its state, the QP data, the condensing
 matrices, the solver's and the generated stage functions' work arrays, with a breakdown)
-and code size (``size pam_mpc.o``: text, data and bss). Prints JSON; targets of issue 15:
+and code size (``size pam_mpc.o``: text, data and bss). Prints JSON; targets:
 median C step >= 10x faster than Python and <= 0.3 ms, worst case <= 1 ms, RAM < 64 kB.
 
 ``--plants N`` (default 20): the C controller on the mismatched plants of
 ``benchmarks/bench_robust_mpc.py`` (the same seeded draw: valve delay, Coulomb friction,
 dead volume, C, K_S, force scale), set on the exported plant with ``example_mpc --plant``,
 the controller told the plant's valve delay (``--delay``, as there) and nothing else, noise
-seed = plant number: steady error per step (issue 16's bar 0.5 deg), switches against the
+seed = plant number: steady error per step (bar 0.5 deg), switches against the
 nominal plant's (bar 1.5x), fallbacks.
 """
 import argparse

@@ -1,4 +1,4 @@
-"""Offset-free, delay-aware MPC on 20 mismatched plants (issue 16, point 4).
+"""Offset-free, delay-aware MPC on 20 mismatched plants.
 
 Usage: ``python benchmarks/bench_robust_mpc.py [--estimator ekf|mhe|none] [--plants N]
 [--skip-independent] [--out FILE]``

@@ -1,4 +1,4 @@
-"""Blind-test cases for the diagnosis (issue 12): plants from
+"""Blind-test cases for the diagnosis: plants from
 :mod:`benchmarks.independent_plant` with effects drawn at random, and their trace CSVs.
 
 The cases are drawn once from ``numpy.random.default_rng(SEED)`` with ``SEED = 12`` (the
@@ -13,7 +13,7 @@ be changed after looking at an outcome. The draw, in this order:
 4. three more singles, effects chosen by the generator without replacement, drawn anew;
 5. the second round (the library's ``passive_elasticity`` and ``force_hysteresis``
    candidates): each of :data:`DIAGNOSABLE_2` alone, twice, drawn from
-   ``default_rng(SEED_2)`` (``SEED_2 = 122``: issue 12, round 2; fixed, like ``SEED``,
+   ``default_rng(SEED_2)`` (``SEED_2 = 122``: the second draw; fixed, like ``SEED``,
    before any of its cases was simulated), appended so that every earlier case stays.
 
 Each case lists its effect names, the drawn settings and, per effect, the key magnitude

@@ -1,4 +1,4 @@
-"""Blind diagnoses on the independent plants (issue 12, point 1).
+"""Blind diagnoses on the independent plants.
 
 Usage: ``python3 benchmarks/blind_diagnosis.py [--cases N] [--jobs J] [--out FILE.json]
 [--seed S] [--seed-2 S2]``

@@ -1,4 +1,4 @@
-"""The damper laws fitted to the paper's two overshoot figures (issue 11, point 5).
+"""The damper laws fitted to the paper's two overshoot figures.
 
 Usage: ``python benchmarks/damper_fit.py``
 

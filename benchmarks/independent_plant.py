@@ -1,5 +1,5 @@
 r"""A test plant written separately from ``pam_casadi``: the paper's actuator plus effects
-whose laws differ in form from the library's (issue 12, point 1).
+whose laws differ in form from the library's.
 
 The plant reads only the parameter JSON dictionary that ``pam params --json`` prints and
 imports nothing from ``pam_casadi``, ``identification``, ``mpc`` or ``pam_app``; the

@@ -94,7 +94,7 @@ from .rti import H0, M, RtiOCP
 
 GEN = "pam_mpc_gen"
 #: The largest valve delay the C controller takes at run time (pam_mpc_set_delay) unless the
-#: exported set's is larger [s]: 2.5 samples at 50 Hz (issue 16's plants: up to 20 ms).
+#: exported set's is larger [s]: 2.5 samples at 50 Hz (the robust benchmark's plants: up to 20 ms).
 DELAY_MAX_S = 0.05
 
 

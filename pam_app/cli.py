@@ -150,7 +150,7 @@ def cmd_identify(args):
                          "--steady or --traces)")
     # the steady/trace default stays the calibrated set: from the measured force law
     # (--start measured) Table 3's extrapolation target is not met, and --select finds
-    # no admissible free set (README, issue 11)
+    # no admissible free set (README)
     from pam_casadi.params import measured_start_parameters
     if args.params:
         nominal = load_parameters(args.params)

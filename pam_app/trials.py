@@ -19,9 +19,9 @@ from .synth import experiment_set, synthesize
 FIRST_ROUND = ("coulomb_friction", "dead_volume", "force_scale", "hysteresis", "leakage",
                "mounting_asymmetry", "polytropic", "sensor_offset", "supply_droop",
                "valve_delay")
-#: the second round's effects (issue 12), whose trials stay likewise
+#: the second round's effects, whose trials stay likewise
 SECOND_ROUND = ("damping_asymmetry", "thermal")
-#: the third round's (issue 12: the bladder and the static branch difference)
+#: the third round's (the bladder and the static branch difference)
 THIRD_ROUND = ("force_hysteresis", "passive_elasticity")
 #: the fourth round's (the supply line) and the fifth's (the Stribeck friction)
 FOURTH_ROUND = ("supply_line",)

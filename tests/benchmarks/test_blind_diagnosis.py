@@ -1,25 +1,24 @@
-"""Blind diagnoses on the independent plants (issue 12): the sixteen seeded cases of
-benchmarks/blind_cases.py (twelve of seed 12, four of the second round's seed 122),
-simulated by the separately written plant and diagnosed with the default settings. What
-these tests hold the diagnosis to (the README's table gives every case against the issue's
-full targets, with the cut each case's data leave to make):
+"""Blind diagnoses on the independent plants: the first case of each plant kind among the
+sixteen seeded cases of benchmarks/blind_cases.py (eleven: cases 1-9, 13 and 14; the
+repeats of a kind, cases 10-12, 15 and 16, are left to ``benchmarks/blind_diagnosis.py``,
+which runs all sixteen), simulated by the separately written plant and diagnosed with the
+default settings. What these tests hold the diagnosis to:
 
 * a magnitude the library reports for an effect whose form is comparable with the
   plant's lies within 25 % of the plant's key magnitude, in every case;
-* the second round's plants (a Mooney-Rivlin bladder, a Maxwell-slip branch hysteresis in
-  pressure): the library's counterpart selected, nothing else;
+* the Mooney-Rivlin bladder and the Maxwell-slip branch hysteresis in pressure: the
+  library's counterpart selected, nothing else;
 * the plant with no effect: nothing selected, and nothing left above the noise floor;
-* the plant with the air's heat exchange (thermal; outside the library until its
-  ``thermal`` candidate): thermal selected, nothing else;
+* the plant with the air's heat exchange: ``thermal`` selected, nothing else;
 * the held-out error cut 3x in every case with a library counterpart whose data leave a
   3x cut to make (the cut a model at the noise floor would show, the diagnosis'
   ``reachable_improvement``, at least 3x);
 * the held-out error cut 3x, or the selected model at the noise floor in every signal,
   in every case with a library counterpart but those of :data:`KNOWN_CUT_MISSES`;
-* the supply-line plants (cases 4, 7, 10): the library's ``supply_line`` selected (its
-  droop within the 25 % through the magnitude test);
-* the Stribeck-friction plants (cases 1, 8, 11): the library's ``stribeck_friction``
-  selected and its sliding level within the 25 % (through the magnitude test);
+* the supply-line plants (cases 4, 7): the library's ``supply_line`` selected (its droop
+  within the 25 % through the magnitude test);
+* the Stribeck-friction plants (cases 1, 8): the library's ``stribeck_friction`` selected
+  and its sliding level within the 25 % (through the magnitude test);
 * no case selects an effect that its plant does not have.
 """
 import pytest
@@ -31,11 +30,28 @@ from pam_casadi import default_parameters
 pytestmark = pytest.mark.diagnosis
 
 
+def first_of_each_kind(cases):
+    """The first case of each plant kind (its effects, as the case name gives them)."""
+    seen, out = set(), []
+    for c in cases:
+        kind = c["name"].split("_", 1)[1]
+        if kind not in seen:
+            seen.add(kind)
+            out.append(c)
+    return out
+
+
 @pytest.fixture(scope="module")
 def outcomes():
     params = default_parameters()
     pj = params.to_json_dict()
-    return {c["name"]: run_case(c, params, pj)[1] for c in build_cases(pj)}
+    return {c["name"]: run_case(c, params, pj)[1]
+            for c in first_of_each_kind(build_cases(pj))}
+
+
+def test_one_case_of_each_kind():
+    cases = first_of_each_kind(build_cases(default_parameters().to_json_dict()))
+    assert [c["name"][:6] for c in cases] == [f"case{i:02d}" for i in (*range(1, 10), 13, 14)]
 
 
 # How the magnitudes are compared is each effect's ``key`` (benchmarks/independent_plant.py):
@@ -54,7 +70,7 @@ KNOWN_CUT_MISSES = {"case14_branch_hysteresis"}
 
 def test_magnitudes_of_comparable_effects(outcomes):
     mags = [(name, m) for name, chk in outcomes.items() for m in chk["magnitudes"]]
-    assert len(mags) >= 10, outcomes   # most cases selected their comparable effect
+    assert len(mags) >= 9, outcomes   # most cases selected their comparable effect
     for name, m in mags:
         assert m["rel_error"] <= MAGNITUDE_TOL, (name, m)
 
@@ -70,10 +86,10 @@ def test_held_out_error_cut_3x_or_to_the_noise_floor(outcomes):
 
 def test_held_out_error_cut_3x_wherever_the_data_allow_it(outcomes):
     """Where a model at the noise floor would cut the baseline's held-out error 3x or
-    more, the selected effects do; the cases where it would not are few (two small supply
-    lines and one small Maxwell-slip hysteresis: at most x2.6), so the check is not empty."""
+    more, the selected effects do; the cases where it would not are few (a small supply
+    line and a small Maxwell-slip hysteresis: at most x2.6), so the check is not empty."""
     reachable = {n: c for n, c in outcomes.items() if c["cut3_where_reachable"] is not None}
-    assert len(reachable) >= 10, outcomes
+    assert len(reachable) >= 7, outcomes
     for name, chk in reachable.items():
         assert chk["cut3_where_reachable"], (name, chk)
 
@@ -81,17 +97,17 @@ def test_held_out_error_cut_3x_wherever_the_data_allow_it(outcomes):
 @pytest.mark.parametrize("plant_effect,library", [("supply_line", "supply_line"),
                                                   ("stribeck_friction", "stribeck_friction")])
 def test_plants_select_their_library_law(plant_effect, library, outcomes):
-    # three plants each (4, 7, 10 and 1, 8, 11): the library's counterpart selected
+    # two plants each (4, 7 and 1, 8): the library's counterpart selected
     found = {name: chk for name, chk in outcomes.items() if plant_effect in name}
-    assert len(found) == 3
+    assert len(found) == 2
     for name, chk in found.items():
         assert library in chk["selected"], (name, chk)
 
 
-def test_second_round_plants_select_their_counterpart_alone(outcomes):
+def test_bladder_and_branch_plants_select_their_counterpart_alone(outcomes):
     found = {name: chk for name, chk in outcomes.items()
              if name.endswith(("_bladder", "_branch_hysteresis"))}
-    assert len(found) == 4
+    assert len(found) == 2
     for name, chk in found.items():
         assert chk["selected"] == chk["expected"], (name, chk)
 

@@ -1,4 +1,4 @@
-"""The paper's two overshoot figures (issue 11, point 5): the viscous damper alone cannot
+"""The paper's two overshoot figures: the viscous damper alone cannot
 give their ratio; with the joint's dry friction a fit reaches both within 2 points, with
 the friction in its physical range and the settled states nearly unchanged."""
 import numpy as np

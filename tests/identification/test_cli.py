@@ -107,6 +107,7 @@ def test_unknown_free_parameter(tmp_path, capsys):
     rc, _, err = run(["identify", "--free", "C,K_S", "--out", str(tmp_path / "o.json")], capsys)
     assert rc == 2 and "unknown parameter name" in err
 
+@pytest.mark.slow
 
 def test_missing_columns_are_missing(tmp_path, capsys, params):
     """A steady table without k2 and p1 columns, and traces without p1, still fit."""

@@ -85,6 +85,7 @@ def test_real_table3_odd_rows_fit_even_rows_held_out(params, table3, table4):
     assert held["reference"]["p1_final_kpa"] == pytest.approx(32.5, abs=0.1)
     assert "R_m2s" in res.uncertainty["undetermined"]
 
+@pytest.mark.slow
 
 def test_rows_not_predicted_are_named_in_the_scores(params, table3):
     """Scores over rows a model cannot settle name those rows and are over the others."""

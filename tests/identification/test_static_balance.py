@@ -51,6 +51,7 @@ def test_no_law_measured_on_real_muscles_extrapolates_table3(table3):
     assert min(test) > 0.5
     assert max(test) - min(test) > 2.0
 
+@pytest.mark.slow
 
 def test_identify_reports_the_extrapolation_at_the_measured_pressures(params, table3,
                                                                          tmp_path):

@@ -1,10 +1,11 @@
-"""C export of the valve controller (issue 15): the generated QP is the Python RTI's, the
+"""C export of the valve controller: the generated QP is the Python RTI's, the
 C step gives the Python RTI step's solution and valve codes, the C filter is the Python
 EKF, the whole C step (filter, prediction through the valve delay, predictive hold,
 rounding) gives mpc.Controller's codes sample by sample, the C closed loop on the exported
 plant reproduces the Python closed loop of ``pam mpc``.
 
-Built once per module at -O1 (-Wall -Werror); the -O2 build is the slow tier's.
+Built once per module at -O1 (-Wall -Werror), in the slow tier (with the -O2 build); the
+default tier checks what is written without compiling it.
 """
 import ctypes
 import re
@@ -129,6 +130,7 @@ def random_case(params, rng, n):
     return x, ref, w_prev, u_bar
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_qp_is_the_condensed_qp(params, rti, lib, rng):
     """The hand-written condensing of pam_mpc.c (over the generated stage functions) gives
@@ -158,6 +160,7 @@ def test_c_qp_is_the_condensed_qp(params, rti, lib, rng):
             assert err <= 1e-9, (i, key, err)
     print(f"max scaled |QP_C - QP_Python| over 200 cases: {worst:.3g}")
 
+@pytest.mark.slow
 
 def test_delay_set_at_run_time_is_bounded(lib):
     mem = ctypes.create_string_buffer(lib.pam_mpc_mem_size())
@@ -166,12 +169,14 @@ def test_delay_set_at_run_time_is_bounded(lib):
     assert lib.pam_mpc_set_delay(mem, 0.5) == 1 and lib.pam_mpc_set_delay(mem, -1e-3) == 1
     assert lib.pam_mpc_set_delay(mem, float("nan")) == 1
 
+@pytest.mark.slow
 
 def test_mem_under_64_kB(lib):
     """All the controller's memory (state, QP data, solver and generated-code work)."""
     assert lib.pam_mpc_mem_size() < 65536
 
 
+@pytest.mark.slow
 @needs_cc
 def test_c_rti_matches_python_on_200_cases(params, rti, lib, rng):
     """One real-time iteration: the C relaxed solution equals the Python (qpOASES) one
@@ -411,7 +416,7 @@ def test_c_closed_loop_reproduces_python_with_the_same_noise(params, settings, e
 def test_c_closed_loop_on_a_plant_unlike_its_model(params, settings, exported):
     """Offset-free in C: a plant with a 0.5 N m load, 25 % weaker valves and a 10 ms valve
     delay the model does not have (example_mpc --plant): the C loop's steady errors stay
-    within 0.5 deg (issue 16's bar) and reproduce the Python loop on the same plant
+    within 0.5 deg and reproduce the Python loop on the same plant
     (noise-free) within 0.05 deg and 5 % of the switches."""
     c = params["C_m3_per_s_pa"]
     plant = params.replace(load_torque_nm=0.5, C_m3_per_s_pa=0.75 * c, valve_delay_s=0.01)
@@ -473,6 +478,7 @@ def test_refuses_an_unknown_estimator(params, tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 @needs_cc
 def test_example_refuses_an_unknown_plant_parameter(exported):
     res = subprocess.run([str(exported / "example_mpc"), "--plant", "no_such=1"],
@@ -489,6 +495,7 @@ def test_cli_estimator_choice(tmp_path, capsys):
     assert not (tmp_path / "d").exists()
 
 
+@pytest.mark.slow
 @needs_cc
 def test_bad_reading_holds_and_the_filter_predicts(params, lib):
     """A reading that is not finite: both valves hold (PAM_MPC_BAD_INPUT), the filter

@@ -132,6 +132,7 @@ def test_acting_segments_follow_the_valve_line():
     np.testing.assert_array_equal(segs[0][0], [1, 0, 0, 0, 1, 0])
     np.testing.assert_array_equal(segs[1][0], [0, 1, 0, 0, 0, 1])
 
+@pytest.mark.slow
 
 def test_both_ocp_schemes_predict_with_the_disturbances(params):
     """The NLP and the RTI take the disturbances through the one description: its

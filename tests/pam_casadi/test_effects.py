@@ -107,6 +107,7 @@ def test_synth_cli(tmp_path, capsys):
     assert "depends on the path" in capsys.readouterr().err
     assert not (tmp_path / "h2.csv").exists() and not (tmp_path / "hs.csv").exists()
 
+@pytest.mark.slow
 
 def test_trace_function_follows_the_valve_delay(params):
     """The delayed switches: trace_function agrees with the restarted integrator, and its

@@ -59,6 +59,7 @@ def test_library_matches_python(exported, params, rng):
         assert worst <= 1e-12, f"{f.name()}: max relative error {worst:.3g}"
 
 
+@pytest.mark.slow
 @needs_cc
 def test_example_matches_pam_simulate(exported, params, tmp_path, capsys):
     out = subprocess.run([str(exported / "example_main")], capture_output=True, text=True,

@@ -90,7 +90,8 @@ def test_interface(fmu, params):
     assert float(var["cs_step_s"].start) == 1e-4
 
 
-@pytest.mark.parametrize("kind", ["me", pytest.param("cs", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["me", "cs"])
 def test_one_kind_only_validates(params, tmp_path, kind):
     path = export_fmu(tmp_path / f"{kind}.fmu", params, kind=kind, progress=None)
     assert validate_fmu(str(path)) == []

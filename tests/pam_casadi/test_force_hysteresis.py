@@ -101,7 +101,8 @@ def test_half_beta_rises_elastically_after_a_reversal_then_loads(branch, dp):
     assert z == pytest.approx(expected, rel=1e-4, abs=1e-3)
 
 
-@pytest.mark.parametrize("beta", [0.25, 0.5, 1.0])
+@pytest.mark.parametrize("beta", [pytest.param(0.25, marks=pytest.mark.slow), 0.5,
+                                  pytest.param(1.0, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("speed", [1e5, 300.0])
 def test_the_branch_force_never_leaves_its_amplitude(branch, beta, speed):
     """Over random pressure reversals |z| stays within H for every reversal shape in the

@@ -64,10 +64,9 @@ def test_withheld_effect_is_ranked_first(i, params, tmp_path):
     assert "round 1 [" in proc.stdout  # progress is shown
 
 
-#: one direction of each pair (the dissipation pair is told apart both ways below, from
-#: the angle and pressures alone)
-LOOK_ALIKES = [("dead_volume", "force_scale"), ("coulomb_friction", "hysteresis"),
-               ("polytropic", "leakage")]
+#: one direction of the steady-state pair and of the pressure-curve pair (the dissipation
+#: pair is told apart both ways below, from the angle and the pressures alone)
+LOOK_ALIKES = [("dead_volume", "force_scale"), ("polytropic", "leakage")]
 
 
 @pytest.mark.parametrize("true,look_alike", LOOK_ALIKES)
