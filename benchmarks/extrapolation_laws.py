@@ -2,7 +2,7 @@
 
 Usage: ``python benchmarks/extrapolation_laws.py [--out DIR]`` (default ``bench_out``)
 
-Issue 11 asks for Table 3 fitted on its ten shortest openings to predict the five longest
+The fidelity target: Table 3 fitted on its ten shortest openings to predict the five longest
 within 0.5 deg with the force law measured on real muscles. Here the valve, the volume law
 and the air's dynamics are taken out of the question: each row's rest angle is solved from
 the model's static torque at the row's *measured* final pressures
@@ -37,7 +37,7 @@ from pam_casadi.params import default_parameters  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
 
 TRAIN, TEST, ALL = np.arange(10), np.arange(10, 15), np.arange(15)
-#: The fidelity issue's k2 target on the five longest openings [%].
+#: The fidelity target for k2 on the five longest openings [%].
 K2_TARGET = 0.2
 
 

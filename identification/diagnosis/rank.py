@@ -60,8 +60,8 @@ from .crossval import leave_one_out, paired_improvement, pooled_rms
 #: the cut of the cross-validated RMS on the signal an effect helps most that counts as
 #: practical (10 %)
 PRACTICAL_GAIN = 0.10
-#: a candidate is refitted in the next round only if this round it cut the pooled
-#: cross-validated RMS at all, or that of one signal by at least this much (5 %: half the
+#: a candidate is refitted in the next selection round only if in the current one it cut
+#: the pooled cross-validated RMS at all, or that of one signal by at least this much (5 %: half the
 #: practical gain); see :func:`worth_refitting`
 SCREEN_SIGNAL_GAIN = 0.05
 
@@ -522,7 +522,7 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             remaining = [e for e in remaining if e not in screened]
             if echo and screened:
                 echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: not refitted "
-                     f"(no sign of their effect this round): {', '.join(screened)}")
+                     f"(no sign of their effect in this selection round): {', '.join(screened)}")
             explained_sd = paired_improvement(baseline.cv[0], current.cv[0])["log_ratio_sd"]
             last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected), key=lambda e: -last[e]["cv_ratio"])
