@@ -6,7 +6,7 @@ Usage: ``python benchmarks/bench_diagnosis.py [--repeats N] [--jobs J] [--sweep]
 1. A synthetic plant with a dead volume (the ten ``mix`` experiments of ``pam synth``: five
    exhaust pulses, two fills after a deflation, three random sequences; 1 ms samples,
    default sensor noise) diagnosed with every candidate on ``J`` processes (default: the
-   cores), with the settings used before the speed work
+   cores), with the tighter reference settings
    (``DiagnosisSettings.reference()``: CVODES 1e-7/1e-5, trust-region stop 1e-8, default
    BLAS threads) and with the defaults, alternated ``N`` times (default 1) in this one run.
    Per run: wall time, CPU time (this process and its finished worker processes: on a
@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from identification.diagnosis import DiagnosisSettings  # noqa: E402
 from identification.diagnosis import diagnose as run_diagnosis  # noqa: E402
 from pam_app.diagnose import diagnose  # noqa: E402
+from pam_app.synth import experiment_set, synthesize  # noqa: E402
 from pam_app.trials import EFFECT_ORDER, trial_effect, write_plant  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 from pam_casadi.data import TRACE_COLUMNS, load_traces, write_csv  # noqa: E402
@@ -41,7 +42,6 @@ from pam_casadi.effects import PlantEffects, key_quantities  # noqa: E402
 from pam_casadi.experiment import experiments_from_traces  # noqa: E402
 from pam_casadi.model import ActuatorModel  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
-from pam_app.synth import experiment_set, synthesize  # noqa: E402
 
 TARGET_S = 20.0
 STAGES = ["baseline_fit", "baseline_holdout", "where", "ranking", "sparse_regression"]
@@ -49,7 +49,7 @@ STAGES = ["baseline_fit", "baseline_holdout", "where", "ranking", "sparse_regres
 
 def _plant(path, params, effects, seed, **noise):
     cols = synthesize(params, PlantEffects(effects), experiment_set("mix", seed=seed),
-                      seed=seed, progress=None, **noise)
+                      seed=seed, **noise)
     write_csv(path, TRACE_COLUMNS, cols)
 
 
@@ -62,8 +62,7 @@ def _cpu():
 def _one(experiments, params, settings):
     """One diagnosis: wall, CPU, stages and findings."""
     c0, t0 = _cpu(), time.perf_counter()
-    rep = run_diagnosis(ActuatorModel(params), experiments, settings, source="plant",
-                        progress=None)
+    rep = run_diagnosis(ActuatorModel(params), experiments, settings, source="plant")
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     r = rep.result
     st = r["timing"]["stages_s"]

@@ -1,5 +1,5 @@
-"""Benchmarks of the measured-muscle fits (not timed tests): one force-map refit of all shared points and
-one pulse refit, each timed, with their fit figures.
+"""Benchmarks of the measured-muscle fits (not timed tests): one force-map refit of all shared
+points and one pulse refit, each timed, with their fit figures.
 
     python3 benchmarks/bench_fidelity.py [--shared ../shared/data/festo20_isometric]
 """

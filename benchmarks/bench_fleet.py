@@ -70,7 +70,7 @@ def bench_batch():
         times.append(time.perf_counter() - t0)
     t_batch = min(times)
     grid = np.arange(int(round(T_END / DT)) + 1) * DT
-    refs = [ReferenceModel(p.to_json_dict()) for p in plist]
+    refs = [ReferenceModel(p.to_dict()) for p in plist]
     x0s = [ActuatorModel(p).initial_state() for p in plist]
     methods = {}
     for m in ("LSODA", "RK45", "DOP853"):
@@ -102,8 +102,7 @@ def _refit_log():
     from pam_app.synth import synthesize
     plant = default_parameters().replace(R_m2s=8.5e-4, k0=0.112, C_m3_per_s_pa=1.3e-9,
                                          K_S_N=1000.0)
-    cols = synthesize(plant, PlantEffects({}), experiment_set("mix", seed=3), seed=3,
-                      progress=None)
+    cols = synthesize(plant, PlantEffects({}), experiment_set("mix", seed=3), seed=3)
     names = list(dict.fromkeys(cols["experiment"]))
     traces = {n: {k: v[cols["experiment"] == n] for k, v in cols.items() if k != "experiment"}
               for n in names}
@@ -125,7 +124,7 @@ def bench_refit():
     out = {}
     for label, st in runs.items():
         t0 = time.perf_counter()
-        res = identify(model, exps, free, st, progress=None)
+        res = identify(model, exps, free, st)
         dt = time.perf_counter() - t0
         f = res.to_frame()
         out[label] = {"time_s": dt, "values": dict(zip(f["parameter"], f["value"])),

@@ -88,7 +88,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     n = int(round(T_END / STEP))
     with tempfile.TemporaryDirectory() as d:
-        path = export_fmu(Path(d) / "actuator.fmu", default_parameters(), progress=None)
+        path = export_fmu(Path(d) / "actuator.fmu", default_parameters())
         sim_s, theta_sim = _best(lambda: fmpy_simulate(path), args.repeat)
         slave, vr = fmu_slave(path, Path(d) / "x")
         loop_s, theta_loop = _best(lambda: run_slave(slave, vr, n), args.repeat)

@@ -20,12 +20,11 @@ from scipy.optimize import least_squares
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from identification import SteadyData, fit, resolve_free  # noqa: E402
-from identification.fit import residual_functions, _starts  # noqa: E402
+from identification.fit import _starts, residual_functions  # noqa: E402
 from identification.problem import FreeParameters  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 from pam_casadi.data import load_steady_table  # noqa: E402
 from pam_casadi.paths import data_file  # noqa: E402
-
 
 #: Finite-difference configurations of ``least_squares`` a competent user would try on a
 #: residual computed by an adaptive integrator: scipy's default step, a step well above the
@@ -52,9 +51,9 @@ def main():
     table = load_steady_table(data_file("table3_measured.csv"))
     data = [SteadyData(table, np.arange(15))]
     free = resolve_free()
-    fit(data, params, free, n_starts=1, progress=None)  # warm-up: builds the functions
+    fit(data, params, free, n_starts=1)  # warm-up: builds the functions
     t0 = time.perf_counter()
-    exact = fit(data, params, free, n_starts=1, progress=None)
+    exact = fit(data, params, free, n_starts=1)
     t_exact = time.perf_counter() - t0
 
     problem = FreeParameters(free, params)

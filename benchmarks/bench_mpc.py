@@ -25,17 +25,15 @@ import sys
 import time
 from pathlib import Path
 
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mpc import (LoopSettings, OcpSettings, Reference, RelaxedOCP, plan,  # noqa: E402
-                 run_closed_loop, solve_minlp)
+from mpc import LoopSettings, OcpSettings, Reference, RelaxedOCP, plan, run_closed_loop, solve_minlp  # noqa: E402
 from mpc.rounding import weights_of  # noqa: E402
 from pam_casadi import default_parameters, initial_state  # noqa: E402
 
 
 def loop_summary(res):
-    """The figures of a :class:`mpc.ClosedLoopResult` that the README quotes."""
+    """The figures of a :class:`mpc.ClosedLoopResult` that the documentation quotes."""
     return {"steps": res.steps, "solve_time_ms": res.solve_time_ms, "switches": res.switches,
             "air_nl": res.air_nl, "fallbacks": res.fallbacks["count"],
             "tracking_rmse_deg": res.tracking_rmse_deg}
@@ -69,7 +67,7 @@ def dompc_peer(params, ref, settings, n_steps, log):
 
 def bonmin_peer(params, settings, target_deg, log):
     """Our CIA schedule against bonmin in each of :data:`BONMIN_VARIANTS`."""
-    ours = plan(params, target_deg, settings=settings, rounding="cia", progress=None)
+    ours = plan(params, target_deg, settings=settings, rounding="cia")
     t_ours = ours["times_s"]["relaxed"] + ours["times_s"]["rounding"]
     ocp = RelaxedOCP(params, settings)
     x0 = initial_state(params)
@@ -92,7 +90,7 @@ def bonmin_peer(params, settings, target_deg, log):
 
 
 def main(argv=None):
-    """Long on purpose: one section per README figure, in the order the README quotes them."""
+    """Long on purpose: one section per figure of the control validation page, in its order."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-nlp", action="store_true")
     ap.add_argument("--skip-dompc", action="store_true")
@@ -104,16 +102,19 @@ def main(argv=None):
     ref = Reference.steps_of([-10.0, -25.0, -5.0], 2.0)
     settings = OcpSettings()
     out = {}
-    log = (lambda msg: print(msg, file=sys.stderr))
+
+    def log(msg):
+        print(msg, file=sys.stderr)
+
     log("1. nominal closed loop, RTI ...")
-    res = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
+    res = run_closed_loop(params, params, ref, settings, LoopSettings(),
                           scheme="rti")
     out["nominal_rti"] = loop_summary(res)
     # the peer comparison needs a solve at every sample: the default loop skips the solve
     # on samples its predictive hold keeps, so the same loop with the speed-only estimator
     # (which solves every sample, then applies the deadband) is the per-solve reference
     res = run_closed_loop(params, params, ref, settings, LoopSettings(estimator="none"),
-                          progress=None, scheme="rti")
+                          scheme="rti")
     out["nominal_rti_every_sample"] = loop_summary(res)
     out["mismatch_rti"] = {}
     for factor in (1.2, 0.8):
@@ -123,11 +124,11 @@ def main(argv=None):
         log(f"2. plant with C, R, force scale x{factor} ...")
         # the target for a mismatched plant is +-1 deg: settling is counted in that band
         res = run_closed_loop(params, plant, ref, settings, LoopSettings(settle_band_deg=1.0),
-                              progress=None, scheme="rti")
+                              scheme="rti")
         out["mismatch_rti"][f"x{factor}"] = loop_summary(res)
     if not args.skip_nlp:
         log("3. nominal closed loop, full IPOPT solve per sample ...")
-        res = run_closed_loop(params, params, ref, settings, LoopSettings(), progress=None,
+        res = run_closed_loop(params, params, ref, settings, LoopSettings(),
                               scheme="nlp")
         out["nominal_nlp_ipopt"] = loop_summary(res)
     if not args.skip_dompc:

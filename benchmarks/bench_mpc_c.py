@@ -210,7 +210,8 @@ def _run(args, params, s, result):
         result["c_step_split_us"] = _split(d)
         result["stack_bytes"] = _stack(d, args.cflags)
         size = subprocess.run(["size", f"{d}/pam_mpc.o", f"{d}/pam_mpc_step.o",
-                               f"{d}/pam_mpc_ekf.o", f"{d}/pam_mpc_gen.o"], capture_output=True, text=True,
+                               f"{d}/pam_mpc_ekf.o", f"{d}/pam_mpc_gen.o"],
+                              capture_output=True, text=True,
                               check=True).stdout.splitlines()[1:]
         sizes = {Path(r.split()[-1]).name: {"text": int(r.split()[0]), "data": int(r.split()[1]),
                                             "bss": int(r.split()[2])} for r in size}
@@ -221,7 +222,7 @@ def _run(args, params, s, result):
     t0 = time.perf_counter()
     est = _TimedFilter(ExtendedKalmanFilter(params, EkfSettings(dt=s.dt)))
     py = run_closed_loop(params, params, Reference.steps_of([-10, -25, -5], 2.0), s,
-                         LoopSettings(), progress=None, scheme="rti", estimator=est)
+                         LoopSettings(), scheme="rti", estimator=est)
     result["python_loop_s"] = time.perf_counter() - t0
     c_med = float(np.median([r["wall_median_us"] for r in runs]))
     c_cpu = float(np.median([r["cpu_median_us"] for r in runs]))

@@ -58,12 +58,21 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from mpc import (LoopSettings, OcpSettings, Reference, RoundingSettings, RtiOCP,  # noqa: E402
-                 SimulatedPlant, round_schedule, run_closed_loop, solve_gauss_newton)
+from benchmarks.bench_robust_mpc import IndependentAdapter  # noqa: E402
+from mpc import (  # noqa: E402
+    LoopSettings,
+    OcpSettings,
+    Reference,
+    RoundingSettings,
+    RtiOCP,
+    SimulatedPlant,
+    round_schedule,
+    run_closed_loop,
+    solve_gauss_newton,
+)
 from mpc.controller import Controller  # noqa: E402
 from mpc.loop import step_metrics  # noqa: E402
 from mpc.rounding import codes_of  # noqa: E402
-from benchmarks.bench_robust_mpc import IndependentAdapter  # noqa: E402
 from pam_casadi import default_parameters  # noqa: E402
 from pam_casadi.model import ActuatorModel  # noqa: E402
 from pam_casadi.schedule import ValveSchedule  # noqa: E402
@@ -164,7 +173,7 @@ def model_replay(params):
     """``replay(x0, v1, v2) -> (t, theta_deg)`` on the library model (CVODES), the
     schedule then :data:`TAIL_S` of holding."""
     model = ActuatorModel(params)
-    sim = Simulator(model, dt_out=DT)
+    sim = Simulator(model=model, dt_out=DT)
 
     def replay(x0, v1, v2):
         n = len(v1)
@@ -229,7 +238,7 @@ def closed_loop(ctrl, plant, reference, rounding, seed, state):
     switches, air, start state; the solve times."""
     rec = Recorder(plant, state)
     res = run_closed_loop(ctrl, rec, reference, OcpSettings(),
-                          LoopSettings(seed=seed), progress=None, scheme="rti",
+                          LoopSettings(seed=seed), scheme="rti",
                           rounding=rounding)
     t = np.asarray(res.log["t_s"])
     th = np.asarray(res.log["theta_deg"])
@@ -281,7 +290,7 @@ def print_steps(name, runs, ol):
     for i, ol_i in enumerate(ol):
         row = f"  {runs[next(iter(runs))]['steps'][i]['target_deg']:7.1f} " + " ".join(
             fmt_t(ol_i[b][0]) for b in BANDS)
-        for c, r in runs.items():
+        for r in runs.values():
             s = r["steps"][i]
             ratios = [None if s["settle_s"][b] is None or ol_i[b][0] is None else
                       s["settle_s"][b] / ol_i[b][0] for b in (0.5, 0.3)]
@@ -356,7 +365,7 @@ def diagnosis(params, log):
     for name, r in VARIANTS.items():
         r, ocp = r if isinstance(r, tuple) else (r, OcpSettings())
         res = run_closed_loop(params, params, ref, ocp, LoopSettings(),
-                              progress=None, scheme="rti", rounding=r)
+                              scheme="rti", rounding=r)
         t, th = np.asarray(res.log["t_s"]), np.asarray(res.log["theta_deg"])
         v1, v2 = np.asarray(res.log["valve1"]), np.asarray(res.log["valve2"])
         rows = []
@@ -379,7 +388,7 @@ def diagnosis(params, log):
     print("  angle one opening moves the arm at the end of each step [deg] "
           "(fill1, exhaust1, fill2, exhaust2):")
     out["quantum"] = []
-    for (a, b, target), x in zip(ref.steps, sim_x):
+    for (_a, _b, target), x in zip(ref.steps, sim_x):
         q = quantum(params, x, target)
         out["quantum"].append({"target_deg": target, **q})
         print(f"    {target:6.1f} deg: 20 ms " + ", ".join(f"{v:+.2f}" for v in q["20 ms"])
@@ -392,7 +401,7 @@ def _states_at_ends(params, res, ref):
     from pam_casadi.measurement import state_from_readings
     t = np.asarray(res.log["t_s"])
     out = []
-    for a, b, target in ref.steps:
+    for _a, b, _target in ref.steps:
         i = int(np.flatnonzero(t < b - 1e-9)[-1])
         out.append(state_from_readings(res.log["theta_deg"][i], res.log["p1_kpa"][i],
                                        res.log["p2_kpa"][i], params))
@@ -419,7 +428,7 @@ def mismatched_plant(nominal, d, seed):
     from benchmarks.independent_plant import IndependentPlant
     pj = nominal.replace(dead_volume_m3=d["dead_volume_m3"],
                          C_m3_per_s_pa=d["C"] * nominal["C_m3_per_s_pa"],
-                         K_S_N=d["K_S"] * nominal["K_S_N"]).to_json_dict()
+                         K_S_N=d["K_S"] * nominal["K_S_N"]).to_dict()
     effects = {"valve_lag": {"dead_time_s": d["dead_time_s"], "tau_s": VALVE_LAG_TAU_S},
                "stribeck_friction": {k: d[k] for k in ("coulomb_nm", "static_nm",
                                                        "stribeck_speed_rad_s",
@@ -473,7 +482,7 @@ def _r(v):
 
 def main(argv=None):
     """Long on purpose: the nominal, random-step and mismatched sections in the order the
-    README quotes them, each an open-loop pass and the closed loops of each controller."""
+    documentation quotes them, each an open-loop pass and the closed loops of each controller."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--random-steps", type=int, default=N_RANDOM)
@@ -482,7 +491,7 @@ def main(argv=None):
     ap.add_argument("--skip-nominal", action="store_true")
     ap.add_argument("--out", metavar="JSON")
     ap.add_argument("--markdown", metavar="JSON", nargs="+",
-                    help="print the README tables of finished runs' JSON and stop")
+                    help="print the documentation tables of finished runs' JSON and stop")
     a = ap.parse_args(argv)
     if a.markdown:
         print(markdown([json.loads(Path(p).read_text()) for p in a.markdown]))
@@ -560,7 +569,7 @@ def main(argv=None):
 
 
 def markdown(results):
-    """The README's tables of finished runs (their JSON dicts, e.g. the nominal and the
+    """The documentation's tables of finished runs (their JSON dicts, e.g. the nominal and the
     mismatched half): per nominal step the open-loop and closed-loop times, then the
     summaries."""
     lines = []
@@ -578,7 +587,7 @@ def markdown(results):
                           "| --- | --- | " + " | ".join("---" for _ in runs) + " |"]
                 for i, o in enumerate(ol):
                     cells = []
-                    for c, r in runs.items():
+                    for r in runs.values():
                         st = r["steps"][i]
                         t = [st["settle_s"][str(b)] for b in BANDS]
                         rat = [None if t[k] is None or o[str(b)]["time_s"] is None else

@@ -71,7 +71,7 @@ def run(ctrl, plant, estimator, seed):
     t0 = time.perf_counter()
     res = run_closed_loop(ctrl, plant, Reference.steps_of(STEPS, DWELL), OcpSettings(),
                           LoopSettings(settle_band_deg=1.0, seed=seed, estimator=estimator),
-                          progress=None, scheme="rti")
+                          scheme="rti")
     return {"steps": res.steps, "switches": sum(res.switches.values()),
             "solve_time_ms": res.solve_time_ms, "fallbacks": res.fallbacks["count"],
             "estimator": res.estimator, "wall_s": time.perf_counter() - t0}
@@ -120,7 +120,7 @@ def independent(nominal, estimator, seed=SEED):
     lag = effects["valve_lag"]
     ctrl = nominal.replace(valve_delay_s=lag["dead_time_s"] + lag["tau_s"])
     plant = IndependentAdapter(IndependentPlant(
-        nominal.to_json_dict(), effects, noise={"theta_deg": 0.05, "p1_kpa": 1.0,
+        nominal.to_dict(), effects, noise={"theta_deg": 0.05, "p1_kpa": 1.0,
                                                 "p2_kpa": 1.0}, seed=seed))
     r = run(ctrl, plant, estimator, seed)
     r["effects"] = effects
@@ -149,7 +149,7 @@ class IndependentAdapter:
 
 
 def markdown(result):
-    """The README's table of a finished run (its JSON): one row per plant, then the worst."""
+    """The documentation's table of a finished run (its JSON): one row per plant, then the worst."""
     n_sw = result["nominal"]["switches"]
     lines = ["| plant | delay [ms] | friction [N m] | dead vol. [cm3] | C, K_S, F x | steady "
              "error [deg] | settling (1 deg) [s] | switches (x nominal) | median / max [ms] |",
@@ -189,8 +189,8 @@ def main(argv=None):
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--skip-independent", action="store_true")
     ap.add_argument("--out", metavar="JSON")
-    ap.add_argument("--markdown", metavar="JSON", help="print the README table of a finished "
-                    "run's JSON and stop")
+    ap.add_argument("--markdown", metavar="JSON",
+                    help="print the documentation table of a finished run's JSON and stop")
     a = ap.parse_args(argv)
     if a.markdown:
         print(markdown(json.loads(Path(a.markdown).read_text())))
@@ -224,9 +224,10 @@ def main(argv=None):
     print("worst case: " + ", ".join(f"{k} {v:.3g}" for k, v in worst.items()))
     print("plant draws (delay ms, friction N m, dead volume 1e-5 m3, C x, K_S x, F x):")
     for i, c in enumerate(draw_plants(nominal, a.plants), start=1):
+        rel = {k: c[k] / nominal[k] for k in ("C_m3_per_s_pa", "K_S_N", "force_scale")}
         print(f"  {i:2d}: {1e3 * c['valve_delay_s']:5.1f} {c['friction_nm']:5.2f} "
-              f"{1e5 * c['dead_volume_m3']:5.2f} {c['C_m3_per_s_pa'] / nominal['C_m3_per_s_pa']:5.2f} "
-              f"{c['K_S_N'] / nominal['K_S_N']:5.2f} {c['force_scale'] / nominal['force_scale']:5.2f}")
+              f"{1e5 * c['dead_volume_m3']:5.2f} {rel['C_m3_per_s_pa']:5.2f} "
+              f"{rel['K_S_N']:5.2f} {rel['force_scale']:5.2f}")
     if not a.skip_independent:
         try:
             ind = independent(nominal, a.estimator)

@@ -24,7 +24,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # runnable as a pl
 from benchmarks.scipy_reference import ReferenceModel  # noqa: E402
 from pam_casadi import Simulator, ValveSchedule, default_parameters, initial_state  # noqa: E402
 
-
 SCIPY_METHODS = ("LSODA", "RK45", "DOP853")
 
 
@@ -48,7 +47,7 @@ def main(argv=None):
     x0 = initial_state(params)
     sched = ValveSchedule.pulse(0.5)
     t_end = 2.0
-    ref = ReferenceModel(params.to_json_dict())
+    ref = ReferenceModel(params.to_dict())
     result = {"experiment": "exhaust muscle 2 for 0.5 s, 2 s simulated", "repeat": args.repeat,
               "methods": {}, "baseline": {}}
     for dt_out in (1e-3, 1e-2):
@@ -59,9 +58,10 @@ def main(argv=None):
         # rtol 1e-8 (the high-order DOP853 is the usual pick for tight tolerances); the
         # fastest of them is the baseline
         for m in SCIPY_METHODS:
-            base_t[m], xr = timed(lambda m=m: ref.simulate(sched.segments(t_end), x0, grid,
-                                                           method=m, rtol=1e-8, atol=1e-6),
-                                  max(3, args.repeat // 4))
+            def run(m=m, grid=grid):
+                return ref.simulate(sched.segments(t_end), x0, grid, method=m, rtol=1e-8,
+                                    atol=1e-6)
+            base_t[m], xr = timed(run, max(3, args.repeat // 4))
         baseline = min(base_t.values())
         result["baseline"][key] = {"solve_ivp_s": base_t, "fastest_s": baseline}
         configs = [("cvodes", {}), ("idas", {}), ("rk4", {})]
@@ -76,7 +76,7 @@ def main(argv=None):
             sim.simulate(sched, t_end, x0, params)  # builds and caches the functions
             build = time.perf_counter() - t0
             rep = args.repeat if method != "rk4" or opts else max(3, args.repeat // 5)
-            t, tr = timed(lambda: sim.simulate(sched, t_end, x0, params), rep)
+            t, tr = timed(lambda sim=sim: sim.simulate(sched, t_end, x0, params), rep)
             err = float(np.max(np.abs(np.degrees(tr.x[0] - xr[0]))))
             result["methods"][name] = {"time_s": t, "build_s": build,
                                        "speedup_vs_scipy": baseline / t,

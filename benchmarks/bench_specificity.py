@@ -103,7 +103,7 @@ def draw_plant(i, nominal, seed=SEED):
         sign = float(rng.choice([-1.0, 1.0]))
         shift[name] = sign * float(rng.uniform(*SHIFT))
     plant = nominal.replace(**{n: nominal[n] * (1.0 + s) for n, s in shift.items()})
-    return plant.to_json_dict(), shift
+    return plant.to_dict(), shift
 
 
 def log_of(kind, seed):
@@ -160,8 +160,8 @@ def run_draw(i, kind, nominal=None, jobs=None, seed=SEED):
     cols = simulate_log(plant_json, kind, log_seed)
     t_sim = time.perf_counter() - t0
     rep = diagnose(ActuatorModel(nominal), experiments_of(cols), DiagnosisSettings(jobs=jobs),
-                   source=f"{kind}_{i:02d}", progress=None)
-    r = rep.to_json()
+                   source=f"{kind}_{i:02d}")
+    r = rep.to_dict()
     return {"draw": i, "kind": kind, "seed": log_seed, **where,
             "plant": {n: plant_json[n] for n in MOVED}, "shift": shift,
             "verdict": r["verdict"], "selected": list(r["selected"]),
@@ -261,9 +261,11 @@ def summary_text(summary):
                           for e, v in s["false_selections"].items()) or "none"
         lines.append(f"{kind}: verdict none in {s['none']}/{s['draws']} = "
                      f"{100 * s['share_none']:.1f} % (Wilson 95 % {100 * lo:.1f}-{100 * hi:.1f} %;"
-                     f" target >= {100 * TARGET:.0f} %: {'met' if s['meets_target'] else 'MISSED'});"
+                     f" target >= {100 * TARGET:.0f} %: "
+                     f"{'met' if s['meets_target'] else 'MISSED'});"
                      f" false selections: {false}; 'unexplained structure remains' in "
-                     f"{s['unexplained']} (draws {s['unexplained_draws']}); median {s['median_time_s']:.1f} s per diagnosis "
+                     f"{s['unexplained']} (draws {s['unexplained_draws']}); median "
+                     f"{s['median_time_s']:.1f} s per diagnosis "
                      f"(+ {s['median_simulation_s']:.1f} s simulation)")
     return "\n".join(lines)
 

@@ -26,8 +26,13 @@ sequences of :data:`SCHEDULE_SEED`), sampled every :data:`DT_S` with :data:`MIX_
 """
 import numpy as np
 
-from benchmarks.independent_plant import (EFFECTS, IndependentPlant, draw, key_magnitude,
-                                          write_trace_csv)
+from benchmarks.independent_plant import (
+    EFFECTS,
+    IndependentPlant,
+    draw,
+    key_magnitude,
+    write_trace_csv,
+)
 
 #: Seed of the case draw: the issue's number, fixed before any outcome was seen.
 SEED = 12

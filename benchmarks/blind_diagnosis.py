@@ -126,8 +126,8 @@ def run_case(case, params, params_json, jobs=None):
     t0 = time.perf_counter()
     cols = simulate_case(case, params_json)
     rep = diagnose(ActuatorModel(params), experiments_of(cols),
-                   DiagnosisSettings(jobs=jobs), source=case["name"], progress=None)
-    result = rep.to_json()
+                   DiagnosisSettings(jobs=jobs), source=case["name"])
+    result = rep.to_dict()
     return result, check_case(case, result, params), time.perf_counter() - t0
 
 
@@ -142,7 +142,7 @@ def main(argv=None):
                     help=f"seed of the second round's draw (default {SEED_2})")
     a = ap.parse_args(argv)
     params = default_parameters()
-    params_json = params.to_json_dict()
+    params_json = params.to_dict()
     cases = build_cases(params_json, a.seed, a.seed_2)[:a.cases]
     rows = []
     for case in cases:

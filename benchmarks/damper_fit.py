@@ -18,7 +18,8 @@ rows, weighted so neither dominates: the mean squared overshoot miss plus the me
 steady error in units of each signal's reading resolution
 (:data:`identification.datasets.STEADY_SIGMA`), each divided by its own value at the start
 (both start at 1: on the calibrated set the steady rows' misses, which neither parameter
-can remove, are a hundred times the overshoots' and would otherwise decide alone). Friction lets the arm stop
+can remove, are a hundred times the overshoots' and would otherwise decide alone).
+Friction lets the arm stop
 anywhere its static torque stays below the friction, so with it both the overshoot's final
 angle and the steady rows come from simulation (4 s after the pulse; each row from its own
 initial pressures), not from the rootfinder; the same values are also simulated with a five
@@ -53,7 +54,7 @@ FRICTION_SET = ("R_m2s", "friction_nm")
 #: simulated time after each pulse to the settled state [s]
 SETTLE_S = 4.0
 #: the heat-exchange time constant measured on the rig's muscles (``pam identify --series
-#: data/festo20_series.csv``; README "Measured muscle data")
+#: data/festo20_series.csv``; docs/validation/measured_muscles.md)
 RIG_HEAT_TIME_S = 0.41
 
 
@@ -155,7 +156,7 @@ def main():
                                                        r["overshoot_percent"].items()),
               file=sys.stderr)
     base_th = base.replace(heat_time_s=RIG_HEAT_TIME_S)
-    sim_th = Simulator(ActuatorModel(base_th, thermal=True), dt_out=1e-3)
+    sim_th = Simulator(model=ActuatorModel(base_th, thermal=True), dt_out=1e-3)
     out["thermal_rig_tau_percent"] = overshoots(base_th, sim_th, True)
     print(f"{'thermal, tau = %g s (the rig)' % RIG_HEAT_TIME_S:45s} " + ", ".join(
         f"T0 = {t}: {v:.1f} %" for t, v in out["thermal_rig_tau_percent"].items()),

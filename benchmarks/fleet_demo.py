@@ -1,4 +1,4 @@
-"""The README's fleet figure: a synthetic fleet, identified on Dask, its drift plot.
+"""The fleet figure of the documentation: a synthetic fleet, identified on Dask, its drift plot.
 
 Usage: ``python benchmarks/fleet_demo.py [--out DIR] [--from-results DIR]``
 

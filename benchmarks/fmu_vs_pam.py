@@ -1,4 +1,5 @@
-"""FMPy's run of the exported FMU against ``pam simulate``: the README's plot and figures.
+"""FMPy's run of the exported FMU against ``pam simulate``: the plot and figures of the export
+validation page.
 
 Usage: ``python benchmarks/fmu_vs_pam.py [--out PNG]`` (default ``bench_out/fmu_vs_pam.png``)
 
@@ -18,6 +19,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import matplotlib  # noqa: E402
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from fmpy import simulate_fmu  # noqa: E402
@@ -39,7 +41,7 @@ def main(argv=None):
     ours = Simulator("cvodes", dt_out=dt).simulate(schedule, t_end, params=params)
     runs, diff = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        fmu = export_fmu(Path(tmp) / "actuator.fmu", params, progress=None)
+        fmu = export_fmu(Path(tmp) / "actuator.fmu", params)
         for kind, opts in (("ModelExchange", {"relative_tolerance": 1e-8}), ("CoSimulation", {})):
             res = simulate_fmu(str(fmu), fmi_type=kind, stop_time=t_end, output_interval=dt,
                                input=input_table(schedule, t_end), output=SIGNALS, **opts)

@@ -251,7 +251,7 @@ class IndependentPlant:
     Parameters
     ----------
     params_json : dict
-        The parameter JSON dictionary (``ParameterSet.to_json_dict()``).
+        The parameter JSON dictionary (``ParameterSet.to_dict()``).
     effects : dict, optional
         ``{effect name: settings dict}`` (see :data:`EFFECTS`).
     noise : dict, optional

@@ -1,4 +1,4 @@
-"""Figures the README quotes about modelling choices, measured here.
+"""Figures the documentation quotes about modelling choices, measured here.
 
 Usage: ``python benchmarks/model_choices.py``
 
@@ -24,14 +24,14 @@ REFERENCE_VOLUME = dict(V_a_m3=1.6e-4, V_b_m3=-6.4e-4, V_c_m3=5.5e-4, V_d_m3=0.8
 
 def volume_law_comparison():
     out = {}
-    for name, change in (("braid geometry (ours)", {}), ("public re-implementation", REFERENCE_VOLUME)):
+    laws = (("braid geometry (ours)", {}), ("public re-implementation", REFERENCE_VOLUME))
+    for name, change in laws:
         base = datasheet_parameters().replace(**change)
         orig = calibration.datasheet_parameters
         calibration.datasheet_parameters = lambda base=base: base
         try:
             res = calibration.calibrate(candidates={"C_m3_per_s_pa":
-                                                    calibration.CANDIDATES["C_m3_per_s_pa"]},
-                                        progress=None)
+                                                    calibration.CANDIDATES["C_m3_per_s_pa"]})
         finally:
             calibration.datasheet_parameters = orig
         out[name] = {"values": res["values"], "rmse_vs_table4": res["rmse"]}

@@ -146,7 +146,7 @@ def closed_loop(params, settings, reference, n_steps, kind="continuous", extra_o
     is compared, not the estimator).
     """
     ctrl, state = build(params, settings, kind, extra_opts, our_warm_start, reference)
-    plant = Simulator(ActuatorModel(params), dt_out=settings.dt)
+    plant = Simulator(model=ActuatorModel(params), dt_out=settings.dt)
     plant.reset()
     ctrl.x0 = plant.x
     ctrl.u0 = np.zeros(4)

@@ -50,7 +50,7 @@ def identify_plant(model, data):
     result = identify(model, data, free=["R_m2s", "C_m3_per_s_pa"],
                       settings=IdentifySettings(fit=FitSettings(n_starts=1), force_poly="none",
                                                 decimate=4),
-                      holdout=[held], progress=None)
+                      holdout=[held])
     table = result.to_frame()
     print("2. identified (value +- standard error):")
     for name, value, se in zip(table["parameter"], table["value"], table["std_error"]):
@@ -63,7 +63,7 @@ def identify_plant(model, data):
 def close_the_loop(model, plant, target_deg=-10.0, seconds=2.0):
     """Step 3: estimator and MPC against the plant, one ``make_step`` per 20 ms."""
     dt = 0.02
-    sim = Simulator(plant, dt_out=dt, sensors=Sensors({"theta_deg": 0.05, "p1_kpa": 1.0,
+    sim = Simulator(model=plant, dt_out=dt, sensors=Sensors({"theta_deg": 0.05, "p1_kpa": 1.0,
                                                         "p2_kpa": 1.0}, seed=0))
     est = Estimator(model, EstimatorSettings(dt=dt))
     ctrl = Controller(model, OcpSettings(dt=dt), RoundingSettings())

@@ -5,18 +5,34 @@ steady-state table (dict of columns), the result is an :class:`Identification` w
 ``to_json()`` and ``to_frame()``. ``pam identify`` (``pam_app.identify``) reads the files,
 calls this and writes the outputs.
 """
+from __future__ import annotations
+
 import dataclasses
+import functools
+import logging
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pam_casadi.errors import InputError, PamError
+from pam_casadi.experiment import Experiment
+from pam_casadi.model import ActuatorModel
+from pam_casadi.params import ParameterSet
+from pam_casadi.results import JsonResult, data_frame
 from pam_casadi.steady import predict_steady_rows
 
+from ._typing import Columns, IntArray
 from .datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
-from .fit import FitSettings, fit
+from .fit import FitResult, FitSettings, fit
 from .problem import resolve_free
 from .report import bounds_hit, format_report, steady_scores, trace_scores
+
+if TYPE_CHECKING:
+    import pandas
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -42,13 +58,16 @@ class IdentifySettings:
 
     fit: FitSettings = field(default_factory=FitSettings)
     force_poly: str = "correction"
-    sigma: dict = field(default_factory=dict)
+    sigma: dict[str, float] = field(default_factory=dict)
     steady_weight: float = 1.0
     traces_weight: float = 1.0
     decimate: int = 1
-    kfold: int = None
+    kfold: int | None = None
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> IdentifySettings:
         """Raise ``ValueError`` naming the first setting out of its range."""
         self.fit.validate()
         known = set(STEADY_SIGMA) | set(TRACE_SIGMA)
@@ -65,7 +84,7 @@ class IdentifySettings:
 
 
 @dataclass
-class Identification:
+class Identification(JsonResult):
     """Result of :func:`identify`.
 
     Attributes
@@ -87,22 +106,23 @@ class Identification:
         The fitted model's steady table (all rows).
     """
 
-    params: object
-    fit: object
+    params: ParameterSet
+    fit: FitResult
     settings: IdentifySettings
-    scores: dict
-    train_rows: np.ndarray
-    holdout_rows: np.ndarray
-    holdout_experiments: list
-    datasets: list
-    held: object = None
-    steady_prediction: dict = None
+    scores: dict[str, Any]
+    train_rows: IntArray
+    holdout_rows: IntArray
+    holdout_experiments: list[str]
+    datasets: list[SteadyData | TraceData]
+    held: TraceData | None = None
+    steady_prediction: Columns | None = None
 
     @property
-    def free(self):
+    def free(self) -> list[str]:
+        """The fitted parameters' names."""
         return self.fit.free
 
-    def to_json(self):
+    def to_dict(self) -> dict[str, Any]:
         """The identification record (JSON types; ``pam identify`` stores it in the
         parameter file under ``identification``, with the data files added)."""
         s = self.settings
@@ -112,24 +132,31 @@ class Identification:
                          "trace_holdout_experiments": list(self.holdout_experiments),
                          "sigma": dict(self.datasets[0].sigma),
                          "weights": {"steady": s.steady_weight, "traces": s.traces_weight}},
-                "fit": self.fit.summary(), "uncertainty": self.fit.uncertainty,
+                "fit": self.fit.to_dict(), "uncertainty": self.fit.uncertainty,
                 "on_bound": [{"parameter": n, "side": side, "bound": bd}
                              for n, side, bd in bounds_hit(self.fit)],
                 "scores": self.scores}
 
-    def to_frame(self):
-        """The fitted parameters as columns (a dict of lists, e.g. for ``pandas.DataFrame``):
-        ``parameter, value, std_error, ci95_low, ci95_high, determined``."""
-        cols = {k: [] for k in ("parameter", "value", "std_error", "ci95_low", "ci95_high",
-                                "determined")}
+    def to_frame(self) -> pandas.DataFrame:
+        """The fitted parameters, one row each (needs pandas, the ``pandas`` extra).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``parameter, value, std_error, ci95_low, ci95_high, determined`` in the
+            parameters' units (SI); the interval is empty (None) where the parameter is not
+            determined by the data.
+        """
+        cols: dict[str, list[Any]] = {k: [] for k in ("parameter", "value", "std_error",
+                                                      "ci95_low", "ci95_high", "determined")}
         for name, u in self.fit.uncertainty["parameters"].items():
             ci = u["ci95"] or (None, None)
             for k, v in zip(cols, (name, u["value"], u["std_error"], ci[0], ci[1],
                                    u["determined"])):
                 cols[k].append(v)
-        return cols
+        return data_frame(cols)
 
-    def holdout_rmse(self, kind="traces"):
+    def holdout_rmse(self, kind: str = "traces") -> dict[str, float | None] | None:
         """Held-out RMSE per signal (``traces``: pooled over the held-out experiments) or
         per column (``steady``); None where nothing was held out."""
         sc = self.scores.get(kind, {}).get("holdout")
@@ -137,12 +164,14 @@ class Identification:
             return None
         return sc["pooled"] if kind == "traces" else sc["model"]
 
-    def report(self, title="pam identify"):
+    def report(self, title: str = "pam identify") -> str:
         """Markdown text of the fit and its validation."""
         return format_report(self.fit, self.scores, title)
 
 
-def _steady_part(steady, holdout_rows, settings):
+def _steady_part(steady: Columns, holdout_rows: Iterable[int], settings: IdentifySettings
+                 ) -> tuple[SteadyData, IntArray, IntArray]:
+    """The fitted rows of the steady table, and the rows fitted and held out (0-based)."""
     n_rows = len(steady["t_open_s"])
     hold = np.array(sorted(set(int(r) for r in holdout_rows)), int)
     train = np.setdiff1d(np.arange(n_rows), hold)
@@ -152,7 +181,10 @@ def _steady_part(steady, holdout_rows, settings):
     return SteadyData(steady, train, sigma, settings.steady_weight), train, hold
 
 
-def _trace_part(model, experiments, holdout, settings):
+def _trace_part(model: ActuatorModel, experiments: Sequence[Experiment],
+                holdout: Sequence[str], settings: IdentifySettings
+                ) -> tuple[TraceData, TraceData, TraceData | None]:
+    """Every experiment, those fitted and those held out (None if none) as trace sets."""
     names = [e.name for e in experiments]
     unknown = [h for h in holdout if h not in names]
     if unknown:
@@ -167,18 +199,18 @@ def _trace_part(model, experiments, holdout, settings):
     return td_all, td_all.subset(train), (td_all.subset(holdout) if holdout else None)
 
 
-def _kfold(td, nominal, free, k, settings, progress):
+def _kfold(td: TraceData, nominal: ParameterSet, free: Sequence[str], k: int,
+           settings: FitSettings, log_level: int) -> dict[str, Any]:
     """K-fold cross-validation of trace data by experiment: held-out RMSE per fold."""
     names = td.names()
     if k < 2 or k > len(names):
         raise PamError(f"--kfold {k}: needs 2 <= K <= number of experiments ({len(names)})")
     out = []
     for i, fold in enumerate(names[j::k] for j in range(k)):
-        if progress:
-            progress(f"  fold {i + 1}/{k}: holding out {', '.join(fold)}")
+        _log.log(log_level, f"  fold {i + 1}/{k}: holding out {', '.join(fold)}")
         train = td.subset([n for n in names if n not in fold])
         res = fit([train], nominal, free, settings.replace(n_starts=1, method="single"),
-                  progress=None)
+                  log_level=logging.DEBUG)
         out.append({"holdout": fold,
                     "rmse": trace_scores(td.subset(fold), res.params)[0]["pooled"]})
     mean = {c: float(np.mean([f["rmse"][c] for f in out if f["rmse"][c] is not None]))
@@ -186,8 +218,14 @@ def _kfold(td, nominal, free, k, settings, progress):
     return {"folds": out, "mean_holdout_rmse": mean}
 
 
-def _score(result, steady, train_rows, hold_rows, reference, traces, held, kfold_of):
-    scores, pred = {}, None
+def _score(result: FitResult, steady: Columns | None, train_rows: IntArray,
+           hold_rows: IntArray, reference: Columns | None, traces: TraceData | None,
+           held: TraceData | None, kfold_of: Callable[[], dict[str, Any]] | None
+           ) -> tuple[dict[str, Any], Columns | None]:
+    """Train and held-out RMSE of the steady rows and traces, and the steady prediction."""
+    scores: dict[str, Any] = {}
+    pred: Columns | None = None
+    ho_sc: dict[str, Any] | None
     if steady is not None:
         both = predict_steady_rows(steady, result.params)
         tr_sc, pred = steady_scores(steady, result.params, train_rows, reference, both)
@@ -202,8 +240,11 @@ def _score(result, steady, train_rows, hold_rows, reference, traces, held, kfold
     return scores, pred
 
 
-def identify(model, experiments=(), free=None, settings=None, *, steady=None,
-             holdout=(), holdout_rows=(), reference=None, progress=print):
+def identify(model: ActuatorModel, experiments: Iterable[Experiment] = (),
+             free: Sequence[str] | None = None, settings: IdentifySettings | None = None, *,
+             steady: Columns | None = None, holdout: Iterable[str] = (),
+             holdout_rows: Iterable[int] = (), reference: Columns | None = None,
+             log_level: int = logging.INFO) -> Identification:
     """Fit ``free`` parameters of ``model`` to experiments and/or a steady table, and
     score the fit on the parts held out.
 
@@ -226,7 +267,9 @@ def identify(model, experiments=(), free=None, settings=None, *, steady=None,
         0-based steady rows held out.
     reference : dict, optional
         Another model's steady table aligned with ``steady`` (scored on the same rows).
-    progress : callable or None
+    log_level : int
+        Level of the log records of the fit and its cross-validation
+        (:data:`logging.DEBUG` inside a larger job).
 
     Returns
     -------
@@ -244,7 +287,8 @@ def identify(model, experiments=(), free=None, settings=None, *, steady=None,
         raise PamError("multiple shooting needs trace experiments (steady rows are single "
                        "intervals)")
     free_names = resolve_free(free, settings.force_poly)
-    datasets, train_rows, hold_rows = [], np.zeros(0, int), np.zeros(0, int)
+    datasets: list[SteadyData | TraceData] = []
+    train_rows, hold_rows = np.zeros(0, int), np.zeros(0, int)
     if steady is not None:
         sd, train_rows, hold_rows = _steady_part(steady, holdout_rows, settings)
         datasets.append(sd)
@@ -252,16 +296,15 @@ def identify(model, experiments=(), free=None, settings=None, *, steady=None,
     if experiments:
         td_all, traces, held = _trace_part(model, experiments, list(holdout), settings)
         datasets.append(traces)
-    if progress:
-        what = ([f"{len(train_rows)} steady rows"] if steady is not None else []) + \
-            ([f"{len(traces.experiments)} trace experiments"] if traces else [])
-        progress(f"Fitting {len(free_names)} parameters ({', '.join(free_names)}) to "
-                 + " and ".join(what) + f", {settings.fit.n_starts} start(s) ...")
-    result = fit(datasets, model.params, free_names, settings.fit, progress=progress)
+    what = ([f"{len(train_rows)} steady rows"] if steady is not None else []) + \
+        ([f"{len(traces.experiments)} trace experiments"] if traces else [])
+    _log.log(log_level, f"Fitting {len(free_names)} parameters ({', '.join(free_names)}) to "
+             + " and ".join(what) + f", {settings.fit.n_starts} start(s) ...")
+    result = fit(datasets, model.params, free_names, settings.fit, log_level=log_level)
     kfold_of = None
     if settings.kfold and td_all is not None:
-        kfold_of = lambda: _kfold(td_all, model.params, free_names, settings.kfold,  # noqa: E731
-                                  settings.fit, progress)
+        kfold_of = functools.partial(_kfold, td_all, model.params, free_names, settings.kfold,
+                                     settings.fit, log_level)
     scores, pred = _score(result, steady, train_rows, hold_rows, reference, traces, held,
                           kfold_of)
     if "traces" in scores:

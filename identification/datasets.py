@@ -4,20 +4,33 @@ Each set builds a CasADi residual graph ``p -> r`` over the model's full paramet
 missing cells (NaN) are left out of the residual, never treated as zeros. Rows or
 experiments held out are not in the graph at all.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import build_model, state_count
 from pam_casadi.errors import InputError
-from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.experiment import Experiment, experiments_from_traces
 from pam_casadi.measurement import SIGNALS, named, state_from_readings
 from pam_casadi.metrics import rmse
+from pam_casadi.params import ParameterSet
 from pam_casadi.simulate import same_event_order, trace_function
-from pam_casadi.steady import (STEADY_OUTPUTS, steady_inputs, steady_row_function,
-                               steady_row_jacobian, steady_table_function)
+from pam_casadi.steady import (
+    STEADY_OUTPUTS,
+    steady_inputs,
+    steady_row_function,
+    steady_row_jacobian,
+)
+
+from ._typing import Columns, FloatArray, IntArray, JacobianFunction, Label, ResidualFunction
+from .problem import FreeParameters
 
 #: Default measurement standard deviations, the residual weights (1 / sigma).
 STEADY_SIGMA = {"p1_final_kpa": 1.0, "p2_final_kpa": 1.0, "k2_final_percent": 0.1,
@@ -27,7 +40,7 @@ TRACE_SIGMA = {"theta_deg": 0.1, "p1_kpa": 1.0, "p2_kpa": 1.0, "force1_n": 10.0,
 TRACE_SIGNALS = list(SIGNALS)
 
 
-def rmse_or_none(a, b):
+def rmse_or_none(a: ArrayLike, b: ArrayLike) -> float | None:
     """:func:`pam_casadi.metrics.rmse`, None (JSON null) where nothing is compared."""
     v = rmse(a, b)
     return None if np.isnan(v) else v
@@ -57,38 +70,39 @@ class SteadyData:
         are left out of the residual, e.g. to fit one quantity to one column.
     """
 
-    table: dict
-    rows: np.ndarray
-    sigma: dict = field(default_factory=lambda: dict(STEADY_SIGMA))
+    table: Columns
+    rows: IntArray
+    sigma: dict[str, float] = field(default_factory=lambda: dict(STEADY_SIGMA))
     weight: float = 1.0
     mode: str = "exhaust"
     muscle: int = 2
     name: str = "steady"
-    columns: tuple = tuple(STEADY_OUTPUTS)
+    columns: tuple[str, ...] = tuple(STEADY_OUTPUTS)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         unknown = [c for c in self.columns if c not in STEADY_OUTPUTS]
         if unknown or not self.columns:
             raise InputError(f"SteadyData.columns must be some of {STEADY_OUTPUTS}, got "
                              f"{list(self.columns)}")
 
-    def subset(self, rows):
+    def subset(self, rows: ArrayLike) -> SteadyData:
         """The same table and settings on other rows (0-based)."""
         return SteadyData(self.table, np.asarray(rows, int), self.sigma, self.weight, self.mode,
                           self.muscle, self.name, self.columns)
 
-    def measured(self):
+    def measured(self) -> FloatArray:
         """Rows x :data:`STEADY_OUTPUTS` of measured values; NaN where not measured or
         not among :attr:`columns`."""
         return np.column_stack([self.table[c][self.rows] if c in self.columns
                                 else np.full(len(self.rows), np.nan) for c in STEADY_OUTPUTS])
 
-    def _inputs(self):
+    def _inputs(self) -> tuple[Any, Any, Any]:
+        """The rows' initial states, valve inputs and opening times (steady row inputs)."""
         t, rows = self.table, self.rows
         return steady_inputs(t["t_open_s"][rows], t["p1_initial_kpa"][rows],
                              t["p2_initial_kpa"][rows], None, self.mode, self.muscle)
 
-    def _cells(self):
+    def _cells(self) -> tuple[IntArray, IntArray, FloatArray, FloatArray, list[Label]]:
         """Measured cells ``(row index, column index)``, their weights and targets."""
         meas = self.measured()
         cells = [(i, j) for j in range(len(STEADY_OUTPUTS)) for i in range(len(self.rows))
@@ -99,7 +113,7 @@ class SteadyData:
         labels = [(int(self.rows[i]), STEADY_OUTPUTS[j]) for i, j in cells]
         return ii, jj, w, meas[ii, jj], labels
 
-    def residual(self, p, p_atm_pa=None):
+    def residual(self, p: Any, p_atm_pa: float | None = None) -> tuple[Any, list[Label]]:
         """Weighted residual (MX) of a symbolic parameter vector ``p``, and its labels."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
@@ -108,13 +122,8 @@ class SteadyData:
         parts = [w[k] * (y[int(jj[k]), int(ii[k])] - target[k]) for k in range(len(w))]
         return ca.vertcat(*parts), labels
 
-    def prediction_function(self, p_atm_pa):
-        t = self.table
-        return steady_table_function(t["t_open_s"][self.rows], t["p1_initial_kpa"][self.rows],
-                                     t["p2_initial_kpa"][self.rows], p_atm_pa, self.mode,
-                                     self.muscle)
-
-    def residual_functions(self, problem):
+    def residual_functions(self, problem: FreeParameters) -> tuple[
+            ResidualFunction, JacobianFunction, list[Label]]:
         """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule)."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
@@ -123,39 +132,49 @@ class SteadyData:
         ii, jj, w, target, labels = self._cells()
         npar = build_model().n_p
 
-        def r(z):
+        def r(z: FloatArray) -> FloatArray:
             y = np.array(g(y0, u, tt, problem.full_vector(z)))  # 4 x n
             return w * (y[jj, ii] - target)
 
-        def jac(z):  # reverse mode: four adjoint sweeps per row, all parameters at once
+        # reverse mode: four adjoint sweeps per row, all parameters at once
+        def jac(z: FloatArray) -> FloatArray:
             big = np.array(gj(y0, u, tt, problem.full_vector(z)))  # 4 x (n * np)
             blocks = big.reshape(4, n, npar)                         # [output, row, param]
             dz = blocks[:, :, problem.index] * problem.scale
             return w[:, None] * dz[jj, ii, :]
 
-        return (lambda zz, nn: r(zz)), (lambda zz, nn: (jac(zz), np.zeros((len(w), 0)))), labels
+        def r_of(zz: FloatArray, nn: FloatArray) -> FloatArray:
+            return r(zz)
 
-    def nuisance_names(self):
+        def jac_of(zz: FloatArray, nn: FloatArray) -> tuple[FloatArray, FloatArray]:
+            return jac(zz), np.zeros((len(w), 0))
+
+        return r_of, jac_of, labels
+
+    def nuisance_names(self) -> list[str]:
+        """None: the rows start from their measured initial pressures."""
         return []
 
-    def same_structure(self, delay_a, delay_b):
-        return True  # a delayed pulse lasts as long: the steady rows do not see the delay
+    def same_structure(self, delay_a: float, delay_b: float) -> bool:
+        """Always: a delayed pulse lasts as long, the steady rows do not see the delay."""
+        return True
 
-    def n_units(self):
+    def n_units(self) -> int:
+        """Number of rows."""
         return len(self.rows)
 
 
 #: trace maps already built (see :meth:`TraceData._trace_function`), oldest first
-_TRACE_FUNCTIONS = {}
+_TRACE_FUNCTIONS: dict[tuple[Any, ...], Any] = {}
 _TRACE_CACHE_SIZE = 256
 #: residual graphs kept inside :func:`keep_residual_graphs` (None: not kept), least
 #: recently used first; each holds its integrators' derivatives, 50-80 MB
-_RESIDUAL_FUNCTIONS = None
+_RESIDUAL_FUNCTIONS: dict[tuple[Any, ...], tuple[Any, Any, list[Label]]] | None = None
 _RESIDUAL_CACHE_SIZE = 16
 
 
 @contextmanager
-def keep_residual_graphs():
+def keep_residual_graphs() -> Iterator[None]:
     """Keep the trace sets' residual graphs (:meth:`TraceData.residual_functions`) for
     reuse inside the block, and free them after it.
 
@@ -179,20 +198,20 @@ class _BufferCall:
     array (its buffer interface: no conversion through ``DM``); ``fixed`` and ``sel``
     are fixed for the caller's fit."""
 
-    def __init__(self, f, fixed, sel):
+    def __init__(self, f: Any, fixed: ArrayLike, sel: ArrayLike) -> None:
         self.buf, self.run = f.buffer()
         self.fixed = np.ascontiguousarray(fixed, float)
         self.sel = np.asarray(sel, float).ravel(order="F")  # CasADi is column-major
-        self.shape = f.size_out(0)
-        self.buf.set_arg(2, memoryview(self.fixed))
-        self.buf.set_arg(3, memoryview(self.sel))
+        self.shape: tuple[int, int] = f.size_out(0)
+        self.buf.set_arg(2, self.fixed.data)  # ndarray.data: a memoryview of its buffer
+        self.buf.set_arg(3, self.sel.data)
 
-    def __call__(self, z, zn):
+    def __call__(self, z: ArrayLike, zn: ArrayLike) -> FloatArray:
         z, zn = np.ascontiguousarray(z, float), np.ascontiguousarray(zn, float)
         out = np.empty(self.shape[0] * self.shape[1])
-        self.buf.set_arg(0, memoryview(z))
-        self.buf.set_arg(1, memoryview(zn))
-        self.buf.set_res(0, memoryview(out))
+        self.buf.set_arg(0, z.data)
+        self.buf.set_arg(1, zn.data)
+        self.buf.set_res(0, out.data)
         self.run()
         return out.reshape(self.shape[1], self.shape[0]).T
 
@@ -227,66 +246,69 @@ class TraceData:
     line : bool
     """
 
-    experiments: list
-    sigma: dict = field(default_factory=lambda: dict(TRACE_SIGMA))
+    experiments: list[Experiment]
+    sigma: dict[str, float] = field(default_factory=lambda: dict(TRACE_SIGMA))
     weight: float = 1.0
     name: str = "traces"
     hysteresis: bool = False
-    tolerances: tuple = (1e-9, 1e-7)
+    tolerances: tuple[float, float] = (1e-9, 1e-7)
     thermal: bool = False
     line: bool = False
 
     #: scales of the initial-state nuisance offsets, in reading units: theta [deg], p1,
     #: p2 [kPa]
-    X0_SCALE = np.array([0.1, 1.0, 1.0])
+    X0_SCALE: ClassVar[FloatArray] = np.array([0.1, 1.0, 1.0])
 
     @classmethod
-    def from_experiments(cls, experiments, decimate=1, **settings):
+    def from_experiments(cls, experiments: Iterable[Experiment], decimate: int = 1,
+                         **settings: Any) -> TraceData:
         """Fit data of ``experiments``, every ``decimate``-th sample (commands exact)."""
         exps = [e.decimated(decimate) if decimate > 1 else e for e in experiments]
         return cls(exps, **settings)
 
     @classmethod
-    def from_traces(cls, traces, decimate=1):
+    def from_traces(cls, traces: Mapping[str, Columns], decimate: int = 1) -> TraceData:
         """From the ``{name: columns}`` of :func:`pam_casadi.data.load_traces`."""
         return cls.from_experiments(experiments_from_traces(traces), decimate)
 
-    def _with(self, experiments=None, hysteresis=None, thermal=None, line=None):
+    def _with(self, experiments: list[Experiment] | None = None, hysteresis: bool | None = None,
+              thermal: bool | None = None, line: bool | None = None) -> TraceData:
+        """A copy with some of the experiments and the model variant changed."""
         return TraceData(self.experiments if experiments is None else experiments,
                          self.sigma, self.weight, self.name,
                          self.hysteresis if hysteresis is None else hysteresis,
                          self.tolerances, self.thermal if thermal is None else thermal,
                          self.line if line is None else line)
 
-    def subset(self, names):
+    def subset(self, names: Iterable[str]) -> TraceData:
         """The experiments named in ``names`` (in this set's order)."""
         names = list(names)
         return self._with([e for e in self.experiments if e.name in names])
 
-    def variant(self, hysteresis, thermal=False, line=False):
+    def variant(self, hysteresis: bool, thermal: bool = False, line: bool = False) -> TraceData:
         """The same experiments for the model variant with or without hysteresis (and
         thermal, supply-line) states."""
         return self._with(hysteresis=hysteresis, thermal=thermal, line=line)
 
     @property
-    def n_x(self):
+    def n_x(self) -> int:
         """States of the model variant: 4, 6 (hysteresis), 7 (line), 8 (thermal), 9."""
         return state_count(self.hysteresis, self.thermal, self.line)
 
-    def same_structure(self, delay_a, delay_b):
+    def same_structure(self, delay_a: float, delay_b: float) -> bool:
         """Whether the trace graphs built at one valve delay are exact at the other."""
         return all(same_event_order(e.schedule, e.t_s, delay_a, delay_b)
                    for e in self.experiments)
 
-    def signals(self):
+    def signals(self) -> list[str]:
         """The signals measured in at least one experiment."""
         return [c for c in TRACE_SIGNALS if any(e.mask(c).any() for e in self.experiments)]
 
-    def n_measured(self):
+    def n_measured(self) -> int:
         """Number of measured samples over all experiments and signals."""
         return sum(int(e.mask(c).sum()) for e in self.experiments for c in TRACE_SIGNALS)
 
-    def initial_state(self, e, p, dx0_k=None):
+    def initial_state(self, e: Experiment, p: Any, dx0_k: Any = None) -> Any:
         """Initial state of experiment ``e`` (MX or numeric, as ``p`` and ``dx0_k``).
 
         ``p`` is a full parameter vector; ``dx0_k`` the 3 scaled nuisance offsets of theta,
@@ -304,15 +326,16 @@ class TraceData:
                                    r["p2_kpa"] + d[2], named(p), n_x=n_x,
                                    from_sensors=sensed)
 
-    def names(self):
+    def names(self) -> list[str]:
+        """The experiments' names."""
         return [e.name for e in self.experiments]
 
-    def nuisance_names(self):
+    def nuisance_names(self) -> list[str]:
         """Per experiment, offsets of its initial state from the first sample (fitted)."""
         return [f"{e.name}:{c}" for e in self.experiments
                 for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
 
-    def _trace_function(self, e, delay_ref):
+    def _trace_function(self, e: Experiment, delay_ref: float) -> Any:
         """The experiment's map ``(x0, p) -> Y``, built once per experiment, delay and
         tolerances (a diagnosis refits the same experiments for every candidate effect)."""
         key = (e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
@@ -328,9 +351,11 @@ class TraceData:
                 line=self.line)
         return _TRACE_FUNCTIONS[key]
 
-    def residual(self, p, p_atm_pa=None, dx0=None, delay_ref=0.0):
+    def residual(self, p: Any, p_atm_pa: float | None = None, dx0: Any = None,
+                 delay_ref: float = 0.0) -> tuple[Any, list[Label]]:
         """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
-        parts, labels = [], []
+        parts: list[Any] = []
+        labels: list[Label] = []
         for k, e in enumerate(self.experiments):
             x0 = self.initial_state(e, p, None if dx0 is None else dx0[3 * k:3 * k + 3])
             y = self._trace_function(e, delay_ref)(x0, p)
@@ -344,7 +369,7 @@ class TraceData:
                 labels += [(e.name, c)] * ok.size
         return ca.vertcat(*parts), labels
 
-    def _content_key(self):
+    def _content_key(self) -> tuple[Any, ...]:
         """Everything the residual graph of this set is built from, as a hashable key."""
         exps = tuple((e.name, e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
                       e.schedule.valve2.tobytes(), e.t_s.tobytes(),
@@ -355,7 +380,7 @@ class TraceData:
                 bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal),
                 bool(self.line))
 
-    def _residual_graphs(self, n_z, delay_ref):
+    def _residual_graphs(self, n_z: int, delay_ref: float) -> tuple[Any, Any, list[Label]]:
         """``(z, zn, fixed, sel) -> r`` and ``-> d r / d(z, zn)`` (dense), and the labels,
         with the full parameter vector ``fixed + sel @ z``
         (:meth:`~.problem.FreeParameters.affine`).
@@ -367,11 +392,13 @@ class TraceData:
         CasADi's derivative functions of the trace maps, which it caches only weakly.
         """
         cache = _RESIDUAL_FUNCTIONS
-        key = None if cache is None else (self._content_key(), int(n_z), float(delay_ref))
-        kept = None if cache is None else cache.pop(key, None)
-        if kept is not None:
-            cache[key] = kept  # most recently used last
-            return kept
+        key: tuple[Any, ...] = ()
+        if cache is not None:
+            key = (self._content_key(), int(n_z), float(delay_ref))
+            kept = cache.pop(key, None)
+            if kept is not None:
+                cache[key] = kept  # most recently used last
+                return kept
         n_p = build_model().n_p
         z = ca.MX.sym("z", n_z)
         zn = ca.MX.sym("zn", 3 * len(self.experiments))
@@ -388,7 +415,8 @@ class TraceData:
             cache[key] = (rf, jf, labels)
         return rf, jf, labels
 
-    def residual_functions(self, problem):
+    def residual_functions(self, problem: FreeParameters) -> tuple[
+            ResidualFunction, JacobianFunction, list[Label]]:
         """``(z, zn) -> r`` and ``(z, zn) -> (dr/dz, dr/dzn)``, forward sensitivities.
 
         ``zn`` are this set's nuisance parameters (:meth:`nuisance_names`).
@@ -398,15 +426,19 @@ class TraceData:
         fixed, sel = problem.affine()
         r_eval, j_eval = _BufferCall(rf, fixed, sel), _BufferCall(jf, fixed, sel)
 
-        def jac(zz, nn):
+        def r(zz: FloatArray, nn: FloatArray) -> FloatArray:
+            return r_eval(zz, nn).ravel()
+
+        def jac(zz: FloatArray, nn: FloatArray) -> tuple[FloatArray, FloatArray]:
             j = j_eval(zz, nn)
             return j[:, :n_z], j[:, n_z:]
 
-        return (lambda zz, nn: r_eval(zz, nn).ravel()), jac, labels
+        return r, jac, labels
 
-    def predictions(self, params, dx0=None):
+    def predictions(self, params: ParameterSet, dx0: Mapping[str, ArrayLike] | None = None
+                    ) -> dict[str, dict[str, FloatArray]]:
         """Predicted signals per experiment; ``dx0`` scaled initial-state offsets (or None)."""
-        out = {}
+        out: dict[str, dict[str, FloatArray]] = {}
         pv = params.vector()
         for e in self.experiments:
             d = None if dx0 is None or e.name not in dx0 else np.asarray(dx0[e.name])
@@ -415,5 +447,6 @@ class TraceData:
             out[e.name] = dict(zip(TRACE_SIGNALS, y))
         return out
 
-    def n_units(self):
+    def n_units(self) -> int:
+        """Number of experiments."""
         return len(self.experiments)

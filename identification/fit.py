@@ -7,20 +7,32 @@ fed with the CasADi Jacobian: a Gauss-Newton method with a trust region, bounds 
 parameter. Several starts (the nominal values and seeded perturbations) are run and the
 report says how many reached the best optimum.
 """
+from __future__ import annotations
+
 import dataclasses
+import logging
 import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from pam_casadi.errors import InputError, SolverError
+from pam_casadi.params import ParameterSet
+from pam_casadi.progress import progress, shows_bar
+from pam_casadi.results import JsonResult
 
+from ._typing import Dataset, FloatArray, JacobianFunction, Label, ResidualFunction
 from .problem import FreeParameters
 from .uncertainty import analyze
 
 #: how often a fit with a free valve delay is rebuilt around the delay it found
 MAX_REBUILDS = 4
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -59,7 +71,10 @@ class FitSettings:
     ms_interval: float = 0.1
     accept_max_nfev: bool = False
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> FitSettings:
         """Raise ``ValueError`` naming the first setting out of its range."""
         checks = [("n_starts", self.n_starts >= 1), ("max_nfev", self.max_nfev >= 1),
                   ("spread", self.spread >= 0), ("tol", self.tol > 0),
@@ -71,13 +86,13 @@ class FitSettings:
                                  "range (see the FitSettings docstring)")
         return self
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> FitSettings:
         """A copy with some settings changed (validated)."""
         return dataclasses.replace(self, **changes).validate()
 
 
 @dataclass
-class FitResult:
+class FitResult(JsonResult):
     """The outcome of :func:`fit`.
 
     Attributes
@@ -107,34 +122,41 @@ class FitResult:
         columns: the free parameters, then the nuisance ``experiment:state`` ones).
     """
 
-    params: object
-    free: list
+    params: ParameterSet
+    free: list[str]
     cost: float
     status: int
     message: str
-    starts: list
+    starts: list[dict[str, Any]]
     n_at_best: int
-    uncertainty: dict
-    labels: list
-    residual: np.ndarray
+    uncertainty: dict[str, Any]
+    labels: list[Label]
+    residual: FloatArray
     time_s: float
     nfev: int = 0
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
-    def summary(self):
+    def to_dict(self) -> dict[str, Any]:
+        """The fit's outcome in JSON types (free set, cost, status, every start); the
+        parameters and their uncertainty are :attr:`uncertainty`."""
         return {"free": self.free, "cost": self.cost, "status": self.status,
                 "message": self.message, "n_starts": len(self.starts),
                 "n_at_best": self.n_at_best, "starts": self.starts, "time_s": self.time_s}
 
 
-def residual_functions(datasets, problem):
+def residual_functions(datasets: Sequence[Dataset], problem: FreeParameters) -> tuple[
+        Callable[[FloatArray], FloatArray], Callable[[FloatArray], FloatArray], list[Label],
+        int]:
     """Numeric ``z -> r`` and ``z -> dr/dz`` for the datasets combined, and the labels.
 
     ``z`` holds the scaled model parameters first, then each dataset's nuisance
     parameters (initial states of trace experiments).
     """
     n = len(problem.names)
-    parts, slices, labels, start = [], [], [], n
+    parts: list[tuple[ResidualFunction, JacobianFunction]] = []
+    slices: list[slice] = []
+    labels: list[Label] = []
+    start = n
     for ds in datasets:
         rf, jf, lab = ds.residual_functions(problem)
         k = len(ds.nuisance_names())
@@ -144,10 +166,10 @@ def residual_functions(datasets, problem):
         labels += [(ds.name,) + tuple(x) for x in lab]
     n_total = start
 
-    def r(z):
+    def r(z: FloatArray) -> FloatArray:
         return np.concatenate([rf(z[:n], z[sl]) for (rf, _), sl in zip(parts, slices)])
 
-    def jac(z):
+    def jac(z: FloatArray) -> FloatArray:
         rows = []
         for (_, jf), sl in zip(parts, slices):
             jm, jn = jf(z[:n], z[sl])
@@ -160,7 +182,10 @@ def residual_functions(datasets, problem):
     return r, jac, labels, n_total
 
 
-def _starts(problem, n_starts, rng, spread, n_nuisance=0, nuisance_start=None):
+def _starts(problem: FreeParameters, n_starts: int, rng: np.random.Generator, spread: float,
+            n_nuisance: int = 0, nuisance_start: ArrayLike | None = None) -> list[FloatArray]:
+    """The nominal start (just inside the bounds) and ``n_starts - 1`` perturbations of it,
+    each followed by the nuisance start."""
     lo, hi = problem.lower, problem.upper
     span = np.where(np.isfinite(hi - lo), hi - lo, 2.0)
     inner_lo = np.where(np.isfinite(lo), lo + 1e-6 * span, -np.inf)
@@ -180,22 +205,25 @@ class _Problem:
     """One fit's residual functions, bounds and names (built once per fit)."""
 
     free: FreeParameters
-    rfun: object
-    jfun: object
-    labels: list
+    rfun: Callable[[FloatArray], FloatArray]
+    jfun: Callable[[FloatArray], FloatArray]
+    labels: list[Label]
     n_total: int
-    nuisance: list
+    nuisance: list[str]
 
     @property
-    def n_model(self):
+    def n_model(self) -> int:
+        """Number of model (not nuisance) parameters."""
         return len(self.free.names)
 
-    def bounds(self):
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper bounds of every scaled unknown (nuisances unbounded)."""
         pad = np.full(self.n_total - self.n_model, np.inf)
         return np.r_[self.free.lower, -pad], np.r_[self.free.upper, pad]
 
 
-def _problem(datasets, nominal, free, scales):
+def _problem(datasets: Sequence[Dataset], nominal: ParameterSet, free: Sequence[str],
+             scales: Mapping[str, float] | None) -> _Problem:
     problem = FreeParameters(list(free), nominal, scales)
     rfun, jfun, labels, n_total = residual_functions(datasets, problem)
     if len(labels) < n_total:
@@ -205,20 +233,23 @@ def _problem(datasets, nominal, free, scales):
     return _Problem(problem, rfun, jfun, labels, n_total, nuisance)
 
 
-def _start_points(pb, datasets, nominal, settings, nuisance_start, progress):
+def _start_points(pb: _Problem, datasets: Sequence[Dataset], nominal: ParameterSet,
+                  settings: FitSettings, nuisance_start: ArrayLike | None,
+                  log_level: int) -> tuple[list[FloatArray], dict[str, Any] | None]:
     """The starts of the trust-region solver, and the multiple-shooting statistics."""
     n_nuis = pb.n_total - pb.n_model
     if settings.method == "multiple":
         from .multiple_shooting import multiple_shooting_fit
         z_ms, ms_stats = multiple_shooting_fit(datasets, nominal, pb.free.names,
-                                               settings.ms_interval, progress=progress)
+                                               settings.ms_interval, log_level=log_level)
         return [np.r_[np.clip(z_ms, pb.free.lower, pb.free.upper), np.zeros(n_nuis)]], ms_stats
     rng = np.random.default_rng(settings.seed)
     return _starts(pb.free, settings.n_starts, rng, settings.spread, n_nuis,
                    nuisance_start), None
 
 
-def _solve_from(pb, k, z0, settings):
+def _solve_from(pb: _Problem, k: int, z0: FloatArray, settings: FitSettings
+                ) -> dict[str, Any]:
     """One start of the trust-region solver: a record of its outcome."""
     t0 = time.perf_counter()
     tol = settings.tol
@@ -237,23 +268,28 @@ def _solve_from(pb, k, z0, settings):
                 "nfev": 0, "z": z0, "time_s": time.perf_counter() - t0}
 
 
-def _run_starts(pb, starts, settings, progress):
-    results = []
-    for k, z0 in enumerate(starts):
+def _run_starts(pb: _Problem, starts: Sequence[FloatArray], settings: FitSettings,
+                log_level: int) -> list[dict[str, Any]]:
+    """Every start in turn, each logged; only the best start keeps its r and J."""
+    results: list[dict[str, Any]] = []
+    numbered: Iterable[tuple[int, FloatArray]] = enumerate(starts)
+    if log_level >= logging.INFO and shows_bar(_log):  # off a terminal each start is a record
+        numbered = progress(numbered, total=len(starts), desc="fit starts", logger=_log,
+                            unit="start")
+    for k, z0 in numbered:
         rec = _solve_from(pb, k, z0, settings)
         results.append(rec)
         keep = min((r for r in results if "at_z" in r), key=lambda r: r["cost"], default=None)
         for r in results:  # only the best start's r and J are kept (memory)
             if r is not keep:
                 r.pop("at_z", None)
-        if progress:
-            progress(f"  start {k + 1}/{len(starts)}: cost {rec['cost']:.6g} "
-                     f"({rec['message'][:60]}, {rec['nfev']} evaluations, "
-                     f"{rec['time_s']:.2f} s)")
+        _log.log(log_level, f"  start {k + 1}/{len(starts)}: cost {rec['cost']:.6g} "
+                 f"({rec['message'][:60]}, {rec['nfev']} evaluations, {rec['time_s']:.2f} s)")
     return results
 
 
-def _best(results, settings):
+def _best(results: Sequence[dict[str, Any]], settings: FitSettings
+          ) -> tuple[dict[str, Any], int]:
     """The best converged start and how many reached it; SolverError if none converged."""
     ok = [r for r in results if r["converged"]]
     if not ok:
@@ -269,7 +305,8 @@ def _best(results, settings):
     return best, n_best
 
 
-def _delay_moved(pb, z, datasets, nominal):
+def _delay_moved(pb: _Problem, z: FloatArray, datasets: Sequence[Dataset],
+                 nominal: ParameterSet) -> bool:
     """Whether a free valve delay moved a switch across a sample (graphs then inexact)."""
     if "valve_delay_s" not in pb.free.names:
         return False
@@ -277,7 +314,9 @@ def _delay_moved(pb, z, datasets, nominal):
     return not all(ds.same_structure(nominal["valve_delay_s"], d_fit) for ds in datasets)
 
 
-def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
+def _result(pb: _Problem, datasets: Sequence[Dataset], results: Sequence[dict[str, Any]],
+            best: dict[str, Any], n_best: int, ms_stats: dict[str, Any] | None,
+            t_begin: float) -> FitResult:
     """Package the optimum: fitted set, uncertainty, nuisance offsets per experiment."""
     z, n_model = best["z"], pb.n_model
     # the solver's own r and J at z when it kept them (the same numbers, not recomputed)
@@ -290,7 +329,8 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
     unc["undetermined"] = [n for n in unc["undetermined"] if n not in pb.nuisance]
     unc["correlation"] = [row[:n_model] for row in unc["correlation"][:n_model]]
     starts = [{k: v for k, v in rec.items() if k not in ("z", "at_z")} for rec in results]
-    x0_offsets = {}  # grouped by the unit before ":" (traces: three per experiment)
+    # grouped by the unit before ":" (traces: three per experiment)
+    x0_offsets: dict[str, list[float]] = {}
     for ds in datasets:
         for nm in ds.nuisance_names():
             x0_offsets.setdefault(nm.split(":")[0], []).append(unc["nuisance"][nm]["value"])
@@ -302,8 +342,10 @@ def _result(pb, datasets, results, best, n_best, ms_stats, t_begin):
                       "scales": np.asarray(pb.free.scale, float)})
 
 
-def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=None,
-        scales=None, _rebuilds=0, **overrides):
+def fit(datasets: Sequence[Dataset], nominal: ParameterSet, free: Sequence[str],
+        settings: FitSettings | None = None, log_level: int = logging.INFO,
+        nuisance_start: ArrayLike | None = None, scales: Mapping[str, float] | None = None,
+        _rebuilds: int = 0, **overrides: Any) -> FitResult:
     """Fit ``free`` parameters of ``nominal`` to the datasets.
 
     Parameters
@@ -314,8 +356,9 @@ def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=N
     free : list of str
     settings : FitSettings, optional
         How to minimise (default ``FitSettings()``).
-    progress : callable or None
-        Receives one line per start.
+    log_level : int
+        Level of the fit's log records (one per start; :data:`logging.DEBUG` for a fit
+        nested in a larger job, whose own records stay at INFO).
     nuisance_start : array_like, optional
         Start of the nuisance parameters (default zeros), e.g. a previous fit's.
     scales : dict, optional
@@ -341,17 +384,16 @@ def fit(datasets, nominal, free, settings=None, progress=print, nuisance_start=N
     t_begin = time.perf_counter()
     pb = _problem(datasets, nominal, free, scales)
     starts, ms_stats = _start_points(pb, datasets, nominal, settings, nuisance_start,
-                                     progress)
-    results = _run_starts(pb, starts, settings, progress)
+                                     log_level)
+    results = _run_starts(pb, starts, settings, log_level)
     best, n_best = _best(results, settings)
     z = best["z"]
     if _rebuilds < MAX_REBUILDS and _delay_moved(pb, z, datasets, nominal):
-        if progress:
-            moved = pb.free.params_of(z[:pb.n_model])["valve_delay_s"] - nominal["valve_delay_s"]
-            progress(f"  valve delay moved {1e3 * moved:+.2f} ms: rebuilding the trace "
-                     "graphs around it and refitting")
+        moved = pb.free.params_of(z[:pb.n_model])["valve_delay_s"] - nominal["valve_delay_s"]
+        _log.log(log_level, f"  valve delay moved {1e3 * moved:+.2f} ms: rebuilding the trace "
+                 "graphs around it and refitting")
         again = fit(datasets, pb.free.params_of(z[:pb.n_model]), free,
-                    settings.replace(n_starts=1, method="single"), progress, z[pb.n_model:],
+                    settings.replace(n_starts=1, method="single"), log_level, z[pb.n_model:],
                     scales, _rebuilds + 1)
         again.time_s = time.perf_counter() - t_begin
         again.nfev += sum(x["nfev"] for x in results)

@@ -7,11 +7,17 @@ Gauss-Newton (scipy ``trf``) with the exact CasADi Jacobian of the model's own f
 whole rest lengths or whole contractions, each in turn, and scores every law, and the
 datasheet surface, per branch (inflate / exhaust) on the held-out points.
 """
+from __future__ import annotations
+
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from pam_casadi import force as force_mod
@@ -19,8 +25,10 @@ from pam_casadi import force_laws, isometric
 from pam_casadi.errors import PamError
 from pam_casadi.metrics import rmse
 from pam_casadi.muscle import isometric_force
-from pam_casadi.params import NAMES, SPEC_BY_NAME, default_parameters
+from pam_casadi.params import NAMES, SPEC_BY_NAME, ParameterSet, default_parameters
+from pam_casadi.results import JsonResult
 
+from ._typing import Columns, FloatArray, IntArray
 from .uncertainty import analyze
 
 LAW_LABELS = {"datasheet": "datasheet surface (eq. 3 on FESTO points)",
@@ -38,7 +46,7 @@ P_BANDS_KPA = [(-50, 150), (150, 300), (300, 450), (450, 700)]
 HYSTERESIS_GRID_KPA = (100, 200, 300, 400, 500, 600)
 
 
-def prepare_for_law(params, law):
+def prepare_for_law(params: ParameterSet, law: str) -> ParameterSet:
     """``params`` set up for a force-map fit of ``law``: that law selected, no force
     scale, upper limit :data:`MEASURED_F_MAX_N` (measured forces exceed 1200 N)."""
     out = params.replace(force_law_braid=float(law.startswith("braid")), force_scale=1.0,
@@ -49,7 +57,10 @@ def prepare_for_law(params, law):
     return out
 
 
-def _braid_residual(k, p, l0, f, base, branch=0.0, extra=()):
+def _braid_residual(k: FloatArray, p: FloatArray, l0: FloatArray, f: FloatArray,
+                    base: ParameterSet, branch: ArrayLike = 0.0, extra: Sequence[str] = ()
+                    ) -> tuple[Callable[[FloatArray], FloatArray],
+                               Callable[[FloatArray], FloatArray], FloatArray]:
     """Residual ``F(z) - f`` and its Jacobian over the braid parameters and ``extra``
     (scaled by their start) as two callables of ``z``; ``branch`` per point (+1 inflate,
     -1 exhaust, 0 unknown).
@@ -77,9 +88,9 @@ def _braid_residual(k, p, l0, f, base, branch=0.0, extra=()):
     mapped = one.map(len(k))
     args = [ca.DM(np.asarray(v, float)).T
             for v in (k, p, l0, np.broadcast_to(branch, np.shape(k)))]
-    cache = {}
+    cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
-    def evaluate(zv):
+    def evaluate(zv: FloatArray) -> tuple[FloatArray, FloatArray]:
         key = np.asarray(zv, float).tobytes()
         if key not in cache:
             cache.clear()
@@ -87,7 +98,13 @@ def _braid_residual(k, p, l0, f, base, branch=0.0, extra=()):
             cache[key] = (np.array(fv).ravel() - f, np.array(gv).T)
         return cache[key]
 
-    return (lambda zv: evaluate(zv)[0]), (lambda zv: evaluate(zv)[1]), scale
+    def residual(zv: FloatArray) -> FloatArray:
+        return evaluate(zv)[0]
+
+    def jacobian(zv: FloatArray) -> FloatArray:
+        return evaluate(zv)[1]
+
+    return residual, jacobian, scale
 
 
 @dataclass
@@ -108,14 +125,14 @@ class LawFit:
     """
 
     law: str
-    params: object
-    values: dict
-    uncertainty: dict = None
-    on_bound: list = field(default_factory=list)
+    params: ParameterSet
+    values: dict[str, float]
+    uncertainty: dict[str, Any] | None = None
+    on_bound: list[str] = field(default_factory=list)
     time_s: float = 0.0
 
 
-def fit_law(law, data, rows, start):
+def fit_law(law: str, data: Columns, rows: ArrayLike, start: ParameterSet) -> LawFit:
     """Fit ``law`` ("polynomial", "braid" or a structure of :data:`BRAID_STRUCTURES`) to
     the force-map rows (0-based).
 
@@ -158,13 +175,13 @@ def fit_law(law, data, rows, start):
     return LawFit(law, base.replace(**vals), vals, unc, on_bound, time.perf_counter() - t0)
 
 
-def datasheet_law():
+def datasheet_law() -> ParameterSet:
     """The datasheet surface as the model uses it (eq. 3 fitted to FESTO points, limited)."""
     return prepare_for_law(default_parameters("datasheet"), "polynomial").replace(
         F_max_n=default_parameters("datasheet")["F_max_n"])
 
 
-def predict(params, data, rows=None):
+def predict(params: ParameterSet, data: Columns, rows: ArrayLike | None = None) -> FloatArray:
     """Model force [N] at the force-map rows (all by default), as ``params`` say."""
     rows = np.arange(len(data["force_n"])) if rows is None else np.asarray(rows, int)
     if rows.size == 0:
@@ -173,29 +190,30 @@ def predict(params, data, rows=None):
                                data["rest_length_m"][rows], branch=branch_signs(data)[rows])
 
 
-def branch_signs(data):
+def branch_signs(data: Columns) -> FloatArray:
     """+1 on the inflate (loading) branch, -1 on the exhaust branch, 0 without a phase."""
     ph = _phases(data)
     return np.where(ph == "inflate", 1.0, np.where(ph == "exhaust", -1.0, 0.0))
 
 
-def _phases(data):
+def _phases(data: Columns) -> NDArray[Any]:
+    """Each point's phase (``inflate``, ``exhaust``, or empty where none is given)."""
     n = len(data["force_n"])
     return data["phase"] if "phase" in data else np.array([""] * n, dtype=object)
 
 
-def branch_rmse(data, rows, pred):
+def branch_rmse(data: Columns, rows: ArrayLike, pred: FloatArray) -> dict[str, float | None]:
     """RMSE [N] per branch (``inflate``, ``exhaust``; ``all``) over ``rows``."""
     rows = np.asarray(rows, int)
     ph, f = _phases(data)[rows], data["force_n"][rows]
-    out = {"all": rmse(pred, f)}
+    out: dict[str, float | None] = {"all": rmse(pred, f)}
     for b in ("inflate", "exhaust"):
         s = ph == b
         out[b] = rmse(pred[s], f[s]) if s.any() else None
     return out
 
 
-def holdout_groups(data, spec):
+def holdout_groups(data: Columns, spec: str | None) -> list[tuple[str, IntArray]]:
     """``(label, held-out rows)`` for a ``--holdout`` spec of a force map.
 
     ``"length"`` (default): each rest length in turn; ``"contraction"``: each
@@ -224,7 +242,8 @@ def holdout_groups(data, spec):
     return [("L0 = " + ", ".join(f"{v:g}" for v in vals) + " m", sel)]
 
 
-def hysteresis_table(data, grid_kpa=HYSTERESIS_GRID_KPA):
+def hysteresis_table(data: Columns, grid_kpa: Sequence[float] = HYSTERESIS_GRID_KPA
+                     ) -> list[dict[str, Any]]:
     """Branch difference ``F_exhaust - F_inflate`` [N] by configuration and pressure.
 
     Per (rest length, contraction) each branch's force is fitted by a cubic in pressure
@@ -236,8 +255,9 @@ def hysteresis_table(data, grid_kpa=HYSTERESIS_GRID_KPA):
     out = []
     for a, b in sorted(set(zip(data["rest_length_m"], data["contraction"]))):
         cfg = (data["rest_length_m"] == a) & (data["contraction"] == b)
-        row = {"rest_length_m": float(a), "contraction": float(b), "at_kpa": {}}
-        curves = {}
+        row: dict[str, Any] = {"rest_length_m": float(a), "contraction": float(b),
+                               "at_kpa": {}}
+        curves: dict[str, tuple[FloatArray, float, float]] = {}
         for br in ("inflate", "exhaust"):
             s = cfg & (ph == br)
             if s.sum() >= 8:
@@ -252,7 +272,8 @@ def hysteresis_table(data, grid_kpa=HYSTERESIS_GRID_KPA):
     return out
 
 
-def failure_table(data, rows, preds):
+def failure_table(data: Columns, rows: ArrayLike, preds: Mapping[str, FloatArray]
+                  ) -> dict[str, dict[str, float | None]]:
     """RMSE [N] of each law by region: pressure band, contraction band, muscle length."""
     rows = np.asarray(rows, int)
     f, p = data["force_n"][rows], data["pressure_kpa"][rows]
@@ -266,25 +287,28 @@ def failure_table(data, rows, preds):
 
 
 @dataclass
-class ForceMapResult:
+class ForceMapResult(JsonResult):
     """Outcome of :func:`refit_force_map` (``to_json`` for the parameter file)."""
 
-    fits: dict
-    folds: list
-    overall: dict
-    hysteresis: list
-    failures: dict
+    fits: dict[str, LawFit]
+    folds: list[dict[str, Any]]
+    overall: dict[str, dict[str, float | None]]
+    hysteresis: list[dict[str, Any]]
+    failures: dict[str, dict[str, float | None]]
     n_points: int
     time_s: float
     law: str
 
     @property
-    def params(self):
+    def params(self) -> ParameterSet:
+        """The parameter set of the chosen law's fit to every point."""
         return self.fits[self.law].params
 
-    def to_json(self):
-        def law_rec(lf):
-            rec = {"values": lf.values, "on_bound": lf.on_bound, "time_s": lf.time_s}
+    def to_dict(self) -> dict[str, Any]:
+        """The refit in JSON types (each law's values, bounds hit, errors; the folds)."""
+        def law_rec(lf: LawFit) -> dict[str, Any]:
+            rec: dict[str, Any] = {"values": lf.values, "on_bound": lf.on_bound,
+                                   "time_s": lf.time_s}
             if lf.uncertainty:
                 rec["std_error"] = {n: u["std_error"]
                                     for n, u in lf.uncertainty["parameters"].items()}
@@ -294,12 +318,14 @@ class ForceMapResult:
                 "holdout": self.folds, "fit_rmse": self.overall,
                 "hysteresis_n": self.hysteresis, "rmse_by_region": self.failures}
 
-    def report(self):
+    def report(self) -> str:
+        """Markdown report (:func:`format_report`)."""
         return format_report(self)
 
 
-def refit_force_map(data, start=None, holdout="length", law="braid",
-                    structures=force_laws.LAWS):
+def refit_force_map(data: Columns, start: ParameterSet | None = None,
+                    holdout: str | None = "length", law: str = "braid",
+                    structures: Sequence[str] = force_laws.LAWS) -> ForceMapResult:
     """Refit both laws to a force map, validate by held-out groups, pick ``law`` for the
     output parameter set.
 
@@ -331,7 +357,7 @@ def refit_force_map(data, start=None, holdout="length", law="braid",
         train = np.setdiff1d(np.arange(n), held)
         if train.size < 30:
             raise PamError(f"holding out {label} leaves {train.size} points to fit")
-        rec = {"held_out": label, "n_points": int(held.size),
+        rec: dict[str, Any] = {"held_out": label, "n_points": int(held.size),
                "datasheet": branch_rmse(data, held, predict(sheet, data, held))}
         for name in structures:
             lf = fit_law(name, data, train, start)
@@ -350,11 +376,17 @@ def refit_force_map(data, start=None, holdout="length", law="braid",
                           time.perf_counter() - t0, law)
 
 
-def _f(x, fmt="{:.1f}"):
+def _f(x: float | None, fmt: str = "{:.1f}") -> str:
+    """A table cell: ``-`` where there is no finite value."""
     return "-" if x is None or not np.isfinite(x) else fmt.format(x)
 
 
-def format_report(res):
+def _branches(d: Mapping[str, float | None]) -> str:
+    """A table cell of a law's inflate / exhaust RMSE."""
+    return f"{_f(d['inflate'])} / {_f(d['exhaust'])}"
+
+
+def format_report(res: ForceMapResult) -> str:
     """Markdown report of a :class:`ForceMapResult`."""
     lines = ["# pam identify --force-map", "",
              f"{res.n_points} plateaus; every law refitted in {res.time_s:.2f} s "
@@ -366,8 +398,8 @@ def format_report(res):
                   + "".join(f"{LAW_LABELS[n]} inflate / exhaust | " for n in more)
                   + "braid gain over datasheet |",
                   "| --- " * (6 + len(more)) + "|"]
+        cell = _branches
         for r in res.folds:
-            cell = lambda d: f"{_f(d['inflate'])} / {_f(d['exhaust'])}"  # noqa: E731
             g = r["ratio_braid"]
             lines.append(f"| {r['held_out']} | {r['n_points']} | {cell(r['datasheet'])} | "
                          f"{cell(r['polynomial'])} | {cell(r['braid'])} | "
@@ -411,10 +443,12 @@ def format_report(res):
     return "\n".join(lines) + "\n"
 
 
-def force_map_plot(data, params_by_law, path, title="measured vs model force"):
+def force_map_plot(data: Columns, params_by_law: Mapping[str, ParameterSet],
+                   path: Path | str, title: str = "measured vs model force") -> Any:
     """Measured vs model force against pressure, one panel per (rest length, contraction),
     both branches (filled: inflate, open: exhaust)."""
     import matplotlib.pyplot as plt
+
     from pam_casadi import plots
     cfgs = sorted(set(zip(data["rest_length_m"], data["contraction"])))
     ncol = 4
@@ -444,15 +478,18 @@ def force_map_plot(data, params_by_law, path, title="measured vs model force"):
     return plots._save(fig, path)
 
 
-def write_measured_law(path, data_path=None):
+def write_measured_law(path: Path | str, data_path: Path | str | None = None
+                       ) -> dict[str, Any]:
     """Fit the braid law to a force map (default the built-in ``data/festo20_plateaus.csv``)
     and write the record that the ``measured`` preset reads (``data/force_law_measured.json``)."""
     import json
+
     from pam_casadi.data import load_force_map
     from pam_casadi.paths import data_file
     src = data_path or data_file("festo20_plateaus.csv")
     data = load_force_map(src)
     lf = fit_law("braid", data, np.arange(len(data["force_n"])), default_parameters("datasheet"))
+    assert lf.uncertainty is not None  # a braid-law fit has its uncertainty analysis
     rec = {"source": "data/festo20_plateaus.csv (tests 4 and 8 of every configuration)"
            if data_path is None else str(src),
            "values": {**lf.values, "F_max_n": MEASURED_F_MAX_N},

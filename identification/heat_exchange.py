@@ -25,8 +25,14 @@ each series' initial air temperature (a nuisance: the air is still warm from the
 before). Volume law: the reference cubic scaled by the rest length, plus the dead volume
 (the law :mod:`identification.pulses` chooses).
 """
+from __future__ import annotations
+
+import logging
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -37,9 +43,13 @@ from pam_casadi.errors import DataError, PamError
 from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
 from pam_casadi.metrics import rmse
 from pam_casadi.muscle import closed_hold, pressure_rate, thermal_rates
-from pam_casadi.params import NAMES, default_parameters, symbols
+from pam_casadi.params import NAMES, ParameterSet, default_parameters, symbols
 from pam_casadi.simulate import rk4
+
+from ._typing import FloatArray, IntArray
 from .pulses import RIG_SENSOR_OFFSET_KPA, volume_coefficients
+
+_log = logging.getLogger(__name__)
 
 #: from an inlet command to the valve opening [s] (source README: rises start ~15 ms after)
 OPEN_DELAY_S = 0.015
@@ -59,14 +69,14 @@ FREE = {"C_m3_per_s_pa": (1e-9, (1e-12, 1e-7)), "p_supply_pa": (7e5, (2e5, 1.2e6
 TEMP0 = (0.01, (-0.2, 0.5))
 
 
-def _step_functions(thermal):
+def _step_functions(thermal: bool) -> tuple[Any, Any, Any]:
     """SX ``hold(x, k, h, p)`` (one RK4 step, valve closed) and ``pulse(x, k, t, p)``
     (valve open for ``t``), with x = [P] or [P, T/T_w - 1]."""
     p, prm = symbols()
     x = ca.SX.sym("x", 2 if thermal else 1)
     k, h, t = ca.SX.sym("k"), ca.SX.sym("h"), ca.SX.sym("t")
 
-    def rate(xx, w_fill):
+    def rate(xx: Any, w_fill: float) -> Any:
         if thermal:
             flows = muscle_flows(xx[0], xx[1], w_fill, 0.0, prm, prm["p_supply_pa"])
             return ca.vertcat(*thermal_rates(xx[0], xx[1], k, 0.0, flows, prm))
@@ -79,10 +89,11 @@ def _step_functions(thermal):
     return hold, pulse, read
 
 
-_FUNCTIONS = {}
+_FUNCTIONS: dict[bool, tuple[Any, Any, Any]] = {}
 
 
-def step_functions(thermal):
+def step_functions(thermal: bool) -> tuple[Any, Any, Any]:
+    """:func:`_step_functions`, built once per variant."""
     if thermal not in _FUNCTIONS:
         _FUNCTIONS[thermal] = _step_functions(thermal)
     return _FUNCTIONS[thermal]
@@ -94,18 +105,20 @@ class Series:
 
     rest_length_m: float
     contraction: float
-    test: object
+    test: float
     start: int            # row of the initial reading
-    commands: list        # (time [s], pulse [s], row read just before) after the start
-    fit_rows: np.ndarray  # rows whose readings are fitted, in time order
+    #: (time [s], pulse [s], row read just before) after the start
+    commands: list[tuple[float, float, int]]
+    fit_rows: IntArray    # rows whose readings are fitted, in time order
 
     @property
-    def label(self):
+    def label(self) -> str:
+        """The series' name: rest length, contraction and test number."""
         return f"L0 {100 * self.rest_length_m:.1f} cm, k {100 * self.contraction:.1f} %, " \
                f"test {self.test:g}"
 
 
-def prepare(data, path=None):
+def prepare(data: Mapping[str, Any], path: Path | str | None = None) -> list[Series]:
     """The series of :func:`pam_casadi.data.load_pressure_series` data that can be fitted
     (``path`` names the file in the error raised when none can)."""
     out = []
@@ -164,26 +177,28 @@ class SeriesPlan:
         ``kmax x n``: the fitted row an event reads, -1 for none.
     """
 
-    anchor: np.ndarray
-    p_read_kpa: np.ndarray
-    dt_anchor: np.ndarray
-    dt_pre: np.ndarray
-    width_s: np.ndarray
-    dts: np.ndarray
-    read: np.ndarray
+    anchor: FloatArray
+    p_read_kpa: FloatArray
+    dt_anchor: FloatArray
+    dt_pre: FloatArray
+    width_s: FloatArray
+    dts: FloatArray
+    read: IntArray
 
     @property
-    def kmax(self):
+    def kmax(self) -> int:
+        """Most events of a plateau (the rows of :attr:`dts`)."""
         return self.dts.shape[0]
 
 
-def plan_series(s: Series, data: dict) -> SeriesPlan:
+def plan_series(s: Series, data: Mapping[str, Any]) -> SeriesPlan:
     """The plateaus of series ``s``: what :func:`heat_exchange.simulate_series` does
     reading by reading (each pulse started from the plateau just read, the air's
     temperature carried on), grouped per inlet command."""
     t, reading = data["t_s"], data["pressure_kpa"]
     max_gap = HOLD_SUBSTEPS * HOLD_STEP_S
-    cols, now = [], float(t[s.start])
+    cols: list[tuple[float, float, float, float, float, list[float], list[int]]] = []
+    now = float(t[s.start])
     plateau = plateau_of_rows(s, t)
     for ci, (tc, width, before) in enumerate(s.commands):
         rows = s.fit_rows[plateau == ci]
@@ -209,16 +224,16 @@ def plan_series(s: Series, data: dict) -> SeriesPlan:
             now = float(t[r])
         cols.append((anchor, p_read, dt_anchor, dt_pre, width, dts, read))
     kmax = max(1, max(len(c[5]) for c in cols))
-    dts = np.zeros((kmax, len(cols)))
-    read = -np.ones((kmax, len(cols)), int)
+    holds = np.zeros((kmax, len(cols)))
+    reads = -np.ones((kmax, len(cols)), int)
     for j, c in enumerate(cols):
-        dts[:len(c[5]), j] = c[5]
-        read[:len(c[6]), j] = c[6]
+        holds[:len(c[5]), j] = c[5]
+        reads[:len(c[6]), j] = c[6]
     a = np.array([c[:5] for c in cols], float).T
-    return SeriesPlan(a[0], a[1], a[2], a[3], a[4], dts, read)
+    return SeriesPlan(a[0], a[1], a[2], a[3], a[4], holds, reads)
 
 
-_PLATEAU_FUNCTIONS = {}
+_PLATEAU_FUNCTIONS: dict[tuple[bool, int, bool, int], Any] = {}
 
 
 def plateau_function(thermal: bool, kmax: int, exact_hold: bool = False,
@@ -243,7 +258,7 @@ def plateau_function(thermal: bool, kmax: int, exact_hold: bool = False,
                                "width"))
     dts = ca.SX.sym("dts", kmax)
 
-    def hold_for(xx, dt, n):
+    def hold_for(xx: Any, dt: Any, n: int) -> Any:
         if exact_hold:
             if not thermal:
                 return xx
@@ -270,8 +285,9 @@ def plateau_function(thermal: bool, kmax: int, exact_hold: bool = False,
     return f
 
 
-def simulate_plan(plan: SeriesPlan, s: Series, data: dict, thermal: bool, pvec, t_lost,
-                  temp0, exact_hold: bool = False, n_sub: int = HOLD_SUBSTEPS):
+def simulate_plan(plan: SeriesPlan, s: Series, data: Mapping[str, Any], thermal: bool,
+                  pvec: Any, t_lost: Any, temp0: Any, exact_hold: bool = False,
+                  n_sub: int = HOLD_SUBSTEPS) -> Any:
     """Readings [kPa] of series ``s`` at its fitted rows, in their order: the plateaus of
     ``plan`` chained (MX where any argument is MX, else numeric); ``exact_hold`` and
     ``n_sub`` as :func:`plateau_function` (exact holds only where the parameter vector has
@@ -298,13 +314,14 @@ def simulate_plan(plan: SeriesPlan, s: Series, data: dict, thermal: bool, pvec, 
     return y_flat[pick] if symbolic else np.array(y_flat, float).ravel()[pick]
 
 
-def plateau_of_rows(series: Series, t_s: np.ndarray) -> np.ndarray:
+def plateau_of_rows(series: Series, t_s: FloatArray) -> IntArray:
     """Index of the inlet command each fitted reading of ``series`` follows (its plateau)."""
     ct = np.array([c[0] for c in series.commands])
     return np.searchsorted(ct, t_s[series.fit_rows], side="right") - 1
 
 
-def simulate_series(s, data, thermal, pvec, t_lost, temp0):
+def simulate_series(s: Series, data: Mapping[str, Any], thermal: bool, pvec: Any,
+                    t_lost: Any, temp0: Any) -> Any:
     """Readings [kPa] of series ``s`` at its fitted rows ``s.fit_rows``, simulated pulse by
     pulse with the full parameter vector ``pvec``, lost opening ``t_lost`` [s] and initial
     relative air temperature ``temp0`` (MX or numeric, as the arguments): before each
@@ -315,7 +332,7 @@ def simulate_series(s, data, thermal, pvec, t_lost, temp0):
                          exact_hold=True)
 
 
-def rig_base(start):
+def rig_base(start: ParameterSet) -> ParameterSet:
     """``start`` as the isometric rig's: its pressure reading at atmosphere as the sensor
     offset, no dead volume, leak or flow scale, isothermal air."""
     return start.replace(p1_sensor_offset_pa=RIG_SENSOR_OFFSET_KPA * 1e3, dead_volume_m3=0.0,
@@ -327,15 +344,18 @@ class SeriesFit:
     """One model fitted to series: values (SI), standard errors, bounds hit, RMSE [kPa]."""
 
     model: str
-    values: dict
-    std_error: dict
-    temp0: dict
-    on_bound: list
+    values: dict[str, float]
+    std_error: dict[str, float]
+    temp0: dict[str, float]
+    on_bound: list[str]
     rmse_kpa: float
     time_s: float
 
 
-def _residual_functions(series, data, thermal, base, free, fixed=None):
+def _residual_functions(series: Sequence[Series], data: Mapping[str, Any], thermal: bool,
+                        base: ParameterSet, free: Sequence[str],
+                        fixed: Mapping[str, float] | None = None
+                        ) -> tuple[Callable[[Any], FloatArray], Callable[[Any], FloatArray]]:
     """Numeric ``q -> readings - measured`` over ``series`` and its Jacobian, with ``q`` =
     the scaled ``free`` constants, then (thermal) one scaled initial temperature per
     series; values in ``fixed`` (SI) replace free constants that are not in ``free``. One
@@ -344,7 +364,7 @@ def _residual_functions(series, data, thermal, base, free, fixed=None):
     names = [n for n in free if n != "t_lost_s"]
     n_shared = len(free)
     scale = {n: FREE[n][0] for n in free}
-    parts = []
+    parts: list[tuple[Any, Any, list[int]]] = []
     for j, s in enumerate(series):
         zj = ca.MX.sym("z", n_shared + (1 if thermal else 0))
         pv = base.replace(**{n: v for n, v in (fixed or {}).items() if n != "t_lost_s"}).vector()
@@ -366,11 +386,11 @@ def _residual_functions(series, data, thermal, base, free, fixed=None):
                       ca.Function("J", [zj], [ca.densify(ca.jacobian(r, zj))]), cols))
     n_q = n_shared + (len(series) if thermal else 0)
 
-    def rf(q):
+    def rf(q: Any) -> FloatArray:
         q = np.asarray(q, float)
         return np.concatenate([np.array(f(q[c])).ravel() for f, _, c in parts])
 
-    def jf(q):
+    def jf(q: Any) -> FloatArray:
         q = np.asarray(q, float)
         blocks = []
         for _, g, c in parts:
@@ -382,7 +402,9 @@ def _residual_functions(series, data, thermal, base, free, fixed=None):
     return rf, jf
 
 
-def fit_series(data, series, model="thermal", start=None, fixed=None):
+def fit_series(data: Mapping[str, Any], series: Sequence[Series], model: str = "thermal",
+               start: ParameterSet | None = None, fixed: Mapping[str, float] | None = None
+               ) -> SeriesFit:
     """Fit ``model`` (:data:`MODELS`) to ``series``; with ``fixed`` (rig constants, SI)
     only the series' initial temperatures are fitted (a held-out prediction)."""
     if model not in MODELS:
@@ -415,15 +437,18 @@ def fit_series(data, series, model="thermal", start=None, fixed=None):
         se_all = np.full(len(sol.x), np.nan)
     values = dict(fixed or {})
     values.update({n: float(v * FREE[n][0]) for n, v in zip(free, sol.x)})
-    on_bound = [n for n, v, a, b in zip(free, sol.x, lo, hi) if min(v - a, b - v) < 1e-4 * (b - a)]
+    on_bound = [n for n, v, a, b in zip(free, sol.x, lo, hi)
+                if min(v - a, b - v) < 1e-4 * (b - a)]
     temps = {s.label: float(v * TEMP0[0]) for s, v in zip(series, sol.x[len(free):])}
     return SeriesFit(model, values, {n: float(e) for n, e in zip(free, se_all)}, temps,
                      on_bound, float(np.sqrt(np.mean(sol.fun ** 2))), time.perf_counter() - t0)
 
 
-def refit_series(data, start=None, echo=None):
+def refit_series(data: Mapping[str, Any], start: ParameterSet | None = None
+                 ) -> dict[str, Any]:
     """Both models on every series, and each rest length held out in turn (fitted on the
-    others, predicted with only its series' initial temperatures fitted).
+    others, predicted with only its series' initial temperatures fitted); each fit's RMSE
+    is logged.
 
     Returns
     -------
@@ -437,13 +462,14 @@ def refit_series(data, start=None, echo=None):
     t0 = time.perf_counter()
     series = prepare(data)
     lengths = sorted({s.rest_length_m for s in series})
-    fits, held = {}, {}
+    fits: dict[str, SeriesFit] = {}
+    held: dict[str, dict[str, Any]] = {}
     for model in MODELS:
         fits[model] = fit_series(data, series, model, start)
-        if echo:
-            echo(f"  {model}: all {len(series)} series, RMSE {fits[model].rmse_kpa:.2f} kPa "
-                 f"({fits[model].time_s:.1f} s)")
-        folds, sq, n = [], 0.0, 0
+        _log.info(f"  {model}: all {len(series)} series, RMSE {fits[model].rmse_kpa:.2f} kPa "
+                  f"({fits[model].time_s:.1f} s)")
+        folds: list[dict[str, Any]] = []
+        sq, n = 0.0, 0
         for l0 in lengths:
             train = [s for s in series if s.rest_length_m != l0]
             test = [s for s in series if s.rest_length_m == l0]
@@ -455,8 +481,7 @@ def refit_series(data, start=None, echo=None):
                           "plateau_fall": drop_scores(data, test, p, start)})
             sq += p.rmse_kpa ** 2 * m
             n += m
-            if echo:
-                echo(f"  {model}: L0 = {l0:g} m held out, RMSE {p.rmse_kpa:.2f} kPa")
+            _log.info(f"  {model}: L0 = {l0:g} m held out, RMSE {p.rmse_kpa:.2f} kPa")
         falls = [fo["plateau_fall"] for fo in folds]
         held[model] = {"folds": folds, "pooled": float(np.sqrt(sq / n)),
                        "plateau_fall_rmse_kpa": float(np.sqrt(
@@ -469,7 +494,8 @@ def refit_series(data, start=None, echo=None):
             "time_s": time.perf_counter() - t0}
 
 
-def predicted_readings(data, series, fit, start=None):
+def predicted_readings(data: Mapping[str, Any], series: Sequence[Series], fit: SeriesFit,
+                       start: ParameterSet | None = None) -> dict[str, FloatArray]:
     """Model readings [kPa] at each series' fitted rows, from a :class:`SeriesFit`."""
     thermal = fit.model == "thermal"
     base = rig_base(start or default_parameters("datasheet"))
@@ -485,7 +511,8 @@ def predicted_readings(data, series, fit, start=None):
     return out
 
 
-def plateau_drops(data, series, predicted):
+def plateau_drops(data: Mapping[str, Any], series: Sequence[Series],
+                  predicted: Mapping[str, FloatArray]) -> tuple[FloatArray, FloatArray]:
     """Per plateau (the fitted readings after one command): the fall from its first two
     readings to its last two, measured and predicted [kPa] (``predicted``: label ->
     readings, :func:`predicted_readings`)."""
@@ -502,7 +529,8 @@ def plateau_drops(data, series, predicted):
     return np.array(meas), np.array(pred)
 
 
-def drop_scores(data, series, fit, start=None):
+def drop_scores(data: Mapping[str, Any], series: Sequence[Series], fit: SeriesFit,
+                start: ParameterSet | None = None) -> dict[str, Any]:
     """How well a fit predicts the plateaus' fall: mean measured and predicted fall, RMSE
     of the difference [kPa], correlation (0 for a model that predicts no fall)."""
     meas, pred = plateau_drops(data, series, predicted_readings(data, series, fit, start))
@@ -512,7 +540,7 @@ def drop_scores(data, series, fit, start=None):
             "correlation": corr}
 
 
-def format_report(res):
+def format_report(res: Mapping[str, Any]) -> str:
     """Markdown report of :func:`refit_series` (with ``drops`` from :func:`drop_scores`)."""
     lines = ["# pam identify --series: the air's heat exchange", "",
              f"{res['n_series']} series, {res['n_readings']} readings fitted (from "
@@ -536,7 +564,8 @@ def format_report(res):
         se = f.std_error.get(n)
         lines.append(f"| {n} | {v:.5g} | {'-' if se is None else f'{se:.3g}'} |")
     bad = sorted({b for m in MODELS for b in res["fits"][m].on_bound}
-                 | {b for m in MODELS for fo in res["held_out"][m]["folds"] for b in fo["on_bound"]})
+                 | {b for m in MODELS for fo in res["held_out"][m]["folds"]
+                    for b in fo["on_bound"]})
     if bad:
         lines.append(f"\n**Structure failure**: {', '.join(bad)} on a bound.")
     lines += ["", "The heat-exchange time constant is this rig's muscles' (20 mm FESTO, "
@@ -544,9 +573,12 @@ def format_report(res):
     return "\n".join(lines) + "\n"
 
 
-def series_plot(data, series, fits, path, n_plateaus=8, start=None):
+def series_plot(data: Mapping[str, Any], series: Sequence[Series],
+                fits: Mapping[str, SeriesFit], path: Path | str, n_plateaus: int = 8,
+                start: ParameterSet | None = None) -> Any:
     """Readings and both models over the first ``n_plateaus`` plateaus of one series."""
     import matplotlib.pyplot as plt
+
     from pam_casadi import plots
     s = max(series, key=lambda q: q.rest_length_m)
     fig, ax = plt.subplots(figsize=(9, 3.8))

@@ -9,22 +9,34 @@ solves ``min 1/2 |r|^2`` subject to ``x_end(interval j) = s_(j+1)`` with the Gau
 Hessian ``J^T J`` passed as ``hess_lag`` (constraint curvature ignored). Steady-state
 residuals, if any, enter the same objective.
 """
+from __future__ import annotations
+
+import logging
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from pam_casadi.errors import SolverError
+from pam_casadi.experiment import Experiment
 from pam_casadi.measurement import state_from_readings
+from pam_casadi.params import ParameterSet
 from pam_casadi.simulate import trace_function
 
+from ._typing import Dataset, FloatArray
 from .datasets import TRACE_SIGNALS, SteadyData, TraceData
 from .problem import FreeParameters
+
+_log = logging.getLogger(__name__)
 
 STATE_SCALE = np.array([np.radians(1.0), 1.0, 1e4, 1e4])  # theta, omega, p1, p2
 
 
-def _node_indices(t, interval):
+def _node_indices(t: FloatArray, interval: float) -> list[int]:
+    """Sample indices of the shooting nodes, about ``interval`` apart, the last sample
+    last."""
     dt = np.median(np.diff(t)) if len(t) > 1 else interval
     k = max(1, int(round(interval / dt)))
     idx = list(range(0, len(t) - 1, k))
@@ -34,11 +46,15 @@ def _node_indices(t, interval):
 class _Nodes:
     """The unknowns, starts, bounds, residuals and continuity constraints, by node."""
 
-    def __init__(self, w, w0, lbw, ubw):
+    def __init__(self, w: list[Any], w0: list[FloatArray], lbw: list[FloatArray],
+                 ubw: list[FloatArray]) -> None:
         self.w, self.w0, self.lbw, self.ubw = w, w0, lbw, ubw
-        self.res, self.cons, self.n_nodes = [], [], 0
+        self.res: list[Any] = []
+        self.cons: list[Any] = []
+        self.n_nodes = 0
 
-    def _node(self, name, guess):
+    def _node(self, name: str, guess: FloatArray) -> Any:
+        """A new node state (MX, scaled), started at ``guess`` and unbounded."""
         s = ca.MX.sym(name, 4)
         self.w.append(s)
         self.w0.append(guess / STATE_SCALE)
@@ -47,7 +63,8 @@ class _Nodes:
         self.n_nodes += 1
         return s
 
-    def add_experiment(self, ds, e, p, nominal, interval):
+    def add_experiment(self, ds: TraceData, e: Experiment, p: Any, nominal: ParameterSet,
+                       interval: float) -> None:
         """Nodes of one experiment, started from its readings through the sensor edge."""
         nodes = _node_indices(e.t_s, interval)
         theta_deg = e.signal("theta_deg")
@@ -77,8 +94,12 @@ class _Nodes:
             s_prev = xs[:, -1] / ca.DM(STATE_SCALE)
 
 
-def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, progress=print):
+def multiple_shooting_fit(datasets: Sequence[Dataset], nominal: ParameterSet,
+                          free: Sequence[str], interval: float = 0.1, max_iter: int = 100,
+                          log_level: int = logging.INFO) -> tuple[FloatArray, dict[str, Any]]:
     """Fit by multiple shooting; returns (scaled z at the optimum, stats dict).
+
+    Its problem size and IPOPT's outcome are logged at ``log_level``.
 
     Raises
     ------
@@ -111,9 +132,8 @@ def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, p
                        {"hess_lag": hess, "print_time": False,
                         "ipopt": {"print_level": 0, "max_iter": max_iter, "tol": 1e-9,
                                   "sb": "yes"}})
-    if progress:
-        progress(f"  multiple shooting: {len(problem.names)} parameters, {n_nodes} nodes, "
-                 f"{g.shape[0]} continuity constraints, IPOPT with Gauss-Newton Hessian")
+    _log.log(log_level, f"  multiple shooting: {len(problem.names)} parameters, {n_nodes} nodes, "
+             f"{g.shape[0]} continuity constraints, IPOPT with Gauss-Newton Hessian")
     sol = solver(x0=np.concatenate(w0), lbx=np.concatenate(lbw), ubx=np.concatenate(ubw),
                  lbg=0, ubg=0)
     st = solver.stats()
@@ -125,7 +145,6 @@ def multiple_shooting_fit(datasets, nominal, free, interval=0.1, max_iter=100, p
     stats = {"method": "multiple shooting", "status": st["return_status"],
              "iterations": st["iter_count"], "nodes": n_nodes, "interval_s": interval,
              "cost": float(2 * sol["f"]), "time_s": time.perf_counter() - t0}
-    if progress:
-        progress(f"  IPOPT: {st['return_status']} in {st['iter_count']} iterations, cost "
-                 f"{stats['cost']:.6g}, {stats['time_s']:.2f} s")
+    _log.log(log_level, f"  IPOPT: {st['return_status']} in {st['iter_count']} iterations, cost "
+             f"{stats['cost']:.6g}, {stats['time_s']:.2f} s")
     return zf, stats

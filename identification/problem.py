@@ -1,12 +1,18 @@
 """Which parameters a fit frees, their scaling and bounds: z (scaled) <-> full vector p."""
-from dataclasses import dataclass
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from pam_casadi.errors import PamError
 from pam_casadi.force import COEFFICIENT_NAMES
-from pam_casadi.params import NAMES, SPEC_BY_NAME
+from pam_casadi.params import NAMES, SPEC_BY_NAME, ParameterSet
+
+from ._typing import FloatArray
 
 #: The default free set: the issue's "R, k0, the force polynomial (low-dimensional
 #: correction), and the effective quantities the data need".
@@ -15,7 +21,8 @@ DEFAULT_FREE = ["R_m2s", "k0", "force_scale", "force_scale_per_mpa", "C_m3_per_s
 FORCE_CORRECTION = ["force_scale", "force_scale_per_mpa"]
 
 
-def resolve_free(names=None, force_poly="correction"):
+def resolve_free(names: Sequence[str] | None = None, force_poly: str = "correction"
+                 ) -> list[str]:
     """The free parameter names.
 
     Parameters
@@ -52,12 +59,19 @@ class FreeParameters:
     ``p = p_nominal`` with ``p[free_i] = scale_i * z_i``; ``z`` is of order one.
     """
 
-    names: list
-    nominal: object  # ParameterSet
+    names: list[str]
+    nominal: ParameterSet
     #: optional name -> typical magnitude, instead of the nominal value's
-    scales: dict = None
+    scales: Mapping[str, float] | None = None
+    #: positions of the free parameters in the full vector
+    index: list[int] = field(init=False)
+    #: each free parameter's scale (``p = scale * z``)
+    scale: FloatArray = field(init=False)
+    #: bounds of ``z``
+    lower: FloatArray = field(init=False)
+    upper: FloatArray = field(init=False)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.index = [NAMES.index(n) for n in self.names]
         sc = self.scales or {}
         self.scale = np.array([sc.get(n) or self.nominal.scale_of(n) for n in self.names])
@@ -65,10 +79,11 @@ class FreeParameters:
         hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in self.names])
         self.lower, self.upper = lo / self.scale, hi / self.scale
 
-    def z_of(self, params):
+    def z_of(self, params: ParameterSet) -> FloatArray:
+        """The scaled free values of ``params``."""
         return np.array([params[n] for n in self.names]) / self.scale
 
-    def affine(self):
+    def affine(self) -> tuple[FloatArray, FloatArray]:
         """``(fixed, sel)``: the full vector is ``fixed + sel @ z`` (numeric arrays).
 
         ``fixed`` is the nominal vector with the free entries zeroed, ``sel`` (parameters x
@@ -82,7 +97,7 @@ class FreeParameters:
             keep[i] = 0.0
         return keep * self.nominal.vector(), sel
 
-    def full_vector(self, z):
+    def full_vector(self, z: Any) -> Any:
         """MX or numeric full parameter vector for scaled ``z``."""
         if isinstance(z, (ca.MX, ca.SX)):
             fixed, sel = self.affine()
@@ -91,5 +106,6 @@ class FreeParameters:
         p[self.index] = np.asarray(z) * self.scale
         return p
 
-    def params_of(self, z):
+    def params_of(self, z: Any) -> ParameterSet:
+        """The nominal set with the free parameters at scaled ``z``."""
         return self.nominal.replace(**dict(zip(self.names, np.asarray(z) * self.scale)))

@@ -19,21 +19,30 @@ atmosphere (the README's ADC 35): that offset is the sensor edge's
 ``p1_sensor_offset_pa`` and is taken off every reading. Pulses that did not open the valve
 (rise below 0.5 kPa far below supply, as the README warns) are left out and counted.
 """
+from __future__ import annotations
+
 import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import least_squares
 
 from pam_casadi.actuator import muscle_inflow
 from pam_casadi.errors import PamError
+from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
 from pam_casadi.metrics import rmse
 from pam_casadi.muscle import pressure_rate
-from pam_casadi.measurement import pressure_from_reading_pa, pressure_reading_kpa
-from pam_casadi.params import NAMES, default_parameters, symbols
+from pam_casadi.params import NAMES, ParameterSet, default_parameters, symbols
+from pam_casadi.results import JsonResult
 from pam_casadi.simulate import rk4
 from pam_casadi.volume import D0_M, REFERENCE_COEFFICIENTS_M3, VolumeGeometry
+
+from ._typing import FloatArray, IntArray
 
 #: the rig's pressure reading at atmospheric pressure [kPa] (data README, ADC 35)
 RIG_SENSOR_OFFSET_KPA = 8.2
@@ -49,7 +58,7 @@ RIG_FREE = {"C_m3_per_s_pa": (1e-9, (1e-12, 1e-7)), "p_supply_pa": (7e5, (2e5, 1
 FLOW_FORMS = ("iso6358-1", "iso6358-2")
 
 
-def volume_coefficients(law, l0_m, alpha0_rad):
+def volume_coefficients(law: str, l0_m: float, alpha0_rad: float) -> Any:
     """``[a, b, c, d]`` of eq. (9) [m3] for a muscle of rest length ``l0_m``.
 
     ``geometric``: the ideal braided cylinder (:class:`pam_casadi.volume.VolumeGeometry`);
@@ -62,48 +71,51 @@ def volume_coefficients(law, l0_m, alpha0_rad):
     raise PamError(f"unknown volume law {law!r}; use one of {list(VOLUME_LAWS)}")
 
 
-def _pulse_function():
+def _pulse_function() -> Any:
     """CasADi ``(p_before_read_kpa, k, t_open_s, p) -> p_after_read_kpa``."""
     p, prm = symbols()
     pb, k, t = ca.SX.sym("pb"), ca.SX.sym("k"), ca.SX.sym("t")
     x = pressure_from_reading_pa(pb, prm, 1)  # the rig's one inlet sensor, the sensor edge
     h = ca.fmax(t, 0) / RK4_STEPS
 
-    def f(pa):
+    def f(pa: Any) -> Any:
         return pressure_rate(pa, k, 0.0, muscle_inflow(pa, 1.0, 0.0, prm), prm)
     x = rk4(f, x, h, RK4_STEPS)
     return ca.Function("pam_pulse", [pb, k, t, p], [pressure_reading_kpa(x, prm, 1)])
 
 
-_PULSE = []
+_PULSE: list[Any] = []
 
 
-def pulse_function():
+def pulse_function() -> Any:
     """The cached :func:`_pulse_function`."""
     if not _PULSE:
         _PULSE.append(_pulse_function())
     return _PULSE[0]
 
 
-_PULSE_DERIVATIVES = {}
+_PULSE_DERIVATIVES: dict[tuple[str, ...], Any] = {}
 
 
-def pulse_derivative_function(free):
+def pulse_derivative_function(free: Sequence[str]) -> Any:
     """CasADi ``(p_before_read_kpa, k, t_open_s, p) -> (p_after_read_kpa, d/d[free..., t])``:
     the pulse of :func:`pulse_function` and its derivatives by the parameter-vector entries
     ``free`` and by the opening, as one SX function (one evaluation per iterate of a fit)."""
-    free = tuple(free)
-    if free not in _PULSE_DERIVATIVES:
+    names = tuple(free)
+    if names not in _PULSE_DERIVATIVES:
         p, _ = symbols()
         pb, k, t = ca.SX.sym("pb"), ca.SX.sym("k"), ca.SX.sym("t")
         y = pulse_function()(pb, k, t, p)
-        by = ca.vertcat(*[p[NAMES.index(n)] for n in free], t)
-        _PULSE_DERIVATIVES[free] = ca.Function("pam_pulse_derivatives", [pb, k, t, p],
-                                               [y, ca.jacobian(y, by)])
-    return _PULSE_DERIVATIVES[free]
+        by = ca.vertcat(*[p[NAMES.index(n)] for n in names], t)
+        _PULSE_DERIVATIVES[names] = ca.Function("pam_pulse_derivatives", [pb, k, t, p],
+                                                [y, ca.jacobian(y, by)])
+    return _PULSE_DERIVATIVES[names]
 
 
-def _residual_and_jacobian(free, scale, pm, data, rows):
+def _residual_and_jacobian(free: list[str], scale: FloatArray, pm: FloatArray,
+                           data: Mapping[str, Any], rows: IntArray
+                           ) -> tuple[Callable[[FloatArray], FloatArray],
+                                      Callable[[FloatArray], FloatArray]]:
     """Residual ``z -> p_after model - measured`` [kPa] of the scaled rig constants ``z``
     (``free`` times ``scale``; ``t_lost_s`` shortens every opening) and its Jacobian, both
     from one mapped evaluation per iterate (``least_squares`` asks for the Jacobian at the
@@ -118,9 +130,9 @@ def _residual_and_jacobian(free, scale, pm, data, rows):
     t_nominal = data["pulse_ms"][rows] / 1e3
     measured = data["p_after_kpa"][rows]
     pm = pm.copy()
-    cache = {}
+    cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
-    def evaluate(z):
+    def evaluate(z: FloatArray) -> tuple[FloatArray, FloatArray]:
         key = np.asarray(z, float).tobytes()
         if key not in cache:
             cache.clear()
@@ -133,7 +145,13 @@ def _residual_and_jacobian(free, scale, pm, data, rows):
             cache[key] = (np.array(y).ravel() - measured, jac)
         return cache[key]
 
-    return (lambda z: evaluate(z)[0]), (lambda z: evaluate(z)[1])
+    def residual(z: FloatArray) -> FloatArray:
+        return evaluate(z)[0]
+
+    def jacobian(z: FloatArray) -> FloatArray:
+        return evaluate(z)[1]
+
+    return residual, jacobian
 
 
 #: below this reading [kPa] the rubber is not yet expanded onto the braid and no
@@ -141,7 +159,8 @@ def _residual_and_jacobian(free, scale, pm, data, rows):
 MIN_P_BEFORE_KPA = 100.0
 
 
-def usable_rows(data, min_rise_kpa=0.5, margin_kpa=100.0, min_p_before_kpa=MIN_P_BEFORE_KPA):
+def usable_rows(data: Mapping[str, Any], min_rise_kpa: float = 0.5, margin_kpa: float = 100.0,
+                min_p_before_kpa: float = MIN_P_BEFORE_KPA) -> IntArray:
     """Rows to fit: pulses from at least ``min_p_before_kpa``, except those that did not
     open the valve (rise below ``min_rise_kpa`` while more than ``margin_kpa`` below the
     highest plateau)."""
@@ -153,7 +172,7 @@ def usable_rows(data, min_rise_kpa=0.5, margin_kpa=100.0, min_p_before_kpa=MIN_P
 
 
 @dataclass
-class PulseModel:
+class PulseModel(JsonResult):
     """The rig: a parameter set plus the volume law and the lost opening.
 
     Attributes
@@ -168,24 +187,26 @@ class PulseModel:
         One of :data:`FLOW_FORMS` (the subsonic index itself is in ``params``).
     """
 
-    params: object
+    params: ParameterSet
     volume_law: str
     t_lost_s: float
     alpha0_rad: float
     flow_form: str = "iso6358-1"
 
-    def to_json(self):
+    def to_dict(self) -> dict[str, Any]:
+        """The rig model's settings beyond its parameter set (JSON types)."""
         return {"volume_law": self.volume_law, "t_lost_s": self.t_lost_s,
                 "alpha0_rad": self.alpha0_rad, "flow_form": self.flow_form}
 
-    def predict(self, data, rows=None):
+    def predict(self, data: Mapping[str, Any], rows: ArrayLike | None = None) -> FloatArray:
         """Predicted ``p_after_kpa`` (readings) at the rows (all by default)."""
         rows = np.arange(len(data["p_before_kpa"])) if rows is None else np.asarray(rows, int)
         return _predict(self.params.vector(), self.volume_law, self.t_lost_s,
                         self.alpha0_rad, data, rows)
 
 
-def _row_vectors(pv, law, alpha0, data, rows):
+def _row_vectors(pv: ArrayLike, law: str, alpha0: float, data: Mapping[str, Any],
+                 rows: IntArray) -> FloatArray:
     """Parameter vector per row: the volume law's coefficients for the row's rest length."""
     pm = np.repeat(np.asarray(pv, float)[:, None], len(rows), axis=1)
     idx = [NAMES.index(n) for n in _VOLUME_NAMES]
@@ -194,7 +215,9 @@ def _row_vectors(pv, law, alpha0, data, rows):
     return pm
 
 
-def _predict(pv, law, t_lost, alpha0, data, rows):
+def _predict(pv: ArrayLike, law: str, t_lost: float, alpha0: float, data: Mapping[str, Any],
+             rows: IntArray) -> FloatArray:
+    """Predicted readings after the pulses of ``rows``, with the parameter vector ``pv``."""
     if len(rows) == 0:
         return np.zeros(0)
     f = pulse_function().map(len(rows))
@@ -209,14 +232,15 @@ class PulseFit:
     """One volume law fitted to pulses: the model, the values, bounds hit, RMSE of rise."""
 
     model: PulseModel
-    values: dict
-    std_error: dict
-    on_bound: list
+    values: dict[str, float]
+    std_error: dict[str, float | None]
+    on_bound: list[str]
     rmse_kpa: float
     time_s: float
 
 
-def fit_pulses(data, rows, law="geometric+dead", start=None, flow_form="iso6358-1"):
+def fit_pulses(data: Mapping[str, Any], rows: ArrayLike, law: str = "geometric+dead",
+               start: ParameterSet | None = None, flow_form: str = "iso6358-1") -> PulseFit:
     """Fit C, the supply pressure, ``t_lost`` (and the dead volume for ``+dead`` laws; the
     subsonic index m for the ``iso6358-2`` flow form) to the measured ``p_after_kpa`` of
     ``rows`` (0-based)."""
@@ -248,6 +272,7 @@ def fit_pulses(data, rows, law="geometric+dead", start=None, flow_form="iso6358-
     jac = jac_of(sol.x) / scale
     dof = max(len(rows) - len(free), 1)
     s2 = float(sol.fun @ sol.fun) / dof
+    se: dict[str, float | None]
     try:
         cov = s2 * np.linalg.inv(jac.T @ jac)
         se = {n: float(np.sqrt(max(cov[i, i], 0))) for i, n in enumerate(free)}
@@ -260,13 +285,8 @@ def fit_pulses(data, rows, law="geometric+dead", start=None, flow_form="iso6358-
                     time.perf_counter() - t0)
 
 
-def rise_rmse(model, data, rows):
-    """RMSE [kPa] of the predicted pressure rise (= of p_after) over ``rows``."""
-    rows = np.asarray(rows, int)
-    return rmse(model.predict(data, rows), data["p_after_kpa"][rows])
-
-
-def _groups(data, rows, by):
+def _groups(data: Mapping[str, Any], rows: IntArray, by: str) -> list[tuple[str, IntArray]]:
+    """The folds of ``rows``: by rest length, or by contraction band."""
     l0, k = data["rest_length_m"][rows], data["contraction"][rows]
     if by == "length":
         return [(f"L0 = {a:g} m", rows[l0 == a]) for a in np.unique(l0)]
@@ -274,7 +294,8 @@ def _groups(data, rows, by):
     return [(name, rows[s]) for name, s in bands if s.any()]
 
 
-def repeatability_kpa(data, rows, degree=3):
+def repeatability_kpa(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
+                      ) -> dict[float, float]:
     """The pulse table's own scatter [kPa] per rest length: what no deterministic model of
     the rise can undercut.
 
@@ -297,7 +318,7 @@ def repeatability_kpa(data, rows, degree=3):
     p_before = data["p_before_kpa"][rows]
     rise = data["p_after_kpa"][rows] - p_before
     keys = np.stack([l0, k, ms, test.astype(float)], axis=1)
-    out = {}
+    out: dict[float, float] = {}
     for length in np.unique(l0):
         res = []
         for key in np.unique(keys[l0 == length], axis=0):
@@ -311,13 +332,15 @@ def repeatability_kpa(data, rows, degree=3):
     return out
 
 
-def candidate_name(law, flow_form):
+def candidate_name(law: str, flow_form: str) -> str:
     """``"reference+dead"`` or ``"reference+dead, iso6358-2"``: a volume law and flow form."""
     return law if flow_form == "iso6358-1" else f"{law}, {flow_form}"
 
 
-def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_FORMS,
-                 flow_form=None):
+def refit_pulses(data: Mapping[str, Any], start: ParameterSet | None = None,
+                 laws: Sequence[str] = VOLUME_LAWS, law: str | None = None,
+                 flow_forms: Sequence[str] = FLOW_FORMS, flow_form: str | None = None
+                 ) -> dict[str, Any]:
     """Fit every volume law with every flow form, cross-validate by contraction (three
     bands: k = 0, below and above 10 %, each held out in turn) and by rest length (each in
     turn), and refit the chosen candidate on all usable pulses: the best by contraction
@@ -334,12 +357,14 @@ def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_F
     """
     t0 = time.perf_counter()
     rows = usable_rows(data)
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for name in laws:
         for form in flow_forms:
-            rec = {"volume_law": name, "flow_form": form}
+            rec: dict[str, Any] = {"volume_law": name, "flow_form": form}
             for by in ("contraction", "length"):
-                folds, pred, meas = [], [], []
+                folds: list[dict[str, Any]] = []
+                pred: list[FloatArray] = []
+                meas: list[FloatArray] = []
                 for label, held in _groups(data, rows, by):
                     train = np.setdiff1d(rows, held)
                     pf = fit_pulses(data, train, name, start, form)
@@ -367,12 +392,13 @@ def refit_pulses(data, start=None, laws=VOLUME_LAWS, law=None, flow_forms=FLOW_F
             "time_s": time.perf_counter() - t0}
 
 
-def _bounds_hit(rec):
+def _bounds_hit(rec: Mapping[str, Any]) -> list[str]:
+    """Constants on a bound in any fold of a candidate."""
     return sorted({b for by in ("contraction", "length") for f in rec[by]["folds"]
                    for b in f["on_bound"]})
 
 
-def format_report(res):
+def format_report(res: Mapping[str, Any]) -> str:
     """Markdown report of :func:`refit_pulses`."""
     fit = res["fit"]
     lines = ["# pam identify --pulses", "",
@@ -422,11 +448,13 @@ def format_report(res):
     return "\n".join(lines) + "\n"
 
 
-def pulse_plot(data, models, path, title="rise per inlet pulse: model vs measured"):
+def pulse_plot(data: Mapping[str, Any], models: Mapping[str, PulseModel], path: Path | str,
+               title: str = "rise per inlet pulse: model vs measured") -> Any:
     """Model against measured rise per pulse, one panel per model of ``models`` (label ->
     :class:`PulseModel`), coloured by rest length, with the line of equality and each
     panel's RMSE; the usable pulses only."""
     import matplotlib.pyplot as plt
+
     from pam_casadi import plots
     rows = usable_rows(data)
     measured = data["p_after_kpa"][rows] - data["p_before_kpa"][rows]

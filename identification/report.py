@@ -1,10 +1,22 @@
 """Validation report of a fit: train and held-out RMSE, the paper's model, uncertainty."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi import plots
+from pam_casadi.params import ParameterSet
 from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_rows
 
-from .datasets import TRACE_SIGNALS, rmse_or_none
+from ._typing import Columns, FloatArray, IntArray
+from .datasets import TRACE_SIGNALS, TraceData, rmse_or_none
+
+if TYPE_CHECKING:
+    from .fit import FitResult
 
 UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
          "theta_final_deg": "deg", "theta_deg": "deg", "p1_kpa": "kPa", "p2_kpa": "kPa",
@@ -14,7 +26,10 @@ UNITS = {"p1_final_kpa": "kPa", "p2_final_kpa": "kPa", "k2_final_percent": "%",
 
 
 
-def steady_scores(table, params, rows, reference=None, prediction=None):
+def steady_scores(table: Columns, params: ParameterSet, rows: ArrayLike,
+                  reference: Columns | None = None,
+                  prediction: tuple[Columns, Mapping[int, str]] | None = None
+                  ) -> tuple[dict[str, Any], Columns]:
     """RMSE per final-value column over ``rows`` for the fitted model (and a reference
     table); rows the fitted model cannot predict (its solver fails there) are named
     (``not_predicted``, 1-based, with ``why``) and left out of both RMSEs, so the two
@@ -25,7 +40,7 @@ def steady_scores(table, params, rows, reference=None, prediction=None):
     rows = np.asarray(rows, int)
     kept = np.array([r for r in rows if int(r) not in failed], int)
     lost = [int(r) for r in rows if int(r) in failed]
-    out = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {},
+    out: dict[str, Any] = {"rows": [int(r) + 1 for r in rows], "model": {}, "reference": {},
            "not_predicted": [r + 1 for r in lost],
            "why": {str(r + 1): failed[r] for r in lost}}
     for c in STEADY_OUTPUTS:
@@ -35,7 +50,7 @@ def steady_scores(table, params, rows, reference=None, prediction=None):
     return out, pred
 
 
-def match_reference(table, reference):
+def match_reference(table: Columns, reference: Columns) -> dict[str, FloatArray]:
     """Reference rows aligned with ``table`` by opening time (NaN where none matches)."""
     out = {c: np.full(len(table["t_open_s"]), np.nan) for c in STEADY_OUTPUTS}
     for i, t in enumerate(table["t_open_s"]):
@@ -46,13 +61,16 @@ def match_reference(table, reference):
     return out
 
 
-def trace_scores(data, params, dx0=None):
+def trace_scores(data: TraceData, params: ParameterSet,
+                 dx0: Mapping[str, ArrayLike] | None = None
+                 ) -> tuple[dict[str, Any], dict[str, dict[str, FloatArray]]]:
     """RMSE per signal (after the first sample); ``dx0``: fitted initial-state offsets."""
     pred = data.predictions(params, dx0)
-    out = {}
+    out: dict[str, dict[str, float | None]] = {}
     for e in data.experiments:
-        out[e.name] = {c: rmse_or_none(pred[e.name][c][1:], e.signal(c)[1:]) for c in TRACE_SIGNALS}
-    pooled = {}
+        out[e.name] = {c: rmse_or_none(pred[e.name][c][1:], e.signal(c)[1:])
+                       for c in TRACE_SIGNALS}
+    pooled: dict[str, float | None] = {}
     for c in TRACE_SIGNALS:
         a = [pred[e.name][c][1:] for e in data.experiments]
         b = [e.signal(c)[1:] for e in data.experiments]
@@ -66,7 +84,7 @@ def trace_scores(data, params, dx0=None):
 BOUND_REL = 1e-3
 
 
-def bounds_hit(result, rel=BOUND_REL):
+def bounds_hit(result: FitResult, rel: float = BOUND_REL) -> list[tuple[str, str, float]]:
     """``(name, "lower"/"upper", bound)`` of each fitted parameter on a bound of the
     parameter table.
 
@@ -88,7 +106,7 @@ def bounds_hit(result, rel=BOUND_REL):
         # in the parameters' units where the fit's scales are known (p = scale z, scale >
         # 0); else only the step's sign is used
         step = step[:len(result.free)] * (np.asarray(scales) if scales is not None else 1e300)
-    out = []
+    out: list[tuple[str, str, float]] = []
     for i, n in enumerate(result.free):
         v = result.params[n]
         lo, hi = SPEC_BY_NAME[n].bounds
@@ -101,10 +119,16 @@ def bounds_hit(result, rel=BOUND_REL):
     return out
 
 
-def format_report(result, scores, title="pam identify"):
+def _rmse_cell(x: float | None) -> str:
+    """A table cell of an RMSE: ``-`` where there is none."""
+    return "-" if x is None or not np.isfinite(x) else f"{x:.3f}"
+
+
+def format_report(result: FitResult, scores: Mapping[str, Any], title: str = "pam identify"
+                  ) -> str:
     """Markdown text of the fit and its validation."""
     lines = [f"# {title}", ""]
-    s = result.summary()
+    s = result.to_dict()
     lines.append(f"Free parameters: {', '.join(result.free)}. Cost (weighted SSE) "
                  f"{result.cost:.6g} over {result.uncertainty['n_residuals']} residuals; "
                  f"{result.n_at_best} of {s['n_starts']} starts reached the best optimum; "
@@ -126,7 +150,8 @@ def format_report(result, scores, title="pam identify"):
     und = result.uncertainty["undetermined"]
     sv = result.uncertainty["singular_values_relative"]
     lines += ["", "Identifiability: relative singular values of the scaled Jacobian "
-              + ", ".join(f"{x:.2e}" for x in sv) + f" (threshold {result.uncertainty['rel_tol']:g})."]
+              + ", ".join(f"{x:.2e}" for x in sv)
+              + f" (threshold {result.uncertainty['rel_tol']:g})."]
     lines.append("Not determined by these data: " + (", ".join(und) if und else "none") + ".")
     corr = np.array(result.uncertainty["correlation"])
     strong = [(result.free[i], result.free[j], corr[i, j]) for i in range(len(result.free))
@@ -146,8 +171,8 @@ def format_report(result, scores, title="pam identify"):
             for c in STEADY_OUTPUTS:
                 tr, ho = sc["train"]["model"].get(c), sc["holdout"]["model"].get(c)
                 ref = sc["holdout"]["reference"].get(c)
-                fmt = (lambda x: "-" if x is None or not np.isfinite(x) else f"{x:.3f}")
-                lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} | {fmt(ref)} |")
+                lines.append(f"| {c} [{UNITS[c]}] | {_rmse_cell(tr)} | {_rmse_cell(ho)} | "
+                             f"{_rmse_cell(ref)} |")
             lines.append(f"\nTrain rows {sc['train']['rows']}, held-out rows "
                          f"{sc['holdout']['rows']} (1-based).")
             why = {**sc["train"].get("why", {}), **sc["holdout"].get("why", {})}
@@ -158,12 +183,16 @@ def format_report(result, scores, title="pam identify"):
             for c in TRACE_SIGNALS:
                 tr = sc["train"]["pooled"].get(c)
                 ho = sc["holdout"]["pooled"].get(c) if sc["holdout"] else None
-                fmt = (lambda x: "-" if x is None else f"{x:.3f}")
-                lines.append(f"| {c} [{UNITS[c]}] | {fmt(tr)} | {fmt(ho)} |")
+                lines.append(f"| {c} [{UNITS[c]}] | {_trace_cell(tr)} | {_trace_cell(ho)} |")
     return "\n".join(lines) + "\n"
 
 
-def not_predicted_text(why):
+def _trace_cell(x: float | None) -> str:
+    """A table cell of a trace RMSE: ``-`` where there is none."""
+    return "-" if x is None else f"{x:.3f}"
+
+
+def not_predicted_text(why: Mapping[str, str]) -> str:
     """The report's line for steady rows the fitted model cannot predict (``{1-based row
     (str): reason}``)."""
     rows = sorted(int(r) for r in why)
@@ -173,7 +202,9 @@ def not_predicted_text(why):
             "RMSE is over the others.")
 
 
-def steady_plot(table, pred, train, holdout, path):
+def steady_plot(table: Columns, pred: Columns, train: IntArray, holdout: IntArray,
+                path: Path | str) -> Any:
+    """Measured (fitted, held out) and predicted final values over the opening time."""
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(2, 2, figsize=(9, 7))
     for a, c in zip(ax.ravel(), STEADY_OUTPUTS):
@@ -189,14 +220,15 @@ def steady_plot(table, pred, train, holdout, path):
     return plots._save(fig, path)
 
 
-def trace_plot(data_train, data_hold, params, path, dx0=None):
+def trace_plot(data_train: TraceData, data_hold: TraceData | None, params: ParameterSet,
+               path: Path | str, dx0: Mapping[str, ArrayLike] | None = None) -> Any:
+    """Measured and predicted angle and pressures of up to six experiments."""
     import matplotlib.pyplot as plt
-    exps = [(e, "fitted") for e in data_train.experiments] + \
-        [(e, "held out") for e in (data_hold.experiments if data_hold else [])]
+    exps = [(e, "fitted", data_train) for e in data_train.experiments] + \
+        ([(e, "held out", data_hold) for e in data_hold.experiments] if data_hold else [])
     exps = exps[:6]
     fig, ax = plt.subplots(len(exps), 2, figsize=(10, 2.4 * len(exps)), squeeze=False)
-    for row, (e, kind) in enumerate(exps):
-        src = data_train if kind == "fitted" else data_hold
+    for row, (e, kind, src) in enumerate(exps):
         pred = src.subset([e.name]).predictions(params, dx0 if kind == "fitted" else None)[e.name]
         ax[row, 0].plot(e.t_s, e.signal("theta_deg"), "k.", ms=2)
         ax[row, 0].plot(e.t_s, pred["theta_deg"], "-")

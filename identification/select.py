@@ -20,15 +20,27 @@ fitted parameter on a bound in any fold (a bound is a failure of the structure, 
 result) and no failed fit, the smallest whose mean score is within one standard error of
 the best mean wins: a smaller set that predicts as well is preferred.
 """
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from pam_casadi.errors import PamError
+from pam_casadi.errors import PamError, SolverError
+from pam_casadi.model import ActuatorModel
+from pam_casadi.results import JsonResult
 
+from ._identify import IdentifySettings, identify
+from ._typing import Columns, FloatArray, IntArray
 from .datasets import STEADY_SIGMA
 from .problem import resolve_free
 from .report import bounds_hit
+
+_log = logging.getLogger(__name__)
 
 #: Candidate free sets (before the force surface is added), smallest first. Each adds one
 #: physical group to the last: the valve's effective conductance and the mounting spring;
@@ -45,7 +57,7 @@ CANDIDATES = {
 
 
 @dataclass
-class Selection:
+class Selection(JsonResult):
     """Result of :func:`select_free_set`.
 
     Attributes
@@ -62,14 +74,14 @@ class Selection:
         Best admissible mean plus its standard error.
     """
 
-    rows: list
-    folds: list
-    chosen: str
+    rows: list[dict[str, Any]]
+    folds: list[dict[str, Any]]
+    chosen: str | None
     threshold: float
     rule: str = field(default="one-standard-error")
 
     @property
-    def free(self):
+    def free(self) -> list[str]:
         """The chosen free set; :class:`PamError` when no candidate is admissible."""
         if self.chosen is None:
             raise PamError("model selection: every candidate failed a fold or put a "
@@ -77,8 +89,9 @@ class Selection:
                            "table above)")
         return next(r["free"] for r in self.rows if r["name"] == self.chosen)
 
-    def to_json(self):
-        clean = lambda x: None if not np.isfinite(x) else float(x)  # noqa: E731
+    def to_dict(self) -> dict[str, Any]:
+        """The selection in JSON types (``inf`` scores as None)."""
+        clean = _finite_or_none
         return {"rule": self.rule, "chosen": self.chosen, "threshold": clean(self.threshold),
                 "folds": self.folds,
                 "candidates": [{**r, "fold_scores": [clean(s) for s in r["fold_scores"]],
@@ -86,8 +99,9 @@ class Selection:
                                 "extrapolation": clean(r["extrapolation"])}
                                for r in self.rows]}
 
-    def report(self):
-        f = lambda x: "failed" if not np.isfinite(x) else f"{x:.2f}"  # noqa: E731
+    def report(self) -> str:
+        """Markdown table of every candidate's fold scores, and the choice."""
+        f = _score_cell
         lines = ["## model selection (cross-validated, one-standard-error rule)", "",
                  "Folds: " + "; ".join(f"{d['name']} holds out rows {d['rows']}"
                                        for d in self.folds) + ".", "",
@@ -113,7 +127,18 @@ class Selection:
         return "\n".join(lines) + "\n"
 
 
-def folds_for(t_open, n_row_folds=3):
+def _finite_or_none(x: float) -> float | None:
+    """``x`` as a float, None (JSON null) where it is not finite."""
+    return None if not np.isfinite(x) else float(x)
+
+
+def _score_cell(x: float) -> str:
+    """A table cell of a fold score: ``failed`` where it is not finite."""
+    return "failed" if not np.isfinite(x) else f"{x:.2f}"
+
+
+def folds_for(t_open: Sequence[float] | FloatArray, n_row_folds: int = 3
+              ) -> list[tuple[str, IntArray]]:
     """The folds of a steady table: ``[(name, 0-based held-out rows)]``."""
     n = len(t_open)
     if n < 2 * n_row_folds:
@@ -126,13 +151,14 @@ def folds_for(t_open, n_row_folds=3):
     return out
 
 
-def fold_score(holdout_rmse, sigma=STEADY_SIGMA):
+def fold_score(holdout_rmse: Mapping[str, float | None],
+               sigma: Mapping[str, float] = STEADY_SIGMA) -> float:
     """RMS over the columns of held-out RMSE / sigma (``inf`` if a column is missing)."""
-    v = [holdout_rmse[c] / sigma[c] for c in sigma if holdout_rmse.get(c) is not None]
+    v = [rm / sigma[c] for c in sigma if (rm := holdout_rmse.get(c)) is not None]
     return float(np.sqrt(np.mean(np.square(v)))) if v else float("inf")
 
 
-def choose(rows):
+def choose(rows: Sequence[Mapping[str, Any]]) -> tuple[str | None, float]:
     """Name of the one-standard-error winner among scored ``rows`` (smallest first)."""
     ok = [r for r in rows if not r["on_bound"] and not r["failed"]]
     if not ok:
@@ -143,8 +169,9 @@ def choose(rows):
     return win["name"], threshold
 
 
-def select_free_set(model, steady, settings, candidates=None, n_row_folds=3,
-                    progress=print):
+def select_free_set(model: ActuatorModel, steady: Columns, settings: IdentifySettings,
+                    candidates: Mapping[str, Sequence[str]] | None = None,
+                    n_row_folds: int = 3) -> Selection:
     """Score every candidate on every fold and choose by the one-standard-error rule.
 
     Parameters
@@ -157,28 +184,26 @@ def select_free_set(model, steady, settings, candidates=None, n_row_folds=3,
         As for :func:`identification.identify` (``force_poly`` adds the force surface to
         every candidate); each fold is fitted from one start.
     """
-    from . import identify
-    from pam_casadi.errors import SolverError
     candidates = candidates or CANDIDATES
     folds = folds_for(steady["t_open_s"], n_row_folds)
     fit_settings = settings.fit.replace(n_starts=1)
-    import dataclasses
     cv_settings = dataclasses.replace(settings, fit=fit_settings)
     rows = []
     for name, names in candidates.items():
         free = resolve_free(names, settings.force_poly)
-        scores, on_bound, failed, extra = [], {}, [], float("nan")
+        scores: list[float] = []
+        on_bound: dict[str, list[str]] = {}
+        failed: list[str] = []
+        extra = float("nan")
         for fname, hold in folds:
-            if progress:
-                progress(f"  {name} ({len(free)} free), fold {fname} ...")
+            _log.info(f"  {name} ({len(free)} free), fold {fname} ...")
             try:
                 res = identify(model, free=free, settings=cv_settings, steady=steady,
-                               holdout_rows=hold, progress=None)
+                               holdout_rows=hold, log_level=logging.DEBUG)
             except (PamError, SolverError, RuntimeError) as e:
                 failed.append(fname)
                 scores.append(float("inf"))
-                if progress:
-                    progress(f"    failed: {str(e).splitlines()[0][:120]}")
+                _log.info(f"    failed: {str(e).splitlines()[0][:120]}")
                 continue
             hit = bounds_hit(res.fit)
             if hit:

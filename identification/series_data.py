@@ -24,15 +24,29 @@ diagnosis splits a series' residuals into each plateau's level (set by the pulse
 starts it) and the shape within it (the relaxation after the pulse), see
 :func:`cell_components`.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import build_model
-from pam_casadi.params import NAMES
+from pam_casadi.params import NAMES, ParameterSet
 
-from .heat_exchange import VOLUME_LAW, plan_series, plateau_of_rows, simulate_plan
+from ._typing import FloatArray, IntArray, JacobianFunction, Label, ResidualFunction
+from .heat_exchange import (
+    VOLUME_LAW,
+    Series,
+    SeriesPlan,
+    plan_series,
+    plateau_of_rows,
+    simulate_plan,
+)
+from .problem import FreeParameters
 from .pulses import volume_coefficients
 
 #: the reading's standard deviation [kPa] (the residual weight 1/sigma): one count of the
@@ -48,11 +62,12 @@ _VOLUME_INDEX = [NAMES.index(n) for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"
 #: (a leak): 20 ms steps, within 1e-3 of the exact relaxation down to tau = 0.04 s
 LEAK_HOLD_SUBSTEPS = 2
 #: residual graphs built so far, one per series and structure: key -> (r, J, labels)
-_GRAPHS = {}
+_GRAPHS: dict[tuple[Any, ...], tuple[Any, Any, list[Label]]] = {}
 _GRAPH_CACHE_SIZE = 256
 
 
-def cell_components(signal: str, resid: np.ndarray, segments=None) -> dict:
+def cell_components(signal: str, resid: ArrayLike, segments: ArrayLike | None = None
+                    ) -> dict[str, FloatArray]:
     """The parts of one unit's residuals of ``signal`` the diagnosis scores apart.
 
     Without ``segments``: the residuals as they are (``{signal: r}``). With a segment
@@ -68,7 +83,8 @@ def cell_components(signal: str, resid: np.ndarray, segments=None) -> dict:
         return {signal: r}
     seg = np.asarray(segments)
     ok = np.isfinite(r)
-    level, within = [], np.full(r.shape, np.nan)
+    level: list[float] = []
+    within = np.full(r.shape, np.nan)
     for s in np.unique(seg[ok]):
         sel = ok & (seg == s)
         m = r[sel].mean()
@@ -97,61 +113,69 @@ class SeriesData:
     weight : float
     """
 
-    data: dict
-    series: list
+    data: Mapping[str, Any]
+    series: list[Series]
     thermal: bool = False
     sigma: float = SERIES_SIGMA_KPA
-    lost_opening_s: float = None
+    lost_opening_s: float | None = None
     name: str = "series"
     weight: float = 1.0
 
-    def variant(self, hysteresis=False, thermal=False, line=False):
+    def variant(self, hysteresis: bool = False, thermal: bool = False, line: bool = False
+                ) -> SeriesData:
         """The same series for the model variant (only ``thermal`` applies)."""
         return replace(self, thermal=bool(thermal))
 
-    def subset(self, labels):
+    def subset(self, labels: Iterable[str]) -> SeriesData:
         """The series named in ``labels`` (in this set's order)."""
         keep = set(labels)
         return replace(self, series=[s for s in self.series if s.label in keep])
 
-    def with_lost_opening(self, value):
+    def with_lost_opening(self, value: float | None) -> SeriesData:
         """The same set with the lost opening fixed at ``value`` [s]."""
         return replace(self, lost_opening_s=None if value is None else float(value))
 
-    def names(self):
+    def names(self) -> list[str]:
+        """The series' labels."""
         return [s.label for s in self.series]
 
-    def plan(self, s):
+    def plan(self, s: Series) -> SeriesPlan:
         """The plateaus of series ``s`` (:func:`plan_series`), made once per set."""
         plans = self.__dict__.setdefault("_plans", {})
         if s.label not in plans:
             plans[s.label] = plan_series(s, self.data)
         return plans[s.label]
 
-    def signals(self):
+    def signals(self) -> list[str]:
+        """The one signal: the pressure reading."""
         return [SIGNAL]
 
-    def n_units(self):
+    def n_units(self) -> int:
+        """Number of series."""
         return len(self.series)
 
-    def n_measured(self):
+    def n_measured(self) -> int:
+        """Number of fitted readings."""
         return int(sum(len(s.fit_rows) for s in self.series))
 
-    def same_structure(self, delay_a, delay_b):
-        return True  # the valve's delay is not part of the series' simulation
+    def same_structure(self, delay_a: float, delay_b: float) -> bool:
+        """Always: the valve's delay is not part of the series' simulation."""
+        return True
 
-    def nuisance_names(self):
-        names = [] if self.lost_opening_s is not None else ["lost_opening"]
+    def nuisance_names(self) -> list[str]:
+        """The lost opening (unless fixed), then each series' initial temperature
+        (thermal variant)."""
+        names: list[str] = [] if self.lost_opening_s is not None else ["lost_opening"]
         if self.thermal:
             names += [f"{s.label}:temp0" for s in self.series]
         return names
 
-    def segments(self):
+    def segments(self) -> dict[str, IntArray]:
         """Label -> plateau index of each of its fitted readings."""
         return {s.label: plateau_of_rows(s, self.data["t_s"]) for s in self.series}
 
     @staticmethod
-    def _with_volume(p, s, alpha0):
+    def _with_volume(p: Any, s: Series, alpha0: float) -> Any:
         """``p`` with the volume law of the series' rest length (MX or numeric); the braid
         angle ``alpha0`` [rad] sets it."""
         m = np.zeros(len(NAMES))
@@ -162,12 +186,12 @@ class SeriesData:
             return p * ca.DM(1 - m) + ca.DM(v)
         return np.asarray(p, float).ravel() * (1 - m) + v
 
-    def _nuisance_index(self, j):
+    def _nuisance_index(self, j: int) -> list[int]:
         """Columns of the nuisance vector series ``j`` depends on."""
-        shared = [0] if self.lost_opening_s is None else []
+        shared: list[int] = [0] if self.lost_opening_s is None else []
         return shared + ([len(shared) + j] if self.thermal else [])
 
-    def _series_values(self, zn_j):
+    def _series_values(self, zn_j: Any) -> tuple[Any, Any]:
         """``(t_lost, temp0)`` of one series from its nuisance entries (MX or numeric)."""
         tanh = ca.tanh if isinstance(zn_j, ca.MX) else np.tanh
         k = 0
@@ -178,7 +202,8 @@ class SeriesData:
         temp0 = TEMP_MID + TEMP_HALF * tanh(zn_j[k]) if self.thermal else 0.0
         return t_lost, temp0
 
-    def _graphs(self, j, n_z, alpha0, exact):
+    def _graphs(self, j: int, n_z: int, alpha0: float, exact: bool
+                ) -> tuple[Any, Any, list[Label]]:
         """Series ``j``'s ``(z, zn_j, fixed, sel) -> r_j`` and its Jacobian in
         ``(z, zn_j)``, and its labels; the full vector is ``fixed + sel @ z``."""
         s = self.series[j]
@@ -205,17 +230,19 @@ class SeriesData:
         _GRAPHS[key] = (rf, jf, labels)
         return _GRAPHS[key]
 
-    def _key(self, s, n_z):
+    def _key(self, s: Series, n_z: int) -> tuple[Any, ...]:
+        """What series ``s``'s graph is built from, as a hashable key."""
         return (id(self.data), s.label, s.start, s.fit_rows.tobytes(), tuple(s.commands),
                 bool(self.thermal), int(n_z), self.lost_opening_s is None,
                 self.lost_opening_s, float(self.sigma), float(self.weight))
 
     @staticmethod
-    def exact_holds(params, free=()):
+    def exact_holds(params: ParameterSet, free: Sequence[str] = ()) -> bool:
         """Whether the holds can use the closed-valve solution: no leak, and none free."""
         return "leak_C_m3_per_s_pa" not in free and params["leak_C_m3_per_s_pa"] == 0.0
 
-    def residual_functions(self, problem):
+    def residual_functions(self, problem: FreeParameters) -> tuple[
+            ResidualFunction, JacobianFunction, list[Label]]:
         """``(z, zn) -> r`` and ``(z, zn) -> (dr/dz, dr/dzn)``, and the labels: one graph
         per series (its residuals depend on its own nuisances and the shared ones)."""
         if "braid_alpha0_rad" in problem.names:
@@ -230,12 +257,12 @@ class SeriesData:
         n_zn = len(self.nuisance_names())
         fixed, sel = problem.affine()
 
-        def r(zz, nn):
+        def r(zz: FloatArray, nn: FloatArray) -> FloatArray:
             nn = np.asarray(nn, float)
             return np.concatenate([np.array(g[0](zz, nn[ix], fixed, sel)).ravel()
                                    for g, ix in zip(graphs, index)])
 
-        def jac(zz, nn):
+        def jac(zz: FloatArray, nn: FloatArray) -> tuple[FloatArray, FloatArray]:
             nn = np.asarray(nn, float)
             jz, jn = [], []
             for g, ix in zip(graphs, index):
@@ -248,7 +275,8 @@ class SeriesData:
 
         return r, jac, labels
 
-    def predictions(self, params, nuisance=None):
+    def predictions(self, params: ParameterSet, nuisance: ArrayLike | None = None
+                    ) -> dict[str, FloatArray]:
         """Readings [kPa] per series label at its fitted rows, for ``params`` and the
         nuisance vector ``nuisance`` (zeros if None)."""
         n = len(self.nuisance_names())

@@ -23,16 +23,26 @@ muscle 2 below 180 kPa and 4.4 % contraction, muscle 1 beyond 18 %).
 Joint friction is not part of the balance (the arm is taken to rest where the torque
 vanishes, as :mod:`pam_casadi.steady` does).
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq, least_squares
 
 from pam_casadi.actuator import build_model, contractions
 from pam_casadi.measurement import state_from_readings
 from pam_casadi.metrics import rmse
-from pam_casadi.params import SPEC_BY_NAME, default_parameters, measured_force_parameters
+from pam_casadi.params import (
+    SPEC_BY_NAME,
+    ParameterSet,
+    default_parameters,
+    measured_force_parameters,
+)
 
+from ._typing import Columns, FloatArray
 from .datasets import STEADY_SIGMA
 from .force_map import fit_law
 
@@ -45,20 +55,23 @@ _SCAN_RAD = np.radians(np.linspace(0.0, 90.0, 721))
 _BOUND_SHARE = 1e-3
 
 
-def _torque_at(params):
+def _torque_at(params: ParameterSet) -> tuple[Callable[[float, float, float], float],
+                                              Callable[[FloatArray, float, float], FloatArray]]:
+    """The static torque [N m] at one angle, and at an array of angles, of ``params``."""
     model = build_model()
     pv = np.asarray(params.vector(), float).ravel()
     scan = model.static_torque.map(len(_SCAN_RAD))
 
-    def torque(theta, p1, p2):
+    def torque(theta: float, p1: float, p2: float) -> float:
         return float(model.static_torque(theta, p1, p2, pv))
 
-    def torques(thetas, p1, p2):
+    def torques(thetas: FloatArray, p1: float, p2: float) -> FloatArray:
         return np.asarray(scan(thetas[None, :], p1, p2, pv)).ravel()
     return torque, torques
 
 
-def rest_angles(params, table, rows=None):
+def rest_angles(params: ParameterSet, table: Columns, rows: ArrayLike | None = None
+                ) -> tuple[FloatArray, FloatArray]:
     """Rest angle [deg] and ``k2`` [%] of each row at its measured final pressures.
 
     Parameters
@@ -95,7 +108,8 @@ def rest_angles(params, table, rows=None):
     return np.degrees(theta_out), 100.0 * np.asarray(k2)
 
 
-def torque_left(params, table, rows=None):
+def torque_left(params: ParameterSet, table: Columns, rows: ArrayLike | None = None
+                ) -> FloatArray:
     """Static torque [N m] the model leaves at each row's measured angle *and* pressures
     (0 where the force law balances the plant's own rest state; negative: the model's
     muscle 1 out-pulls muscle 2 there and would carry the arm further towards negative
@@ -132,16 +146,17 @@ class BalanceFit:
     """
 
     label: str
-    params: object
-    values: dict
-    on_bound: list = field(default_factory=list)
-    train_rmse: dict = field(default_factory=dict)
-    test_rmse: dict = field(default_factory=dict)
-    theta_deg: np.ndarray = None
+    params: ParameterSet
+    values: dict[str, float]
+    on_bound: list[str] = field(default_factory=list)
+    train_rmse: dict[str, float] = field(default_factory=dict)
+    test_rmse: dict[str, float] = field(default_factory=dict)
+    theta_deg: FloatArray | None = None
 
 
-def fit_balance(params, table, train_rows, test_rows, free=GEOMETRY_FREE, label="",
-                sigma=None):
+def fit_balance(params: ParameterSet, table: Columns, train_rows: ArrayLike,
+                test_rows: ArrayLike, free: Sequence[str] = GEOMETRY_FREE, label: str = "",
+                sigma: Mapping[str, float] | None = None) -> BalanceFit:
     """Fit ``free`` to the rest angles and ``k2`` of ``train_rows`` at their measured
     pressures (weights 1/sigma, the steady fit's defaults), predict ``test_rows``.
 
@@ -157,10 +172,10 @@ def fit_balance(params, table, train_rows, test_rows, free=GEOMETRY_FREE, label=
     hi = np.array([SPEC_BY_NAME[n].bounds[1] for n in free]) / scale
     nan_residual = 1e3  # a row without a rest angle: far worse than any fitted row
 
-    def at(z):
+    def at(z: FloatArray | Sequence[float]) -> ParameterSet:
         return params.replace(**{n: float(v * s) for n, v, s in zip(free, z, scale)})
 
-    def residual(z):
+    def residual(z: FloatArray) -> FloatArray:
         th, k2 = rest_angles(at(z), table, train_rows)
         r = np.r_[(th - table["theta_final_deg"][train_rows]) / sigma["theta_final_deg"],
                   (k2 - table["k2_final_percent"][train_rows]) / sigma["k2_final_percent"]]
@@ -174,7 +189,7 @@ def fit_balance(params, table, train_rows, test_rows, free=GEOMETRY_FREE, label=
                 if min(z - a, b - z) < _BOUND_SHARE * s]
     th, k2 = rest_angles(fitted, table)
 
-    def scores(rows):
+    def scores(rows: ArrayLike) -> dict[str, float]:
         rows = np.asarray(rows, int)
         return {"theta_final_deg": rmse(th[rows], table["theta_final_deg"][rows]),
                 "k2_final_percent": rmse(k2[rows], table["k2_final_percent"][rows])}
@@ -182,7 +197,8 @@ def fit_balance(params, table, train_rows, test_rows, free=GEOMETRY_FREE, label=
                       scores(train_rows), scores(test_rows), th)
 
 
-def law_family(force_map, base=None):
+def law_family(force_map: Columns, base: ParameterSet | None = None
+               ) -> list[tuple[str, ParameterSet]]:
     """Force laws that all agree with a force map: the braid law fitted to every rest
     length and with each length held out in turn, as ``(label, ParameterSet)`` on the
     actuator quantities of ``base`` (default: the calibrated set's)."""
@@ -199,7 +215,8 @@ def law_family(force_map, base=None):
     return out
 
 
-def law_spread(table, force_map, train_rows, test_rows, base=None):
+def law_spread(table: Columns, force_map: Columns, train_rows: ArrayLike, test_rows: ArrayLike,
+               base: ParameterSet | None = None) -> list[BalanceFit]:
     """:func:`fit_balance` for the datasheet surface and every law of :func:`law_family`.
 
     Returns
@@ -209,24 +226,3 @@ def law_spread(table, force_map, train_rows, test_rows, base=None):
     base = base or default_parameters("calibrated")
     laws = [("datasheet surface (eq. (3))", base)] + law_family(force_map, base)
     return [fit_balance(p, table, train_rows, test_rows, label=label) for label, p in laws]
-
-
-def format_spread(fits, train_rows, test_rows):
-    """Markdown table of :func:`law_spread`'s fits."""
-    lines = [f"Rest angles at the measured pressures, geometry and K_S fitted on rows "
-             f"{_rows(train_rows)}, rows {_rows(test_rows)} predicted (RMSE):", "",
-             "| force law | fitted rows theta [deg] / k2 [%] | predicted rows theta [deg] / "
-             "k2 [%] | K_S [N] | on a bound |", "| --- | --- | --- | --- | --- |"]
-    for f in fits:
-        lines.append(f"| {f.label} | {f.train_rmse['theta_final_deg']:.2f} / "
-                     f"{f.train_rmse['k2_final_percent']:.2f} | "
-                     f"{f.test_rmse['theta_final_deg']:.2f} / "
-                     f"{f.test_rmse['k2_final_percent']:.2f} | {f.values['K_S_N']:.0f} | "
-                     f"{', '.join(f.on_bound) or '-'} |")
-    return "\n".join(lines)
-
-
-def _rows(rows):
-    rows = np.asarray(rows, int) + 1
-    return f"{rows.min()}-{rows.max()}" if np.all(np.diff(rows) == 1) else \
-        ", ".join(map(str, rows))

@@ -10,11 +10,19 @@ reported as *not determined by these data*, and get no interval. So is a paramet
 standard error exceeds ``rel_std_max`` times its typical magnitude (the scale the fit
 uses): the data may move it, but they do not pin it down.
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 
-def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3, rel_std_max=0.5):
+def analyze(jac: ArrayLike, resid: ArrayLike, names: Sequence[str], scale: ArrayLike,
+            values: ArrayLike, rel_tol: float = 1e-3, loading: float = 0.3,
+            rel_std_max: float = 0.5) -> dict[str, Any]:
     """Standard errors, correlations, 95 % intervals and the identifiability check.
 
     Parameters
@@ -36,14 +44,15 @@ def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3, rel_std
         value, std_error, ci95 or None), ``correlation`` (n x n list), ``dof``, ``s2``.
     """
     jac, resid = np.asarray(jac, float), np.asarray(resid, float)
+    scale, values = np.asarray(scale, float), np.asarray(values, float)
     m, n = jac.shape
     u, sv, vt = np.linalg.svd(jac, full_matrices=False)
     smax = sv[0] if sv.size and sv[0] > 0 else 1.0
     rel = sv / smax
     weak = rel < rel_tol
-    undetermined = set()
+    undetermined: set[str] = set()
     for k in np.flatnonzero(weak):
-        undetermined |= {names[i] for i in np.flatnonzero(np.abs(vt[k]) > loading)}
+        undetermined |= {names[int(i)] for i in np.flatnonzero(np.abs(vt[k]) > loading)}
     # parameters with no influence at all
     undetermined |= {names[i] for i in range(n) if np.linalg.norm(jac[:, i]) == 0}
     dof = max(m - n, 1)
@@ -56,7 +65,7 @@ def analyze(jac, resid, names, scale, values, rel_tol=1e-3, loading=0.3, rel_std
     corr = cov_z / np.outer(d, d)
     undetermined |= {names[i] for i in range(n) if std[i] > rel_std_max * abs(scale[i])}
     tq = float(stats.t.ppf(0.975, dof))
-    params = {}
+    params: dict[str, dict[str, Any]] = {}
     for i, name in enumerate(names):
         if name in undetermined:
             params[name] = {"value": float(values[i]), "std_error": None, "ci95": None,

@@ -7,7 +7,7 @@ The objects a notebook drives, in the style of do-mpc::
     from mpc import Controller, EkfSettings, ExtendedKalmanFilter, OcpSettings, RoundingSettings
 
     model = ActuatorModel()
-    sim = Simulator(model, dt_out=0.02)
+    sim = Simulator(model=model, dt_out=0.02)
     est = ExtendedKalmanFilter(model, EkfSettings(dt=0.02))   # or Estimator (no disturbances)
     ctrl = Controller(model, OcpSettings(), RoundingSettings())
     y, u = sim.reset(), None
@@ -24,8 +24,15 @@ an open-loop schedule (relaxed OCP, CIA rounding, optional bonmin reference).
 """
 from .controller import Controller, Reference
 from .disturbance import DISTURBANCE_NAMES, DisturbanceModel
-from .estimator import (EkfSettings, Estimator, EstimatorSettings, ExtendedKalmanFilter,
-                        MheSettings, MovingHorizonEstimator, make_estimator)
+from .estimator import (
+                        EkfSettings,
+                        Estimator,
+                        EstimatorSettings,
+                        ExtendedKalmanFilter,
+                        MheSettings,
+                        MovingHorizonEstimator,
+                        make_estimator,
+)
 from .loop import ClosedLoopResult, LoopSettings, SimulatedPlant, loop_metrics, run_closed_loop
 from .minlp import solve_minlp
 from .ocp import OcpDescription, OcpSettings, OcpSolution, RelaxedOCP

@@ -23,32 +23,44 @@ rings (closed chambers are a spring) and the smallest correction is a whole valv
 so the controller holds while the held arm is predicted to stay within half that quantum
 of the target, and solves the OCP only when it is not.
 """
+from __future__ import annotations
+
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.errors import PamError
 from pam_casadi.measurement import Actuation, ValveLine
 
+from ._types import Disturbance, FloatArray, Warm
 from .disturbance import acting_segments
-
-from .ocp import HOLD, OcpSettings, RelaxedOCP
+from .ocp import HOLD, OcpDescription, OcpSettings, OcpSolution, RelaxedOCP
 from .pulse import PulseRounding, ValveCommand, send_command
 from .rounding import RoundingSettings, SumUpRounding
+
+if TYPE_CHECKING:
+    from pam_casadi.model import ActuatorModel
+    from pam_casadi.params import ParameterSet
+
+    from .rti import RtiOCP
 
 
 @dataclass
 class Reference:
     """Angle reference theta_ref(t) [deg]: steps with a dwell, or a sampled trajectory."""
 
-    t_s: np.ndarray
-    theta_deg: np.ndarray
-    steps: list = field(default_factory=list)  # [(t_start, t_end, target)]
+    t_s: FloatArray
+    theta_deg: FloatArray
+    steps: list[tuple[float, float, float]] = field(default_factory=list)  # (start, end, target)
 
     @classmethod
-    def steps_of(cls, targets, dwell):
+    def steps_of(cls, targets: Sequence[float], dwell: float) -> Reference:
         if dwell <= 0 or not targets:
             raise PamError("a step reference needs targets and a positive dwell")
         t = np.arange(len(targets)) * dwell
@@ -56,8 +68,9 @@ class Reference:
         return cls(np.r_[t, t[-1] + dwell], np.r_[targets, targets[-1]], steps)
 
     @classmethod
-    def from_csv(cls, path):
+    def from_csv(cls, path: str | Path) -> Reference:
         import csv
+
         from pam_casadi.errors import DataError
         try:
             rows = list(csv.DictReader(open(path, newline="")))
@@ -82,18 +95,18 @@ class Reference:
         return cls(np.array(t), np.array(th))
 
     @property
-    def duration(self):
+    def duration(self) -> float:
         """End of the reference [s]."""
         return float(self.t_s[-1])
 
-    def horizon(self, t, n, dt, preview=False):
+    def horizon(self, t: float, n: int, dt: float, preview: bool = False) -> FloatArray:
         """The reference over a horizon of ``n`` intervals of ``dt`` from ``t`` [deg]:
         sampled ahead with ``preview``, else the current target held."""
         if preview:
             return self(t + np.arange(n + 1) * dt)
         return np.full(n + 1, float(self(t)))
 
-    def __call__(self, t):
+    def __call__(self, t: ArrayLike) -> FloatArray:
         """theta_ref at times ``t`` [s] -> [deg] (steps hold, samples are interpolated)."""
         t = np.asarray(t, float)
         if self.steps:
@@ -135,37 +148,52 @@ class Controller:
         The valve delay the prediction accounts for [s] (the model's ``valve_delay_s``).
     """
 
-    def __init__(self, model, settings=None, rounding=None, scheme="rti"):
+    settings: OcpSettings
+    rounding: RoundingSettings
+    scheme: str
+    delay_s: float
+    deadband_holds: int
+    cold_start_retries: int
+    line: ValveLine
+    _k: int
+    command: ValveCommand
+    _hold_fn: ca.Function
+
+    def __init__(self, model: ActuatorModel | ParameterSet, settings: OcpSettings | None = None,
+                 rounding: RoundingSettings | None = None, scheme: str = "rti") -> None:
         self.settings = (settings or OcpSettings()).validate()
         self.rounding = (rounding or RoundingSettings()).validate()
         if scheme not in SCHEMES:
             raise PamError(f"unknown scheme {scheme!r}: 'nlp' or 'rti'")
         self.scheme = scheme
+        self.ocp: RelaxedOCP | RtiOCP
         if scheme == "nlp":
             self.ocp = RelaxedOCP(model, self.settings)
         else:
             from .rti import RtiOCP
             self.ocp = RtiOCP(model, self.settings)
         r = self.rounding
-        self.rounder = (PulseRounding(self.settings.dt, r.pulse_resolution_s, r.min_pulse_s,
-                                      r.min_pause_s)
-                        if r.pulse_resolution_s > 0 else SumUpRounding(self.settings.dt))
+        self.rounder: PulseRounding | SumUpRounding = (
+            PulseRounding(self.settings.dt, r.pulse_resolution_s, r.min_pulse_s, r.min_pause_s)
+            if r.pulse_resolution_s > 0 else SumUpRounding(self.settings.dt))
         self.delay_s = float(self.ocp.params["valve_delay_s"])
         self._hold_fn = _hold_prediction_function(self.ocp.problem, self.settings.n)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the warm start, the rounding memory and the records."""
-        self.warm, self.w_prev = None, HOLD.copy()
+        self.warm: Warm | None = None
+        self.w_prev: FloatArray = HOLD.copy()
         self.rounder.reset()
-        self.fallbacks, self.solve_times_s = [], []
+        self.fallbacks: list[dict[str, object]] = []
+        self.solve_times_s: list[float] = []
         self.deadband_holds = self.cold_start_retries = 0
-        self.solution = None
+        self.solution: OcpSolution | None = None
         self.line, self._k = ValveLine(Actuation(self.delay_s)), 0
         self.command = ValveCommand((0, 0))
-        self._held_for = None  # the target the deadband holds for (hysteresis)
+        self._held_for: float | None = None  # the target the deadband holds for (hysteresis)
 
-    def _solve(self, x, ref, d):
+    def _solve(self, x: FloatArray, ref: FloatArray, d: FloatArray) -> OcpSolution:
         """The OCP from the warm start, retried once from a cold start on failure."""
         sol = self.ocp.solve(x, ref, self.w_prev, self.warm, d)
         if not _usable(sol) and self.warm is not None:
@@ -175,7 +203,7 @@ class Controller:
                 return retried
         return sol
 
-    def in_deadband(self, x, ref):
+    def in_deadband(self, x: FloatArray, ref: FloatArray) -> bool:
         """Whether state ``x`` is inside the deadband of a constant reference ``ref``: the
         angle error below ``deadband_deg``, or below ``deadband_exit_deg`` while already
         holding for the same target (hysteresis), and the speed below its limit."""
@@ -185,9 +213,10 @@ class Controller:
         inside = (r.deadband_deg > 0 and abs(np.degrees(x[0]) - ref[0]) < band
                   and abs(np.degrees(x[1])) < r.deadband_speed_deg_s and np.all(ref == ref[0]))
         self._held_for = ref[0] if inside else None
-        return inside
+        return bool(inside)
 
-    def hold_prediction(self, x, disturbance=None, w_first=HOLD):
+    def hold_prediction(self, x: ArrayLike, disturbance: Disturbance = None,
+                        w_first: ArrayLike = HOLD) -> FloatArray:
         """Angles [deg] at the horizon's N+1 points with both valves held from ``x`` [SI]
         (the OCP's discretisation, disturbances ``disturbance``, default nominal), after a
         first interval with the mode weights ``w_first`` (6; default both held)."""
@@ -195,7 +224,8 @@ class Controller:
         return np.degrees(np.array(self._hold_fn(np.asarray(x, float), d,
                                                  np.asarray(w_first, float))).ravel())
 
-    def hold_predicted(self, x, ref, disturbance=None):
+    def hold_predicted(self, x: ArrayLike, ref: FloatArray,
+                       disturbance: Disturbance = None) -> bool:
         """Whether holding both valves from ``x`` keeps the predicted angle within the hold
         band of a constant reference ``ref`` over the whole horizon: ``hold_band_deg``, or
         ``deadband_exit_deg`` while already holding for the same target (hysteresis); see
@@ -210,7 +240,7 @@ class Controller:
         self._held_for = ref[0] if inside else None
         return inside
 
-    def predict_arrival(self, x, disturbance=None):
+    def predict_arrival(self, x: ArrayLike, disturbance: Disturbance = None) -> FloatArray:
         """The state when this sample's command starts acting [SI]: ``x`` propagated over
         the valve delay through the commands sent before and still in flight (``x`` itself
         without a delay, or if the propagation is not finite)."""
@@ -221,7 +251,8 @@ class Controller:
         x_a = self.ocp.problem.disturbances.propagate(x, segs, disturbance)
         return x_a if np.all(np.isfinite(x_a)) else np.asarray(x, float)
 
-    def make_step(self, x, reference, t=None, disturbance=None):
+    def make_step(self, x: ArrayLike, reference: float | ArrayLike, t: float | None = None,
+                  disturbance: Disturbance = None) -> tuple[int, int]:
         """Valve codes for this sample.
 
         Parameters
@@ -266,13 +297,12 @@ class Controller:
         else:
             w0 = (cancel_opposed(sol.w[:, 0]) if predictive and self.rounding.cancel_opposed
                   else sol.w[:, 0])
-            codes = self.rounder.make_step(w0)
-            if not isinstance(codes, ValveCommand):
-                codes = ValveCommand(codes)
+            step = self.rounder.make_step(w0)
+            codes = step if isinstance(step, ValveCommand) else ValveCommand(step)
             self.warm = self.ocp.shift(sol)
         return self._send(codes, t0)
 
-    def _send(self, command, t0):
+    def _send(self, command: ValveCommand, t0: float) -> tuple[int, int]:
         """Record the time and the command sent; the codes."""
         self.solve_times_s.append(time.perf_counter() - t0)
         dt = self.settings.dt
@@ -283,7 +313,7 @@ class Controller:
         return command.codes
 
 
-def cancel_opposed(w):
+def cancel_opposed(w: ArrayLike) -> FloatArray:
     """Relaxed weights ``w`` (6: fill, hold, exhaust of each valve) with the part common
     to fill and exhaust of a valve moved to hold: ``m = min(fill, exhaust)``, ``fill -= m``,
     ``exhaust -= m``, ``hold += 2 m`` (see ``RoundingSettings.cancel_opposed``)."""
@@ -296,7 +326,7 @@ def cancel_opposed(w):
     return w
 
 
-def _hold_prediction_function(problem, n):
+def _hold_prediction_function(problem: OcpDescription, n: int) -> ca.Function:
     """``(x[4], d[3], w_first[6]) -> theta[N+1]`` [rad]: the OCP's dynamics
     (``problem.step_d``) with weights ``w_first`` over the first interval and both valves
     held after it, unrolled over ``n`` intervals (built once; :meth:`Controller.hold_prediction`
@@ -311,6 +341,6 @@ def _hold_prediction_function(problem, n):
                        ["x", "d", "w_first"], ["theta"])
 
 
-def _usable(sol):
+def _usable(sol: OcpSolution) -> bool:
     """A solve the controller may act on: converged, first interval finite."""
     return bool(sol.success) and bool(np.all(np.isfinite(sol.w[:, 0])))

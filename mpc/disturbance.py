@@ -22,12 +22,24 @@ where ``F(x, w, d, h)`` is RK4 (``substeps`` steps) of the relaxed smooth model
 command arrives inside the sample (the valve delay, :class:`pam_casadi.measurement.ValveLine`:
 with commands ``dt`` apart at most one arrives inside a sample).
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import code_to_weights
 from pam_casadi.params import NAMES
 from pam_casadi.simulate import rk4_step_function
+
+from ._types import Disturbance, FloatArray, Segment
+
+if TYPE_CHECKING:
+    from pam_casadi.measurement import ValveLine
+    from pam_casadi.params import ParameterSet
 
 #: The disturbances: parameters of the model estimated as states, in this order.
 DISTURBANCE_NAMES = ("load_torque_nm", "valve1_flow_scale", "valve2_flow_scale")
@@ -35,12 +47,12 @@ DISTURBANCE_NAMES = ("load_torque_nm", "valve1_flow_scale", "valve2_flow_scale")
 DISTURBANCE_UNITS = ("N m", "-", "-")
 
 
-def weights(codes):
+def weights(codes: Sequence[float]) -> FloatArray:
     """The six mode weights of valve codes ``(valve1, valve2)``."""
     return np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
 
 
-def acting_segments(line, t0, t1):
+def acting_segments(line: ValveLine, t0: float, t1: float) -> list[Segment]:
     """What the valves do over ``[t0, t1]`` after the commands sent on ``line``.
 
     Parameters
@@ -82,11 +94,17 @@ class DisturbanceModel:
         ``d`` of ``params``.
     """
 
-    names = DISTURBANCE_NAMES
-    units = DISTURBANCE_UNITS
-    n_d = len(DISTURBANCE_NAMES)
+    params: ParameterSet
+    nominal: FloatArray
+    parameters: ca.Function
+    advance: ca.Function
+    interval: ca.Function
 
-    def __init__(self, params, substeps=2):
+    names: tuple[str, ...] = DISTURBANCE_NAMES
+    units: tuple[str, ...] = DISTURBANCE_UNITS
+    n_d: int = len(DISTURBANCE_NAMES)
+
+    def __init__(self, params: ParameterSet, substeps: int = 2) -> None:
         self.params = params
         self.nominal = np.array([float(params[n]) for n in self.names])
         x, w, d, h = ca.SX.sym("x", 4), ca.SX.sym("w", 6), ca.SX.sym("d", self.n_d), ca.SX.sym("h")
@@ -107,7 +125,7 @@ class DisturbanceModel:
                                     [z_next, ca.jacobian(z_next, z)],
                                     ["z", "w_a", "w_b", "h_a", "h_b"], ["z_next", "A"])
 
-    def of(self, disturbance):
+    def of(self, disturbance: Disturbance) -> FloatArray:
         """``d`` as a vector: None -> nominal; a dict by name (missing names nominal)."""
         if disturbance is None:
             return self.nominal.copy()
@@ -116,11 +134,12 @@ class DisturbanceModel:
                              zip(self.names, self.nominal)])
         return np.asarray(disturbance, float).ravel()
 
-    def named(self, d):
+    def named(self, d: ArrayLike) -> dict[str, float]:
         """``d`` as a dict name -> value."""
         return {n: float(v) for n, v in zip(self.names, np.asarray(d, float).ravel())}
 
-    def propagate(self, x, segments, d=None):
+    def propagate(self, x: ArrayLike, segments: Iterable[Segment],
+                  d: Disturbance = None) -> FloatArray:
         """State after ``segments`` (``[(w, h), ...]``, :func:`acting_segments`) [SI]."""
         dv = self.of(d)
         x = np.asarray(x, float)
@@ -128,7 +147,8 @@ class DisturbanceModel:
             x = np.array(self.advance(x, w, dv, h)).ravel()
         return x
 
-    def sample(self, z, segments, dt):
+    def sample(self, z: ArrayLike, segments: Iterable[Segment],
+               dt: float) -> tuple[FloatArray, FloatArray]:
         """One sample of the augmented model over ``dt`` under ``segments`` (covering
         ``dt``): ``(z_next, A)``, :attr:`interval` over the segments two at a time, the
         Jacobians chained."""
@@ -142,7 +162,7 @@ class DisturbanceModel:
         return z, a
 
 
-def true_disturbance(ctrl_params, plant_params):
+def true_disturbance(ctrl_params: ParameterSet, plant_params: ParameterSet) -> dict[str, float]:
     """The disturbances of a plant as the controller's model sees them, where known.
 
     ``T_L`` is the plant's load torque (what it lumps in besides, e.g. a force-surface

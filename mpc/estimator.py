@@ -10,19 +10,28 @@ with ``x_pred,k = F(x_est,k-1, w(u_k-1))`` (RK4 with ``substeps`` steps of the r
 smooth model, the OCP's discretisation) and ``L`` the speed gain. At the first sample
 (no prediction yet) the speed is 0 (the plant starts at rest).
 """
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.errors import PamError
-from pam_casadi.measurement import (Actuation, ValveLine, pressure_reading_kpa,
-                                    state_from_readings)
+from pam_casadi.measurement import Actuation, ValveLine, pressure_reading_kpa, state_from_readings
 from pam_casadi.simulate import rk4_step_function
 
+from ._types import FloatArray, Segment
 from .disturbance import DisturbanceModel, acting_segments
 from .ocp import params_of
-from .pulse import as_command, send_command
+from .pulse import ValveCommand, as_command, send_command
+
+if TYPE_CHECKING:
+    from pam_casadi.model import ActuatorModel
+    from pam_casadi.params import ParameterSet
 
 
 @dataclass
@@ -44,7 +53,10 @@ class EstimatorSettings:
     speed_gain: float = 0.5
     substeps: int = 2
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> EstimatorSettings:
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise PamError(f"the estimator's sample period must be > 0 s, got {self.dt}")
         if not (np.isfinite(self.speed_gain) and 0 <= self.speed_gain <= 2):
@@ -70,7 +82,13 @@ class Estimator:
     >>> x_hat = est.make_step(sim.make_step(u), u)              # doctest: +SKIP
     """
 
-    def __init__(self, model, settings=None):
+    params: ParameterSet
+    settings: EstimatorSettings
+    _step: ca.Function
+    _pv: FloatArray
+
+    def __init__(self, model: ActuatorModel | ParameterSet,
+                 settings: EstimatorSettings | None = None) -> None:
         self.params = params_of(model)
         self.settings = (settings or EstimatorSettings()).validate()
         self._step = rk4_step_function(self.settings.substeps, smooth=True, relaxed=True)
@@ -78,22 +96,23 @@ class Estimator:
         self.reset()
 
     #: what :func:`make_estimator` calls it
-    kind = "none"
+    kind: str = "none"
     #: no disturbance estimate: the controller predicts with its model's own values
-    disturbance = None
+    disturbance: dict[str, float] | None = None
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the previous estimate (the next speed is 0)."""
-        self.x = None
+        self.x: FloatArray | None = None
 
-    def predict(self, x, codes):
+    def predict(self, x: ArrayLike, codes: ValveCommand | Sequence[float]) -> FloatArray:
         """The one-step prediction ``F(x, w(codes))`` [SI] over ``dt`` (a
         :class:`mpc.pulse.ValveCommand` by its modes' shares of the interval)."""
         w = as_command(codes).weights(self.settings.dt)
         return np.array(self._step(np.asarray(x, float), w, self._pv,
                                    self.settings.dt)).ravel()
 
-    def make_step(self, readings, applied=None):
+    def make_step(self, readings: Mapping[str, float],
+                  applied: ValveCommand | Sequence[float] | None = None) -> FloatArray:
         """State estimate [rad, rad/s, Pa, Pa] from this sample's ``readings``.
 
         Parameters
@@ -164,7 +183,10 @@ class EkfSettings:
     p0_flow_scale: float = 0.3
     flow_scale_bounds: tuple = (0.3, 3.0)
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> EkfSettings:
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise PamError(f"the estimator's sample period must be > 0 s, got {self.dt}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
@@ -226,9 +248,20 @@ class ExtendedKalmanFilter:
         consistent).
     """
 
-    kind = "ekf"
+    params: ParameterSet
+    settings: EkfSettings
+    model: DisturbanceModel
+    _h: FloatArray
+    _y0: FloatArray
+    R: FloatArray
+    Q: FloatArray
+    _k: int
+    line: ValveLine
 
-    def __init__(self, model, settings=None):
+    kind: str = "ekf"
+
+    def __init__(self, model: ActuatorModel | ParameterSet,
+                 settings: EkfSettings | None = None) -> None:
         self.params = params_of(model)
         self.settings = (settings or EkfSettings()).validate()
         self.model = DisturbanceModel(self.params, self.settings.substeps)
@@ -245,22 +278,26 @@ class ExtendedKalmanFilter:
         self.Q = np.diag((q / Z_SCALE) ** 2 * s.dt)        # scaled
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the estimate and the commands sent."""
-        self.z, self.P, self._k = None, None, 0
-        self.prior, self.last_segments = None, []
+        self.z: FloatArray | None = None
+        self.P: FloatArray | None = None
+        self._k = 0
+        self.prior: tuple[FloatArray, FloatArray] | None = None
+        self.last_segments: list[Segment] = []
         self.line = ValveLine(Actuation.of(self.params))
-        self.innovations, self.history = [], []
+        self.innovations: list[FloatArray] = []
+        self.history: list[tuple[FloatArray, FloatArray]] = []
 
     @property
-    def x(self):
+    def x(self) -> FloatArray | None:
         return None if self.z is None else self.z[:4].copy()
 
     @property
-    def disturbance(self):
+    def disturbance(self) -> dict[str, float] | None:
         return None if self.z is None else self.model.named(self.z[4:])
 
-    def _initial(self, y):
+    def _initial(self, y: FloatArray) -> None:
         s = self.settings
         x0 = state_from_readings(y[0], y[1], y[2], self.params)
         self.z = np.r_[x0, self.model.nominal]
@@ -268,19 +305,21 @@ class ExtendedKalmanFilter:
                        1e3 * s.noise_kpa, s.p0_torque_nm, s.p0_flow_scale, s.p0_flow_scale])
         self.P = np.diag((sd / Z_SCALE) ** 2)
 
-    def predict(self, applied):
+    def predict(self, applied: ValveCommand | Sequence[float]) -> tuple[FloatArray, FloatArray]:
         """Prior ``(z^-, P^-)`` of this sample after the command ``applied`` of the previous
         one (scaled covariance), the valves acting as the delay makes them."""
         dt = self.settings.dt
         t0 = (self._k - 1) * dt
         send_command(self.line, t0, applied, dt)
         segs = acting_segments(self.line, t0, t0 + dt)
-        z_pred, a = self.model.sample(self.z, segs, dt)
+        z, p = self._state()
+        z_pred, a = self.model.sample(z, segs, dt)
         a_s = a * Z_SCALE[None, :] / Z_SCALE[:, None]
         self.last_segments = segs
-        return z_pred, a_s @ self.P @ a_s.T + self.Q
+        return z_pred, a_s @ p @ a_s.T + self.Q
 
-    def correct(self, z_pred, p_pred, y):
+    def correct(self, z_pred: FloatArray, p_pred: FloatArray,
+                y: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Posterior ``(z, P)`` from the prior and readings ``y`` [deg, kPa, kPa]; records
         the normalised innovation."""
         hs = self._h * Z_SCALE[None, :]
@@ -292,10 +331,11 @@ class ExtendedKalmanFilter:
         z = z_pred + Z_SCALE * (gain @ e)
         lo, hi = self.settings.flow_scale_bounds
         z[5:] = np.clip(z[5:], lo, hi)
-        self.innovations.append(np.linalg.solve(np.linalg.cholesky(s_cov), e))
+        self.innovations.append(np.asarray(np.linalg.solve(np.linalg.cholesky(s_cov), e), float))
         return z, 0.5 * (p_new + p_new.T)
 
-    def make_step(self, readings, applied=None):
+    def make_step(self, readings: Mapping[str, float],
+                  applied: ValveCommand | Sequence[float] | None = None) -> FloatArray:
         """State estimate [rad, rad/s, Pa, Pa]: arguments as :meth:`Estimator.make_step`
         (``applied`` None after the first sample means both valves were held); the
         disturbances are in :attr:`disturbance`."""
@@ -312,11 +352,18 @@ class ExtendedKalmanFilter:
                 self._initial(y)
                 self.z[4:] = d
         self._k += 1
-        self.history.append((self.z.copy(), self.P.copy()))
-        return self.x
+        z, p = self._state()
+        self.history.append((z.copy(), p.copy()))
+        return z[:4].copy()
+
+    def _state(self) -> tuple[FloatArray, FloatArray]:
+        """``(z, P)`` once the first readings came (:meth:`make_step`)."""
+        if self.z is None or self.P is None:
+            raise PamError("the filter has no estimate before its first readings")
+        return self.z, self.P
 
 
-def innovation_whiteness(innovations, lags=20):
+def innovation_whiteness(innovations: ArrayLike, lags: int = 20) -> dict[str, Any]:
     """Ljung-Box portmanteau statistic of each channel of a normalised innovation sequence.
 
     ``Q = n (n + 2) sum_{k=1}^{m} rho_k^2 / (n - k)`` with ``rho_k`` the sample
@@ -342,9 +389,12 @@ def innovation_whiteness(innovations, lags=20):
 
 #: The estimators :func:`make_estimator` builds.
 ESTIMATORS = ("ekf", "mhe", "none")
+#: Any of them (each has ``kind``, ``reset``, ``make_step``, ``disturbance``).
+AnyEstimator: TypeAlias = "Estimator | ExtendedKalmanFilter | MovingHorizonEstimator"
 
 
-def make_estimator(kind, model, dt=0.02, substeps=2, speed_gain=0.5):
+def make_estimator(kind: str, model: ActuatorModel | ParameterSet, dt: float = 0.02,
+                   substeps: int = 2, speed_gain: float = 0.5) -> AnyEstimator:
     """The closed loop's estimator by name.
 
     Parameters
@@ -385,7 +435,7 @@ class MheSettings(EkfSettings):
     window: int = 10
     max_iter: int = 30
 
-    def validate(self):
+    def validate(self) -> MheSettings:
         super().validate()
         if int(self.window) != self.window or self.window < 1:
             raise PamError(f"the MHE window must be a whole number >= 1, got {self.window}")
@@ -417,16 +467,25 @@ class MovingHorizonEstimator:
     settings : MheSettings, optional
     """
 
-    kind = "mhe"
+    settings: MheSettings
+    ekf: ExtendedKalmanFilter
+    params: ParameterSet
+    _solver: ca.Function
+    _lbx: FloatArray
+    _ubx: FloatArray
+    failures: int
 
-    def __init__(self, model, settings=None):
+    kind: str = "mhe"
+
+    def __init__(self, model: ActuatorModel | ParameterSet,
+                 settings: MheSettings | None = None) -> None:
         self.settings = (settings or MheSettings()).validate()
         self.ekf = ExtendedKalmanFilter(model, self.settings)
         self.params = self.ekf.params
         self._build()
         self.reset()
 
-    def _build(self):
+    def _build(self) -> None:
         """The window's least-squares NLP (parameters: arrival, readings, valve segments)."""
         n, ekf = int(self.settings.window), self.ekf
         sc = ca.DM(Z_SCALE)
@@ -446,11 +505,12 @@ class MovingHorizonEstimator:
                 + ca.sumsqr(res_w))
         p = ca.vertcat(z_bar, ca.vec(l_arr), ca.vec(ys), ca.vec(wa), ca.vec(wb), ca.vec(ha),
                        ca.vec(hb))
-        opts = {"expand": True, "print_time": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": self.settings.max_iter,
-                          "tol": 1e-8, "hessian_approximation": "exact"}}
-        self._solver = ca.nlpsol("pam_mhe", "ipopt", {"x": ca.vec(zs), "p": p, "f": cost},
-                                 opts)
+        opts: dict[str, Any] = {
+            "expand": True, "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": self.settings.max_iter,
+                      "tol": 1e-8, "hessian_approximation": "exact"}}
+        nlp: dict[str, Any] = {"x": ca.vec(zs), "p": p, "f": cost}
+        self._solver = ca.nlpsol("pam_mhe", "ipopt", nlp, opts)
         lo, hi = self.settings.flow_scale_bounds
         lbz = np.full(7, -np.inf)
         ubz = np.full(7, np.inf)
@@ -458,33 +518,37 @@ class MovingHorizonEstimator:
         lbz[5:], ubz[5:] = lo / Z_SCALE[5:], hi / Z_SCALE[5:]
         self._lbx, self._ubx = np.tile(lbz, n + 1), np.tile(ubz, n + 1)
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the window, the estimate and the EKF's state."""
         self.ekf.reset()
-        self._y, self._segs, self._priors = [], [], []
-        self.z, self.failures, self._warm = None, 0, None
+        self._y: list[list[float]] = []
+        self._segs: list[list[Segment]] = []
+        self._priors: list[tuple[FloatArray, FloatArray]] = []
+        self.z: FloatArray | None = None
+        self.failures = 0
+        self._warm: FloatArray | None = None
 
     @property
-    def x(self):
+    def x(self) -> FloatArray | None:
         return None if self.z is None else self.z[:4].copy()
 
     @property
-    def disturbance(self):
+    def disturbance(self) -> dict[str, float] | None:
         return None if self.z is None else self.ekf.model.named(self.z[4:])
 
     @property
-    def innovations(self):
+    def innovations(self) -> list[FloatArray]:
         return self.ekf.innovations
 
-    def _window_parameters(self):
+    def _window_parameters(self) -> FloatArray:
         n, dt = int(self.settings.window), self.settings.dt
         z_bar, p_bar = self._priors[0]
         l_arr = np.linalg.cholesky(np.linalg.inv(p_bar)).T
         segs = []
-        for sg in self._segs:
-            sg = list(sg) or [(np.array(HOLD_W), dt)]
+        for seg in self._segs:
+            sg: list[Segment] = list(seg) or [(np.array(HOLD_W), dt)]
             if len(sg) > 2:   # openings within the sample: their modes' shares of it
-                sg = [(sum(w * h for w, h in sg) / dt, dt)]
+                sg = [(np.asarray(sum(w * h for w, h in sg) / dt, float), dt)]
             segs.append(sg if len(sg) == 2 else sg + [(sg[0][0], 0.0)])
         wa = np.array([s[0][0] for s in segs]).T
         wb = np.array([s[1][0] for s in segs]).T
@@ -495,31 +559,35 @@ class MovingHorizonEstimator:
                                np.array(self._y).T.ravel(order="F"), wa.ravel(order="F"),
                                wb.ravel(order="F"), ha.ravel(), hb.ravel()])
 
-    def make_step(self, readings, applied=None):
+    def make_step(self, readings: Mapping[str, float],
+                  applied: ValveCommand | Sequence[float] | None = None) -> FloatArray:
         """State estimate [rad, rad/s, Pa, Pa]; arguments as
         :meth:`ExtendedKalmanFilter.make_step`."""
         n = int(self.settings.window)
         first = self.ekf.z is None
         self.ekf.make_step(readings, applied)
         self._y.append([readings["theta_deg"], readings["p1_kpa"], readings["p2_kpa"]])
+        z_ekf, p_ekf = self.ekf._state()
         if first:
-            self._priors.append((self.ekf.z.copy(), self.ekf.P.copy()))
+            self._priors.append((z_ekf.copy(), p_ekf.copy()))
         else:
             self._segs.append(self.ekf.last_segments)
+            assert self.ekf.prior is not None  # set by every step after the first
             self._priors.append(self.ekf.prior)
         self._y, self._segs, self._priors = self._y[-(n + 1):], self._segs[-n:], \
             self._priors[-(n + 1):]
         if len(self._y) < n + 1:
-            self.z = self.ekf.z.copy()
-            return self.x
+            self.z = z_ekf.copy()
+            return self.z[:4].copy()
         x0 = (self._warm if self._warm is not None else
               np.concatenate([z / Z_SCALE for z, _ in self.ekf.history[-(n + 1):]]))
         sol = self._solver(x0=x0, p=self._window_parameters(), lbx=self._lbx, ubx=self._ubx)
         zs = np.array(sol["x"]).reshape(n + 1, 7)
         if self._solver.stats().get("success", False) and np.all(np.isfinite(zs)):
-            self.z = zs[-1] * Z_SCALE
+            z = zs[-1] * Z_SCALE
             self._warm = np.r_[zs[1:].ravel(), zs[-1]]
         else:
             self.failures += 1
-            self.z, self._warm = self.ekf.z.copy(), None
-        return self.x
+            z, self._warm = z_ekf.copy(), None
+        self.z = z
+        return z[:4].copy()

@@ -12,24 +12,37 @@ with the plant a stepped :class:`pam_casadi.simulate.Simulator` of the plant's
 line honouring the plant's valve delay: a command still in flight keeps acting across
 the sample boundary). :func:`loop_metrics` turns the logged trace into the figures of merit.
 """
-import json
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import code_to_weights
 from pam_casadi.errors import PamError
 from pam_casadi.measurement import Sensors
 from pam_casadi.metrics import rmse
 from pam_casadi.model import ActuatorModel
+from pam_casadi.params import ParameterSet
+from pam_casadi.results import JsonResult, data_frame
 from pam_casadi.simulate import Simulator
 
-from .controller import Controller
+from ._types import FloatArray
+from .controller import Controller, Reference
 from .disturbance import DISTURBANCE_NAMES, true_disturbance
-from .estimator import ESTIMATORS, make_estimator
+from .estimator import ESTIMATORS, AnyEstimator, make_estimator
 from .ocp import OcpSettings
-from .pulse import step_plant
+from .pulse import Readings, ValveCommand, step_plant
 from .rounding import RoundingSettings
+
+if TYPE_CHECKING:
+    import pandas
+
+_log = logging.getLogger(__name__)
 
 #: the logged columns (the trace CSV's, less the experiment name)
 LOG_COLUMNS = ("t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa", "force1_n",
@@ -71,7 +84,10 @@ class LoopSettings:
     preview: bool = False
     estimator: str = "ekf"
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> LoopSettings:
         if self.estimator not in ESTIMATORS:
             raise PamError(f"unknown estimator {self.estimator!r}; choose one of "
                            f"{', '.join(ESTIMATORS)}")
@@ -81,14 +97,14 @@ class LoopSettings:
                 raise PamError(f"{name} must be a finite number >= 0, got {v}")
         return self
 
-    def sensors(self):
+    def sensors(self) -> Sensors:
         """The plant's sensor noise (angle and both pressures)."""
         return Sensors({"theta_deg": self.noise_deg, "p1_kpa": self.noise_kpa,
                         "p2_kpa": self.noise_kpa}, seed=self.seed)
 
 
 @dataclass
-class ClosedLoopResult:
+class ClosedLoopResult(JsonResult):
     """What a closed-loop run gives.
 
     Attributes
@@ -125,34 +141,51 @@ class ClosedLoopResult:
     """
 
     tracking_rmse_deg: float
-    steps: list
-    switches: dict
+    steps: list[dict[str, Any]]
+    switches: dict[str, int]
     air_nl: float
-    solve_time_ms: dict
-    fallbacks: dict
+    solve_time_ms: dict[str, float]
+    fallbacks: dict[str, Any]
     deadband_holds: int
     cold_start_retries: int
-    settings: dict
-    estimator: dict = field(default_factory=dict)
-    log: dict = field(default_factory=dict, repr=False)
-    estimates: dict = field(default_factory=dict, repr=False)
-    solve_times_s: list = field(default_factory=list, repr=False)
-    edges: dict = field(default_factory=dict, repr=False)
+    settings: dict[str, Any]
+    estimator: dict[str, Any] = field(default_factory=dict)
+    log: dict[str, list[float]] = field(default_factory=dict, repr=False)
+    estimates: dict[str, list[float]] = field(default_factory=dict, repr=False)
+    solve_times_s: list[float] = field(default_factory=list, repr=False)
+    edges: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         """The figures of merit as a dict (the ``pam mpc --json`` keys)."""
         d = asdict(self)
         for key in ("log", "estimates", "edges"):
             d.pop(key)
         return d
 
-    def to_json(self, **kwargs):
-        """:meth:`to_dict` as JSON text."""
-        return json.dumps(self.to_dict(), default=float, **kwargs)
+    def to_frame(self) -> pandas.DataFrame:
+        """The plant trace, one row per control interval and the final state (needs pandas,
+        the ``pandas`` extra): ``t_s``, ``valve1``, ``valve2``, ``theta_deg``, ``p1_kpa``,
+        ``p2_kpa``, ``force1_n``, ``force2_n`` (the arrays are :attr:`log`)."""
+        return data_frame({k: np.asarray(v) for k, v in self.log.items()})
 
-    def to_frame(self):
-        """The plant trace as a dict of columns (``pandas.DataFrame(result.to_frame())``)."""
-        return {k: np.asarray(v) for k, v in self.log.items()}
+
+class Plant(Protocol):
+    """What :func:`run_closed_loop` needs of a plant (:class:`SimulatedPlant`'s members)."""
+
+    air_m3: float
+
+    @property
+    def params(self) -> ParameterSet | None:
+        """The plant's parameters (None where unknown)."""
+
+    def reset(self, x0: ArrayLike | None = None) -> Readings:
+        """Start at ``x0``; the readings."""
+
+    def clean_readings(self) -> Readings:
+        """The noise-free readings now."""
+
+    def step(self, u: ValveCommand | Sequence[float], dt: float) -> Readings:
+        """Send ``u``, advance ``dt`` [s]; the readings."""
 
 
 class SimulatedPlant:
@@ -171,27 +204,33 @@ class SimulatedPlant:
         Air drawn from the supply so far [m3, normal].
     """
 
-    def __init__(self, plant, dt, sensors=None):
+    model: ActuatorModel
+    params: ParameterSet
+    sim: Simulator
+    air_m3: float
+
+    def __init__(self, plant: ActuatorModel | ParameterSet, dt: float,
+                 sensors: Sensors | None = None) -> None:
         self.model = plant if isinstance(plant, ActuatorModel) else ActuatorModel(plant)
         self.params = self.model.params
-        self.sim = Simulator(self.model, dt_out=dt, sensors=sensors)
+        self.sim = Simulator(model=self.model, dt_out=dt, sensors=sensors)
         self.air_m3 = 0.0
 
-    def reset(self, x0=None):
+    def reset(self, x0: ArrayLike | None = None) -> Readings:
         """Start at state ``x0`` (default the set-up); the noisy readings."""
         self.air_m3 = 0.0
         return self.sim.reset(x0)
 
-    def clean_readings(self):
+    def clean_readings(self) -> Readings:
         """The noise-free readings now (for the log)."""
         return self.sim.readings(noisy=False)
 
-    def step(self, u, dt):
+    def step(self, u: ValveCommand | Sequence[float], dt: float) -> Readings:
         """Send ``u`` (codes, or a :class:`mpc.pulse.ValveCommand` opening a valve for
         part of the interval), advance ``dt`` [s]; the noisy readings at the end."""
         return step_plant(self._segment, u, dt)
 
-    def _segment(self, codes, h):
+    def _segment(self, codes: tuple[int, int], h: float) -> Readings:
         """Send ``codes``, advance ``h`` [s]; the air of the segment by the trapezoid rule."""
         flow, pv = self.model.functions.supply_flow, self.model.p
         w = np.r_[code_to_weights(codes[0]), code_to_weights(codes[1])]
@@ -201,7 +240,8 @@ class SimulatedPlant:
         return y
 
 
-def _record(log, t, codes, readings):
+def _record(log: dict[str, list[float]], t: float, codes: Sequence[float],
+            readings: Mapping[str, float]) -> None:
     log["t_s"].append(t)
     log["valve1"].append(codes[0])
     log["valve2"].append(codes[1])
@@ -209,8 +249,12 @@ def _record(log, t, codes, readings):
         log[key].append(float(readings[key]))
 
 
-def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loop=None,
-                    x0=None, progress=print, scheme="nlp", rounding=None, estimator=None):
+def run_closed_loop(ctrl_params: ActuatorModel | ParameterSet,
+                    plant_params: ActuatorModel | ParameterSet | Plant, reference: Reference,
+                    ocp_settings: OcpSettings | None = None, loop: LoopSettings | None = None,
+                    x0: ArrayLike | None = None, scheme: str = "rti",
+                    rounding: RoundingSettings | None = None,
+                    estimator: AnyEstimator | None = None) -> ClosedLoopResult:
     """Simulate the closed loop.
 
     Parameters
@@ -225,7 +269,9 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     loop : LoopSettings, optional
     x0 : array_like, optional
         Plant state at t = 0 (default the set-up state).
-    scheme : {"nlp", "rti"}
+    scheme : {"rti", "nlp"}
+        One real-time iteration per interval (the default, as ``pam mpc`` and the C
+        controller) or the full relaxed NLP solved to convergence.
     rounding : RoundingSettings, optional
     estimator : object, optional
         An estimator with ``make_step(readings, applied)``, ``kind`` and ``disturbance``
@@ -236,21 +282,26 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
     -------
     ClosedLoopResult
 
+    Every 50 samples an INFO record of this module's logger gives the time, the angle, the
+    reference and the last solve time.
+
     Long on purpose: most of it is this docstring and the one loop of estimator,
     controller and plant; the metrics are :func:`loop_metrics`.
     """
     s = (ocp_settings or OcpSettings()).validate()
     loop = (loop or LoopSettings()).validate()
     model = ctrl_params if isinstance(ctrl_params, ActuatorModel) else ActuatorModel(ctrl_params)
-    plant = plant_params if hasattr(plant_params, "step") else SimulatedPlant(
-        plant_params, s.dt, loop.sensors())
+    plant: Plant = (SimulatedPlant(plant_params, s.dt, loop.sensors())
+                    if isinstance(plant_params, (ActuatorModel, ParameterSet)) else plant_params)
     ctrl = Controller(model, s, rounding or RoundingSettings(), scheme)
     est = estimator or make_estimator(loop.estimator, model, s.dt, s.substeps, loop.speed_gain)
     est.reset()
     y = plant.reset(x0)
-    log = {k: [] for k in LOG_COLUMNS}
-    estimates = {k: [] for k in ("t_s",) + DISTURBANCE_NAMES} if est.kind != "none" else {}
-    n_steps, u = int(round(reference.duration / s.dt)), None
+    log: dict[str, list[float]] = {k: [] for k in LOG_COLUMNS}
+    estimates: dict[str, list[float]] = ({k: [] for k in ("t_s",) + DISTURBANCE_NAMES}
+                                         if est.kind != "none" else {})
+    n_steps = int(round(reference.duration / s.dt))
+    u: ValveCommand | None = None
     for k in range(n_steps):
         t = k * s.dt
         x_hat = est.make_step(y, u)
@@ -260,9 +311,9 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
         u = ctrl.command
         _record(log, t, u.codes, plant.clean_readings())
         y = plant.step(u, s.dt)
-        if progress and (k + 1) % 50 == 0:
-            progress(f"  t = {t + s.dt:5.2f} s: theta {log['theta_deg'][-1]:7.2f} deg, ref "
-                     f"{ref[0]:7.2f}, solve {1e3 * ctrl.solve_times_s[-1]:.1f} ms")
+        if (k + 1) % 50 == 0:
+            _log.info("  t = %5.2f s: theta %7.2f deg, ref %7.2f, solve %.1f ms", t + s.dt,
+                      log["theta_deg"][-1], ref[0], 1e3 * ctrl.solve_times_s[-1])
     _record(log, n_steps * s.dt, (0, 0), plant.clean_readings())
     metrics = loop_metrics(log, reference, loop.settle_band_deg)
     sent = ctrl.line.commands()
@@ -285,7 +336,8 @@ def run_closed_loop(ctrl_params, plant_params, reference, ocp_settings=None, loo
         log=log, estimates=estimates, solve_times_s=list(ctrl.solve_times_s), edges=edges)
 
 
-def _record_estimate(estimates, t, disturbance):
+def _record_estimate(estimates: dict[str, list[float]], t: float,
+                     disturbance: Mapping[str, float] | None) -> None:
     if disturbance is None or not estimates:
         return
     estimates["t_s"].append(t)
@@ -293,7 +345,8 @@ def _record_estimate(estimates, t, disturbance):
         estimates[name].append(disturbance[name])
 
 
-def step_metrics(t, theta, a, b, target, band):
+def step_metrics(t: FloatArray, theta: FloatArray, a: float, b: float, target: float,
+                 band: float) -> dict[str, Any]:
     """Steady error and settling time of one reference step over ``[a, b)``.
 
     The steady error is ``|mean(theta) - target|`` over the last quarter of the step [deg];
@@ -316,7 +369,8 @@ def step_metrics(t, theta, a, b, target, band):
             "settling_time_s": settle, "settled": settle is not None}
 
 
-def loop_metrics(log, reference, settle_band_deg=0.5):
+def loop_metrics(log: Mapping[str, Sequence[float]], reference: Reference,
+                 settle_band_deg: float = 0.5) -> dict[str, Any]:
     """Tracking RMSE [deg], per-step steady error and settling time, valve switches of a
     closed-loop log (the last row, the final state, has no command of its own; the
     switches counted at the sample starts: :func:`run_closed_loop` counts every edge sent)."""

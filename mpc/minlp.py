@@ -4,19 +4,28 @@ Same NLP as :class:`mpc.ocp.RelaxedOCP` with every mode weight declared discrete
 branch and bound (B-BB, IPOPT inside) gives the best integer schedule it can find within
 its time limit. Only for short horizons: the tree grows with 3^(2N).
 """
+from __future__ import annotations
+
 import contextlib
 import os
 import sys
 import time
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ._types import Disturbance
 from .ocp import X_SCALE
+
+if TYPE_CHECKING:
+    from .ocp import RelaxedOCP
 
 
 @contextlib.contextmanager
-def _quiet_stdout():
+def _quiet_stdout() -> Iterator[None]:
     sys.stdout.flush()
     saved = os.dup(1)
     try:
@@ -28,8 +37,10 @@ def _quiet_stdout():
         os.close(saved)
 
 
-def solve_minlp(ocp, x_init, theta_ref_deg, w_prev=None, time_limit=120.0, warm_w=None,
-                options=None, disturbance=None):
+def solve_minlp(ocp: RelaxedOCP, x_init: ArrayLike, theta_ref_deg: float | ArrayLike,
+                w_prev: ArrayLike | None = None, time_limit: float = 120.0,
+                warm_w: ArrayLike | None = None, options: dict[str, Any] | None = None,
+                disturbance: Disturbance = None) -> dict[str, Any]:
     """Best integer schedule found by bonmin for ``ocp``'s problem.
 
     ``warm_w`` (6 x N weights, e.g. a rounded schedule) starts the search from its
@@ -68,7 +79,7 @@ def solve_minlp(ocp, x_init, theta_ref_deg, w_prev=None, time_limit=120.0, warm_
     elapsed = time.perf_counter() - t0
     st = solver.stats()
     _, w = ocp._split(sol["x"])
-    w = np.round(np.clip(w, 0, 1))
+    w = np.asarray(np.round(np.clip(w, 0, 1)), float)
     cost, _ = ocp.cost(x_init, ref, w, w_prev)
     return {"w": w, "cost": cost, "status": str(st.get("return_status", "?")),
             "success": bool(st.get("success", False)), "time_s": elapsed}

@@ -22,24 +22,30 @@ model's and the cost's minimum (theta at the reference, at rest) is the steady s
 cancels the disturbances: no separate target calculation is needed, since the cost holds
 no input or state reference other than the angle's.
 """
+from __future__ import annotations
+
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import build_model
 from pam_casadi.errors import PamError
 from pam_casadi.model import ActuatorModel
 from pam_casadi.params import ParameterSet
 
+from ._types import Disturbance, FloatArray, Warm
 from .disturbance import DisturbanceModel
 
 X_SCALE = np.array([1.0, 10.0, 1e5, 1e5])  # theta rad, omega rad/s, p1, p2 Pa
 HOLD = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
 
 
-def params_of(model):
+def params_of(model: ActuatorModel | ParameterSet) -> ParameterSet:
     """The parameter set of an :class:`~pam_casadi.model.ActuatorModel` (or the set itself)."""
     if isinstance(model, ActuatorModel):
         return model.params
@@ -90,18 +96,21 @@ class OcpSettings:
     q_omega_terminal: float = 1e-3
     r_switch: float = 0.2
     r_air: float = 0.05
-    theta_bounds_deg: tuple = (-60.0, 60.0)
-    p_bounds_kpa: tuple = (-5.0, 700.0)
+    theta_bounds_deg: tuple[float, float] = (-60.0, 60.0)
+    p_bounds_kpa: tuple[float, float] = (-5.0, 700.0)
     solver: str = "ipopt"
     max_iter: int = 200
     tol: float = 1e-6
-    options: dict = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def n(self):
+    def n(self) -> int:
         return int(round(self.horizon_s / self.dt))
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> OcpSettings:
         if self.dt <= 0 or self.horizon_s < self.dt:
             raise PamError(f"horizon ({self.horizon_s} s) must hold at least one control "
                            f"interval of dt = {self.dt} s")
@@ -145,17 +154,17 @@ class OcpSolution:
         Solver data for the warm start (:meth:`RelaxedOCP.shift`, :meth:`RtiOCP.shift`).
     """
 
-    x: np.ndarray          # states (4 x N+1), SI
-    w: np.ndarray          # mode weights (6 x N)
+    x: FloatArray          # states (4 x N+1), SI
+    w: FloatArray          # mode weights (6 x N)
     cost: float
     status: str
     success: bool
     iterations: int
     solve_time_s: float
-    raw: dict = field(default_factory=dict)
+    raw: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def theta_deg(self):
+    def theta_deg(self) -> FloatArray:
         return np.degrees(self.x[0])
 
 
@@ -183,8 +192,9 @@ class OcpDescription:
     of :func:`pam_casadi.actuator.build_model`, linear in ``w``; 1e3 dt q in normal litres).
     Dynamics: ``x_{k+1} = F(x_k, w_k, d)``, RK4 with ``substeps`` steps of the relaxed smooth
     model with the disturbances ``d`` (:class:`mpc.disturbance.DisturbanceModel`, a parameter
-    of each solve; default the model's own values). Bounds: theta within ``theta_bounds_deg``, both pressures within
-    ``p_atm + 1e3 p_bounds_kpa``, weights in [0, 1] summing to one per valve.
+    of each solve; default the model's own values). Bounds: theta within
+    ``theta_bounds_deg``, both pressures within ``p_atm + 1e3 p_bounds_kpa``, weights in
+    [0, 1] summing to one per valve.
 
     Parameters
     ----------
@@ -193,7 +203,20 @@ class OcpDescription:
     settings : OcpSettings
     """
 
-    def __init__(self, params, settings=None):
+    params: ParameterSet
+    s: OcpSettings
+    disturbances: DisturbanceModel
+    step_d: ca.Function
+    step: ca.Function
+    stage_residual: ca.Function
+    terminal_residual: ca.Function
+    switch_residual: ca.Function
+    air_d: ca.Function
+    air: ca.Function
+    x_lo: FloatArray
+    x_hi: FloatArray
+
+    def __init__(self, params: ParameterSet, settings: OcpSettings | None = None) -> None:
         self.params = params
         self.s = (settings or OcpSettings()).validate()
         s = self.s
@@ -232,7 +255,8 @@ class OcpDescription:
         self.x_lo = np.array([th_lo, -np.inf, p_lo, p_lo])
         self.x_hi = np.array([th_hi, np.inf, p_hi, p_hi])
 
-    def objective(self, xs, ws, ref, w_prev, d=None):
+    def objective(self, xs: Sequence[Any], ws: Sequence[Any], ref: Any, w_prev: Any,
+                  d: Any = None) -> Any:
         """The cost ``J`` (see the class) of states ``xs`` (N+1 of them, SI) and weights
         ``ws`` (N) under disturbances ``d`` (default nominal); symbolic or numeric."""
         n = len(ws)
@@ -244,14 +268,14 @@ class OcpDescription:
             j += self.air_d(xs[k], ws[k], d)
         return j + ca.sumsqr(self.terminal_residual(xs[n], ref[n]))
 
-    def reference(self, theta_ref_deg):
+    def reference(self, theta_ref_deg: float | ArrayLike) -> FloatArray:
         """The reference over the horizon's N+1 points [deg]; a scalar is held."""
         ref = np.broadcast_to(np.asarray(theta_ref_deg, float), (self.s.n + 1,)).copy()
         if not np.all(np.isfinite(ref)):
             raise PamError("the reference contains NaN")
         return ref
 
-    def simulate(self, x_init, w, d=None):
+    def simulate(self, x_init: ArrayLike, w: ArrayLike, d: Disturbance = None) -> FloatArray:
         """States under weights ``w`` (6 x K) with the OCP's own discretisation (4 x K+1),
         disturbances ``d`` (default nominal)."""
         xs = [np.asarray(x_init, float)]
@@ -272,7 +296,23 @@ class RelaxedOCP:
     settings : OcpSettings
     """
 
-    def __init__(self, params, settings=None):
+    problem: OcpDescription
+    params: ParameterSet
+    s: OcpSettings
+    _z: ca.MX
+    _p: ca.MX
+    _g: ca.MX
+    _lbg: FloatArray
+    _ubg: FloatArray
+    _lbx: FloatArray
+    _ubx: FloatArray
+    _n_stage: int
+    nlp: dict[str, ca.MX]
+    solver: ca.Function
+    _cost_fn: ca.Function
+
+    def __init__(self, params: ActuatorModel | ParameterSet,
+                 settings: OcpSettings | None = None) -> None:
         self.problem = OcpDescription(params_of(params), settings)
         self.params, self.s = self.problem.params, self.problem.s
         n = self.s.n
@@ -300,14 +340,12 @@ class RelaxedOCP:
         self._ubx = np.r_[np.tile(np.r_[x_hi, np.ones(6)], n), x_hi]
         self._n_stage = 10
         self.nlp = {"x": self._z, "p": self._p, "f": J, "g": self._g}
-        self._J = J
         self.solver = self._make_solver()
         self._cost_fn = ca.Function("cost", [self._z, self._p], [J])
-        self._ng = self._g.shape[0]
-        self._warm = None
 
-    def _make_solver(self):
+    def _make_solver(self) -> ca.Function:
         s = self.s
+        opts: dict[str, Any]
         if s.solver == "ipopt":
             opts = {"expand": True, "print_time": False,
                     "ipopt": {"print_level": 0, "max_iter": s.max_iter, "tol": s.tol,
@@ -320,14 +358,14 @@ class RelaxedOCP:
         opts.update(s.options)
         return ca.nlpsol("pam_ocp", s.solver, self.nlp, opts)
 
-    def _split(self, z):
+    def _split(self, z: ArrayLike) -> tuple[FloatArray, FloatArray]:
         n = self.s.n
         z = np.asarray(z, float).ravel()
         xs = np.array([z[10 * k:10 * k + 4] for k in range(n)] + [z[10 * n:10 * n + 4]]).T
         ws = np.array([z[10 * k + 4:10 * k + 10] for k in range(n)]).T
         return xs * X_SCALE[:, None], ws
 
-    def pack(self, x, w):
+    def pack(self, x: ArrayLike, w: ArrayLike) -> FloatArray:
         """Decision vector from states (4 x N+1, SI) and weights (6 x N)."""
         n = self.s.n
         parts = []
@@ -336,22 +374,25 @@ class RelaxedOCP:
         parts.append(np.asarray(x)[:, n] / X_SCALE)
         return np.concatenate(parts)
 
-    def reference(self, theta_ref_deg):
+    def reference(self, theta_ref_deg: float | ArrayLike) -> FloatArray:
         """See :meth:`OcpDescription.reference`."""
         return self.problem.reference(theta_ref_deg)
 
-    def initial_guess(self, x_init, w=None, disturbance=None):
+    def initial_guess(self, x_init: ArrayLike, w: ArrayLike | None = None,
+                      disturbance: Disturbance = None) -> FloatArray:
         """States from simulating the (default: holding) weights from ``x_init``."""
         n = self.s.n
         w = np.tile(HOLD[:, None], (1, n)) if w is None else np.asarray(w)
         x = self.simulate(x_init, w, disturbance)
         return self.pack(x, w)
 
-    def simulate(self, x_init, w, disturbance=None):
+    def simulate(self, x_init: ArrayLike, w: ArrayLike,
+                 disturbance: Disturbance = None) -> FloatArray:
         """See :meth:`OcpDescription.simulate`."""
         return self.problem.simulate(x_init, w, disturbance)
 
-    def cost(self, x_init, theta_ref_deg, w, w_prev=HOLD, disturbance=None):
+    def cost(self, x_init: ArrayLike, theta_ref_deg: float | ArrayLike, w: ArrayLike,
+             w_prev: ArrayLike = HOLD, disturbance: Disturbance = None) -> tuple[float, FloatArray]:
         """Cost of a given weight schedule (integer or relaxed), states by simulation.
 
         With the schedule fixed, the OCP has no freedom left, so this is the re-solve of the
@@ -362,7 +403,8 @@ class RelaxedOCP:
                   self.problem.disturbances.of(disturbance)]
         return float(self._cost_fn(self.pack(x, w), p)), x
 
-    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None, disturbance=None):
+    def solve(self, x_init: ArrayLike, theta_ref_deg: float | ArrayLike, w_prev: ArrayLike = HOLD,
+              warm: Warm | None = None, disturbance: Disturbance = None) -> OcpSolution:
         """Solve the relaxed problem from state ``x_init`` (SI) towards the reference.
 
         Parameters
@@ -397,18 +439,19 @@ class RelaxedOCP:
                                time.perf_counter() - t0)
         elapsed = time.perf_counter() - t0
         x, w = self._split(sol["x"])
-        ok = bool(stats.get("success", False)) and np.all(np.isfinite(w))
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
         return OcpSolution(x, np.clip(w, 0, 1), float(sol["f"]),
                            str(stats.get("return_status", "?")), ok,
                            int(stats.get("iter_count", -1)), elapsed,
-                           {"x": np.array(sol["x"]).ravel(), "lam_g": np.array(sol["lam_g"]).ravel(),
+                           {"x": np.array(sol["x"]).ravel(),
+                            "lam_g": np.array(sol["lam_g"]).ravel(),
                             "lam_x": np.array(sol["lam_x"]).ravel()})
 
-    def shift(self, solution):
+    def shift(self, solution: OcpSolution) -> Warm:
         """Warm start for the next sample: drop the first interval, repeat the last one."""
         n, st = self.s.n, self._n_stage
 
-        def shifted(v):
+        def shifted(v: FloatArray) -> FloatArray:
             return np.r_[v[st:], v[st * (n - 1) + 4:st * n], v[st * n:]]
 
         z, lg, lx = (solution.raw[k] for k in ("x", "lam_g", "lam_x"))

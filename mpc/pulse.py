@@ -22,11 +22,24 @@ sum-up rounding memory on the fine grid), openings below ``min_on_s`` dropped (k
 memory), a valve kept closed for ``min_off_s`` after it closed. A valve whose weight is 1
 stays open the whole interval, as with plain sum-up rounding.
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.errors import PamError
+
+from ._types import FloatArray
+
+if TYPE_CHECKING:
+    from pam_casadi.measurement import ValveLine
+
+#: What a stepped plant returns: readings by name (deg, kPa, N).
+Readings = dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -44,31 +57,32 @@ class ValveCommand:
         When each valve's opening starts, from the send time [s] (default 0).
     """
 
-    codes: tuple
-    on_s: tuple = (np.inf, np.inf)
-    start_s: tuple = (0.0, 0.0)
+    codes: tuple[int, int]
+    on_s: tuple[float, float] = (np.inf, np.inf)
+    start_s: tuple[float, float] = (0.0, 0.0)
 
-    def edges(self, dt: float) -> list:
+    def edges(self, dt: float) -> list[tuple[float, tuple[int, int]]]:
         """The code changes within an interval of ``dt`` [s]: ``[(offset [s], (c1, c2)),
         ...]`` starting at offset 0, in time order, each differing from the one before."""
         spans = [(float(a), float(a) + float(o)) if c != 0 else (0.0, np.inf)
                  for c, o, a in zip(self.codes, self.on_s, self.start_s)]
         cuts = sorted({t for span in spans for t in span if 0.0 < t < dt - 1e-12} | {0.0})
-        out = []
+        out: list[tuple[float, tuple[int, int]]] = []
         for t in cuts:
-            codes = tuple(int(c) if a - 1e-12 <= t < b - 1e-12 else 0
-                          for c, (a, b) in zip(self.codes, spans))
+            c1, c2 = (int(c) if a - 1e-12 <= t < b - 1e-12 else 0
+                      for c, (a, b) in zip(self.codes, spans))
+            codes = (c1, c2)
             if not out or out[-1][1] != codes:
                 out.append((t, codes))
         return out
 
-    def segments(self, dt: float) -> list:
+    def segments(self, dt: float) -> list[tuple[tuple[int, int], float]]:
         """``[(codes, duration [s]), ...]`` covering ``dt``: :meth:`edges` with lengths."""
         e = self.edges(dt)
         ends = [t for t, _ in e[1:]] + [dt]
         return [(c, b - a) for (a, c), b in zip(e, ends) if b - a > 1e-12]
 
-    def weights(self, dt: float) -> np.ndarray:
+    def weights(self, dt: float) -> FloatArray:
         """The mode weights (6) of the interval: each mode's share of ``dt`` (what the
         relaxed model sees of this command)."""
         w = np.zeros(6)
@@ -78,26 +92,28 @@ class ValveCommand:
         return w
 
 
-def as_command(u) -> "ValveCommand":
+def as_command(u: ValveCommand | Sequence[float]) -> ValveCommand:
     """``u`` as a :class:`ValveCommand` (a pair of codes acts over the whole interval)."""
     if isinstance(u, ValveCommand):
         return u
     return ValveCommand((int(u[0]), int(u[1])))
 
 
-def send_command(line, t: float, u, dt: float) -> None:
+def send_command(line: ValveLine, t: float, u: ValveCommand | Sequence[float], dt: float) -> None:
     """Send command ``u`` (codes or :class:`ValveCommand`) at ``t`` [s] on a
     :class:`pam_casadi.measurement.ValveLine`: one send per edge of the interval ``dt``."""
     for offset, codes in as_command(u).edges(dt):
         line.send(t + offset, codes)
 
 
-def step_plant(step, u, dt: float):
+def step_plant(step: Callable[[tuple[int, int], float], Readings],
+               u: ValveCommand | Sequence[float], dt: float) -> Readings:
     """Advance a stepped plant by ``dt`` [s] under command ``u``: ``step(codes, h)`` is
     called once per segment (:meth:`ValveCommand.segments`); the last call's readings."""
     y = None
     for codes, h in as_command(u).segments(dt):
         y = step(codes, h)
+    assert y is not None  # the segments cover dt: at least one
     return y
 
 
@@ -134,8 +150,16 @@ class PulseRounding:
         the arm too little, two valve edges apiece.
     """
 
+    dt: float
+    resolution_s: float
+    min_on_s: float
+    min_off_s: float
+    memory: FloatArray
+    open_at_end: list[int]
+    closed_for: list[float]
+
     def __init__(self, dt: float, resolution_s: float, min_on_s: float = 0.0,
-                 min_off_s: float = 0.0):
+                 min_off_s: float = 0.0) -> None:
         self.dt = float(dt)
         if not (0 < resolution_s <= self.dt) or not (0 <= min_on_s <= self.dt):
             raise PamError(f"pulse resolution {resolution_s} s must be in (0, dt = {dt} s] "
@@ -154,7 +178,7 @@ class PulseRounding:
             self.closed_for[v] = (0.0 if self.open_at_end[v] else self.closed_for[v]) + self.dt
         self.open_at_end = [0, 0]
 
-    def make_step(self, w_first) -> ValveCommand:
+    def make_step(self, w_first: ArrayLike) -> ValveCommand:
         """:class:`ValveCommand` for the first interval's weights ``w_first`` (6)."""
         w = np.asarray(w_first, float).ravel()
         res, dt, lo = self.resolution_s, self.dt, self.min_on_s
@@ -181,4 +205,4 @@ class PulseRounding:
                 self.closed_for[v] = 0.0
             else:
                 self.closed_for[v] = (self.closed_for[v] + dt if t_on == 0 else dt - t_on)
-        return ValveCommand(tuple(codes), tuple(on), tuple(start))
+        return ValveCommand((codes[0], codes[1]), (on[0], on[1]), (start[0], start[1]))

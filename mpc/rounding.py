@@ -11,31 +11,38 @@ dynamics are affine in the weights). Sum-up rounding solves it greedily with the
 minimum dwell time, solved with ``scipy.optimize.milp`` (HiGHS). Each valve is its own
 three-mode problem: the valves' CIA constraints do not couple.
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import Bounds, LinearConstraint, milp
 
 from pam_casadi.errors import PamError, SolverError
 
+from ._types import FloatArray
+
 CODES = np.array([1, 0, -1])  # fill, hold, exhaust: the weight order of each valve
 
 
-def split_valves(w):
+def split_valves(w: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """6 x N weights -> two 3 x N blocks (valve 1, valve 2)."""
     w = np.asarray(w, float)
     return w[:3], w[3:]
 
 
-def codes_of(w):
+def codes_of(w: ArrayLike) -> tuple[NDArray[np.int_], NDArray[np.int_]]:
     """Valve codes (valve1, valve2 arrays) of one-hot weights (6 x N)."""
     w1, w2 = split_valves(w)
     return CODES[np.argmax(w1, axis=0)], CODES[np.argmax(w2, axis=0)]
 
 
-def weights_of(codes1, codes2):
+def weights_of(codes1: ArrayLike, codes2: ArrayLike) -> FloatArray:
     """One-hot 6 x N weights of two code sequences."""
-    def one(c):
+    def one(c: ArrayLike) -> FloatArray:
         c = np.asarray(c, int)
         out = np.zeros((3, c.size))
         out[np.searchsorted(-CODES, -c), np.arange(c.size)] = 1.0
@@ -43,7 +50,7 @@ def weights_of(codes1, codes2):
     return np.vstack([one(codes1), one(codes2)])
 
 
-def _sur_step(acc, a, dt):
+def _sur_step(acc: FloatArray, a: ArrayLike, dt: float) -> int:
     """One sum-up rounding step: ``acc += a dt``, choose ``m = argmax acc``, ``acc_m -= dt``.
 
     ``acc`` (the memory ``sum_j (a_j - b_j) dt`` [s] of one valve) is updated in place;
@@ -55,7 +62,7 @@ def _sur_step(acc, a, dt):
     return m
 
 
-def sum_up_rounding(a, dt=1.0):
+def sum_up_rounding(a: ArrayLike, dt: float = 1.0) -> FloatArray:
     """Sum-up rounding of one valve's relaxed weights ``a`` (3 x N) -> one-hot (3 x N)."""
     a = np.asarray(a, float)
     b = np.zeros_like(a)
@@ -84,9 +91,10 @@ class RoundingSettings:
     deadband_exit_deg : float
         Hysteresis of the deadband: once holding, the valves stay held until the angle
         error exceeds this [deg] (or the speed its limit, or the target changes); the larger
-        of it and ``deadband_deg`` is used. With an estimator that predicts through the valve delay and the
-        estimated disturbances, the predicted error of a held arm wanders by a few tenths
-        of a degree with the estimates' noise; without hysteresis the valves chatter on it.
+        of it and ``deadband_deg`` is used. With an estimator that predicts through the
+        valve delay and the estimated disturbances, the predicted error of a held arm
+        wanders by a few tenths of a degree with the estimates' noise; without hysteresis
+        the valves chatter on it.
     predictive_hold : bool
         With a disturbance estimate (an estimator other than ``none``), decide the hold
         on the model's prediction of the held arm instead of the instantaneous error and
@@ -137,7 +145,7 @@ class RoundingSettings:
     min_pause_s: float = 0.0
 
     @classmethod
-    def valve_timing(cls, kind="interval"):
+    def valve_timing(cls, kind: str = "interval") -> RoundingSettings:
         """The settings of a valve timing: ``interval`` (the defaults: each opening lasts
         whole control intervals) or ``pulse`` (openings of part of the interval at 1 ms
         resolution, 5 ms shortest, a valve closed for at least 100 ms after it closed;
@@ -148,7 +156,10 @@ class RoundingSettings:
             return cls(pulse_resolution_s=0.001, min_pulse_s=0.005, min_pause_s=0.1)
         raise PamError(f"unknown valve timing {kind!r}: 'interval' or 'pulse'")
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> RoundingSettings:
         if self.method != "sur":
             raise PamError(f"closed-loop rounding must be 'sur', got {self.method!r}")
         for name in ("deadband_deg", "deadband_speed_deg_s", "deadband_exit_deg",
@@ -175,36 +186,40 @@ class SumUpRounding:
         Control interval [s].
     """
 
-    def __init__(self, dt):
+    dt: float
+    memory: FloatArray
+
+    def __init__(self, dt: float) -> None:
         self.dt = float(dt)
         self.memory = np.zeros(6)
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget the memory (after a hold that was not a rounding decision)."""
         self.memory = np.zeros(6)
 
-    def make_step(self, w_first):
+    def make_step(self, w_first: ArrayLike) -> tuple[int, int]:
         """Codes ``(valve1, valve2)`` for the first interval's weights ``w_first`` (6)."""
-        w_first = np.asarray(w_first, float).ravel()
+        w = np.asarray(w_first, float).ravel()
         codes = []
         for v in range(2):
             acc = self.memory[3 * v:3 * v + 3]          # a view: updated in place
-            codes.append(int(CODES[_sur_step(acc, w_first[3 * v:3 * v + 3], self.dt)]))
-        return tuple(codes)
+            codes.append(int(CODES[_sur_step(acc, w[3 * v:3 * v + 3], self.dt)]))
+        return codes[0], codes[1]
 
 
-def integral_error(a, b, dt=1.0):
+def integral_error(a: ArrayLike, b: ArrayLike, dt: float = 1.0) -> float:
     """``max_{k,m} |sum_{j<=k} (a - b) dt|`` of one valve."""
     return float(np.max(np.abs(np.cumsum((np.asarray(a) - np.asarray(b)) * dt, axis=1))))
 
 
-def count_switches(b):
+def count_switches(b: ArrayLike) -> int:
     """Number of changes of mode in a one-hot schedule (3 x N)."""
     m = np.argmax(np.asarray(b), axis=0)
     return int(np.sum(m[1:] != m[:-1]))
 
 
-def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limit=10.0):
+def cia_milp(a: ArrayLike, dt: float = 1.0, max_switches: int | None = None, min_dwell: int = 1,
+             previous: int | None = None, time_limit: float = 10.0) -> tuple[FloatArray, float]:
     """CIA of one valve's weights as a MILP with switch and dwell limits.
 
     (One function of about 90 lines on purpose: it writes the MILP's variables and its
@@ -236,15 +251,17 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
     nv = 2 * nb + 1
     eta = nv - 1
 
-    def bi(m, k):
+    def bi(m: int, k: int) -> int:
         return m * n + k
 
-    def si(m, k):
+    def si(m: int, k: int) -> int:
         return nb + m * n + k
 
-    rows, lo, hi = [], [], []
+    rows: list[FloatArray] = []
+    lo: list[float] = []
+    hi: list[float] = []
 
-    def add(coefs, lb, ub):
+    def add(coefs: Sequence[tuple[int, float]], lb: float, ub: float) -> None:
         row = np.zeros(nv)
         for i, c in coefs:
             row[i] += c
@@ -267,7 +284,7 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
             if k == 0 and prev_b is None:
                 add([(si(m, 0), 1.0)], 0.0, 0.0)
                 continue
-            if k == 0:
+            if prev_b is not None:   # k == 0 with a previous mode
                 add([(si(m, 0), 1.0), (bi(m, 0), -1.0)], -prev_b, np.inf)
                 add([(si(m, 0), 1.0), (bi(m, 0), 1.0)], prev_b, np.inf)
             else:
@@ -302,7 +319,9 @@ def cia_milp(a, dt=1.0, max_switches=None, min_dwell=1, previous=None, time_limi
     return b, integral_error(a, b, scale_dt)
 
 
-def round_schedule(w, dt, method="cia", max_switches=None, min_dwell=1, previous_codes=None):
+def round_schedule(w: ArrayLike, dt: float, method: str = "cia", max_switches: int | None = None,
+                   min_dwell: int = 1, previous_codes: Sequence[int] | None = None
+                   ) -> tuple[FloatArray, dict[str, Any]]:
     """Round both valves' relaxed weights (6 x N) -> one-hot (6 x N) and a report."""
     out, report = [], {}
     for v, a in enumerate(split_valves(w)):

@@ -23,12 +23,22 @@ Move blocking (``blocks``, default 5 single intervals then blocks of 5) keeps th
 variables for the 25-interval horizon: the input of interval k is that of its block. The
 first intervals, the ones the controller applies, stay free.
 """
+from __future__ import annotations
+
 import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from .ocp import HOLD, OcpDescription, OcpSolution, params_of
+from ._types import Disturbance, FloatArray, Warm
+from .ocp import HOLD, OcpDescription, OcpSettings, OcpSolution, params_of
+
+if TYPE_CHECKING:
+    from pam_casadi.model import ActuatorModel
+    from pam_casadi.params import ParameterSet
 
 # w (6) = M u (4) + h, per valve [fill, hold, exhaust] = [f, 1 - f - e, e]
 _M1 = np.array([[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]])
@@ -50,7 +60,21 @@ class RtiOCP:
         Move blocking: the number of intervals in each block (sum N).
     """
 
-    def __init__(self, params, settings=None, blocks=None):
+    problem: OcpDescription
+    params: ParameterSet
+    s: OcpSettings
+    blocks: list[int]
+    _owner: NDArray[np.int_]
+    _e4: FloatArray
+    _qp: ca.Function
+    _chain: ca.Function
+    _stage_terms: ca.Function
+    _terminal: ca.Function
+    _switching: ca.Function
+    _switching_jac: FloatArray
+
+    def __init__(self, params: ActuatorModel | ParameterSet, settings: OcpSettings | None = None,
+                 blocks: Sequence[int] | None = None) -> None:
         self.problem = OcpDescription(params_of(params), settings)
         self.params, self.s = self.problem.params, self.problem.s
         n = self.s.n
@@ -61,14 +85,14 @@ class RtiOCP:
         self._owner = np.repeat(np.arange(nb), self.blocks)   # block of each interval
         e = np.zeros((n, nb))
         e[np.arange(n), self._owner] = 1.0
-        self._e4 = np.kron(e, np.eye(4))                  # (4n x 4nb)
+        self._e4 = np.asarray(np.kron(e, np.eye(4)), float)  # (4n x 4nb)
         self._build_functions()
         nv, nc = 4 * nb, 2 * nb + 3 * n
         self._qp = ca.conic("rti_qp", "qpoases",
                             {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(nc, nv)},
                             {"printLevel": "none", "error_on_fail": False, "sparse": False})
 
-    def _build_functions(self):
+    def _build_functions(self) -> None:
         """The description's terms and their Jacobians as CasADi functions of ``(x, u)``."""
         pr, n = self.problem, self.s.n
         x, u, ref = ca.SX.sym("x", 4), ca.SX.sym("u", 4), ca.SX.sym("ref")
@@ -96,20 +120,23 @@ class RtiOCP:
         self._switching_jac = np.array(ca.Function("rti_switching_jac", [], [d_rw])()["o0"])
 
     # -- interface shared with RelaxedOCP ---------------------------------------------------
-    def reference(self, theta_ref_deg):
+    def reference(self, theta_ref_deg: float | ArrayLike) -> FloatArray:
         """See :meth:`mpc.ocp.OcpDescription.reference`."""
         return self.problem.reference(theta_ref_deg)
 
-    def simulate(self, x_init, w, disturbance=None):
+    def simulate(self, x_init: ArrayLike, w: ArrayLike,
+                 disturbance: Disturbance = None) -> FloatArray:
         """See :meth:`mpc.ocp.OcpDescription.simulate`."""
         return self.problem.simulate(x_init, w, disturbance)
 
-    def shift(self, solution):
+    def shift(self, solution: OcpSolution) -> Warm:
         """Warm start for the next sample: drop the first interval, repeat the last one."""
         u = solution.raw["u"]
         return {"u": np.c_[u[:, 1:], u[:, -1:]]}
 
-    def condensed_qp(self, x_init, theta_ref_deg, w_prev=HOLD, u_bar=None, disturbance=None):
+    def condensed_qp(self, x_init: ArrayLike, theta_ref_deg: float | ArrayLike,
+                     w_prev: ArrayLike = HOLD, u_bar: ArrayLike | None = None,
+                     disturbance: Disturbance = None) -> dict[str, Any] | None:
         """The Gauss-Newton QP in ``du`` at the linearisation point ``u_bar`` (4 x N), with
         the disturbances ``disturbance`` (default the model's own) in the dynamics.
 
@@ -139,7 +166,9 @@ class RtiOCP:
         return {"qp": qp, "jac": jac, "r0": r0, "c": c, "air0": air0, "g": g, "x_bar": xs,
                 "u_bar": u_bar}
 
-    def _linearised_cost(self, x_init, xs, u_bar, ref, w_prev, g, dv):
+    def _linearised_cost(self, x_init: FloatArray, xs: FloatArray, u_bar: FloatArray,
+                         ref: FloatArray, w_prev: ArrayLike, g: FloatArray,
+                         dv: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, float]:
         """Residuals ``r0`` and their condensed Jacobian ``J`` (tracking k = 0..N-1,
         terminal, switching, in that order), the air term ``a0`` and its condensed gradient
         ``c``, all from the description's expressions (CasADi Jacobians)."""
@@ -149,14 +178,15 @@ class RtiOCP:
                                         self._stage_terms(x_k, u_bar, ref[:n], dv))
         gx = np.r_[np.zeros((1, 4, 4 * n)), g[:-1]]        # dx_k / du, k = 0..N-1
         rt, drt = (np.array(v) for v in self._terminal(xs[:, -1], ref[n]))
-        rw = np.array(self._switching(u_bar.ravel(order="F"), w_prev))
+        rw = np.array(self._switching(u_bar.ravel(order="F"), np.asarray(w_prev, float)))
         jac = np.vstack([np.einsum("ki,kij->kj", drs.reshape(n, 4), gx), drt @ g[-1],
                          self._switching_jac])
         r0 = np.r_[rs.ravel(), rt.ravel(), rw.ravel()]
         c = dair_u.reshape(n, 4).ravel() + np.einsum("ki,kij->j", dair_x.reshape(n, 4), gx)
         return jac, r0, c, float(np.sum(air))
 
-    def _constraints(self, xs, u_bar, g):
+    def _constraints(self, xs: FloatArray, u_bar: FloatArray,
+                     g: FloatArray) -> dict[str, FloatArray]:
         """Bounds of the QP in the block variables: inputs in [0, 1], fill + exhaust <= 1
         per valve, and the description's state bounds linearised through ``g`` (a bound
         already violated at the linearisation point is relaxed to it)."""
@@ -180,7 +210,8 @@ class RtiOCP:
         return {"a": np.vstack(rows), "lba": np.minimum(np.concatenate(lba), 0.0),
                 "uba": np.maximum(np.concatenate(uba), 0.0), "lbx": lbx, "ubx": ubx}
 
-    def solve(self, x_init, theta_ref_deg, w_prev=HOLD, warm=None, disturbance=None):
+    def solve(self, x_init: ArrayLike, theta_ref_deg: float | ArrayLike, w_prev: ArrayLike = HOLD,
+              warm: Warm | None = None, disturbance: Disturbance = None) -> OcpSolution:
         """One real-time iteration from state ``x_init`` (SI): the QP of
         :meth:`condensed_qp` at the warm start's inputs (default all valves holding), full
         step, with the disturbances ``disturbance`` (default the model's own). Returns an
@@ -204,20 +235,20 @@ class RtiOCP:
         return OcpSolution(x_pred, np.clip(w_new, 0, 1), cost, "rti step", True, 1,
                            time.perf_counter() - t0, {"u": u_new, "du": du})
 
-    def _fail(self, reason, t0):
+    def _fail(self, reason: str, t0: float) -> OcpSolution:
         n = self.s.n
         return OcpSolution(np.full((4, n + 1), np.nan), np.full((6, n), np.nan), np.inf,
                            reason, False, 0, time.perf_counter() - t0, {})
 
 
-def _default_blocks(n):
+def _default_blocks(n: int) -> list[int]:
     """Move blocking: 5 single intervals, then blocks of 5 (the rest in a last block)."""
     first = min(5, n)
     rest = n - first
     return [1] * first + [5] * (rest // 5) + ([rest % 5] if rest % 5 else [])
 
 
-def condense(a, b):
+def condense(a: FloatArray, b: FloatArray) -> FloatArray:
     """Condensing matrices of ``dx_{k+1} = A_k dx_k + B_k du_k`` with ``dx_0 = 0``.
 
     Parameters
@@ -240,8 +271,9 @@ def condense(a, b):
     return g
 
 
-def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev=HOLD,
-                       disturbance=None):
+def solve_gauss_newton(ocp: RtiOCP, x_init: ArrayLike, theta_ref_deg: float | ArrayLike,
+                       max_iter: int = 30, tol: float = 1e-6, w_prev: ArrayLike = HOLD,
+                       disturbance: Disturbance = None) -> OcpSolution:
     """The relaxed OCP solved to convergence by Gauss-Newton SQP: RTI steps repeated.
 
     ``ocp`` is an :class:`RtiOCP` built with ``blocks=[1] * N`` (every interval free), so it
@@ -250,7 +282,8 @@ def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev
     (its ``status`` says whether it converged) with the number of iterations.
     """
     t0 = time.perf_counter()
-    warm, sol = None, None
+    warm: Warm | None = None
+    sol: OcpSolution | None = None
     for it in range(1, max_iter + 1):
         sol = ocp.solve(x_init, theta_ref_deg, w_prev, warm, disturbance)
         if not sol.success:
@@ -262,7 +295,10 @@ def solve_gauss_newton(ocp, x_init, theta_ref_deg, max_iter=30, tol=1e-6, w_prev
             sol.status, sol.iterations = "converged", it
             break
     else:
+        if sol is None:
+            raise ValueError(f"max_iter must be at least 1, got {max_iter}")
         sol.status, sol.iterations = f"not converged after {max_iter} Gauss-Newton steps", max_iter
+    assert sol is not None  # set by the first iteration
     sol.success = sol.success and sol.status == "converged"
     sol.solve_time_s = time.perf_counter() - t0
     return sol

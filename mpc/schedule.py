@@ -1,7 +1,13 @@
 """Open-loop valve schedules: relaxed OCP, rounding, optional bonmin reference; single pulse."""
+from __future__ import annotations
+
+import logging
 import time
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from pam_casadi.actuator import initial_state
@@ -9,21 +15,32 @@ from pam_casadi.errors import PamError, SolverError
 from pam_casadi.schedule import ValveSchedule
 from pam_casadi.steady import rest_state_at, steady_after_schedule
 
+from ._types import FloatArray
 from .minlp import solve_minlp
 from .ocp import OcpSettings, RelaxedOCP
 from .rounding import codes_of, round_schedule
 
+if TYPE_CHECKING:
+    from pam_casadi.params import ParameterSet
 
-def start_state(params, from_deg=None):
+_log = logging.getLogger(__name__)
+
+
+def start_state(params: ParameterSet, from_deg: float | None = None) -> FloatArray:
     """The paper's initial state, or a rest state at ``from_deg``."""
     if from_deg is None or from_deg == 0:
         return initial_state(params)
     return rest_state_at(from_deg, params)
 
 
-def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_switches=None,
-         min_dwell=1, bonmin=False, bonmin_time_limit=120.0, progress=print, relaxed="gn"):
+def plan(params: ParameterSet, target_deg: float, from_deg: float | None = None,
+         settings: OcpSettings | None = None, rounding: str = "cia",
+         max_switches: int | None = None, min_dwell: int = 1, bonmin: bool = False,
+         bonmin_time_limit: float = 120.0, relaxed: str = "gn") -> dict[str, Any]:
     """Valve schedule from the start state to ``target_deg`` over the OCP's horizon.
+
+    The solves are reported as INFO records of this module's logger, a target not
+    reached within the horizon as a WARNING.
 
     Returns
     -------
@@ -58,9 +75,8 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
         raise SolverError(f"relaxed OCP failed ({'; '.join(tried)}) after {rel.iterations} "
                           f"iterations (horizon {settings.horizon_s} s, target {target_deg} deg); "
                           "try a longer --horizon or a reachable target")
-    if progress:
-        progress(f"relaxed OCP ({'; '.join(tried)}): cost {rel.cost:.5g}, "
-                 f"{rel.iterations} iterations, {1e3 * t_rel:.0f} ms")
+    _log.info("relaxed OCP (%s): cost %.5g, %s iterations, %.0f ms", "; ".join(tried),
+              rel.cost, rel.iterations, 1e3 * t_rel)
     t0 = time.perf_counter()
     w_int, rep = round_schedule(rel.w, settings.dt, rounding, max_switches, min_dwell)
     t_round = time.perf_counter() - t0
@@ -83,36 +99,33 @@ def plan(params, target_deg, from_deg=None, settings=None, rounding="cia", max_s
            "settings": {"horizon_s": settings.horizon_s, "dt": settings.dt}}
     reached = abs(out["predicted"]["theta_deg"][-1] - target_deg) <= 1.0
     out["reached"] = bool(reached)
-    if progress and not reached:
-        progress(f"warning: the target is not reached within the {settings.horizon_s:g} s "
-                 f"horizon (predicted final angle {out['predicted']['theta_deg'][-1]:.2f} deg)")
-    if progress:
-        progress(f"{rounding.upper()} rounding: integer cost {j_int:.5g} "
-                 f"({100 * (j_int - rel.cost) / abs(rel.cost):+.2f} % vs relaxed), "
-                 f"{1e3 * t_round:.0f} ms")
+    if not reached:
+        _log.warning("warning: the target is not reached within the %g s horizon (predicted "
+                     "final angle %.2f deg)", settings.horizon_s, out["predicted"]["theta_deg"][-1])
+    _log.info("%s rounding: integer cost %.5g (%+.2f %% vs relaxed), %.0f ms", rounding.upper(),
+              j_int, 100 * (j_int - rel.cost) / abs(rel.cost), 1e3 * t_round)
     if bonmin:
         _bonmin_reference(out, ocp, x0, target_deg, j_int, t_rel + t_round, bonmin_time_limit,
-                          rounding, progress)
+                          rounding)
     return out
 
 
-def _bonmin_reference(out, ocp, x0, target_deg, j_int, t_ours, time_limit, rounding, progress):
+def _bonmin_reference(out: dict[str, Any], ocp: RelaxedOCP, x0: FloatArray, target_deg: float,
+                      j_int: float, t_ours: float, time_limit: float, rounding: str) -> None:
     """Add bonmin's best integer schedule to ``out``: its cost, status and time, the
     integrality gap ``(J_int - J_bonmin) / |J_bonmin|`` and the speed-up of our schedule."""
-    if progress:
-        progress(f"bonmin (time limit {time_limit:g} s) ...")
+    _log.info("bonmin (time limit %g s) ...", time_limit)
     m = solve_minlp(ocp, x0, target_deg, time_limit=time_limit)
     out["cost"]["bonmin"] = m["cost"]
     out["status"]["bonmin"] = m["status"]
     out["times_s"]["bonmin"] = m["time_s"]
     out["integrality_gap"] = (j_int - m["cost"]) / abs(m["cost"])
     out["speedup_vs_bonmin"] = m["time_s"] / t_ours
-    if progress:
-        progress(f"bonmin: {m['status']}, cost {m['cost']:.5g}, {m['time_s']:.2f} s; "
-                 f"integrality gap of {rounding.upper()} {100 * out['integrality_gap']:.2f} %")
+    _log.info("bonmin: %s, cost %.5g, %.2f s; integrality gap of %s %.2f %%", m["status"],
+              m["cost"], m["time_s"], rounding.upper(), 100 * out["integrality_gap"])
 
 
-def valve_rows(plan_result):
+def valve_rows(plan_result: Mapping[str, Any]) -> ValveSchedule:
     """Rows ``(t_s, valve1, valve2)`` replayable by ``pam simulate --valve-file``: the codes
     per interval, then both valves holding from the horizon's end."""
     t = list(plan_result["t_s"])
@@ -121,7 +134,9 @@ def valve_rows(plan_result):
     return ValveSchedule.from_samples(np.r_[t, t_end], np.r_[v1, 0], np.r_[v2, 0])
 
 
-def single_pulse(params, target_deg, table=None, t_max=3.0):
+def single_pulse(params: ParameterSet, target_deg: float,
+                 table: Mapping[str, ArrayLike] | None = None,
+                 t_max: float = 3.0) -> dict[str, Any]:
     """Exhaust opening time whose settled angle is ``target_deg`` (the inverse of Table 3).
 
     Negative targets exhaust muscle 2, positive ones muscle 1. With ``table`` (a measured
@@ -131,7 +146,7 @@ def single_pulse(params, target_deg, table=None, t_max=3.0):
         return {"target_deg": 0.0, "muscle": None, "t_open_s": 0.0}
     muscle = 2 if target_deg < 0 else 1
 
-    def final(t):
+    def final(t: float) -> float:
         return steady_after_schedule(ValveSchedule.pulse(t, muscle), params)["theta_final_deg"]
 
     reach = final(t_max)
@@ -139,7 +154,8 @@ def single_pulse(params, target_deg, table=None, t_max=3.0):
         raise PamError(f"target {target_deg:g} deg is unreachable by one exhaust pulse: even "
                        f"{t_max:g} s reach only {reach:.2f} deg")
     t_open = brentq(lambda t: final(t) - target_deg, 1e-4, t_max, xtol=1e-6)
-    out = {"target_deg": float(target_deg), "muscle": muscle, "t_open_s": float(t_open),
+    out: dict[str, Any] = {"target_deg": float(target_deg), "muscle": muscle,
+                           "t_open_s": float(t_open),
            "predicted": steady_after_schedule(ValveSchedule.pulse(t_open, muscle), params)}
     out["predicted"] = {k: float(v) for k, v in out["predicted"].items()}
     if table is not None and muscle == 2:

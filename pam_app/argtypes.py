@@ -5,24 +5,26 @@ usage line and exit status 2, before any work starts.
 """
 import argparse
 import math
+from collections.abc import Callable
 
 
-def _number(text, kind=float):
+def _number(text: str, kind: type[float] | type[int] = float) -> float:
     try:
         v = kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a{'n integer' if kind is int else ' number'}") from None
+        what = "an integer" if kind is int else "a number"
+        raise argparse.ArgumentTypeError(f"'{text}' is not {what}") from None
     if kind is float and not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
     return v
 
 
-def finite(text):
+def finite(text: str) -> float:
     """Any finite number."""
     return _number(text)
 
 
-def positive(text):
+def positive(text: str) -> float:
     """A finite number > 0."""
     v = _number(text)
     if not v > 0:
@@ -30,7 +32,7 @@ def positive(text):
     return v
 
 
-def nonnegative(text):
+def nonnegative(text: str) -> float:
     """A finite number >= 0."""
     v = _number(text)
     if v < 0:
@@ -38,10 +40,10 @@ def nonnegative(text):
     return v
 
 
-def count(minimum):
+def count(minimum: int) -> Callable[[str], int]:
     """An integer >= ``minimum``."""
-    def check(text):
-        v = _number(text, int)
+    def check(text: str) -> int:
+        v = int(_number(text, int))
         if v < minimum:
             raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text}")
         return v
@@ -49,7 +51,7 @@ def count(minimum):
     return check
 
 
-def gauge_kpa(text):
+def gauge_kpa(text: str) -> float:
     """A gauge pressure [kPa]: finite, above vacuum (absolute pressure > 0), at most
     1,100 kPa (the upper bound of the supply-pressure parameter)."""
     v = _number(text)

@@ -1,16 +1,32 @@
 """The ``pam`` command line: parses, calls the library, prints. No physics here."""
+from __future__ import annotations
+
 import argparse
+import logging
 import sys
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeAlias
 
 from pam_casadi.errors import InputError, PamError, SolverError
 
 from .argtypes import count, finite, gauge_kpa, nonnegative, positive
 
+if TYPE_CHECKING:
+    from pam_casadi.params import ParameterSet
+    from pam_casadi.schedule import ValveSchedule
+
+#: The sub-command parsers of ``pam`` (what ``add_subparsers`` returns).
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+
 EPILOG = """Units: pressures are gauge kPa in files and on screen, angles in degrees,
 contractions in % on screen. Every command takes --params FILE, a parameter JSON written
 by `pam params --json`. No existing file is overwritten without --force.
+
+Output: the results on standard output; progress lines of the fits, solves and loops
+there too, as log records (--quiet: none, --verbose: debug records as well); errors on
+standard error. --debug, --verbose and --quiet go before or after the command.
 
 Exit status:
   0  success
@@ -22,20 +38,52 @@ Exit status:
 #: exit status of each outcome (``pam --help`` and docs/cli.md list them)
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
+#: The packages whose log records ``pam`` shows (progress of fits, solves, loops).
+LOGGERS = ("pam_casadi", "identification", "mpc", "pam_app")
+#: The global flags, accepted before or after the command.
+GLOBAL_FLAGS = ("--debug", "--verbose", "--quiet")
 
-def _add_params(p):
+
+class _StdoutHandler(logging.StreamHandler):
+    """Plain ``%(message)s`` lines on the standard output of the moment (the stream the
+    command's own lines go to, so both keep their order, also when it is replaced)."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stdout)
+        self.setFormatter(logging.Formatter("%(message)s"))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stdout
+        super().emit(record)
+
+
+def log_level(verbose: bool, quiet: bool) -> int:
+    """The level of the packages' loggers: DEBUG with ``--verbose``, WARNING with
+    ``--quiet``, INFO otherwise.
+
+    Raises
+    ------
+    InputError
+        If both flags are given.
+    """
+    if verbose and quiet:
+        raise InputError("give --verbose or --quiet, not both")
+    return logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+
+
+def _add_params(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE",
                    help="parameter JSON (default: the built-in calibrated set; see `pam params`)")
 
 
-def _load_params(args):
+def _load_params(args: argparse.Namespace) -> ParameterSet:
     from pam_casadi.params import default_parameters, load_parameters
     if getattr(args, "params", None):
         return load_parameters(args.params)
     return default_parameters(getattr(args, "preset", "calibrated") or "calibrated")
 
 
-def cmd_params(args):
+def cmd_params(args: argparse.Namespace) -> int:
     from pam_casadi.params import NAMES, SPEC_BY_NAME
     params = _load_params(args)
     if args.json:
@@ -50,7 +98,7 @@ def cmd_params(args):
     return 0
 
 
-def _schedule_from_args(args):
+def _schedule_from_args(args: argparse.Namespace) -> ValveSchedule:
     from pam_casadi.schedule import ValveSchedule
     if args.valve_file:
         return ValveSchedule.from_file(args.valve_file)
@@ -59,7 +107,7 @@ def _schedule_from_args(args):
     return ValveSchedule.pulse(args.t_open, args.muscle, args.mode)
 
 
-def cmd_simulate(args):
+def cmd_simulate(args: argparse.Namespace) -> int:
     from pam_casadi.actuator import check_state, initial_state
     from pam_casadi.data import TRACE_COLUMNS, write_csv
     from pam_casadi.io import check_writable
@@ -85,18 +133,20 @@ def cmd_simulate(args):
     return 0
 
 
-def cmd_reproduce(args):
+def cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import run
     run(args.out, _load_params(args), method=args.method, force=args.force)
     return 0
 
 
-def cmd_calibrate(args):
+def cmd_calibrate(args: argparse.Namespace) -> int:
     import json
-    from .calibrate import calibrate, write_calibration
+
     from pam_casadi.data import load_steady_table
     from pam_casadi.io import check_writable
     from pam_casadi.paths import data_file
+
+    from .calibrate import calibrate, write_calibration
     if args.out:
         check_writable(args.out, args.force)  # refuse before the work, not after
     table = load_steady_table(args.table or data_file("table4_paper_model.csv"))
@@ -109,7 +159,7 @@ def cmd_calibrate(args):
     return 0
 
 
-def cmd_export_c(args):
+def cmd_export_c(args: argparse.Namespace) -> int:
     params = _load_params(args)
     if args.mpc:
         if args.baked or args.substeps != 1:
@@ -134,16 +184,17 @@ def cmd_export_c(args):
     return 0
 
 
-def cmd_export_fmu(args):
+def cmd_export_fmu(args: argparse.Namespace) -> int:
     from pam_casadi.fmu import export_fmu
     export_fmu(args.out, _load_params(args), fmi=args.fmi, kind=args.kind,
                cs_step_s=args.cs_step, force=args.force)  # says what it wrote
     return 0
 
 
-def cmd_identify(args):
-    from .identify import identify, identify_force_map, identify_pulses, identify_series
+def cmd_identify(args: argparse.Namespace) -> int:
     from pam_casadi.params import default_parameters, load_parameters
+
+    from .identify import identify, identify_force_map, identify_pulses, identify_series
     measured = sum(bool(x) for x in (args.force_map, args.pulses, args.series))
     if measured and (args.steady or args.traces or measured > 1):
         raise InputError("give one of --force-map, --pulses or --series, alone (not with "
@@ -183,7 +234,7 @@ def cmd_identify(args):
     return 0
 
 
-def cmd_diagnose(args):
+def cmd_diagnose(args: argparse.Namespace) -> int:
     from .diagnose import diagnose
     if args.jobs is not None and args.jobs < 1:
         raise InputError("--jobs must be at least 1")
@@ -196,7 +247,7 @@ def cmd_diagnose(args):
     return 0
 
 
-def cmd_predict(args):
+def cmd_predict(args: argparse.Namespace) -> int:
     from .identify import predict, predict_force_map, predict_pulses
     given = [x for x in (args.steady, args.traces, args.force_map, args.pulses) if x]
     if len(given) != 1:
@@ -212,7 +263,7 @@ def cmd_predict(args):
     return 0
 
 
-def _check_targets(targets_deg, option):
+def _check_targets(targets_deg: Sequence[float], option: str) -> None:
     """Targets must lie inside the OCP's angle bounds (where the arm can go)."""
     from mpc.ocp import OcpSettings
     lo, hi = OcpSettings().theta_bounds_deg
@@ -222,7 +273,7 @@ def _check_targets(targets_deg, option):
                          f"({lo:g}, {hi:g}) deg")
 
 
-def cmd_schedule(args):
+def cmd_schedule(args: argparse.Namespace) -> int:
     from .mpc_jobs import schedule_command
     if args.target_deg is None:
         raise InputError("--target-deg is required")
@@ -234,9 +285,10 @@ def cmd_schedule(args):
     return 0
 
 
-def cmd_mpc(args):
-    from .mpc_jobs import mpc_command, parse_reference
+def cmd_mpc(args: argparse.Namespace) -> int:
     from pam_casadi.params import load_parameters
+
+    from .mpc_jobs import mpc_command, parse_reference
     ctrl = _load_params(args)
     plant = load_parameters(args.plant_params) if args.plant_params else ctrl
     ref = parse_reference(args.reference, args.dwell)
@@ -248,7 +300,7 @@ def cmd_mpc(args):
     return 0
 
 
-def cmd_synth(args):
+def cmd_synth(args: argparse.Namespace) -> int:
     from .synth import read_effects, synth_command
     synth_command(_load_params(args), read_effects(args.effects_json, args.effect),
                   args.experiments, args.out, args.steady, n_random=args.n_random,
@@ -258,7 +310,7 @@ def cmd_synth(args):
     return 0
 
 
-def cmd_fleet(args):
+def cmd_fleet(args: argparse.Namespace) -> int:
     from .fleet import run_fleet
     if args.report:
         from .fleet_report import write_report
@@ -279,13 +331,13 @@ def cmd_fleet(args):
     return 1 if summary["failed"] else 0
 
 
-def cmd_synth_fleet(args):
+def cmd_synth_fleet(args: argparse.Namespace) -> int:
     from .synth_fleet import synth_fleet
     synth_fleet(args.out, args.actuators, args.days, args.seed, force=args.force)
     return 0
 
 
-def _parser_params(sub):
+def _parser_params(sub: Subparsers) -> None:
     p = sub.add_parser("params", help="print the parameter set (name, value, unit, source)",
                        description="Print the parameter set. With --json, print the parameter "
                        "file that every --params option reads.")
@@ -298,7 +350,7 @@ def _parser_params(sub):
     p.set_defaults(func=cmd_params)
 
 
-def _parser_simulate(sub):
+def _parser_simulate(sub: Subparsers) -> None:
     p = sub.add_parser(
         "simulate", help="simulate one experiment and write its trace",
         description="Simulate one experiment from rest at theta = 0 with both muscles at "
@@ -317,8 +369,10 @@ def _parser_simulate(sub):
     p.add_argument("--valve-file", metavar="CSV", help="any valve sequence instead of a pulse")
     p.add_argument("--duration", type=positive, default=2.0, metavar="S",
                    help="simulated time [s] (default 2, the paper's)")
-    p.add_argument("--p1-kpa", type=gauge_kpa, default=548.0, help="initial gauge pressure, muscle 1")
-    p.add_argument("--p2-kpa", type=gauge_kpa, default=548.0, help="initial gauge pressure, muscle 2")
+    p.add_argument("--p1-kpa", type=gauge_kpa, default=548.0,
+                   help="initial gauge pressure, muscle 1")
+    p.add_argument("--p2-kpa", type=gauge_kpa, default=548.0,
+                   help="initial gauge pressure, muscle 2")
     p.add_argument("--theta-deg", type=finite, default=0.0, help="initial arm angle [deg]")
     p.add_argument("--method", choices=["cvodes", "idas", "rk4"], default="cvodes",
                    help="integrator (default cvodes; rk4 is fixed-step 0.1 ms)")
@@ -332,7 +386,7 @@ def _parser_simulate(sub):
     p.set_defaults(func=cmd_simulate)
 
 
-def _parser_reproduce(sub):
+def _parser_reproduce(sub: Subparsers) -> None:
     p = sub.add_parser(
         "reproduce", help="the paper's 15 experiments: tables, errors and figures",
         description="Simulate the 15 exhaust experiments of the paper's Tables 3 and 4, print "
@@ -346,7 +400,7 @@ def _parser_reproduce(sub):
     p.set_defaults(func=cmd_reproduce)
 
 
-def _parser_calibrate(sub):
+def _parser_calibrate(sub: Subparsers) -> None:
     p = sub.add_parser(
         "calibrate", help="refit the effective conductance and K_S to a steady table",
         description="Fit the effective flow quantity (conductance or dead volume, whichever "
@@ -358,7 +412,7 @@ def _parser_calibrate(sub):
     p.set_defaults(func=cmd_calibrate)
 
 
-def _parser_identify(sub):
+def _parser_identify(sub: Subparsers) -> None:
     """Long on purpose: argparse declarations, one per option."""
     p = sub.add_parser(
         "identify", help="refit parameters to measurements, validated on held-out data",
@@ -443,7 +497,7 @@ def _parser_identify(sub):
     p.set_defaults(func=cmd_identify)
 
 
-def _parser_predict(sub):
+def _parser_predict(sub: Subparsers) -> None:
     p = sub.add_parser(
         "predict", help="model predictions for a steady table or traces, same columns",
         description="For each row of a steady-state table, the predicted final values from "
@@ -461,7 +515,7 @@ def _parser_predict(sub):
     p.set_defaults(func=cmd_predict)
 
 
-def _parser_schedule(sub):
+def _parser_schedule(sub: Subparsers) -> None:
     p = sub.add_parser(
         "schedule", help="open-loop valve schedule to a target angle (relaxed OCP + rounding)",
         description="Solve the relaxed valve-schedule OCP (direct multiple shooting, mode "
@@ -491,7 +545,7 @@ def _parser_schedule(sub):
     p.set_defaults(func=cmd_schedule)
 
 
-def _parser_mpc(sub):
+def _parser_mpc(sub: Subparsers) -> None:
     p = sub.add_parser(
         "mpc", help="closed-loop MPC against a (mismatched) plant simulator",
         description="Run MPC at 1/dt Hz: noisy measurements; per sample one real-time "
@@ -535,7 +589,7 @@ def _parser_mpc(sub):
     p.set_defaults(func=cmd_mpc)
 
 
-def _parser_diagnose(sub):
+def _parser_diagnose(sub: Subparsers) -> None:
     from pam_casadi.effects import EFFECTS
     p = sub.add_parser(
         "diagnose", help="where the model misses the data, which unmodelled effect causes "
@@ -570,7 +624,7 @@ def _parser_diagnose(sub):
     p.set_defaults(func=cmd_diagnose)
 
 
-def _parser_synth(sub):
+def _parser_synth(sub: Subparsers) -> None:
     p = sub.add_parser(
         "synth", help="synthetic plant data with unmodelled effects switched on",
         description="Simulate experiments on a plant = the model plus unmodelled effects "
@@ -601,7 +655,7 @@ def _parser_synth(sub):
     p.set_defaults(func=cmd_synth)
 
 
-def _parser_export_c(sub):
+def _parser_export_c(sub: Subparsers) -> None:
     p = sub.add_parser(
         "export-c", help="C code of the dynamics (pam_ode, pam_step, Jacobians), Makefile, example",
         description="Generate plain C of the model with CasADi: pam_ode(x, u, p) -> dx/dt, "
@@ -635,7 +689,7 @@ def _parser_export_c(sub):
     p.set_defaults(func=cmd_export_c)
 
 
-def _parser_fleet(sub):
+def _parser_fleet(sub: Subparsers) -> None:
     p = sub.add_parser(
         "fleet", help="refit or diagnose every actuator-day of a manifest on Dask, with "
         "drift report",
@@ -663,7 +717,7 @@ def _parser_fleet(sub):
     p.set_defaults(func=cmd_fleet)
 
 
-def _parser_synth_fleet(sub):
+def _parser_synth_fleet(sub: Subparsers) -> None:
     p = sub.add_parser(
         "synth-fleet", help="a synthetic fleet: actuators with their own parameters, daily "
         "logs, some degrading",
@@ -680,7 +734,7 @@ def _parser_synth_fleet(sub):
     p.set_defaults(func=cmd_synth_fleet)
 
 
-def _parser_export_fmu(sub):
+def _parser_export_fmu(sub: Subparsers) -> None:
     p = sub.add_parser(
         "export-fmu", help="an FMU (FMI 2.0, Model Exchange and Co-Simulation) of the actuator",
         description="Write a Functional Mock-up Unit of the actuator for Simulink, "
@@ -702,11 +756,13 @@ def _parser_export_fmu(sub):
     p.set_defaults(func=cmd_export_fmu)
 
 
-PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate, _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose, _parser_synth, _parser_export_c,
-           _parser_export_fmu, _parser_fleet, _parser_synth_fleet]
+PARSERS = [_parser_params, _parser_simulate, _parser_reproduce, _parser_calibrate,
+           _parser_identify, _parser_predict, _parser_schedule, _parser_mpc, _parser_diagnose,
+           _parser_synth, _parser_export_c, _parser_export_fmu, _parser_fleet,
+           _parser_synth_fleet]
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="pam", description="Hybrid model of a one-DOF antagonistic pneumatic-muscle "
         "actuator (two FESTO MAS-20 muscles, two on/off 3/3 valves), built in CasADi.",
@@ -715,6 +771,10 @@ def build_parser():
     ap.add_argument("--version", action="version", version=f"pam {__version__}")
     ap.add_argument("--debug", action="store_true",
                     help="on an error, print the full traceback as well")
+    ap.add_argument("--verbose", action="store_true",
+                    help="show debug records of the fits, solves and loops as well")
+    ap.add_argument("--quiet", action="store_true",
+                    help="no progress lines: only the results, warnings and errors")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for add in PARSERS:
@@ -722,7 +782,7 @@ def build_parser():
     return ap
 
 
-def _join_negative_lists(argv):
+def _join_negative_lists(argv: list[str]) -> list[str]:
     """Let ``--reference -10,-25,-5`` through: argparse would take the list for an option."""
     out, i = [], 0
     while i < len(argv):
@@ -774,10 +834,17 @@ def main(argv: list[str] | None = None) -> int:
     """
     ap = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
-    debug = "--debug" in argv  # accepted after the command too
-    args = ap.parse_args(_join_negative_lists([a for a in argv if a != "--debug"]))
-    args.debug = debug
+    given = {f: f in argv for f in GLOBAL_FLAGS}  # accepted after the command too
+    args = ap.parse_args(_join_negative_lists([a for a in argv if a not in GLOBAL_FLAGS]))
+    args.debug, args.verbose, args.quiet = (given[f] for f in GLOBAL_FLAGS)
+    handler = _StdoutHandler()
+    loggers = [logging.getLogger(name) for name in LOGGERS]
+    levels = [lg.level for lg in loggers]
     try:
+        level = log_level(args.verbose, args.quiet)
+        for lg in loggers:
+            lg.setLevel(level)
+            lg.addHandler(handler)
         return args.func(args)
     except (Exception, KeyboardInterrupt) as e:  # noqa: BLE001 -- every outcome has a status
         status = exit_status(e)
@@ -793,6 +860,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"pam: error: {e}", file=sys.stderr)
         return status
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.removeHandler(handler)
+            lg.setLevel(lv)
 
 
 if __name__ == "__main__":

@@ -4,25 +4,37 @@ JSON, report and plots.
 
 Nothing about the data's origin reaches the diagnosis but the file's columns.
 """
+from __future__ import annotations
+
 import csv
 import json
+import logging
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from identification.diagnosis import DiagnosisSettings
+from identification.diagnosis import diagnose as run_diagnosis
+from identification.diagnosis.candidates import parse_candidates
+from identification.diagnosis.cases import default_trace_holdout
 from pam_casadi.data import load_pressure_series, load_steady_table, load_traces
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.experiment import experiments_from_traces
 from pam_casadi.io import check_writable, write_text_safely
-
 from pam_casadi.model import ActuatorModel
 
-from identification.diagnosis import DiagnosisSettings, diagnose as run_diagnosis
-from identification.diagnosis.candidates import parse_candidates
-from identification.diagnosis.cases import default_trace_holdout
+from ._types import Echo, Record
+
+if TYPE_CHECKING:
+    from identification.heat_exchange import Series
+    from pam_casadi.params import ParameterSet
+
+_log = logging.getLogger(__name__)
 
 
-def data_kind(path):
+def data_kind(path: Path | str) -> str:
     """``"traces"``, ``"steady"``, or a measured muscle table (``"force_map"``,
     ``"pulses"``, ``"series"``) from the CSV header."""
     try:
@@ -54,7 +66,8 @@ def data_kind(path):
                     "pulse_ms, pressure_kpa)", row=0)
 
 
-def _holdout(spec, kind, names, n_rows, path):
+def _holdout(spec: str | None, kind: str, names: Sequence[str], n_rows: int,
+             path: Path | str) -> list[str] | list[int]:
     if kind == "traces":
         if len(names) < 2:
             raise DataError(path, f"has {len(names)} experiment(s): a diagnosis needs at "
@@ -79,7 +92,7 @@ def _holdout(spec, kind, names, n_rows, path):
     return sorted(set(rows))
 
 
-def _plots_dir(path, force):
+def _plots_dir(path: Path | str | None, force: bool) -> Path | None:
     if path is None:
         return None
     p = Path(path)
@@ -94,7 +107,8 @@ def _plots_dir(path, force):
 PLOT_FILES = ["localization.png", "ranking.png", "responses.png"]
 
 
-def _series_holdout(spec, series, path):
+def _series_holdout(spec: str | None, series: Sequence[Series],
+                    path: Path | str) -> list[str] | None:
     """``--holdout`` for pressure series: ``L0=<m>``, ``k=<fraction>`` or ``test=<n>``
     (comma-separated, all must hold), or None for the default."""
     if spec is None:
@@ -116,7 +130,7 @@ def _series_holdout(spec, series, path):
     return hold
 
 
-def _data(data_path, kind, holdout):
+def _data(data_path: Path | str, kind: str, holdout: str | None) -> dict[str, Any]:
     """Experiments, table or series of the file, and the held-out part."""
     if kind == "series":
         from identification.heat_exchange import prepare
@@ -140,8 +154,9 @@ def _data(data_path, kind, holdout):
 MEASURED_LOADERS = {"force_map": "load_force_map", "pulses": "load_pulses"}
 
 
-def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, echo,
-                       **unused):
+def _diagnose_measured(kind: str, data_path: Path | str, nominal: ParameterSet,
+                       json_out: Path | str | None, report_out: Path | str | None, force: bool,
+                       echo: Echo | None, **unused: Any) -> Record:
     """A measured muscle table: its candidate structures, each rest length held out
     (:mod:`identification.diagnosis.measured`)."""
     import pam_casadi.data as data_mod
@@ -156,10 +171,10 @@ def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, ec
         raise DataError(data_path, f"column {measured} has no value: nothing measured to "
                         "diagnose against", column=measured)
     echo = echo or (lambda *a: None)
-    echo(f"diagnosing {data_path} as a {kind.replace('_', ' ')} (each rest length held out "
-         "in turn) ...")
+    _log.info("diagnosing %s as a %s (each rest length held out in turn) ...", data_path,
+              kind.replace("_", " "))
     result = diagnose_measured(kind, data, nominal)
-    text = markdown(result, data_path)
+    text = markdown(result, str(data_path))
     echo(text)
     if json_out:
         write_text_safely(json_out, json.dumps(result, indent=1, default=float) + "\n",
@@ -171,9 +186,11 @@ def _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, ec
     return result
 
 
-def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, report_out=None,
-             plots=None, jobs=None, decimate=10, free=None, force=False, echo=print,
-             max_effects=3):
+def diagnose(data_path: Path | str, nominal: ParameterSet, effects: str | None = None,
+             holdout: str | None = None, json_out: Path | str | None = None,
+             report_out: Path | str | None = None, plots: Path | str | None = None,
+             jobs: int | None = None, decimate: int = 10, free: list[str] | None = None,
+             force: bool = False, echo: Echo | None = print, max_effects: int = 3) -> Record:
     """Run the diagnosis of a data file; write the JSON (and report, plots); return the
     result dict. The file job around :func:`identification.diagnosis.diagnose`."""
     for p in (json_out, report_out):
@@ -191,8 +208,8 @@ def diagnose(data_path, nominal, effects=None, holdout=None, json_out=None, repo
     except ValueError as e:
         raise PamError(str(e)) from None
     rep = run_diagnosis(ActuatorModel(nominal), settings=settings, source=str(data_path),
-                        progress=echo, **data)
-    result = rep.to_json()
+                        **data)
+    result = rep.to_dict()
     echo = echo or (lambda *a: None)
     if plot_dir is not None:
         rep.write_plots(plot_dir)

@@ -17,21 +17,40 @@ the versions of the package, CasADi, NumPy and SciPy): a rerun skips every row w
 is ``ok`` with the same hash, so an interrupted run loses only the tasks in flight. A task
 that fails becomes a ``failed`` result with its error; the others go on.
 """
+from __future__ import annotations
+
 import datetime
 import hashlib
 import json
+import logging
 import os
 import re
 import tempfile
 import time
 import traceback
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pam_casadi import paths
 from pam_casadi.data import read_columns
 from pam_casadi.errors import DataError, PamError
 from pam_casadi.io import write_text_safely
+from pam_casadi.progress import progress, shows_bar
+
+from ._types import Echo, Record
+
+if TYPE_CHECKING:
+    from dask.distributed import Client, LocalCluster
+
+    from pam_casadi.experiment import Experiment
+    from pam_casadi.params import ParameterSet
+
+#: A task of one manifest row (what :func:`run_task` gets on a worker).
+Task = Record
+
+_log = logging.getLogger(__name__)
 
 #: Manifest columns (``params`` optional).
 MANIFEST_COLUMNS = ["actuator", "date", "data"]
@@ -56,19 +75,19 @@ class FleetRow:
     actuator: str
     date: datetime.date
     data: Path
-    params: Path = None
+    params: Path | None = None
     line: int = 0
 
     @property
-    def key(self):
+    def key(self) -> str:
         return f"{_safe(self.actuator)}__{self.date.isoformat()}"
 
 
-def _safe(name):
+def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
 
 
-def load_manifest(path):
+def load_manifest(path: Path | str) -> list[FleetRow]:
     """Read and check a fleet manifest.
 
     Returns
@@ -86,10 +105,12 @@ def load_manifest(path):
     names = MANIFEST_COLUMNS + MANIFEST_OPTIONAL
     table = read_columns(path, MANIFEST_COLUMNS, MANIFEST_OPTIONAL, text_columns=names)
     header = [c for c in names if c in table]
-    rows = [None] + [[table[c][i] for c in header] for i in range(len(table["actuator"]))]
+    rows = [[table[c][i] for c in header] for i in range(len(table["actuator"]))]
     base = path.resolve().parent
-    out, seen, keys = [], {}, {}
-    for i, r in enumerate(rows[1:], start=1):
+    out: list[FleetRow] = []
+    seen: dict[tuple[str, datetime.date], int] = {}
+    keys: dict[str, str] = {}
+    for i, r in enumerate(rows, start=1):
         cell = dict(zip(header, r))
         if not cell["actuator"]:
             raise DataError(path, "actuator is empty", row=i, column="actuator")
@@ -98,7 +119,7 @@ def load_manifest(path):
         except ValueError:
             raise DataError(path, f"'{cell['date']}' is not a date YYYY-MM-DD", row=i,
                             column="date") from None
-        files = {}
+        files: dict[str, Path | None] = {}
         for col in ("data", "params"):
             v = cell.get(col, "")
             if not v:
@@ -116,7 +137,9 @@ def load_manifest(path):
             raise DataError(path, f"actuator {k[0]} on {date} is listed twice (rows "
                             f"{seen[k]} and {i})", row=i, column="date")
         seen[k] = i
-        row = FleetRow(cell["actuator"], date, files["data"], files["params"], i)
+        data = files["data"]
+        assert data is not None  # an empty data cell is refused above
+        row = FleetRow(cell["actuator"], date, data, files["params"], i)
         if keys.get(_safe(row.actuator), row.actuator) != row.actuator:
             raise DataError(path, f"actuator names '{keys[_safe(row.actuator)]}' and "
                             f"'{row.actuator}' give the same result file name", row=i,
@@ -131,7 +154,7 @@ def load_manifest(path):
 CACHE_DEPENDENCIES = ("casadi", "numpy", "scipy")
 
 
-def environment_versions() -> dict:
+def environment_versions() -> dict[str, str]:
     """Versions that change a result: the package's and :data:`CACHE_DEPENDENCIES`'.
 
     Returns
@@ -175,8 +198,8 @@ def code_version() -> str:
     return h.hexdigest()[:16]
 
 
-def input_hash(data_bytes: bytes, params_bytes: bytes | None, job: str, free, version: str,
-               ) -> str:
+def input_hash(data_bytes: bytes, params_bytes: bytes | None, job: str, free: Sequence[str] | None,
+               version: str) -> str:
     """Content hash of one task's inputs.
 
     Parameters
@@ -202,11 +225,11 @@ def input_hash(data_bytes: bytes, params_bytes: bytes | None, job: str, free, ve
     return h.hexdigest()
 
 
-def result_path(out, row):
+def result_path(out: Path | str, row: FleetRow) -> Path:
     return Path(out) / "results" / f"{row.key}.json"
 
 
-def read_result(path):
+def read_result(path: Path | str) -> Record | None:
     """A stored result record, or None if missing or unreadable (then it is redone)."""
     try:
         rec = json.loads(Path(path).read_text())
@@ -215,7 +238,9 @@ def read_result(path):
         return None
 
 
-def plan(rows, out, job, free, version=None):
+def plan(rows: Sequence[FleetRow], out: Path | str, job: str, free: Sequence[str] | None,
+         version: str | None = None
+         ) -> tuple[list[tuple[FleetRow, Task]], list[tuple[FleetRow, Task]]]:
     """Tasks to run and rows already done: ``(todo, done)``, each a list of
     ``(row, task dict)``; a row is done when its result is ``ok`` with the same hash."""
     from pam_casadi.params import default_parameters
@@ -240,14 +265,14 @@ def plan(rows, out, job, free, version=None):
 
 
 # -- one task (runs on a worker) ----------------------------------------------------------------
-def _record(task, status, **extra):
+def _record(task: Task, status: str, **extra: Any) -> Record:
     return {"version": RESULT_VERSION, "actuator": task["actuator"], "date": task["date"],
             "row": task["row"], "job": task["job"], "status": status, "hash": task["hash"],
             "code_version": task["code_version"], "data": task["data_name"],
             "params_file": task["params_name"], **extra}
 
 
-def _load_inputs(task, folder):
+def _load_inputs(task: Task, folder: Path | str) -> tuple[str, Any, ParameterSet]:
     """The task's data and parameters from its bytes (errors name the original files)."""
     from pam_app.diagnose import data_kind
     from pam_casadi.data import load_steady_table, load_traces
@@ -257,6 +282,7 @@ def _load_inputs(task, folder):
     local.write_bytes(task["data"])
     try:
         kind = data_kind(local)
+        data: list[Experiment] | dict[str, Any]
         if kind == "traces":
             data = experiments_from_traces(load_traces(local))
         else:
@@ -274,17 +300,19 @@ def _load_inputs(task, folder):
     return kind, data, params
 
 
-def _param_table(frame):
-    out = {}
-    for name, v, se, lo, hi, det in zip(*(frame[k] for k in (
-            "parameter", "value", "std_error", "ci95_low", "ci95_high", "determined"))):
-        out[name] = {"value": v, "std_error": se if det else None,
-                     "ci95": [lo, hi] if det and lo is not None else None,
-                     "determined": bool(det)}
+def _param_table(uncertainty: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per parameter of a fit's uncertainty record: value, and where determined its standard
+    error and 95 % interval."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, u in uncertainty.items():
+        det, ci = bool(u["determined"]), u["ci95"]
+        out[name] = {"value": u["value"], "std_error": u["std_error"] if det else None,
+                     "ci95": list(ci) if det and ci is not None else None, "determined": det}
     return out
 
 
-def _identify(kind, data, params, free, decimate):
+def _identify(kind: str, data: Any, params: ParameterSet, free: Sequence[str] | None,
+              decimate: int) -> dict[str, Any]:
     from identification import FitSettings, IdentifySettings, identify
     from identification.diagnosis.cases import default_trace_holdout
     from identification.problem import FORCE_CORRECTION
@@ -296,13 +324,14 @@ def _identify(kind, data, params, free, decimate):
     model = ActuatorModel(params)
     if kind == "traces":
         hold = default_trace_holdout([e.name for e in data])
-        res = identify(model, data, free, settings, holdout=hold, progress=None)
+        res = identify(model, data, free, settings, holdout=hold, log_level=logging.DEBUG)
     else:
         n = len(data["t_open_s"])
         res = identify(model, (), free, settings, steady=data,
-                       holdout_rows=list(range(1, n, 2)), progress=None)
+                       holdout_rows=list(range(1, n, 2)), log_level=logging.DEBUG)
     fit = res.fit
-    return {"verdict": "", "free": res.free, "parameters": _param_table(res.to_frame()),
+    return {"verdict": "", "free": res.free,
+            "parameters": _param_table(res.fit.uncertainty["parameters"]),
             "holdout_rmse": res.holdout_rmse(kind) or {},
             "effects": _effect_sizes(res.params, res.free),
             "fit": {"cost": fit.cost, "nfev": fit.nfev, "status": fit.status,
@@ -313,7 +342,7 @@ def _identify(kind, data, params, free, decimate):
 _HYSTERESIS_DRIVER = {"hysteresis": 0.0, "force_hysteresis": 1.0}
 
 
-def _effect_sizes(params, names):
+def _effect_sizes(params: ParameterSet, names: Sequence[str]) -> dict[str, float]:
     """Key magnitude (each effect's first value, in its units) of every effect whose first
     parameter was fitted (``names``).
 
@@ -323,7 +352,7 @@ def _effect_sizes(params, names):
     the most of its parameters fitted (ties: the one with fewer parameters).
     """
     from pam_casadi.effects import EFFECTS
-    by_first = {}
+    by_first: dict[str, Any] = {}
     for e in EFFECTS.values():
         if e.params[0] not in names:
             continue
@@ -342,12 +371,14 @@ def _effect_sizes(params, names):
     return out
 
 
-def _diagnose(kind, data, params, free, decimate):
+def _diagnose(kind: str, data: Any, params: ParameterSet, free: Sequence[str] | None,
+              decimate: int) -> dict[str, Any]:
     from identification.diagnosis import DiagnosisSettings, diagnose
     from pam_casadi.model import ActuatorModel
     settings = DiagnosisSettings(free=list(free) if free else None, jobs=1)
     arg = {"experiments": data} if kind == "traces" else {"steady": data}
-    rep = diagnose(ActuatorModel(params), settings=settings, progress=None, **arg).to_json()
+    rep = diagnose(ActuatorModel(params), settings=settings, log_level=logging.DEBUG,
+                   **arg).to_dict()
     pars = {n: {"value": u["value"], "std_error": u["std_error"], "ci95": u["ci95"],
                 "determined": u["determined"]} for n, u in rep["baseline"]["params"].items()}
     how = rep.get("how_far") or {}
@@ -363,7 +394,7 @@ def _diagnose(kind, data, params, free, decimate):
             "selected": rep["selected"], "fit": {"time_s": rep["timing"]["total_s"]}}
 
 
-def run_task(task):
+def run_task(task: Task) -> Record:
     """Run one manifest row (on a worker); always returns a result record, ``failed`` with
     the error where anything went wrong."""
     t0 = time.perf_counter()
@@ -386,7 +417,7 @@ def run_task(task):
 
 
 # -- the run -----------------------------------------------------------------------------------
-def _client(scheduler, workers):
+def _client(scheduler: str | None, workers: int | None) -> tuple[Client, LocalCluster | None]:
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -406,12 +437,18 @@ def _client(scheduler, workers):
 class Progress:
     """Tasks done / running / failed, and an ETA from the mean time per finished task."""
 
-    def __init__(self, total, n_workers, echo):
-        self.total, self.n_workers, self.echo = total, max(1, n_workers), echo
+    total: int
+    n_workers: int
+    done: int
+    failed: int
+    t0: float
+
+    def __init__(self, total: int, n_workers: int) -> None:
+        self.total, self.n_workers = total, max(1, n_workers)
         self.done = self.failed = 0
         self.t0 = time.perf_counter()
 
-    def line(self):
+    def line(self) -> str:
         fin = self.done + self.failed
         left = self.total - fin
         el = time.perf_counter() - self.t0
@@ -420,25 +457,30 @@ class Progress:
         return (f"  [{fin}/{self.total}] done {self.done}, running {running}, "
                 f"failed {self.failed}, elapsed {el:.0f} s, ETA {eta}")
 
-    def update(self, rec):
+    def update(self, rec: Record) -> None:
+        """Count a finished task; a failure is a warning, the counts a line per task (off a
+        terminal: on one, :func:`_gather`'s bar shows them)."""
         if rec["status"] == "ok":
             self.done += 1
         else:
             self.failed += 1
-            self.echo(f"  FAILED row {rec['row']} ({rec['actuator']} {rec['date']}): "
-                      f"{rec.get('error', '')}")
-        self.echo(self.line())
+            _log.warning("  FAILED row %s (%s %s): %s", rec["row"], rec["actuator"], rec["date"],
+                         rec.get("error", ""))
+        if not shows_bar(_log):
+            _log.info("%s", self.line())
 
 
-def _n_workers(client):
+def _n_workers(client: Client) -> int:
     try:
         return len(client.scheduler_info()["workers"])
     except Exception:  # noqa: BLE001
         return 1
 
 
-def run_fleet(manifest, out, job="identify", free=None, scheduler=None, workers=None,
-              echo=print, report=True):
+def run_fleet(manifest: Path | str, out: Path | str, job: str = "identify",
+              free: Sequence[str] | None = None, scheduler: str | None = None,
+              workers: int | None = None, echo: Echo | None = print,
+              report: bool = True) -> dict[str, Any]:
     """``pam fleet``: every manifest row as a task; results, then the report.
 
     Parameters
@@ -472,16 +514,19 @@ def run_fleet(manifest, out, job="identify", free=None, scheduler=None, workers=
         raise PamError(f"{out}: exists and is not a folder")
     (out / "results").mkdir(parents=True, exist_ok=True)
     todo, done = plan(rows, out, job, free)
-    echo(f"pam fleet: {len(rows)} rows ({job}); {len(done)} already done, "
-         f"{len(todo)} to run")
+    _log.info("pam fleet: %d rows (%s); %d already done, %d to run", len(rows), job, len(done),
+              len(todo))
     t0 = time.perf_counter()
-    failed, ran = [], 0
+    failed: list[Record] = []
+    ran = 0
     if todo:
         client, cluster = _client(scheduler, workers)
         try:
             nw = _n_workers(client)
-            echo(f"  cluster: {nw} worker(s) at {client.scheduler.address}")
-            prog = Progress(len(todo), nw, echo)
+            sched = client.scheduler
+            assert sched is not None  # a connected client
+            _log.info("  cluster: %d worker(s) at %s", nw, sched.address)
+            prog = Progress(len(todo), nw)
             failed, ran = _gather(client, todo, out, prog)
         finally:
             client.close()
@@ -495,7 +540,8 @@ def run_fleet(manifest, out, job="identify", free=None, scheduler=None, workers=
     return summary
 
 
-def _gather(client, todo, out, prog):
+def _gather(client: Client, todo: Sequence[tuple[FleetRow, Task]], out: Path,
+            prog: Progress) -> tuple[list[Record], int]:
     from dask.distributed import as_completed
     futures = {}
     for row, task in todo:
@@ -503,7 +549,11 @@ def _gather(client, todo, out, prog):
                             pure=False, retries=0)
         futures[fut] = (row, task)
     failed, ran = [], 0
-    for fut in as_completed(futures):
+    finished: Iterable[Any] = as_completed(futures)
+    if shows_bar(_log):
+        finished = progress(finished, total=len(futures), desc="pam fleet", logger=_log,
+                            unit="task")
+    for fut in finished:
         row, task = futures[fut]
         try:
             rec = fut.result()

@@ -23,17 +23,32 @@ standard errors, in % of the typical magnitude), and its distance from the fleet
 estimate against the fleet's median of last estimates, in % and in robust z = distance /
 (1.4826 MAD)).
 """
+from __future__ import annotations
+
 import json
 import math
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from pam_casadi.data import write_csv
 from pam_casadi.errors import PamError
 from pam_casadi.io import write_text_safely
 from pam_casadi.params import NAMES, SPEC_BY_NAME, default_parameters
+
+from ._types import Echo, Record
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+FloatArray: TypeAlias = NDArray[np.float64]
+#: ``{actuator: {parameter: (days, values, standard errors, dates)}}``
+Series: TypeAlias = dict[str, dict[str, tuple[FloatArray, FloatArray, FloatArray, list[str]]]]
 
 FIRST = ["actuator", "date", "job", "status", "verdict"]
 #: A change smaller than this fraction of the typical magnitude is not flagged.
@@ -44,7 +59,7 @@ SIGNALS = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "p1_final_kp
            "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
 
 
-def load_records(out):
+def load_records(out: Path | str) -> list[Record]:
     """Every result record in ``out/results``, sorted by actuator and date."""
     folder = Path(out) / "results"
     if not folder.is_dir():
@@ -64,7 +79,7 @@ def load_records(out):
 
 
 # -- the table ---------------------------------------------------------------------------------
-def fleet_table(records):
+def fleet_table(records: Sequence[Record]) -> tuple[list[str], list[dict[str, Any]]]:
     """``(columns, rows)`` of ``fleet.csv``: the first columns :data:`FIRST`, then each
     fitted parameter with its standard error and 95 % interval, held-out RMSE per signal,
     effect sizes, the error of a failed row."""
@@ -78,7 +93,7 @@ def fleet_table(records):
     cols += [f"holdout_rmse_{s}" for s in sig] + [f"effect_{e}" for e in eff] + ["error"]
     rows = []
     for r in records:
-        row = {c: None for c in cols}
+        row: dict[str, Any] = {c: None for c in cols}
         row.update(actuator=r["actuator"], date=r["date"], job=r.get("job", ""),
                    status=r["status"], verdict=r.get("verdict") or "",
                    error=(r.get("error") or "").replace("\n", " ").replace(",", ";"))
@@ -97,19 +112,20 @@ def fleet_table(records):
 
 
 # -- trend test ----------------------------------------------------------------------------------
-def _wls(x, y, w, design):
+def _wls(x: FloatArray, y: FloatArray, w: FloatArray,
+         design: FloatArray) -> tuple[FloatArray, float, FloatArray]:
     a = design * np.sqrt(w)[:, None]
     coef, *_ = np.linalg.lstsq(a, y * np.sqrt(w), rcond=None)
     res = y - design @ coef
-    return coef, float(np.sum(w * res ** 2)), a
+    return np.asarray(coef, float), float(np.sum(w * res ** 2)), a
 
 
-def change_point(x, y, se):
+def change_point(x: ArrayLike, y: ArrayLike, se: ArrayLike) -> dict[str, Any] | None:
     """Best step or hinge (see the module docstring): dict or None (fewer than 5 days)."""
     x, y, se = (np.asarray(v, float) for v in (x, y, se))
     n = x.size
     w = 1 / se ** 2
-    best = None
+    best: dict[str, Any] | None = None
     for k in range(2, n - 1):  # step: days [0, k) and [k, n)
         d = np.column_stack([np.ones(n), (np.arange(n) >= k).astype(float)])
         coef, chi2, _ = _wls(x, y, w, d)
@@ -125,7 +141,7 @@ def change_point(x, y, se):
     return best
 
 
-def trend_test(x, y, se, typical):
+def trend_test(x: ArrayLike, y: ArrayLike, se: ArrayLike, typical: float) -> dict[str, Any]:
     """Slope with interval, change point, flag (see the module docstring).
 
     Parameters
@@ -139,9 +155,10 @@ def trend_test(x, y, se, typical):
     """
     x, y, se = (np.asarray(v, float) for v in (x, y, se))
     n = x.size
-    out = {"n": int(n), "slope_per_day": None, "slope_se": None, "slope_ci95": None,
-           "p_value": None, "birge": None, "change_point": None, "flagged": False,
-           "reason": "", "typical": typical}
+    out: dict[str, Any] = {"n": int(n), "slope_per_day": None, "slope_se": None,
+                           "slope_ci95": None, "p_value": None, "birge": None,
+                           "change_point": None, "flagged": False, "reason": "",
+                           "typical": typical}
     if n < 3 or np.ptp(x) == 0:
         out["reason"] = "fewer than three days"
         return out
@@ -163,6 +180,7 @@ def trend_test(x, y, se, typical):
         reasons.append(f"slope {b:.3g}/day (p = {p:.1g})")
     if n >= 5:
         cp = change_point(x, y, se)
+        assert cp is not None  # five days or more
         s2 = max(1.0, cp["chi2"] / max(n - 3, 1))
         cp["clear"] = bool(chi2 - cp["chi2"] >= CHI2_CP * s2
                            and abs(cp["size"]) / typical >= RELEVANT)
@@ -174,16 +192,16 @@ def trend_test(x, y, se, typical):
     return out
 
 
-def _typical(name, values):
+def _typical(name: str, values: FloatArray) -> float:
     med = float(np.median(np.abs(values))) if len(values) else 0.0
     scale = default_parameters().scale_of(name)
     return med if med > 0.1 * scale else scale
 
 
-def _series(records):
+def _series(records: Sequence[Record]) -> Series:
     """``{actuator: {param: (days, values, se, dates)}}`` of the determined ok estimates."""
     import datetime
-    out = {}
+    out: dict[str, dict[str, list[tuple[datetime.date, float, float]]]] = {}
     for r in records:
         if r["status"] != "ok":
             continue
@@ -202,10 +220,10 @@ def _series(records):
     return series
 
 
-def analyze(records):
+def analyze(records: Sequence[Record]) -> dict[str, Any]:
     """Trend tests per actuator and parameter, and the ranking."""
     series = _series(records)
-    trends = {}
+    trends: dict[str, dict[str, dict[str, Any]]] = {}
     for act, pars in series.items():
         trends[act] = {}
         for p, (x, y, s, dates) in pars.items():
@@ -216,12 +234,12 @@ def analyze(records):
     return {"trends": trends, "ranking": _ranking(series)}
 
 
-def _ranking(series):
-    last = {}
-    own = {}
+def _ranking(series: Series) -> list[dict[str, Any]]:
+    last: dict[str, dict[str, tuple[float, float]]] = {}
+    own: dict[str, dict[str, Any]] = {}
     for act, pars in series.items():
-        best = {"parameter": None, "change_percent": 0.0, "z": 0.0}
-        for p, (x, y, s, _) in pars.items():
+        best: dict[str, Any] = {"parameter": None, "change_percent": 0.0, "z": 0.0}
+        for p, (_, y, s, _) in pars.items():
             if y.size < 2:
                 continue
             k = min(2, y.size - 1)
@@ -234,8 +252,8 @@ def _ranking(series):
                 best = {"parameter": p, "change_percent": rel, "z": z, "change": float(d)}
             last.setdefault(p, {})[act] = (y[-1], _typical(p, y))
         own[act] = best
-    fleet = {act: {"parameter": None, "distance_percent": 0.0, "robust_z": 0.0}
-             for act in series}
+    fleet: dict[str, dict[str, Any]] = {
+        act: {"parameter": None, "distance_percent": 0.0, "robust_z": 0.0} for act in series}
     for p, vals in last.items():
         if len(vals) < 3:
             continue
@@ -253,7 +271,8 @@ def _ranking(series):
 
 
 # -- plots and text ------------------------------------------------------------------------------
-def parameter_plot(records, param, path, flagged=()):
+def parameter_plot(records: Sequence[Record], param: str, path: Path | str,
+                   flagged: Collection[str] = ()) -> None:
     """One parameter over time per actuator, with its 95 % interval (headless)."""
     import datetime
 
@@ -268,7 +287,8 @@ def parameter_plot(records, param, path, flagged=()):
     plt.close(fig)
 
 
-def _draw(ax, records, param, flagged, datetime):
+def _draw(ax: Axes, records: Sequence[Record], param: str, flagged: Collection[str],
+          datetime: ModuleType) -> None:
     acts = sorted({r["actuator"] for r in records})
     unit = SPEC_BY_NAME[param].unit
     for act in acts:
@@ -295,7 +315,8 @@ def _draw(ax, records, param, flagged, datetime):
     ax.legend(fontsize=7, ncol=2)
 
 
-def summary_plot(records, params, flagged_by_param, path):
+def summary_plot(records: Sequence[Record], params: Sequence[str],
+                 flagged_by_param: Mapping[str, Collection[str]], path: Path | str) -> None:
     """Several parameters side by side (the README's figure)."""
     import datetime
 
@@ -313,11 +334,11 @@ def summary_plot(records, params, flagged_by_param, path):
     plt.close(fig)
 
 
-def _fmt(v):
+def _fmt(v: float | None) -> str:
     return "" if v is None else f"{v:.4g}"
 
 
-def markdown(records, analysis, plots):
+def markdown(records: Sequence[Record], analysis: Mapping[str, Any], plots: Sequence[str]) -> str:
     n_ok = sum(r["status"] == "ok" for r in records)
     lines = ["# pam fleet report", "",
              f"{len(records)} actuator-days of {len({r['actuator'] for r in records})} "
@@ -361,7 +382,7 @@ def markdown(records, analysis, plots):
     return "\n".join(lines) + "\n"
 
 
-def write_report(out, echo=print):
+def write_report(out: Path | str, echo: Echo | None = print) -> dict[str, Any]:
     """Rebuild ``fleet.csv``, ``fleet.md``, ``trends.json`` and ``plots/`` from the result
     files in ``out/results`` alone; returns the analysis."""
     out = Path(out)
@@ -370,7 +391,7 @@ def write_report(out, echo=print):
     write_csv(out / "fleet.csv", cols, {c: [r[c] for r in rows] for c in cols}, force=True)
     analysis = analyze(records)
     (out / "plots").mkdir(exist_ok=True)
-    flagged = {}
+    flagged: dict[str, set[str]] = {}
     for a, pars in analysis["trends"].items():
         for p, t in pars.items():
             if t["flagged"]:

@@ -1,25 +1,46 @@
 """``pam identify`` / ``pam predict``: data in, held-out split, fit, report, files out."""
+from __future__ import annotations
 
+import logging
 import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, \
-    write_csv
-from pam_casadi.errors import DataError, PamError, SolverError
-from pam_casadi.io import check_writable, write_text_safely
-from pam_casadi.paths import data_file
-
-from pam_casadi.experiment import experiments_from_traces
-from pam_casadi.model import ActuatorModel
-
-from identification import FitSettings, IdentifySettings, TraceData, identify as fit_model
+from identification import FitSettings, IdentifySettings, TraceData
+from identification import identify as fit_model
 from identification.datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS
 from identification.problem import resolve_free
 from identification.report import match_reference, steady_plot, trace_plot
+from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, write_csv
+from pam_casadi.errors import DataError, PamError, SolverError
+from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.io import check_writable, write_text_safely
+from pam_casadi.model import ActuatorModel
+from pam_casadi.paths import data_file
+
+from ._types import Echo, Record
+
+if TYPE_CHECKING:
+    from identification import Identification
+    from identification.force_map import ForceMapResult
+    from pam_casadi.experiment import Experiment
+    from pam_casadi.params import ParameterSet
+
+FloatArray: TypeAlias = NDArray[np.float64]
+#: A table as :mod:`pam_casadi.data` reads it: column name -> values (``_header``: the
+#: file's columns in its order).
+Columns: TypeAlias = dict[str, Any]
+
+_log = logging.getLogger(__name__)
 
 
-def parse_holdout(spec, steady_path=None, n_rows=0, trace_path=None, experiments=()):
+def parse_holdout(spec: str | None, steady_path: Path | str | None = None, n_rows: int = 0,
+                  trace_path: Path | str | None = None,
+                  experiments: Sequence[str] = ()) -> tuple[NDArray[np.int_], list[str]]:
     """Held-out steady rows (0-based) and trace experiments from a ``--holdout`` string.
 
     ``None``: the default, even rows of a steady table (T0 = 0.2, 0.4, ... for Table 3)
@@ -56,7 +77,7 @@ def parse_holdout(spec, steady_path=None, n_rows=0, trace_path=None, experiments
     return np.array(sorted(rows), int), exps
 
 
-def _parse_sigma(spec):
+def _parse_sigma(spec: str | None) -> dict[str, float]:
     out = {}
     for tok in filter(None, (t.strip() for t in (spec or "").split(","))):
         if "=" not in tok:
@@ -74,8 +95,9 @@ def _parse_sigma(spec):
     return out
 
 
-def _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed, max_nfev,
-              decimate, method, ms_interval, kfold):
+def _settings(force_poly: str, sigma: str | None, steady_weight: float, traces_weight: float,
+              n_starts: int, seed: int, max_nfev: int, decimate: int, method: str,
+              ms_interval: float, kfold: int | None) -> IdentifySettings:
     fit_settings = FitSettings(n_starts=n_starts, seed=seed, max_nfev=max_nfev, method=method,
                                ms_interval=ms_interval)
     try:
@@ -85,7 +107,7 @@ def _settings(force_poly, sigma, steady_weight, traces_weight, n_starts, seed, m
         raise PamError(str(e)) from None
 
 
-def _reference(table):
+def _reference(table: Columns) -> Columns | None:
     """The paper's model (Table 4) aligned with ``table``, or None if it is unavailable."""
     try:
         return match_reference(table, load_steady_table(data_file("table4_paper_model.csv")))
@@ -93,10 +115,15 @@ def _reference(table):
         return None
 
 
-def identify(nominal, steady=None, traces=None, free=None, force_poly=None,
-             holdout=None, kfold=None, sigma=None, steady_weight=1.0, traces_weight=1.0,
-             n_starts=5, seed=0, max_nfev=60, decimate=1, out=None, report=None, plot=None,
-             force=False, echo=print, method="single", ms_interval=0.1, select=False):
+def identify(nominal: ParameterSet, steady: Path | str | None = None,
+             traces: Path | str | None = None, free: Sequence[str] | None = None,
+             force_poly: str | None = None, holdout: str | None = None, kfold: int | None = None,
+             sigma: str | None = None, steady_weight: float = 1.0, traces_weight: float = 1.0,
+             n_starts: int = 5, seed: int = 0, max_nfev: int = 60, decimate: int = 1,
+             out: Path | str | None = None, report: Path | str | None = None,
+             plot: Path | str | None = None, force: bool = False, echo: Echo = print,
+             method: str = "single", ms_interval: float = 0.1,
+             select: bool = False) -> tuple[ParameterSet, Record]:
     """Fit, validate on held-out data, write the parameter JSON and report.
 
     The file job around :func:`identification.identify`: the keywords are those of
@@ -140,25 +167,24 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly=None,
         if free is not None:
             raise PamError("give --select or --free, not both (--select chooses the free set)")
         from identification.select import select_free_set
-        echo("Model selection: every candidate free set on every fold ...")
-        selection = select_free_set(ActuatorModel(nominal), table, settings, progress=echo)
+        _log.info("Model selection: every candidate free set on every fold ...")
+        selection = select_free_set(ActuatorModel(nominal), table, settings)
         echo(selection.report())
         free = selection.free
     result = fit_model(ActuatorModel(nominal), experiments, free, settings, steady=table,
                        holdout=hold_exps, holdout_rows=hold_rows,
-                       reference=_reference(table) if table is not None else None,
-                       progress=echo)
+                       reference=_reference(table) if table is not None else None)
     extrapolation = None
     if table is not None and n_rows >= 8:
         extrapolation = _extrapolation_check(nominal, experiments, free, settings, table,
                                              echo)
     if plot:
         _plot(result, table, plot)
-    record = result.to_json()
+    record = result.to_dict()
     if extrapolation is not None:
         record["extrapolation"] = extrapolation
     if selection is not None:
-        record["selection"] = selection.to_json()
+        record["selection"] = selection.to_dict()
     record["data"] = {"steady": str(steady) if steady else None,
                       "traces": str(traces) if traces else None, **record["data"]}
     params = result.params
@@ -174,7 +200,8 @@ def identify(nominal, steady=None, traces=None, free=None, force_poly=None,
     return params, record
 
 
-def _write_outputs(params, text, out, report, force, echo):
+def _write_outputs(params: ParameterSet, text: str, out: Path | str | None,
+                   report: Path | str | None, force: bool, echo: Echo) -> None:
     """The fitted parameter file and the Markdown report (each refused if it exists)."""
     if out:
         params.save(out, force=force)
@@ -184,7 +211,7 @@ def _write_outputs(params, text, out, report, force, echo):
         echo(f"wrote {report}")
 
 
-def extrapolation_rows(t_open):
+def extrapolation_rows(t_open: ArrayLike) -> NDArray[np.int_]:
     """0-based rows of the longer openings held out by the extrapolation check: the
     longest third (Table 3: the 5 longest of 15)."""
     order = np.argsort(np.asarray(t_open, float), kind="stable")
@@ -192,14 +219,16 @@ def extrapolation_rows(t_open):
     return np.sort(order[n_fit:])
 
 
-def _extrapolation_check(nominal, experiments, free, settings, table, echo):
+def _extrapolation_check(nominal: ParameterSet, experiments: Sequence[Experiment],
+                         free: Sequence[str] | None, settings: IdentifySettings, table: Columns,
+                         echo: Echo) -> Record:
     """Fit the shorter openings only, predict the longer: held-out RMSE and bounds hit."""
     from identification.report import bounds_hit
     held = extrapolation_rows(table["t_open_s"])
-    echo(f"\nExtrapolation check: fitting the {len(table['t_open_s']) - len(held)} shortest "
-         f"openings, predicting the {len(held)} longest ...")
+    _log.info("\nExtrapolation check: fitting the %d shortest openings, predicting the %d "
+              "longest ...", len(table["t_open_s"]) - len(held), len(held))
     res = fit_model(ActuatorModel(nominal), experiments, free, settings, steady=table,
-                    holdout_rows=held, reference=_reference(table), progress=None)
+                    holdout_rows=held, reference=_reference(table), log_level=logging.DEBUG)
     sc = res.scores["steady"]["holdout"]
     return {"holdout_rows": [int(r) + 1 for r in held], "rmse": sc["model"],
             "reference_rmse": sc["reference"], "not_predicted": sc["not_predicted"],
@@ -210,7 +239,7 @@ def _extrapolation_check(nominal, experiments, free, settings, table, echo):
             "at_measured_pressures": _at_measured_pressures(res, table, held)}
 
 
-def _at_measured_pressures(res, table, rows):
+def _at_measured_pressures(res: Identification, table: Columns, rows: ArrayLike) -> Record | None:
     """Where the extrapolation fit's force law, geometry and K_S alone put the held-out
     rows: their rest angles at the plant's measured final pressures
     (:mod:`identification.static_balance`), against the plant's and the full model's."""
@@ -221,9 +250,13 @@ def _at_measured_pressures(res, table, rows):
         theta, k2 = rest_angles(res.params, table, rows)
     except (RuntimeError, ValueError):  # a diagnostic line: never the fit's failure
         return None
+    assert res.steady_prediction is not None  # a fit with a steady table predicts it
     sim = np.asarray(res.steady_prediction["theta_final_deg"], float)[rows]
     ok = np.isfinite(theta) & np.isfinite(sim)  # the rows both predict: one comparison
-    clean = lambda v: None if not np.isfinite(v) else float(v)  # noqa: E731
+
+    def clean(v: float) -> float | None:
+        return None if not np.isfinite(v) else float(v)
+
     return {"rows": [int(r) + 1 for r in rows[ok]],
             "theta_final_deg": clean(rmse(theta[ok], table["theta_final_deg"][rows[ok]])),
             "k2_final_percent": clean(rmse(k2[ok], table["k2_final_percent"][rows[ok]])),
@@ -232,8 +265,10 @@ def _at_measured_pressures(res, table, rows):
             "no_rest": [int(r) + 1 for r, v in zip(rows, theta) if not np.isfinite(v)]}
 
 
-def _extrapolation_text(ex):
-    f = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+def _extrapolation_text(ex: Mapping[str, Any]) -> str:
+    def f(x: float | None) -> str:
+        return "-" if x is None else f"{x:.3f}"
+
     lines = ["", "## extrapolation: fitted on the shorter openings, predicting the longer", "",
              f"Held-out rows {ex['holdout_rows']} (1-based).", "",
              "| column | held-out RMSE | paper model, same rows |", "| --- | --- | --- |"]
@@ -260,19 +295,26 @@ def _extrapolation_text(ex):
     return "\n".join(lines) + "\n"
 
 
-def _plot(result, table, path):
+def _plot(result: Identification, table: Columns | None, path: Path | str) -> None:
     if table is not None:
+        assert result.steady_prediction is not None  # a fit with a steady table predicts it
         steady_plot(table, result.steady_prediction, result.train_rows, result.holdout_rows,
                     path)
     else:
-        trace_plot(result.datasets[-1], result.held, result.params, path,
+        traces = result.datasets[-1]
+        assert isinstance(traces, TraceData)  # without a table the data are traces
+        trace_plot(traces, result.held, result.params, path,
                    result.fit.extra.get("x0_offsets"))
 
 
-def predict(params, steady=None, traces=None, out=None, force=False):
+def predict(params: ParameterSet, steady: Path | str | None = None,
+            traces: Path | str | None = None, out: Path | str | None = None,
+            force: bool = False) -> Columns:
     """Predicted final values (steady) or traces (same columns as the input) to ``out``."""
     if (steady is None) == (traces is None):
         raise PamError("give exactly one of --steady TABLE.csv or --traces TRACES.csv")
+    if out is None:
+        raise PamError("give the output file (--out CSV)")
     check_writable(out, force)
     if steady:
         from pam_casadi.steady import predict_steady_rows
@@ -287,10 +329,11 @@ def predict(params, steady=None, traces=None, out=None, force=False):
                   "left blank", file=sys.stderr)
         write_csv(out, STEADY_COLUMNS, pred, force=force)
         return pred
+    assert traces is not None  # exactly one of steady, traces
     trace_dict = load_traces(traces)
     td = TraceData.from_traces(trace_dict)
-    pred = td.predictions(params)
-    cols = {c: [] for c in TRACE_COLUMNS}
+    by_experiment = td.predictions(params)
+    cols: dict[str, list[Any]] = {c: [] for c in TRACE_COLUMNS}
     for e in td.experiments:
         n = len(e.t_s)
         cols["experiment"] += [e.name] * n
@@ -299,22 +342,25 @@ def predict(params, steady=None, traces=None, out=None, force=False):
         cols["valve1"] += list(v1)
         cols["valve2"] += list(v2)
         for c in TRACE_SIGNALS:
-            cols[c] += list(pred[e.name][c])
+            cols[c] += list(by_experiment[e.name][c])
     write_csv(out, TRACE_COLUMNS, {k: np.array(v, dtype=object) if k == "experiment"
                                    else np.array(v) for k, v in cols.items()}, force=force)
-    return pred
+    return by_experiment
 
 
 # -- measured muscle data: force maps and inlet pulses ------------------------------------
 
-def _with_columns(data, header, column, values):
+def _with_columns(data: Columns, header: Sequence[str], column: str, values: ArrayLike) -> Columns:
     out = {c: data[c] for c in header}
     out[column] = np.asarray(values, float)
     return out
 
 
-def identify_force_map(nominal, path, holdout="length", law="braid", out=None, report=None,
-                       plot=None, force=False, echo=print):
+def identify_force_map(nominal: ParameterSet, path: Path | str, holdout: str | None = "length",
+                       law: str = "braid", out: Path | str | None = None,
+                       report: Path | str | None = None, plot: Path | str | None = None,
+                       force: bool = False,
+                       echo: Echo = print) -> tuple[ParameterSet, ForceMapResult]:
     """``pam identify --force-map CSV``: refit both static force laws, validate by held-out
     rest lengths (or contractions), write the parameter file carrying ``law``."""
     from identification.force_map import force_map_plot, refit_force_map
@@ -327,18 +373,21 @@ def identify_force_map(nominal, path, holdout="length", law="braid", out=None, r
     text = res.report()
     echo(text)
     params = res.params
-    params.meta = {"identification": {"force_map": str(path), **res.to_json()}}
+    params.meta = {"identification": {"force_map": str(path), **res.to_dict()}}
     if plot:
         from identification.force_map import datasheet_law
-        force_map_plot(data, {"datasheet": datasheet_law(), "polynomial": res.fits["polynomial"].params,
+        force_map_plot(data, {"datasheet": datasheet_law(),
+                              "polynomial": res.fits["polynomial"].params,
                               "braid": res.fits["braid"].params}, plot)
         echo(f"wrote {plot}")
     _write_outputs(params, text, out, report, force, echo)
     return params, res
 
 
-def identify_pulses(nominal, path, law=None, out=None, report=None, force=False, echo=print,
-                    flow_form=None):
+def identify_pulses(nominal: ParameterSet, path: Path | str, law: str | None = None,
+                    out: Path | str | None = None, report: Path | str | None = None,
+                    force: bool = False, echo: Echo = print,
+                    flow_form: str = "iso6358-1") -> tuple[ParameterSet, Record]:
     """``pam identify --pulses CSV``: the rig's inlet conductance, supply pressure, lost
     opening, volume law and valve flow form from the rise per pulse, held out by
     contraction and length."""
@@ -353,7 +402,7 @@ def identify_pulses(nominal, path, law=None, out=None, report=None, force=False,
     echo(text)
     fit = res["fit"]
     params = fit.model.params
-    params.meta = {"pulse_rig": fit.model.to_json(),
+    params.meta = {"pulse_rig": fit.model.to_dict(),
                    "identification": {"pulses": str(path), "chosen": res["chosen"],
                                       "values": fit.values, "std_error": fit.std_error,
                                       "on_bound": fit.on_bound, "rmse_kpa": fit.rmse_kpa,
@@ -364,7 +413,9 @@ def identify_pulses(nominal, path, law=None, out=None, report=None, force=False,
     return params, res
 
 
-def identify_series(nominal, path, out=None, report=None, plot=None, force=False, echo=print):
+def identify_series(nominal: ParameterSet, path: Path | str, out: Path | str | None = None,
+                    report: Path | str | None = None, plot: Path | str | None = None,
+                    force: bool = False, echo: Echo = print) -> tuple[ParameterSet, Record]:
     """``pam identify --series CSV``: the air's heat exchange from raw pressure series
     (isothermal and thermal model, all series and each rest length held out); the file
     written carries the thermal fit's rig constants and ``heat_time_s``."""
@@ -374,8 +425,8 @@ def identify_series(nominal, path, out=None, report=None, plot=None, force=False
         if p:
             check_writable(p, force)
     data = load_pressure_series(path)
-    echo(f"fitting the isothermal and the thermal model to {path} (5 fits each) ...")
-    res = refit_series(data, nominal, echo=echo)
+    _log.info("fitting the isothermal and the thermal model to %s (5 fits each) ...", path)
+    res = refit_series(data, nominal)
     text = format_report(res)
     echo(text)
     fit = res["fits"]["thermal"]
@@ -395,7 +446,8 @@ def identify_series(nominal, path, out=None, report=None, plot=None, force=False
     return params, res
 
 
-def predict_force_map(params, path, out, force=False):
+def predict_force_map(params: ParameterSet, path: Path | str, out: Path | str,
+                      force: bool = False) -> FloatArray:
     """The input's columns in its order, ``force_n`` = the model's static force."""
     from identification.force_map import predict as predict_force
     from pam_casadi.data import load_force_map
@@ -407,7 +459,8 @@ def predict_force_map(params, path, out, force=False):
     return f
 
 
-def predict_pulses(params, path, out, force=False):
+def predict_pulses(params: ParameterSet, path: Path | str, out: Path | str,
+                   force: bool = False) -> FloatArray:
     """The input's columns in its order, ``p_after_kpa`` = the model's pressure after each
     pulse. The rig's volume law and lost opening come from the file's ``pulse_rig`` entry
     (written by ``pam identify --pulses``; default: geometric law, no lost opening)."""

@@ -1,29 +1,52 @@
 """``pam schedule`` and ``pam mpc``: options in, files and summaries out."""
+from __future__ import annotations
+
 import json
+import logging
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mpc import (
+    LoopSettings,
+    OcpSettings,
+    Reference,
+    RoundingSettings,
+    plan,
+    run_closed_loop,
+    single_pulse,
+)
+from mpc.schedule import valve_rows
 from pam_casadi import plots
 from pam_casadi.data import TRACE_COLUMNS, VALVE_COLUMNS, load_steady_table, write_csv
 from pam_casadi.errors import PamError
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.paths import data_file
 
-from mpc import (LoopSettings, OcpSettings, Reference, RoundingSettings, plan, run_closed_loop,
-                 single_pulse)
-from mpc.schedule import valve_rows
+from ._types import Echo
+
+if TYPE_CHECKING:
+    from mpc import ClosedLoopResult
+    from pam_casadi.params import ParameterSet
+    from pam_casadi.schedule import ValveSchedule
+
+_log = logging.getLogger(__name__)
 
 
-def _write_valve_csv(path, sched, force):
+def _write_valve_csv(path: Path | str, sched: ValveSchedule, force: bool) -> None:
     write_csv(path, VALVE_COLUMNS, {"t_s": sched.t_s, "valve1": sched.valve1.astype(int),
                                     "valve2": sched.valve2.astype(int)}, force=force)
 
 
-def schedule_command(params, target_deg, from_deg=None, horizon=1.0, dt=0.02, solver="ipopt",
-                     rounding="cia", max_switches=None, min_dwell=1, bonmin=False,
-                     bonmin_time_limit=120.0, single=False, json_out=None, valve_csv=None,
-                     plot=None, force=False, echo=print):
+def schedule_command(params: ParameterSet, target_deg: float, from_deg: float | None = None,
+                     horizon: float = 1.0, dt: float = 0.02, solver: str = "ipopt",
+                     rounding: str = "cia", max_switches: int | None = None, min_dwell: int = 1,
+                     bonmin: bool = False, bonmin_time_limit: float = 120.0, single: bool = False,
+                     json_out: Path | str | None = None, valve_csv: Path | str | None = None,
+                     plot: Path | str | None = None, force: bool = False,
+                     echo: Echo = print) -> dict[str, Any]:
     for p in (json_out, valve_csv, plot):
         if p:
             check_writable(p, force)
@@ -45,7 +68,7 @@ def schedule_command(params, target_deg, from_deg=None, horizon=1.0, dt=0.02, so
     else:
         s = OcpSettings(horizon_s=horizon, dt=dt, solver=solver)
         out = plan(params, target_deg, from_deg, s, rounding, max_switches, min_dwell, bonmin,
-                   bonmin_time_limit, progress=echo)
+                   bonmin_time_limit)
         sched = valve_rows(out)
         echo(f"schedule: {len(out['t_s'])} intervals of {dt * 1e3:g} ms; predicted final "
              f"angle {out['predicted']['theta_deg'][-1]:.2f} deg (target {target_deg:g})")
@@ -61,7 +84,7 @@ def schedule_command(params, target_deg, from_deg=None, horizon=1.0, dt=0.02, so
     return out
 
 
-def _schedule_plot(out, path):
+def _schedule_plot(out: Mapping[str, Any], path: Path | str) -> None:
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     pr = out["predicted"]
@@ -84,7 +107,7 @@ def _schedule_plot(out, path):
     plots._save(fig, path)
 
 
-def parse_reference(spec, dwell):
+def parse_reference(spec: str | None, dwell: float) -> Reference:
     if spec is None:
         raise PamError("--reference is required: a step list like -10,-25,-5 or a CSV file")
     if Path(spec).suffix == ".csv" or Path(spec).exists():
@@ -97,10 +120,13 @@ def parse_reference(spec, dwell):
     return Reference.steps_of(targets, dwell)
 
 
-def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solver="ipopt",
-                noise_deg=0.05, noise_kpa=1.0, seed=0, json_out=None, csv_out=None, plot=None,
-                force=False, scheme="rti", echo=print, settle_band=0.5, estimator="ekf",
-                valve_timing="interval"):
+def mpc_command(ctrl_params: ParameterSet, plant_params: ParameterSet, reference: Reference,
+                horizon: float = 0.5, dt: float = 0.02, solver: str = "ipopt",
+                noise_deg: float = 0.05, noise_kpa: float = 1.0, seed: int = 0,
+                json_out: Path | str | None = None, csv_out: Path | str | None = None,
+                plot: Path | str | None = None, force: bool = False, scheme: str = "rti",
+                echo: Echo = print, settle_band: float = 0.5, estimator: str = "ekf",
+                valve_timing: str = "interval") -> tuple[dict[str, Any], dict[str, list[float]]]:
     for p in (json_out, csv_out, plot):
         if p:
             check_writable(p, force)
@@ -108,11 +134,12 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
     loop = LoopSettings(noise_deg=noise_deg, noise_kpa=noise_kpa, seed=seed,
                         settle_band_deg=settle_band, estimator=estimator)
     rounding = RoundingSettings.valve_timing(valve_timing)
-    echo(f"closed loop: {reference.duration:g} s at {1 / dt:g} Hz, horizon {horizon:g} s, "
-         f"{solver}, scheme {scheme}, estimator {estimator}, valve timing {valve_timing}, "
-         f"valve delay {1e3 * ctrl_params['valve_delay_s']:g} ms in the prediction")
+    _log.info("closed loop: %g s at %g Hz, horizon %g s, %s, scheme %s, estimator %s, valve "
+              "timing %s, valve delay %g ms in the prediction", reference.duration, 1 / dt,
+              horizon, solver, scheme, estimator, valve_timing,
+              1e3 * ctrl_params["valve_delay_s"])
     result = run_closed_loop(ctrl_params, plant_params, reference, s, loop, scheme=scheme,
-                             progress=echo, rounding=rounding)
+                             rounding=rounding)
     res, log = result.to_dict(), result.log
     echo(f"tracking RMSE {res['tracking_rmse_deg']:.3f} deg; solve time median "
          f"{res['solve_time_ms']['median']:.2f} ms, p95 {res['solve_time_ms']['p95']:.2f}, max "
@@ -130,7 +157,8 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
         write_text_safely(json_out, json.dumps(res, indent=2, default=float) + "\n", force=force)
         echo(f"wrote {json_out}")
     n = len(log["t_s"])
-    cols = {"experiment": ["mpc"] * n, **{k: log[k] for k in TRACE_COLUMNS[1:]}}
+    cols: dict[str, list[Any]] = {"experiment": ["mpc"] * n,
+                                  **{k: log[k] for k in TRACE_COLUMNS[1:]}}
     if csv_out:
         write_csv(csv_out, TRACE_COLUMNS, cols, force=force)
         echo(f"wrote {csv_out}")
@@ -140,7 +168,7 @@ def mpc_command(ctrl_params, plant_params, reference, horizon=0.5, dt=0.02, solv
     return res, log
 
 
-def _mpc_plot(result, reference, path):
+def _mpc_plot(result: ClosedLoopResult, reference: Reference, path: Path | str) -> None:
     """Angle, pressures, valves and (with an estimator) the disturbance estimates against
     the plant's values (its load torque and conductance relative to the controller's)."""
     import matplotlib.pyplot as plt

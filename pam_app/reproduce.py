@@ -1,22 +1,37 @@
 """``pam reproduce``: the paper's 15 exhaust experiments, its tables and figures, from one call."""
+from __future__ import annotations
+
 import json
+import logging
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from pam_casadi.errors import PamError
+from numpy.typing import ArrayLike, NDArray
 
 from pam_casadi import plots
 from pam_casadi.actuator import initial_state
-from pam_casadi.metrics import STEADY_FINAL_COLUMNS as COLUMNS, rmse_by_column
 from pam_casadi.data import STEADY_COLUMNS, load_datasheet, load_steady_table, write_csv
+from pam_casadi.errors import PamError
+from pam_casadi.experiments import DEFLATE_FILL, FILL_START_S, deflate_then_fill, exhaust_pulse
 from pam_casadi.force import polynomial
-from pam_casadi.metrics import overshoot_percent
+from pam_casadi.metrics import STEADY_FINAL_COLUMNS as COLUMNS
+from pam_casadi.metrics import overshoot_percent, rmse_by_column
 from pam_casadi.params import P0_KPA, PAPER_F0_N, default_parameters, force_fit, volume_geometry
 from pam_casadi.paths import data_file
-from pam_casadi.experiments import DEFLATE_FILL, FILL_START_S, deflate_then_fill, exhaust_pulse
+from pam_casadi.progress import progress
 from pam_casadi.simulate import Simulator
 from pam_casadi.steady import predict_steady_table
+
+from ._types import Echo
+
+if TYPE_CHECKING:
+    from pam_casadi.params import ParameterSet
+
+    from .identify import Columns
+
+_log = logging.getLogger(__name__)
 
 #: Paper, Table 1 and section 4 (for side-by-side printing only; never used in a fit).
 PAPER_FIT = {"sse": 5.1884e5, "r_square": 0.9918, "adj_r_square": 0.9912, "rmse": 44.4159}
@@ -31,7 +46,7 @@ OUTPUT_FILES = {"summary.json", "steady_states_ours.csv", "fig04_force_surface.p
 MARKER = "pam reproduce"
 
 
-def _own_previous_run(folder):
+def _own_previous_run(folder: Path) -> bool:
     """True if ``folder`` holds only what an earlier ``pam reproduce`` wrote there."""
     try:
         with open(folder / "summary.json") as f:
@@ -46,11 +61,12 @@ def _own_previous_run(folder):
     return True
 
 
-def relative_error(model, measured):
+def relative_error(model: ArrayLike, measured: ArrayLike) -> NDArray[np.float64]:
     return 100.0 * (np.asarray(model) - np.asarray(measured)) / np.asarray(measured)
 
 
-def run(out_dir, params=None, method="cvodes", force=False, echo=print):
+def run(out_dir: Path | str, params: ParameterSet | None = None, method: str = "cvodes",
+        force: bool = False, echo: Echo = print) -> dict[str, Any]:
     """Run every experiment, print the comparison, write plots and tables into ``out_dir``.
 
     Returns
@@ -68,7 +84,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     t3 = load_steady_table(data_file("table3_measured.csv"))
     t4 = load_steady_table(data_file("table4_paper_model.csv"))
     ds = load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
-    summary = {"written_by": MARKER}
+    summary: dict[str, Any] = {"written_by": MARKER}
     summary.update(_submodels(params, echo))
     ours, steady = _steady_states(params, t3, t4, out, method, echo)
     summary["steady"] = steady
@@ -81,7 +97,7 @@ def run(out_dir, params=None, method="cvodes", force=False, echo=print):
     return summary
 
 
-def _submodels(params, echo):
+def _submodels(params: ParameterSet, echo: Echo) -> dict[str, Any]:
     """Print and return the force fit (eq. 3, Table 1), the volume law and the calibration."""
     summary = {}
     fit = force_fit()
@@ -116,9 +132,10 @@ def _submodels(params, echo):
     return summary
 
 
-def _steady_states(params, t3, t4, out, method, echo):
+def _steady_states(params: ParameterSet, t3: Columns, t4: Columns, out: Path, method: str,
+                   echo: Echo) -> tuple[Columns, dict[str, Any]]:
     """The 15 exhaust experiments settled: Tables 3 / 4 / ours, RMSE, Fig. 7."""
-    echo("Simulating the 15 exhaust experiments (muscle 2, both muscles at 548 kPa) ...")
+    _log.info("Simulating the 15 exhaust experiments (muscle 2, both muscles at 548 kPa) ...")
     ours = predict_steady_table(t4, params, method=method)
     write_csv(out / "steady_states_ours.csv", STEADY_COLUMNS, ours, force=True)
     labels = {"p1_final_kpa": "p1 [kPa]", "p2_final_kpa": "p2 [kPa]",
@@ -153,18 +170,19 @@ def _steady_states(params, t3, t4, out, method, echo):
     return ours, steady
 
 
-def _dynamics(params, t3, t4, ours, out, method, echo):
+def _dynamics(params: ParameterSet, t3: Columns, t4: Columns, ours: Columns, out: Path, method: str,
+              echo: Echo) -> dict[str, Any]:
     """Overshoot figures against the paper's, and the plots of Figs. 8-18."""
     sim = Simulator(method, dt_out=1e-3)
     traces = {}
-    for i, t in enumerate(t4["t_open_s"]):
+    for t in progress(t4["t_open_s"], desc="exhaust pulse traces", logger=_log, unit="trace"):
         traces[t] = sim.simulate(exhaust_pulse(t)[0], 2.0, initial_state(params), params)
     echo("\nOvershoot of the position response beyond its final value ('amplitude reduction'):")
     overshoot = {}
     for t, ref in PAPER_OVERSHOOT.items():
         i = int(np.argmin(np.abs(t4["t_open_s"] - t)))
-        ov = overshoot_percent(traces[t4["t_open_s"][i]].t_s, traces[t4["t_open_s"][i]].y["theta_deg"],
-                               ours["theta_final_deg"][i])
+        tr = traces[t4["t_open_s"][i]]
+        ov = overshoot_percent(tr.t_s, tr.y["theta_deg"], ours["theta_final_deg"][i])
         echo(f"  T0 = {t} s: plant {ref['plant']} %, paper model {ref['paper_model']} %, "
              f"ours {ov:.1f} %")
         overshoot[str(t)] = {**ref, "ours": ov}
@@ -194,7 +212,7 @@ def _dynamics(params, t3, t4, ours, out, method, echo):
     return overshoot
 
 
-def _measured_muscle_data(t3, out, method, echo):
+def _measured_muscle_data(t3: Columns, out: Path, method: str, echo: Echo) -> dict[str, Any]:
     """Section "measured muscle data": the force law and the inlet pulses refitted to the
     built-in isometric tests of real 20 mm FESTO muscles (data/README.md), and the
     'measured' preset (datasheet set with the measured force law) next to the calibrated
@@ -207,9 +225,13 @@ def _measured_muscle_data(t3, out, method, echo):
     fm = load_force_map(data_file("festo20_plateaus.csv"))
     res = refit_force_map(fm, default_parameters("datasheet"), "length", "braid")
     echo("  Force map, each rest length held out in turn: RMSE [N] inflate / exhaust")
-    echo(f"  {'held out':14s}{'datasheet':>16s}{'eq.(3) refit':>16s}{'braid law':>16s}{'gain':>14s}")
+    echo(f"  {'held out':14s}{'datasheet':>16s}{'eq.(3) refit':>16s}{'braid law':>16s}"
+         f"{'gain':>14s}")
+
+    def c(d: Mapping[str, float]) -> str:
+        return f"{d['inflate']:.0f} / {d['exhaust']:.0f}"
+
     for r in res.folds:
-        c = lambda d: f"{d['inflate']:.0f} / {d['exhaust']:.0f}"  # noqa: E731
         g = r["ratio_braid"]
         echo(f"  {r['held_out']:14s}{c(r['datasheet']):>16s}{c(r['polynomial']):>16s}"
              f"{c(r['braid']):>16s}   x{g['inflate']:.2f} / x{g['exhaust']:.2f}")
@@ -250,11 +272,10 @@ def _measured_muscle_data(t3, out, method, echo):
             "pulses": pulses, "heat_exchange": heat, "measured_preset_rmse_vs_table3": rm}
 
 
-def _heat_exchange(out, echo):
+def _heat_exchange(out: Path, echo: Echo) -> dict[str, Any]:
     """The raw pressure series between inlet pulses: isothermal against thermal model
     (all series; ``pam identify --series`` adds each rest length held out)."""
-    from identification.heat_exchange import MODELS, drop_scores, fit_series, prepare, \
-        series_plot
+    from identification.heat_exchange import MODELS, drop_scores, fit_series, prepare, series_plot
     from pam_casadi.data import load_pressure_series
     data = load_pressure_series(data_file("festo20_series.csv"))
     series = prepare(data)

@@ -4,27 +4,47 @@ Experiments: the paper's exhaust pulses (T0 = 0.1 ... 1.5 s), fill pulses after 
 (the paper's Figs. 17-18), and seeded random valve sequences. Output: the trace CSV columns
 of ``pam simulate`` and, on request, a steady-state table (exhaust pulses, settled).
 """
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
+
 import numpy as np
 
 from pam_casadi.actuator import initial_state
 from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, write_csv
 from pam_casadi.effects import PlantEffects, parse_effect
 from pam_casadi.errors import PamError
-from pam_casadi.io import check_writable
 from pam_casadi.experiment import columns_of
-from pam_casadi.experiments import exhaust_pulse, experiment_set  # noqa: F401 (re-exported)
+from pam_casadi.experiments import exhaust_pulse, experiment_set
+from pam_casadi.io import check_writable
 from pam_casadi.measurement import Sensors, pressure_reading_kpa
 from pam_casadi.simulate import Simulator
 from pam_casadi.steady import steady_after_schedule
 
+from ._types import Echo
 
-def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=1.0,
-               noise_n=5.0, seed=0, progress=print):
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from pam_casadi.params import ParameterSet
+    from pam_casadi.schedule import ValveSchedule
+
+_log = logging.getLogger(__name__)
+
+
+def synthesize(params: ParameterSet, effects: PlantEffects,
+               experiments: Mapping[str, tuple[ValveSchedule, float]], dt: float = 1e-3,
+               noise_deg: float = 0.05, noise_kpa: float = 1.0, noise_n: float = 5.0, seed: int = 0,
+               log_level: int = logging.INFO) -> dict[str, Any]:
     """Simulate each experiment on the plant; return trace columns (commands as sent).
 
     The valve delay and the sensor offsets are parameters of the plant: the actuation and
     sensor edges (:mod:`pam_casadi.measurement`) apply them, so the columns hold the
-    commands as sent and the pressures as the sensors read them, with seeded noise.
+    commands as sent and the pressures as the sensors read them, with seeded noise. Each
+    experiment simulated is logged at ``log_level`` (``logging.DEBUG`` inside a larger job).
     """
     plant = effects.apply_to(params)
     sensors = Sensors({"theta_deg": noise_deg, "p1_kpa": noise_kpa, "p2_kpa": noise_kpa,
@@ -34,14 +54,14 @@ def synthesize(params, effects, experiments, dt=1e-3, noise_deg=0.05, noise_kpa=
     runs = []
     for i, (name, (sched, duration)) in enumerate(experiments.items()):
         exp = sim.simulate(sched, duration, initial_state(plant), plant).to_experiment(name)
-        exp.signals = sensors.measure(exp.signals)
+        exp.signals = cast("dict[str, NDArray[np.float64]]", sensors.measure(exp.signals))
         runs.append(exp)
-        if progress:
-            progress(f"  [{i + 1}/{len(experiments)}] {name}: {exp.t_s.size} samples")
+        _log.log(log_level, "  [%d/%d] %s: %d samples", i + 1, len(experiments), name,
+                 exp.t_s.size)
     return columns_of(runs)
 
 
-def _refuse_steady(effects, advice):
+def _refuse_steady(effects: PlantEffects, advice: str) -> None:
     """A steady table of a plant with hysteresis (path-dependent rest angle) or with the
     air's heat exchange (the steady solver is isothermal) is refused."""
     if effects.needs_hysteresis_states:
@@ -52,7 +72,9 @@ def _refuse_steady(effects, advice):
                        f"available: the steady-state solver is isothermal ({advice})")
 
 
-def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.0, seed=0):
+def synthesize_steady(params: ParameterSet, effects: PlantEffects,
+                      t_open: Sequence[float] | None = None, noise_deg: float = 0.05,
+                      noise_kpa: float = 1.0, seed: int = 0) -> dict[str, Any]:
     """Steady-state table of the plant's exhaust pulses (settled values, noisy).
 
     Initial and final pressures are what the plant's sensors read (offsets included).
@@ -60,11 +82,12 @@ def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.
     _refuse_steady(effects, "write traces instead")
     plant = effects.apply_to(params)
     rng = np.random.default_rng(seed + 1)
-    t_open = np.round(np.arange(0.1, 1.55, 0.1), 10) if t_open is None else np.asarray(t_open)
-    rows = {c: [] for c in ("t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
-                            "p2_final_kpa", "k2_final_percent", "theta_final_deg")}
+    times = np.round(np.arange(0.1, 1.55, 0.1), 10) if t_open is None else np.asarray(t_open)
+    rows: dict[str, list[float]] = {
+        c: [] for c in ("t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
+                        "p2_final_kpa", "k2_final_percent", "theta_final_deg")}
     x0 = initial_state(plant)
-    for t in t_open:
+    for t in times:
         # a delayed pulse starts late but lasts as long
         r = steady_after_schedule(exhaust_pulse(float(t))[0], plant, x0)
         rows["t_open_s"].append(float(t))
@@ -77,7 +100,8 @@ def synthesize_steady(params, effects, t_open=None, noise_deg=0.05, noise_kpa=1.
     return {k: np.array(v) for k, v in rows.items()}
 
 
-def read_effects(effects_json=None, specs=()):
+def read_effects(effects_json: Path | str | None = None,
+                 specs: Sequence[str] | None = ()) -> PlantEffects:
     """Effects from a JSON file ``{"NAME": value or [values]}`` and ``NAME=V[,V]`` specs
     (later ones win); each checked against its physical range.
 
@@ -105,9 +129,11 @@ def read_effects(effects_json=None, specs=()):
     return PlantEffects(values)
 
 
-def synth_command(params, effects, kind, out, steady=None, n_random=5, duration=2.5, dt=1e-3,
-                  noise_deg=0.05, noise_kpa=1.0, noise_n=5.0, seed=0, force=False,
-                  echo=print):
+def synth_command(params: ParameterSet, effects: PlantEffects, kind: str, out: Path | str,
+                  steady: Path | str | None = None, n_random: int = 5, duration: float = 2.5,
+                  dt: float = 1e-3, noise_deg: float = 0.05, noise_kpa: float = 1.0,
+                  noise_n: float = 5.0, seed: int = 0, force: bool = False,
+                  echo: Echo = print) -> None:
     """``pam synth``: write the plant's traces (and a steady table) with the given effects."""
     for path in (out, steady):
         if path:
@@ -115,10 +141,9 @@ def synth_command(params, effects, kind, out, steady=None, n_random=5, duration=
     if steady:
         _refuse_steady(effects, "write traces only")
     exps = experiment_set(kind, n_random, seed, duration)
-    echo(f"synthesising {len(exps)} experiments with effects "
-         f"{effects.values if effects.values else 'none'} (seed {seed}) ...")
-    cols = synthesize(params, effects, exps, dt, noise_deg, noise_kpa, noise_n, seed,
-                      progress=echo)
+    _log.info("synthesising %d experiments with effects %s (seed %s) ...", len(exps),
+              effects.values if effects.values else "none", seed)
+    cols = synthesize(params, effects, exps, dt, noise_deg, noise_kpa, noise_n, seed)
     write_csv(out, TRACE_COLUMNS, cols, force=force)
     echo(f"wrote {out}")
     if steady:

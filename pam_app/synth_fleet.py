@@ -10,9 +10,14 @@ from a day on, friction rising, or a step in dead volume after a tube change. Th
 (which actuator drifts in what, from when, and every day's true values) goes to
 ``truth.json``; the manifest to ``manifest.csv``.
 """
+from __future__ import annotations
+
 import datetime
 import json
+import logging
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,8 +27,16 @@ from pam_casadi.errors import PamError
 from pam_casadi.experiments import fills, paper_pulses, random_sequences
 from pam_casadi.io import write_text_safely
 from pam_casadi.params import default_parameters
+from pam_casadi.progress import progress
 
+from ._types import Echo
 from .synth import synthesize
+
+if TYPE_CHECKING:
+    from pam_casadi.params import ParameterSet
+    from pam_casadi.schedule import ValveSchedule
+
+_log = logging.getLogger(__name__)
 
 #: The degradations a synthetic actuator may suffer: kind -> (parameter, description).
 DRIFTS = {"leakage": ("leak_C_m3_per_s_pa", "leak conductance growing linearly from a day on"),
@@ -34,14 +47,14 @@ NOISE = {"noise_deg": 0.02, "noise_kpa": 0.5, "noise_n": 2.0}
 SAMPLE_S = 5e-3
 
 
-def daily_log(seed):
+def daily_log(seed: int) -> dict[str, tuple[ValveSchedule, float]]:
     """One day's session: ``{name: (schedule, duration)}`` (the experiments' one
     definitions in :mod:`pam_casadi.experiments`)."""
     return {**paper_pulses((0.3, 0.9), duration=2.0), **fills(((0.76, 0.28),)),
             **random_sequences(1, seed=seed)}
 
 
-def _nominal(base, rng):
+def _nominal(base: ParameterSet, rng: np.random.Generator) -> ParameterSet:
     """An actuator's own parameters: a seeded spread around ``base``."""
     return base.replace(
         R_m2s=base["R_m2s"] * (1 + 0.10 * rng.standard_normal()),
@@ -52,7 +65,7 @@ def _nominal(base, rng):
         dead_volume_m3=float(rng.uniform(1e-5, 3e-5)))
 
 
-def _drift_plan(n, days, rng):
+def _drift_plan(n: int, days: int, rng: np.random.Generator) -> dict[int, dict[str, Any]]:
     """Which actuators drift in what, from which day: up to three, one of each kind."""
     kinds = list(DRIFTS)[:max(0, min(3, n // 2))]
     who = rng.permutation(n)[:len(kinds)]
@@ -71,7 +84,7 @@ def _drift_plan(n, days, rng):
     return plan
 
 
-def _value_on(nominal, drift, day):
+def _value_on(nominal: ParameterSet, drift: Mapping[str, Any], day: int) -> float:
     """The drifting parameter's true value on ``day`` (0-based)."""
     name = DRIFTS[drift["kind"]][0]
     if drift["kind"] == "tube_change":
@@ -79,7 +92,8 @@ def _value_on(nominal, drift, day):
     return nominal[name] + drift["per_day"] * max(0, day - drift["onset"])
 
 
-def synth_fleet(out, n_actuators=6, days=5, seed=0, force=False, echo=print):
+def synth_fleet(out: Path | str, n_actuators: int = 6, days: int = 5, seed: int = 0,
+                force: bool = False, echo: Echo = print) -> dict[str, Any]:
     """Write ``out/manifest.csv``, ``out/truth.json``, ``out/params/*.json``, ``out/data/*.csv``.
 
     Returns
@@ -98,17 +112,19 @@ def synth_fleet(out, n_actuators=6, days=5, seed=0, force=False, echo=print):
     base = default_parameters()
     noms = [_nominal(base, rng) for _ in range(n_actuators)]
     drifts = _drift_plan(n_actuators, days, rng)
-    truth = {"seed": seed, "days": days, "start_date": START_DATE.isoformat(),
+    truth: dict[str, Any] = {"seed": seed, "days": days, "start_date": START_DATE.isoformat(),
              "sample_s": SAMPLE_S, "noise": NOISE, "actuators": {}}
     lines = ["actuator,date,data,params"]
-    for i, nom in enumerate(noms):
+    for i, nom in progress(enumerate(noms), total=len(noms), desc="synthetic actuators",
+                           logger=_log, unit="actuator"):
         name = f"A{i + 1:02d}"
         nom.save(out / "params" / f"{name}.json", force=True)
         d = drifts.get(i)
-        rec = {"nominal": {k: nom[k] for k in ("R_m2s", "k0", "C_m3_per_s_pa", "K_S_N",
-                                                 "friction_nm", "dead_volume_m3",
-                                                 "leak_C_m3_per_s_pa")},
-               "drifts": [], "by_date": {}}
+        rec: dict[str, Any] = {
+            "nominal": {k: nom[k] for k in ("R_m2s", "k0", "C_m3_per_s_pa", "K_S_N",
+                                            "friction_nm", "dead_volume_m3",
+                                            "leak_C_m3_per_s_pa")},
+            "drifts": [], "by_date": {}}
         if d:
             date0 = START_DATE + datetime.timedelta(days=d["onset"])
             rec["drifts"].append({"parameter": DRIFTS[d["kind"]][0], "kind": d["kind"],
@@ -121,12 +137,13 @@ def synth_fleet(out, n_actuators=6, days=5, seed=0, force=False, echo=print):
             rec["by_date"][date.isoformat()] = {k: plant[k] for k in rec["nominal"]}
             s = seed * 100003 + i * 1009 + day
             cols = synthesize(plant, PlantEffects({}), daily_log(s), dt=SAMPLE_S, seed=s,
-                              progress=None, **NOISE)
+                              log_level=logging.DEBUG, **NOISE)
             rel = f"data/{name}_{date.isoformat()}.csv"
             write_csv(out / rel, TRACE_COLUMNS, cols, force=True)
             lines.append(f"{name},{date.isoformat()},{rel},params/{name}.json")
         truth["actuators"][name] = rec
-        echo(f"  {name}: {days} days" + (f", {d['kind']} from day {d['onset']}" if d else ""))
+        _log.info("  %s: %d days%s", name, days,
+                  f", {d['kind']} from day {d['onset']}" if d else "")
     write_text_safely(out / "truth.json", json.dumps(truth, indent=1) + "\n", force=True)
     write_text_safely(manifest, "\n".join(lines) + "\n", force=True)
     echo(f"wrote {manifest} ({n_actuators} actuators x {days} days) and {out / 'truth.json'}")

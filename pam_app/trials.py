@@ -9,11 +9,21 @@ magnitude drawn by :func:`pam_casadi.effects.draw` from ``default_rng(100 + i)``
 ``mix`` experiments of ``pam synth`` at 2 ms with :data:`NOISE`. Used by the tests and by
 ``benchmarks/bench_diagnosis.py --sweep``, so both run the same trials.
 """
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from pam_casadi.data import TRACE_COLUMNS, write_csv
 from pam_casadi.effects import EFFECTS, PlantEffects, draw
+
 from .synth import experiment_set, synthesize
+
+if TYPE_CHECKING:
+    from pam_casadi.params import ParameterSet
 
 #: the effect library of the first round, whose trials (order and draws) stay as they were
 FIRST_ROUND = ("coulomb_friction", "dead_volume", "force_scale", "hysteresis", "leakage",
@@ -42,17 +52,18 @@ assert sorted(EFFECT_ORDER) == sorted(EFFECTS)
 NOISE = {"noise_deg": 0.02, "noise_kpa": 0.5, "noise_n": 2.0}
 
 
-def trial_effect(i):
+def trial_effect(i: int) -> tuple[str, list[float]]:
     """``(name, values)`` of trial ``i``."""
     name = EFFECT_ORDER[i]
     return name, draw(name, np.random.default_rng(100 + i))
 
 
-def write_plant(path, params, effects, seed):
+def write_plant(path: Path | str, params: ParameterSet, effects: dict[str, list[float]],
+                seed: int) -> Path | str:
     """Write the trace CSV of a plant with ``effects`` (name -> values); only the trace
     columns, so nothing but the data says what is in it."""
     exps = experiment_set("mix", seed=seed)
-    cols = synthesize(params, PlantEffects(effects), exps, dt=2e-3, seed=seed, progress=None,
-                      **NOISE)
+    cols = synthesize(params, PlantEffects(effects), exps, dt=2e-3, seed=seed,
+                      log_level=logging.DEBUG, **NOISE)
     write_csv(path, TRACE_COLUMNS, cols)
     return path

@@ -32,13 +32,18 @@ The *thermal variant* (8 states) adds each muscle's air temperature, the *line v
 states, 9 with the thermal ones) the supply line's pressure (:func:`line_rate`); both carry
 the hysteresis states (:func:`variant_flags`).
 """
+from __future__ import annotations
+
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import muscle, valve
+from ._typing import Expr, FloatArray, ParamLookup
 from .errors import PamError
 from .measurement import pressure_reading_kpa
 from .params import NAMES, symbols
@@ -58,31 +63,31 @@ WEIGHT_NAMES = ["fill1", "hold1", "exhaust1", "fill2", "hold2", "exhaust2"]
 OUTPUT_NAMES = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n", "k1", "k2"]
 
 
-def contraction_rates(omega, prm):
+def contraction_rates(omega: Expr, prm: ParamLookup) -> tuple[Expr, Expr]:
     """``dk1/dt, dk2/dt`` [1/s] at arm speed ``omega`` [rad/s] (numeric or symbolic)."""
     k_dot = prm["r_m"] * omega / prm["l0_m"]
     return -k_dot, k_dot
 
 
-def code_to_weights(u):
+def code_to_weights(u: Expr) -> list[Expr]:
     """Mode weights ``[fill, hold, exhaust]`` of one valve code, exact for u in {-1, 0, 1}."""
     return [u * (u + 1) / 2, 1 - u ** 2, u * (u - 1) / 2]
 
 
-def contractions(theta, prm):
+def contractions(theta: Expr, prm: ParamLookup) -> tuple[Expr, Expr]:
     """``k1, k2`` [-] of the two muscles at arm angle ``theta`` [rad]."""
     s = prm["r_m"] * theta / prm["l0_m"]
     return prm["k0"] - s, prm["k0"] + prm["k0_offset"] + s
 
 
-def valve_arguments(prm):
+def valve_arguments(prm: ParamLookup) -> tuple[Expr, Expr, Expr, Expr, float, Expr]:
     """The valve's constants for :func:`pam_casadi.valve.signed_flow`: conductance, critical
     ratio, reference and upstream temperature, laminar start, subsonic index."""
     return (prm["C_m3_per_s_pa"], prm["b_critical"], prm["T0_K"], prm["T1_K"],
             valve.LAMINAR_RATIO, prm["subsonic_index_m"])
 
 
-def _valve_flows(p_abs, prm, p_supply):
+def _valve_flows(p_abs: Expr, prm: ParamLookup, p_supply: Expr) -> tuple[Expr, Expr]:
     """Normal flows [m3/s] of the fill path (supply -> muscle) and the exhaust path
     (muscle -> atmosphere) fully open, eq. (6), each upstream at ``T1_K``."""
     args = valve_arguments(prm)
@@ -90,7 +95,8 @@ def _valve_flows(p_abs, prm, p_supply):
             valve.signed_flow(p_abs, prm["p_atm_pa"], *args))
 
 
-def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
+def muscle_inflow(p_abs: Expr, w_fill: Expr, w_exhaust: Expr, prm: ParamLookup,
+                  p_supply: Expr | None = None, flow_scale: Expr = 1.0) -> Expr:
     """Net normal volume flow into a muscle [m3/s] from its 3/3 valve, eq. (6).
 
     Fill: supply upstream, muscle downstream. Exhaust: muscle upstream, atmosphere
@@ -108,7 +114,8 @@ def muscle_inflow(p_abs, w_fill, w_exhaust, prm, p_supply=None, flow_scale=1.0):
     return flow_scale * (w_fill * q_fill - w_exhaust * q_exhaust) - leak * q_exhaust
 
 
-def muscle_flows(p_abs, temp_rel, w_fill, w_exhaust, prm, p_supply, flow_scale=1.0):
+def muscle_flows(p_abs: Expr, temp_rel: Expr, w_fill: Expr, w_exhaust: Expr, prm: ParamLookup,
+                 p_supply: Expr, flow_scale: Expr = 1.0) -> list[tuple[Expr, Expr]]:
     """The flows of :func:`muscle_inflow` one by one, for the thermal variant: a list of
     ``(q [m3/s], T_in [K])``, signed into the muscle, with the temperature of the air each
     brings in. Air leaving the muscle is upstream at its own temperature
@@ -124,7 +131,7 @@ def muscle_flows(p_abs, temp_rel, w_fill, w_exhaust, prm, p_supply, flow_scale=1
             (-leak * q_out, t_wall)]
 
 
-def line_inlet_arguments(prm):
+def line_inlet_arguments(prm: ParamLookup) -> tuple[Expr, Expr, Expr, float, Expr]:
     """The line inlet's constants for :func:`pam_casadi.valve.signed_flow` after its
     conductance: the valves' critical ratio and temperatures, the inlet's own subsonic
     index ``supply_line_index_m`` (0.5: an orifice; 1: flow proportional to the sag near
@@ -133,7 +140,7 @@ def line_inlet_arguments(prm):
             prm["supply_line_index_m"])
 
 
-def line_inlet_conductance(prm):
+def line_inlet_conductance(prm: ParamLookup) -> Expr:
     """Sonic conductance [m3/(s Pa)] of the supply line's inlet (the line variant): the
     ISO 6358-2 restriction (subsonic index ``supply_line_index_m``) from the source
     ``P_s = p_supply_pa`` into the line that lets one choked filling valve (conductance
@@ -145,7 +152,7 @@ def line_inlet_conductance(prm):
     return prm["C_m3_per_s_pa"] * (ps - d) / (ps * phi)
 
 
-def line_rate(line_rel, drawn, prm):
+def line_rate(line_rel: Expr, drawn: Expr, prm: ParamLookup) -> Expr:
     """Rate [Pa/s] of the supply line's pressure relative to the source (the line variant),
     an isothermal volume ``V_L = supply_line_volume_m3`` fed through its inlet
     (:func:`line_inlet_conductance`) and drawn by the filling valves::
@@ -160,7 +167,7 @@ def line_rate(line_rel, drawn, prm):
     return prm["p_atm_pa"] * (q_in - drawn) / prm["supply_line_volume_m3"]
 
 
-def variant_flags(n_x):
+def variant_flags(n_x: int) -> tuple[bool, bool, bool]:
     """``(hysteresis, thermal, line)`` of a state vector of ``n_x`` entries: 4 (none), 6
     (hysteresis), 7 (hysteresis, supply line), 8 (hysteresis, thermal), 9 (all three); the
     thermal and line variants carry the hysteresis states (0 while ``hysteresis_n = 0``)."""
@@ -169,20 +176,20 @@ def variant_flags(n_x):
     return n_x >= 6, n_x >= 8, n_x in (7, 9)
 
 
-def state_count(hysteresis=False, thermal=False, line=False):
+def state_count(hysteresis: bool = False, thermal: bool = False, line: bool = False) -> int:
     """Number of states of a variant (see :func:`variant_flags`)."""
     if not (hysteresis or thermal or line):
         return 4
     return 6 + 2 * bool(thermal) + bool(line)
 
 
-def supply_pressure(w, prm):
+def supply_pressure(w: Expr, prm: ParamLookup) -> Expr:
     """Supply pressure seen by the filling valves [Pa]: it droops by ``supply_droop_pa``
     per open filling valve (a supply line with resistance; 0 by default)."""
     return prm["p_supply_pa"] - prm["supply_droop_pa"] * (w[0] + w[3])
 
 
-def friction_torque(omega, prm):
+def friction_torque(omega: Expr, prm: ParamLookup) -> Expr:
     """Friction torque of the joint [N m]: Coulomb with a Stribeck excess at low speed (the
     Tustin form), smooth sign::
 
@@ -198,7 +205,7 @@ def friction_torque(omega, prm):
     return level * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
-def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
+def hysteresis_rate(z: Expr, k_dot: Expr, prm: ParamLookup, p_dot: Expr = 0.0) -> Expr:
     """Hysteresis force rate [N/s] (smooth |.|) of a Bouc-Wen law with exponent 1, driven
     by the contraction or by the pressure (``d = hysteresis_pressure_driven``, 0 or 1)::
 
@@ -221,7 +228,7 @@ def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
     amp, beta = prm["hysteresis_n"], prm["hysteresis_beta"]
     abs_z = ca.sqrt(z * z + _Z_SMOOTH ** 2)
 
-    def g(v, abs_v):
+    def g(v: Expr, abs_v: Expr) -> Expr:
         return amp * v - beta * abs_v * z - (1 - beta) * v * abs_z
 
     by_k = g(k_dot, k_dot * ca.tanh(k_dot / _K_DOT_SMOOTH)) / prm["hysteresis_width"]
@@ -230,7 +237,8 @@ def hysteresis_rate(z, k_dot, prm, p_dot=0.0):
     return (1 - d) * by_k + d * by_p
 
 
-def rhs(x, w, prm, smooth=False):
+def rhs(x: ca.SX, w: ca.SX, prm: ParamLookup,
+        smooth: bool = False) -> tuple[ca.SX, dict[str, Expr]]:
     """Right-hand side dx/dt [rad/s, rad/s^2, Pa/s, Pa/s] for mode weights ``w``.
 
     ``x`` of 6 entries carries the hysteresis forces ``z1, z2`` [N] (their rates [N/s]
@@ -326,13 +334,14 @@ class ModelFunctions:
     smooth: bool
     n_x: int = 4
 
-    n_u = 2
-    n_w = 6
-    n_p = len(NAMES)
+    n_u: ClassVar[int] = 2
+    n_w: ClassVar[int] = 6
+    n_p: ClassVar[int] = len(NAMES)
 
 
 @lru_cache(maxsize=None)
-def build_model(smooth=False, hysteresis=False, thermal=False, line=False):
+def build_model(smooth: bool = False, hysteresis: bool = False, thermal: bool = False,
+                line: bool = False) -> ModelFunctions:
     """Build (once per flag combination) the :class:`ModelFunctions`.
 
     Parameters
@@ -380,7 +389,7 @@ def build_model(smooth=False, hysteresis=False, thermal=False, line=False):
     air_content = ca.Function("pam_air_content", [x, p], [content])
     args = valve_arguments(prm)
 
-    def positive(q):
+    def positive(q: Expr) -> Expr:
         if not smooth:
             return ca.fmax(q, 0)
         eps = 1e-6  # [m3/s]: softplus width, for optimisers (about 0.06 normal l/min)
@@ -394,7 +403,8 @@ def build_model(smooth=False, hysteresis=False, thermal=False, line=False):
                          smooth, n_x)
 
 
-def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0, n_x=4):
+def initial_state(params: ParamLookup, p1_kpa: float = 548.0, p2_kpa: float | None = None,
+                  theta_deg: float = 0.0, n_x: int = 4) -> FloatArray:
     """State vector at rest: angle [deg], gauge pressures [kPa] -> SI absolute (true
     pressures, not sensor readings); ``n_x = 6`` appends zero hysteresis forces, ``8``
     also the air at the wall's temperature (relative temperatures 0)."""
@@ -409,7 +419,7 @@ def initial_state(params, p1_kpa=548.0, p2_kpa=None, theta_deg=0.0, n_x=4):
 CONTRACTION_RANGE = (-0.05, 0.30)
 
 
-def check_state(x, params, what="state"):
+def check_state(x: ArrayLike, params: ParamLookup, what: str = "state") -> FloatArray:
     """Refuse a physically impossible state: absolute pressures must be positive and each
     muscle's contraction within :data:`CONTRACTION_RANGE`.
 
@@ -433,7 +443,7 @@ def check_state(x, params, what="state"):
     return x
 
 
-def pad_state(x0, n_x):
+def pad_state(x0: ArrayLike, n_x: int) -> FloatArray:
     """A 4-state vector extended with zero hysteresis forces (and, to 8, air at the wall's
     temperature; the line at the source's pressure) to ``n_x`` entries."""
     x0 = np.asarray(x0, float).ravel()

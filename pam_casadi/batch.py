@@ -9,21 +9,30 @@ physics). The step is chained over the horizon with ``mapaccum``, the chain comp
 switches act at the step nearest to them, as in :class:`pam_casadi.simulate.Simulator`'s
 RK4; the valves follow the commands through the actuation edge (``valve_delay_s``).
 """
+from __future__ import annotations
+
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ._typing import FloatArray
 from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state
 from .errors import InputError
 from .measurement import Actuation
+from .params import ParameterSet
+from .results import JsonResult
+from .schedule import ValveSchedule
 from .simulate import rk4_step_function
 
 
 @dataclass
-class BatchResult:
+class BatchResult(JsonResult):
     """States and outputs of a batch.
 
     Attributes
@@ -36,12 +45,17 @@ class BatchResult:
         Output name (:data:`pam_casadi.actuator.OUTPUT_NAMES`) -> ``(N, n_samples)``.
     """
 
-    t_s: np.ndarray
-    x: np.ndarray
-    y: dict
+    t_s: FloatArray
+    x: FloatArray
+    y: dict[str, FloatArray]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Times, states and outputs as nested lists (experiment first)."""
+        return {"t_s": self.t_s, "x": self.x, "y": self.y}
 
 
-def _jit_options(jit):
+def _jit_options(jit: bool) -> dict[str, Any]:
+    """CasADi options that JIT-compile a function (empty without ``jit``)."""
     if not jit:
         return {}
     return {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"],
@@ -49,7 +63,8 @@ def _jit_options(jit):
 
 
 @lru_cache(maxsize=None)
-def experiment_function(n_steps, substeps=1, jit=True, hysteresis=False):
+def experiment_function(n_steps: int, substeps: int = 1, jit: bool = True,
+                        hysteresis: bool = False) -> ca.Function:
     """One experiment: ``(x0, U[2 x n_steps], p, dt) -> X[n_x x n_steps]``.
 
     The model's RK4 step chained ``n_steps`` times by ``mapaccum`` and, with ``jit``, the
@@ -66,8 +81,8 @@ def experiment_function(n_steps, substeps=1, jit=True, hysteresis=False):
 
 
 @lru_cache(maxsize=None)
-def batch_function(n_steps, n_batch, substeps=1, jit=True, n_threads=None,
-                   hysteresis=False):
+def batch_function(n_steps: int, n_batch: int, substeps: int = 1, jit: bool = True,
+                   n_threads: int | None = None, hysteresis: bool = False) -> ca.Function:
     """The batch map ``(X0[n_x x N], U[2 x n N], P[n_p x N], dt) -> X[n_x x n N]``
     (CasADi ``map``, ``thread`` parallelism over the experiments)."""
     one = experiment_function(n_steps, substeps, jit, hysteresis)
@@ -78,12 +93,17 @@ def batch_function(n_steps, n_batch, substeps=1, jit=True, n_threads=None,
 
 
 @lru_cache(maxsize=None)
-def _outputs(n):
+def _outputs(n: int) -> ca.Function:
+    """The model's outputs mapped over ``n`` states."""
     return build_model().outputs.map(n)
 
 
-def simulate_batch(schedules, params_list, t_end, dt=1e-3, x0s=None, substeps=1, jit=True,
-                   n_threads=None, outputs=True):
+def simulate_batch(schedules: Iterable[ValveSchedule],
+                   params_list: ParameterSet | list[ParameterSet] | tuple[ParameterSet, ...],
+                   t_end: float,
+                   dt: float = 1e-3, x0s: Iterable[ArrayLike] | None = None, substeps: int = 1,
+                   jit: bool = True, n_threads: int | None = None,
+                   outputs: bool = True) -> BatchResult:
     """Simulate N experiments in one call.
 
     Parameters
@@ -138,10 +158,10 @@ def simulate_batch(schedules, params_list, t_end, dt=1e-3, x0s=None, substeps=1,
     f = batch_function(n_steps, n, substeps, jit, n_threads)
     xs = np.array(f(X0, U, P, dt)).reshape(n_x, n, n_steps)
     x = np.concatenate([X0.T[:, :, None], xs.transpose(1, 0, 2)], axis=2)
-    y = {}
+    y: dict[str, FloatArray] = {}
     if outputs:
         m = x.shape[2]
         flat = x.transpose(1, 0, 2).reshape(n_x, n * m)
         yy = np.array(_outputs(n * m)(flat, np.repeat(P, m, axis=1)))
         y = {name: yy[i].reshape(n, m) for i, name in enumerate(OUTPUT_NAMES)}
-    return BatchResult(np.arange(n_steps + 1) * dt, x, y)
+    return BatchResult(np.arange(n_steps + 1, dtype=float) * dt, x, y)

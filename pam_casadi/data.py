@@ -3,13 +3,21 @@
 Rows are counted from 1 for the first data row (the header is row 0). An empty cell means
 "not measured" where a loader allows missing values; the text ``nan`` is always an error.
 """
+from __future__ import annotations
+
 import csv
 import math
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any, TypeAlias
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import DataError
+
+#: a table read by its header: column name -> array (floats; text columns as objects)
+Columns: TypeAlias = dict[str, NDArray[Any]]
 
 STEADY_COLUMNS = ["t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
                   "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
@@ -27,7 +35,8 @@ PULSE_COLUMNS = ["rest_length_m", "contraction", "pulse_ms", "p_before_kpa", "p_
 PULSE_OPTIONAL = ["test", "force_before_n", "force_after_n"]
 
 
-def read_columns(path, required, optional=(), text_columns=()):
+def read_columns(path: Path | str, required: Sequence[str], optional: Collection[str] = (),
+                 text_columns: Collection[str] = ()) -> Columns:
     """Any CSV table by its header: ``{column: array}``, numbers checked (finite; an empty
     cell is NaN, "not measured"), ``text_columns`` kept as text.
 
@@ -40,7 +49,8 @@ def read_columns(path, required, optional=(), text_columns=()):
     return _read_rows(path, required, optional, text_columns)
 
 
-def _read_rows(path, required, optional=(), text_columns=()):
+def _read_rows(path: Path | str, required: Sequence[str], optional: Collection[str] = (),
+               text_columns: Collection[str] = ()) -> Columns:
     path = Path(path)
     try:
         with open(path, newline="") as f:
@@ -69,7 +79,7 @@ def _read_rows(path, required, optional=(), text_columns=()):
                         row=0)
     if len(rows) < 2:
         raise DataError(path, "no data rows after the header")
-    cols = {c: [] for c in header}
+    cols: dict[str, list[Any]] = {c: [] for c in header}
     for i, r in enumerate(rows[1:], start=1):
         if len(r) != len(header):
             raise DataError(path, f"has {len(r)} fields, the header has {len(header)}", row=i)
@@ -93,7 +103,8 @@ def _read_rows(path, required, optional=(), text_columns=()):
             for c, v in cols.items()}
 
 
-def _require_present(path, cols, names):
+def _require_present(path: Path | str, cols: Mapping[str, NDArray[Any]],
+                     names: Iterable[str]) -> None:
     for c in names:
         bad = np.flatnonzero(np.isnan(cols[c]))
         if bad.size:
@@ -101,7 +112,8 @@ def _require_present(path, cols, names):
                             row=int(bad[0]) + 1, column=c)
 
 
-def _check_codes(path, cols, names, offset=0):
+def _check_codes(path: Path | str, cols: Mapping[str, NDArray[Any]], names: Iterable[str],
+                 offset: int = 0) -> None:
     for c in names:
         for i, v in enumerate(cols[c]):
             if v not in VALVE_CODES:
@@ -109,14 +121,14 @@ def _check_codes(path, cols, names, offset=0):
                                 "+1 (fill)", row=i + 1 + offset, column=c)
 
 
-def load_datasheet(path):
+def load_datasheet(path: Path | str) -> Columns:
     """FESTO force points: ``pressure_kpa`` (gauge), ``contraction`` (fraction), ``force_n``."""
     cols = _read_rows(path, DATASHEET_COLUMNS)
     _require_present(path, cols, DATASHEET_COLUMNS)
     return cols
 
 
-def load_steady_table(path, allow_missing=False):
+def load_steady_table(path: Path | str, allow_missing: bool = False) -> Columns:
     """Steady-state table with the columns of :data:`STEADY_COLUMNS`.
 
     Parameters
@@ -159,7 +171,7 @@ def load_steady_table(path, allow_missing=False):
     return cols
 
 
-def load_valve_file(path):
+def load_valve_file(path: Path | str) -> Columns:
     """Valve sequence: ``t_s,valve1,valve2``; each row's codes hold until the next row.
 
     Returns
@@ -181,7 +193,7 @@ def load_valve_file(path):
     return {"t_s": t, "valve1": cols["valve1"].astype(int), "valve2": cols["valve2"].astype(int)}
 
 
-def load_traces(path, allow_missing=True):
+def load_traces(path: Path | str, allow_missing: bool = True) -> dict[str, Columns]:
     """Trace CSV (columns of :data:`TRACE_COLUMNS`, the force columns optional).
 
     Returns
@@ -210,7 +222,7 @@ def load_traces(path, allow_missing=True):
         _require_present(path, cols, signals)
     _check_codes(path, cols, ["valve1", "valve2"])
     names = list(dict.fromkeys(cols["experiment"]))
-    out = {}
+    out: dict[str, Columns] = {}
     for name in names:
         idx = np.flatnonzero(cols["experiment"] == name)
         if name == "":
@@ -226,7 +238,9 @@ def load_traces(path, allow_missing=True):
     return out
 
 
-def write_csv(path, columns, data, force=False, fmt="{:.10g}"):
+def write_csv(path: Path | str, columns: Sequence[str],
+              data: Mapping[str, Sequence[Any] | NDArray[Any]], force: bool = False,
+              fmt: str = "{:.10g}") -> Path:
     """Write columns (name -> sequence) as CSV, refusing to overwrite unless ``force``."""
     from .io import write_text_safely
     n = len(data[columns[0]])
@@ -247,7 +261,7 @@ def write_csv(path, columns, data, force=False, fmt="{:.10g}"):
     return write_text_safely(path, "\n".join(lines) + "\n", force=force)
 
 
-def _check_isometric(path, cols):
+def _check_isometric(path: Path | str, cols: Mapping[str, NDArray[Any]]) -> None:
     for i, (l0, k) in enumerate(zip(cols["rest_length_m"], cols["contraction"]), start=1):
         if not 0 < l0 <= 5:
             raise DataError(path, f"rest length {l0:g} m is not in (0, 5] m", row=i,
@@ -257,7 +271,7 @@ def _check_isometric(path, cols):
                             "(0.10 means 10 %)", row=i, column="contraction")
 
 
-def load_force_map(path):
+def load_force_map(path: Path | str) -> dict[str, Any]:
     """Isometric force measurements: ``rest_length_m``, ``contraction`` (fraction),
     ``pressure_kpa`` (gauge), ``force_n``; optional ``phase`` (inflate / exhaust, empty =
     unknown), ``test``, ``step``, ``t_s``.
@@ -268,8 +282,8 @@ def load_force_map(path):
         Column -> array (``phase`` as strings), and ``"_header"``: the file's columns in
         its order.
     """
-    cols = _read_rows(path, FORCE_MAP_COLUMNS, optional=FORCE_MAP_OPTIONAL,
-                      text_columns=("phase",))
+    cols: dict[str, Any] = _read_rows(path, FORCE_MAP_COLUMNS, optional=FORCE_MAP_OPTIONAL,
+                                      text_columns=("phase",))
     _require_present(path, cols, FORCE_MAP_COLUMNS)
     _check_isometric(path, cols)
     for i, v in enumerate(cols["pressure_kpa"], start=1):
@@ -286,7 +300,7 @@ def load_force_map(path):
     return cols
 
 
-def load_pulses(path):
+def load_pulses(path: Path | str) -> dict[str, Any]:
     """Pressure rise per inlet pulse of an isometric muscle: ``rest_length_m``,
     ``contraction``, ``pulse_ms`` (inlet opening command [ms]), ``p_before_kpa``,
     ``p_after_kpa`` (gauge plateaus before and after the pulse); optional ``test``,
@@ -298,7 +312,7 @@ def load_pulses(path):
     dict
         Column -> array, and ``"_header"``: the file's columns in its order.
     """
-    cols = _read_rows(path, PULSE_COLUMNS, optional=PULSE_OPTIONAL)
+    cols: dict[str, Any] = _read_rows(path, PULSE_COLUMNS, optional=PULSE_OPTIONAL)
     _require_present(path, cols, PULSE_COLUMNS[:4])
     _check_isometric(path, cols)
     for i, v in enumerate(cols["pulse_ms"], start=1):
@@ -319,7 +333,7 @@ SERIES_COLUMNS = ["rest_length_m", "contraction", "t_s", "pulse_ms", "pressure_k
 SERIES_OPTIONAL = ["test"]
 
 
-def load_pressure_series(path):
+def load_pressure_series(path: Path | str) -> dict[str, Any]:
     """Raw pressure series of isometric muscles filled by inlet pulses: ``rest_length_m``,
     ``contraction`` (fraction), ``t_s`` [s], ``pulse_ms`` (the inlet opening commanded at
     that row's time [ms], 0 where none starts), ``pressure_kpa`` (gauge reading, may be
@@ -332,7 +346,7 @@ def load_pressure_series(path):
         Column -> array, and ``"_series"``: list of ``(rest_length_m, contraction, test,
         row indices)`` in file order.
     """
-    cols = _read_rows(path, SERIES_COLUMNS, optional=SERIES_OPTIONAL)
+    cols: dict[str, Any] = _read_rows(path, SERIES_COLUMNS, optional=SERIES_OPTIONAL)
     _require_present(path, cols, SERIES_COLUMNS[:4])
     _check_isometric(path, cols)
     test = cols["test"] if "test" in cols else np.zeros(len(cols["t_s"]))
@@ -344,7 +358,8 @@ def load_pressure_series(path):
         if v < -101.325:
             raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i,
                             column="pressure_kpa")
-    series, order = {}, []
+    series: dict[tuple[Any, Any, Any], list[int]] = {}
+    order: list[tuple[Any, Any, Any]] = []
     for i, key in enumerate(zip(cols["rest_length_m"], cols["contraction"], test)):
         if key not in series:
             series[key] = []

@@ -12,27 +12,48 @@ pressure a state) to its line variant.
 
 Each entry: name -> (description, value units, the parameters it sets, plausible range).
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import PamError
-from .params import SPEC_BY_NAME
+from .params import SPEC_BY_NAME, ParameterSet
 
 
 @dataclass(frozen=True)
 class Effect:
+    """One unmodelled effect: the parameters its values set, in which units, and the
+    magnitudes a random draw takes.
+
+    Attributes
+    ----------
+    name, description : str
+    units : str
+        Units of the values, comma-separated per value.
+    params : tuple of str
+        Parameter-vector names set by the values, in order.
+    plausible : (float, float)
+        Range of the first value for random draws.
+    n_values : int
+        Most values the effect takes.
+    to_si : float or tuple of float
+        Factor from each value's unit to its parameter's SI unit.
+    """
+
     name: str
     description: str
     units: str
-    params: tuple           # parameter-vector names set by the values (in order)
-    plausible: tuple        # (low, high) of the first value, for random draws
+    params: tuple[str, ...]           # parameter-vector names set by the values (in order)
+    plausible: tuple[float, float]    # (low, high) of the first value, for random draws
     n_values: int = 1
     #: factor from the value's unit to the parameter's SI unit (kPa -> Pa: 1e3), or one
     #: per value
-    to_si: object = 1.0
+    to_si: float | tuple[float, ...] = 1.0
 
-    def changes(self, values):
+    def changes(self, values: Sequence[float]) -> dict[str, float]:
         """Parameter-vector changes for ``values`` (in :attr:`units`), checked against each
         parameter's physical range (:data:`pam_casadi.params.SPECS` bounds).
 
@@ -44,11 +65,11 @@ class Effect:
         values = list(values)
         if self.name == "sensor_offset" and len(values) == 1:
             values = values * 2
-        out = {}
+        out: dict[str, float] = {}
         factors = (self.to_si if isinstance(self.to_si, tuple)
                    else (self.to_si,) * len(self.params))
-        for p, v, f in zip(self.params, values, factors):
-            v = float(v) * f
+        for p, value, f in zip(self.params, values, factors):
+            v = float(value) * f
             lo, hi = SPEC_BY_NAME[p].bounds
             if not (np.isfinite(v) and lo <= v <= hi):
                 raise PamError(f"effect {self.name}: {p} = {v:g} {SPEC_BY_NAME[p].unit} is "
@@ -116,7 +137,7 @@ EFFECTS = {e.name: e for e in [
 ]}
 
 
-def draw(name, rng):
+def draw(name: str, rng: np.random.Generator) -> list[float]:
     """Values of effect ``name`` at a random, physically plausible magnitude.
 
     Each is uniform over the effect's ``plausible`` range; signed effects get a random
@@ -143,7 +164,7 @@ def draw(name, rng):
     return [float(rng.uniform(lo, hi))]
 
 
-def key_quantities(name, values):
+def key_quantities(name: str, values: Sequence[float]) -> list[float]:
     """The quantities a diagnosis must recover: each effect's departure from "off"
     (n - 1 for the polytropic exponent, the pressure slope s1 for the force scale)."""
     if name == "polytropic":
@@ -155,7 +176,7 @@ def key_quantities(name, values):
     return [values[0]]
 
 
-def parse_effect(spec):
+def parse_effect(spec: str) -> tuple[str, list[float]]:
     """``NAME=VALUE[,VALUE]`` -> (name, [values]); errors name the known effects."""
     if "=" not in spec:
         raise PamError(f"--effect '{spec}': write NAME=VALUE[,VALUE]; effects: "
@@ -181,32 +202,32 @@ def parse_effect(spec):
 class PlantEffects:
     """The effects switched on in a synthetic plant, and how they change a simulation."""
 
-    values: dict   # name -> list of values
+    values: dict[str, list[float]]   # name -> list of values
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, vals in self.values.items():
             if name not in EFFECTS:
                 raise PamError(f"unknown effect '{name}'; known: {', '.join(EFFECTS)}")
             EFFECTS[name].changes(vals)  # refuses physically impossible values
 
-    def apply_to(self, params):
+    def apply_to(self, params: ParameterSet) -> ParameterSet:
         """Parameter set with the parameter-type effects switched on."""
-        changes = {}
+        changes: dict[str, float] = {}
         for name, vals in self.values.items():
             changes.update(EFFECTS[name].changes(vals))
         return params.replace(**changes) if changes else params
 
     @property
-    def needs_hysteresis_states(self):
+    def needs_hysteresis_states(self) -> bool:
         """Whether the plant must be simulated with the 6-state hysteresis variant."""
         return "hysteresis" in self.values or "force_hysteresis" in self.values
 
     @property
-    def needs_line_states(self):
+    def needs_line_states(self) -> bool:
         """Whether the plant must be simulated with the supply-line variant."""
         return "supply_line" in self.values
 
     @property
-    def needs_thermal_states(self):
+    def needs_thermal_states(self) -> bool:
         """Whether the plant must be simulated with the 8-state thermal variant."""
         return "thermal" in self.values

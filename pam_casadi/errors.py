@@ -5,11 +5,15 @@ file, row and column, :class:`InputError` naming the argument or value) and 3 fo
 :class:`SolverError` (a solver that failed or did not converge). Any other exception is a
 bug: status 1.
 """
+from __future__ import annotations
+
 import io
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 
 class PamError(Exception):
@@ -31,7 +35,12 @@ class DataError(PamError):
         Column name.
     """
 
-    def __init__(self, path, message, row=None, column=None):
+    path: str
+    row: int | None
+    column: str | None
+
+    def __init__(self, path: Path | str, message: str, row: int | None = None,
+                 column: str | None = None) -> None:
         self.path = str(path)
         self.row = row
         self.column = column
@@ -60,7 +69,7 @@ class NoRestStateError(SolverError):
 
 
 @contextmanager
-def solver_dump_withheld():
+def solver_dump_withheld() -> Iterator[None]:
     """Hold back what CasADi writes to the standard error stream while the block runs: on a
     failure it prints the failing function's inputs there (hundreds of numbers) before
     raising, and the exception already says what failed. Both routes are held: file

@@ -7,14 +7,20 @@
   start; 1.5 s leaves the arm settled after the longest deflation's oscillation.
 - Seeded random valve sequences (the random part of a diagnosis set).
 
-Each function returns ``{name: (schedule, duration_s)}``; :func:`as_experiments` turns such
-a set into planned :class:`~pam_casadi.experiment.Experiment` objects.
+Each function returns ``{name: (schedule, duration_s)}``.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TypeAlias
+
 import numpy as np
 
 from .errors import InputError
-from .experiment import Experiment
 from .schedule import ValveSchedule
+
+#: named experiments: name -> (the commands, the duration [s])
+ExperimentSet: TypeAlias = dict[str, tuple[ValveSchedule, float]]
 
 #: Opening times of the paper's 15 exhaust experiments [s].
 PAPER_T_OPEN_S = tuple(float(t) for t in np.round(np.arange(0.1, 1.55, 0.1), 10))
@@ -29,16 +35,17 @@ MIX_T_OPEN_S = (0.1, 0.4, 0.7, 1.0, 1.3)
 KINDS = ("paper", "fills", "random", "all", "mix")
 
 
-def exhaust_name(t_open):
+def exhaust_name(t_open: float) -> str:
+    """``exhaust_<T0>``, the name of a paper exhaust pulse."""
     return f"exhaust_{t_open:g}"
 
 
-def exhaust_pulse(t_open, duration=2.5):
+def exhaust_pulse(t_open: float, duration: float = 2.5) -> tuple[ValveSchedule, float]:
     """One paper exhaust pulse of muscle 2: ``(schedule, duration)``."""
     return ValveSchedule.pulse(float(t_open)), float(duration)
 
 
-def deflate_then_fill(t_deflate, t_inflate):
+def deflate_then_fill(t_deflate: float, t_inflate: float) -> tuple[ValveSchedule, float]:
     """Figs. 17-18: exhaust muscle 2 for ``t_deflate``, fill it for ``t_inflate`` from
     :data:`FILL_START_S`; ``(schedule, duration)``."""
     t_fill = FILL_START_S
@@ -49,24 +56,26 @@ def deflate_then_fill(t_deflate, t_inflate):
     return sched, t_fill + t_inflate + FILL_SETTLE_S
 
 
-def deflate_fill_name(t_deflate, t_inflate):
+def deflate_fill_name(t_deflate: float, t_inflate: float) -> str:
+    """``deflate_<T_od>_fill_<T_oi>``, the name of a deflate-then-fill test."""
     return f"deflate_{t_deflate:g}_fill_{t_inflate:g}"
 
 
-def paper_pulses(t_opens=PAPER_T_OPEN_S, duration=2.5):
+def paper_pulses(t_opens: Iterable[float] = PAPER_T_OPEN_S,
+                 duration: float = 2.5) -> ExperimentSet:
     """``{exhaust_T0: (schedule, duration)}`` for each opening time."""
     return {exhaust_name(t): exhaust_pulse(t, duration) for t in t_opens}
 
 
-def fills(pairs=DEFLATE_FILL):
+def fills(pairs: Iterable[tuple[float, float]] = DEFLATE_FILL) -> ExperimentSet:
     """``{deflate_..._fill_...: (schedule, duration)}`` for each (T_od, T_oi)."""
     return {deflate_fill_name(a, b): deflate_then_fill(a, b) for a, b in pairs}
 
 
-def random_sequences(n, seed=0):
+def random_sequences(n: int, seed: int = 0) -> ExperimentSet:
     """``n`` seeded random valve sequences (2-5 rows before 1.2 s, then a hold)."""
     rng = np.random.default_rng(seed)
-    out = {}
+    out: ExperimentSet = {}
     for i in range(n):
         k = int(rng.integers(2, 6))
         t = np.r_[0.0, np.sort(rng.uniform(0.05, 1.2, k - 1))]
@@ -78,7 +87,8 @@ def random_sequences(n, seed=0):
     return out
 
 
-def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
+def experiment_set(kind: str = "paper", n_random: int = 5, seed: int = 0,
+                   duration: float = 2.5) -> ExperimentSet:
     """Named ``(schedule, duration)`` pairs.
 
     ``kind``: ``paper`` (the 15 exhaust pulses), ``fills`` (the two deflate-then-fill
@@ -90,7 +100,7 @@ def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
         raise InputError(f"kind must be one of {', '.join(KINDS)}")
     if kind == "mix":
         return {**paper_pulses(MIX_T_OPEN_S, duration), **fills(), **random_sequences(3, seed)}
-    exps = {}
+    exps: ExperimentSet = {}
     if kind in ("paper", "all"):
         exps.update(paper_pulses(duration=duration))
     if kind in ("fills", "all"):
@@ -98,8 +108,3 @@ def experiment_set(kind="paper", n_random=5, seed=0, duration=2.5):
     if kind in ("random", "all"):
         exps.update(random_sequences(n_random, seed))
     return exps
-
-
-def as_experiments(named_schedules):
-    """Planned :class:`Experiment` objects of a ``{name: (schedule, duration)}`` set."""
-    return [Experiment.planned(n, s, d) for n, (s, d) in named_schedules.items()]

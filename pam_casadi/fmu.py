@@ -37,27 +37,37 @@ Co-Simulation: ``fmi2DoStep`` splits the communication step into whole RK4 steps
 communication point. The valve codes act at once: ``valve_delay_s`` must stay 0 in the
 FMU (the importing tool models a delay); the 4-state model ignores ``hysteresis_n``.
 """
+from __future__ import annotations
+
 import hashlib
+import logging
 import os
 import shlex
 import shutil
 import subprocess
 import tempfile
 import zipfile
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from xml.etree import ElementTree as ET
 
+import casadi as ca
 import numpy as np
+from numpy.typing import NDArray
 
 from . import __version__
 from .actuator import OUTPUT_NAMES, STATE_NAMES, build_model
 from .errors import PamError
 from .export import generate_c
 from .io import check_writable
+from .params import NAMES, P0_KPA, SPEC_BY_NAME, ParameterSet
 from .paths import template_file
-from .params import NAMES, P0_KPA, SPEC_BY_NAME
+from .schedule import ValveSchedule
 from .simulate import rk4_step_function
+
+_log = logging.getLogger(__name__)
 
 MODEL_IDENTIFIER = "pam_actuator"
 FMI_HEADERS = ["fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"]
@@ -72,7 +82,7 @@ DESCRIPTION = ("One-DOF antagonistic pneumatic-muscle actuator: two FESTO MAS-20
 X_UNITS = ["rad", "rad/s", "Pa", "Pa"]
 DX_UNITS = ["rad/s", "rad/s2", "Pa/s", "Pa/s"]
 X_NOMINAL = [1.0, 1.0, 1e5, 1e5]
-Y_UNITS = ["deg", "kPa", "kPa", "N", "N", None, None]
+Y_UNITS: list[str | None] = ["deg", "kPa", "kPa", "N", "N", None, None]
 Y_DESCRIPTIONS = [
     "arm angle", "muscle 1 pressure as its sensor reads it (gauge, plus sensor offset)",
     "muscle 2 pressure as its sensor reads it (gauge, plus sensor offset)",
@@ -108,15 +118,15 @@ class FmuVariable:
     vr: int
     causality: str
     variability: str
-    unit: str = None
-    description: str = None
-    start: float = None
-    initial: str = None
-    derivative: int = None
-    extra: dict = None
+    unit: str | None = None
+    description: str | None = None
+    start: float | None = None
+    initial: str | None = None
+    derivative: int | None = None
+    extra: dict[str, float] | None = None
 
 
-def fmi_unit(unit):
+def fmi_unit(unit: str | None) -> str | None:
     """The Modelica/FMI spelling of a :data:`~pam_casadi.params.SPECS` unit, or None for
     dimensionless: ``"kg m2"`` -> ``"kg.m2"``, ``"N/kPa^2"`` -> ``"N/kPa2"``, ``"-"`` -> None."""
     if unit in (None, "-"):
@@ -140,7 +150,7 @@ _BASE_UNITS = {
 }
 
 
-def _base_unit(unit):
+def _base_unit(unit: str) -> dict[str, str] | None:
     """Base-unit attributes of ``unit`` (``N/kPa<j>`` computed), or None if unknown."""
     if unit in _BASE_UNITS:
         kg, m, s, k, rad, factor = _BASE_UNITS[unit]
@@ -156,7 +166,7 @@ def _base_unit(unit):
     return attrs
 
 
-def fmu_variables(params, cs_step_s=1e-4):
+def fmu_variables(params: ParameterSet, cs_step_s: float = 1e-4) -> list[FmuVariable]:
     """The FMU's variables, in ``modelDescription.xml`` order, with value references.
 
     Reals: states 0-3, derivatives 4-7, outputs and locals ``y`` 8-14, the model
@@ -167,7 +177,7 @@ def fmu_variables(params, cs_step_s=1e-4):
     -------
     list of FmuVariable
     """
-    v = []
+    v: list[FmuVariable] = []
     for i, name in enumerate(STATE_NAMES):
         v.append(FmuVariable(name, "Real", i, "local", "continuous", X_UNITS[i],
                              X_DESCRIPTIONS[i], initial="calculated",
@@ -202,7 +212,7 @@ def fmu_variables(params, cs_step_s=1e-4):
     return v
 
 
-def _model_structure(root, variables):
+def _model_structure(root: ET.Element, variables: Sequence[FmuVariable]) -> None:
     """``<ModelStructure>`` from the CasADi sparsity of ``ode`` and ``outputs``."""
     model = build_model()
     index = {var.name: i + 1 for i, var in enumerate(variables)}
@@ -211,10 +221,10 @@ def _model_structure(root, variables):
     jx, ju = model.ode.jac_sparsity(0, 0), model.ode.jac_sparsity(0, 1)
     jy = model.outputs.jac_sparsity(0, 0)
 
-    def deps(sp, row, idx):
+    def deps(sp: ca.Sparsity, row: int, idx: list[int]) -> list[int]:
         return [idx[j] for j in np.flatnonzero(_dense_pattern(sp)[row])]
 
-    def unknown(parent, var_index, dep):
+    def unknown(parent: ET.Element, var_index: int, dep: Sequence[int] | None) -> None:
         attrs = {"index": str(var_index)}
         if dep is not None:
             attrs["dependencies"] = " ".join(str(d) for d in sorted(dep))
@@ -234,7 +244,7 @@ def _model_structure(root, variables):
         unknown(init, i, None)  # no dependencies listed: depends on all knowns
 
 
-def _dense_pattern(sparsity):
+def _dense_pattern(sparsity: ca.Sparsity) -> NDArray[np.bool_]:
     """Boolean dense matrix of a CasADi sparsity pattern."""
     out = np.zeros((sparsity.size1(), sparsity.size2()), dtype=bool)
     rows, cols = sparsity.get_triplet()
@@ -242,12 +252,12 @@ def _dense_pattern(sparsity):
     return out
 
 
-def _fmt(value):
+def _fmt(value: float) -> str:
     """A float as FMI writes it (shortest round-trip repr)."""
     return repr(float(value))
 
 
-def _unit_definitions(root, variables):
+def _unit_definitions(root: ET.Element, variables: Sequence[FmuVariable]) -> None:
     """``<UnitDefinitions>``: every unit a variable uses, with its SI base units."""
     units = sorted({var.unit for var in variables if var.unit})
     defs = ET.SubElement(root, "UnitDefinitions")
@@ -258,7 +268,7 @@ def _unit_definitions(root, variables):
             ET.SubElement(el, "BaseUnit", base)
 
 
-def _scalar_variables(root, variables):
+def _scalar_variables(root: ET.Element, variables: Sequence[FmuVariable]) -> None:
     """``<ModelVariables>``, one ``<ScalarVariable>`` per :class:`FmuVariable`."""
     mv = ET.SubElement(root, "ModelVariables")
     for var in variables:
@@ -269,7 +279,7 @@ def _scalar_variables(root, variables):
         if var.description:
             attrs["description"] = var.description
         sv = ET.SubElement(mv, "ScalarVariable", attrs)
-        typed = {}
+        typed: dict[str, str] = {}
         if var.unit:
             typed["unit"] = var.unit
         if var.derivative is not None:
@@ -281,7 +291,7 @@ def _scalar_variables(root, variables):
         ET.SubElement(sv, var.type, typed)
 
 
-def _kind_elements(root, kind, sources):
+def _kind_elements(root: ET.Element, kind: str, sources: Sequence[str]) -> None:
     """``<ModelExchange>`` and/or ``<CoSimulation>`` with their capabilities and sources."""
     common = {"modelIdentifier": MODEL_IDENTIFIER, "canNotUseMemoryManagementFunctions": "true",
               "canGetAndSetFMUstate": "false", "canSerializeFMUstate": "false",
@@ -299,7 +309,8 @@ def _kind_elements(root, kind, sources):
                 ET.SubElement(files, "File", {"name": name})
 
 
-def model_description(variables, kind, guid, sources):
+def model_description(variables: Sequence[FmuVariable], kind: str, guid: str,
+                      sources: Sequence[str]) -> str:
     """The text of ``modelDescription.xml`` (FMI 2.0).
 
     Parameters
@@ -329,7 +340,7 @@ def model_description(variables, kind, guid, sources):
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, "unicode") + "\n"
 
 
-def fmu_functions():
+def fmu_functions() -> list[ca.Function]:
     """The CasADi functions compiled into the FMU: the model's own ``pam_ode``,
     ``pam_outputs`` and one RK4 step ``pam_step`` (the same as
     :func:`pam_casadi.simulate.rk4_step_function`)."""
@@ -337,11 +348,13 @@ def fmu_functions():
     return [model.ode, model.outputs, rk4_step_function(1)]
 
 
-def _c_array(values, fmt=_fmt):
+def _c_array(values: Iterable[Any], fmt: Callable[[Any], str] = _fmt) -> str:
+    """A C array initialiser ``{a, b, ...}`` of ``values``, each written by ``fmt``."""
     return "{" + ", ".join(fmt(v) for v in values) + "}"
 
 
-def config_header(variables, functions, kind, guid):
+def config_header(variables: Sequence[FmuVariable], functions: Sequence[ca.Function], kind: str,
+                  guid: str) -> str:
     """``pam_fmu_config.h``: GUID, value-reference layout, start values, names and the
     CasADi work sizes that ``pam_fmu.c`` is compiled with."""
     reals = [v for v in variables if v.type == "Real"]
@@ -370,11 +383,12 @@ def config_header(variables, functions, kind, guid):
     return "\n".join(lines) + "\n"
 
 
-def documentation_html(variables, params, cs_step_s):
+def documentation_html(variables: Sequence[FmuVariable], params: ParameterSet,
+                       cs_step_s: float) -> str:
     """``documentation/index.html``: what the model is, its interface and its limits."""
     from html import escape
 
-    def rows(selected):
+    def rows(selected: Iterable[FmuVariable]) -> str:
         return "\n".join(
             f"<tr><td><code>{escape(v.name)}</code></td><td>{v.causality}</td><td>{v.type}</td>"
             f"<td>{escape(v.unit or '-')}</td><td>{'' if v.start is None else v.start}</td>"
@@ -412,7 +426,7 @@ in sources/ build it elsewhere.</li></ul>
 """
 
 
-def compiler():
+def compiler() -> list[str]:
     """The C compiler command: ``$CC`` (may carry flags), else gcc, else cc.
 
     Raises
@@ -434,7 +448,8 @@ def compiler():
                    "export time; install gcc or set CC")
 
 
-def compile_binary(sources_dir, out_path, cflags=("-O2",)):
+def compile_binary(sources_dir: Path | str, out_path: Path | str,
+                   cflags: Sequence[str] = ("-O2",)) -> Path:
     """Build the shared library ``out_path`` from the C files in ``sources_dir``.
 
     ``cc -O2 -fPIC -shared -fvisibility=hidden``: only the fmi2 functions are exported.
@@ -449,7 +464,8 @@ def compile_binary(sources_dir, out_path, cflags=("-O2",)):
     return Path(out_path)
 
 
-def _check_options(params, fmi, kind, cs_step_s):
+def _check_options(params: ParameterSet, fmi: str | int, kind: str, cs_step_s: float) -> None:
+    """Refuse an FMI version, kind, step or valve delay the FMU cannot have."""
     if str(fmi) not in ("2", "2.0"):
         raise PamError(f"--fmi {fmi}: only FMI 2.0 is exported (FMI 3.0 is not supported)")
     if kind not in KINDS:
@@ -462,7 +478,7 @@ def _check_options(params, fmi, kind, cs_step_s):
                        "in the importing tool")
 
 
-def _write_tree(folder, params, kind, cs_step_s):
+def _write_tree(folder: Path, params: ParameterSet, kind: str, cs_step_s: float) -> list[str]:
     """Write the FMU's files under ``folder``; returns the archive names, in order."""
     functions = fmu_functions()
     source, header = generate_c(functions, GENERATED)
@@ -489,14 +505,15 @@ def _write_tree(folder, params, kind, cs_step_s):
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file())
 
 
-def export_fmu(path, params, fmi="2", kind="both", cs_step_s=1e-4, force=False,
-               progress=print):
+def export_fmu(path: Path | str, params: ParameterSet, fmi: str | int = "2", kind: str = "both",
+               cs_step_s: float = 1e-4, force: bool = False) -> Path:
     """Write an FMI 2.0 FMU of the actuator (``pam export-fmu``).
 
     The archive holds ``modelDescription.xml``, ``sources/`` (CasADi's C of the model's
     functions, the FMI wrapper, the FMI headers), ``binaries/linux64/pam_actuator.so``
     (built here with ``$CC`` or gcc) and ``documentation/index.html``. It is written to a
-    temporary file and renamed, so a failure leaves nothing half-written.
+    temporary file and renamed, so a failure leaves nothing half-written. Each stage is an
+    INFO record of this module's logger (``pam_casadi.fmu``).
 
     Parameters
     ----------
@@ -510,20 +527,18 @@ def export_fmu(path, params, fmi="2", kind="both", cs_step_s=1e-4, force=False,
         Model Exchange, Co-Simulation or both in one FMU.
     cs_step_s : float
         Default RK4 step of Co-Simulation [s] (the parameter ``cs_step_s``).
-    progress : callable or None
-        Called with one line per stage.
 
     Returns
     -------
     Path
     """
-    say = progress or (lambda _msg: None)
     _check_options(params, fmi, kind, cs_step_s)
     path = check_writable(path, force)
     compiler()  # fail before the work if there is none
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "fmu"
-        say(f"generating C of pam_ode, pam_outputs, pam_step and compiling {MODEL_IDENTIFIER}.so")
+        _log.info("generating C of pam_ode, pam_outputs, pam_step and compiling %s.so",
+                  MODEL_IDENTIFIER)
         names = _write_tree(tree, params, kind, float(cs_step_s))
         fd, part = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         os.close(fd)
@@ -537,15 +552,16 @@ def export_fmu(path, params, fmi="2", kind="both", cs_step_s=1e-4, force=False,
             if os.path.exists(part):
                 os.unlink(part)
             raise
-    say(f"wrote {path} (FMI 2.0, {kind}, {len(NAMES)} tunable parameters)")
+    _log.info("wrote %s (FMI 2.0, %s, %d tunable parameters)", path, kind, len(NAMES))
     return path
 
 
-def input_table(schedule, t_end):
+def input_table(schedule: ValveSchedule, t_end: float) -> NDArray[np.void]:
     """A valve schedule as the structured input table FMI clients take (FMPy's ``input=``):
     columns ``time, valve1, valve2``, the time row repeated at each switch so that the codes
     step there (held from each row to the next), the last row at ``t_end``."""
-    rows, codes = [], (0, 0)
+    rows: list[tuple[float, int, int]] = []
+    codes = (0, 0)
     for t, c1, c2 in zip(schedule.t_s, schedule.valve1, schedule.valve2):
         if t > 0:
             rows.append((t, *codes))

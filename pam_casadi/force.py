@@ -6,10 +6,16 @@ squares to the FESTO datasheet points. For conditioning the fit is done in the s
 variables ``k / K_SCALE`` and ``p / P_SCALE`` (both then lie in about [-0.2, 1]), and the
 coefficients are mapped back exactly: ``a_ij = c_ij / (K_SCALE^i P_SCALE^j)``.
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
+
+from ._typing import Expr, FloatArray
 
 #: Exponent pairs (i, j) of eq. (3), in the paper's order a00, a10, a01, a20, a11, a02, ...
 EXPONENTS = [(d - j, j) for d in range(6) for j in range(d + 1)]
@@ -19,7 +25,8 @@ K_SCALE = 0.25   # [-], the largest datasheet contraction
 P_SCALE = 600.0  # [kPa], the largest regular datasheet pressure
 
 
-def design_matrix(k, p_kpa, k_scale=1.0, p_scale=1.0):
+def design_matrix(k: ArrayLike, p_kpa: ArrayLike, k_scale: float = 1.0,
+                  p_scale: float = 1.0) -> FloatArray:
     """Monomials of eq. (3) evaluated at the points, one column per coefficient.
 
     Parameters
@@ -36,7 +43,7 @@ def design_matrix(k, p_kpa, k_scale=1.0, p_scale=1.0):
     return np.column_stack([ks ** i * ps ** j for i, j in EXPONENTS])
 
 
-def polynomial(k, p_kpa, coefficients):
+def polynomial(k: Expr, p_kpa: Expr, coefficients: Sequence[Expr]) -> Expr:
     """Evaluate eq. (3), ``F = sum a_ij k^i p^j`` [N], numerically or symbolically.
 
     Parameters
@@ -50,31 +57,31 @@ def polynomial(k, p_kpa, coefficients):
     """
     # Nested Horner form, sum_i k^i (sum_j a_ij p^j): 20 multiplications and additions,
     # which keeps the SX graph (and every integrator step) small.
-    by_i = {}
+    by_i: dict[int, dict[int, Expr]] = {}
     for (i, j), a in zip(EXPONENTS, coefficients):
         by_i.setdefault(i, {})[j] = a
-    total = 0
+    total: Expr = 0
     for i in sorted(by_i, reverse=True):
-        inner = 0
+        inner: Expr = 0
         for j in range(max(by_i[i]), -1, -1):
             inner = inner * p_kpa + by_i[i].get(j, 0)
         total = total * k + inner
     return total
 
 
-def hard_limit(force, f_min, f_max):
+def hard_limit(force: Expr, f_min: Expr, f_max: Expr) -> Expr:
     """Clip the polynomial output to ``[f_min, f_max]`` [N], as the paper's simulation does."""
     return ca.fmin(ca.fmax(force, f_min), f_max)
 
 
-def smooth_limit(force, f_min, f_max, width=5.0):
+def smooth_limit(force: Expr, f_min: Expr, f_max: Expr, width: float = 5.0) -> Expr:
     """Smooth clip to ``[f_min, f_max]`` for gradient-based use.
 
     ``f_min + s*softplus((F - f_min)/s)`` followed by the mirrored form for the upper
     bound, with ``s = width`` [N]. It is infinitely differentiable, lies within about
     ``s*ln 2`` of the hard limit at the corners and matches it away from them.
     """
-    def softplus(z):
+    def softplus(z: Expr) -> Expr:
         # log(1 + exp(z)) written so that it neither overflows nor loses precision.
         return ca.fmax(z, 0) + ca.log1p(ca.exp(-ca.fabs(z)))
 
@@ -96,18 +103,15 @@ class ForceFit:
         Number of datasheet points used.
     """
 
-    coefficients: np.ndarray
+    coefficients: FloatArray
     sse: float
     r_square: float
     adj_r_square: float
     rmse: float
     n_points: int
 
-    def as_dict(self):
-        return dict(zip(COEFFICIENT_NAMES, map(float, self.coefficients)))
 
-
-def fit_polynomial(k, p_kpa, force_n):
+def fit_polynomial(k: ArrayLike, p_kpa: ArrayLike, force_n: ArrayLike) -> ForceFit:
     """Least-squares fit of eq. (3) to points (k, p, F), in scaled variables.
 
     Parameters

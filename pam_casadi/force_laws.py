@@ -22,10 +22,13 @@ and a fit can free either law's parameters by name.
 Both laws give the raw force; :mod:`pam_casadi.muscle` limits it and keeps the total
 tension non-negative (a muscle only pulls).
 """
+from __future__ import annotations
+
 import casadi as ca
 import numpy as np
 
 from . import force as force_mod
+from ._typing import Expr, ParamLookup
 from .volume import D0_M
 
 LAWS = ("polynomial", "braid")
@@ -35,7 +38,8 @@ BRAID_NAMES = ["braid_alpha0_rad", "braid_mu", "braid_K_el_N", "braid_p_th_pa",
 SELECTOR = "force_law_braid"
 
 
-def braid_force(k, p_gauge_pa, l0_m, alpha0, mu, k_el, p_th, l_end, g, d0_m=D0_M):
+def braid_force(k: Expr, p_gauge_pa: Expr, l0_m: Expr, alpha0: Expr, mu: Expr, k_el: Expr,
+                p_th: Expr, l_end: Expr, g: Expr, d0_m: float = D0_M) -> Expr:
     """The braid law's raw force [N] (numeric or CasADi), see the module docstring.
 
     Parameters
@@ -58,7 +62,7 @@ def braid_force(k, p_gauge_pa, l0_m, alpha0, mu, k_el, p_th, l_end, g, d0_m=D0_M
         * (1.0 + g * p_gauge_pa / 1e6) - k_el * k
 
 
-def raw_force(k, p_kpa, l0_m, prm):
+def raw_force(k: Expr, p_kpa: Expr, l0_m: Expr, prm: ParamLookup) -> Expr:
     """Raw static force [N] of the law the parameter vector selects (not yet limited).
 
     Parameters
@@ -78,6 +82,6 @@ def raw_force(k, p_kpa, l0_m, prm):
     return (1 - w) * poly + w * braid
 
 
-def law_name(params):
+def law_name(params: ParamLookup) -> str:
     """``"polynomial"`` or ``"braid"`` for a :class:`~pam_casadi.params.ParameterSet`."""
     return LAWS[int(round(params[SELECTOR]))]

@@ -1,4 +1,6 @@
 """Writing files without losing what the user had."""
+from __future__ import annotations
+
 import os
 import tempfile
 from pathlib import Path
@@ -6,7 +8,7 @@ from pathlib import Path
 from .errors import PamError
 
 
-def check_writable(path, force=False):
+def check_writable(path: Path | str, force: bool = False) -> Path:
     """Refuse to overwrite an existing file unless ``force``; make the parent folder."""
     path = Path(path)
     if path.exists() and not force:
@@ -17,7 +19,7 @@ def check_writable(path, force=False):
     return path
 
 
-def write_text_safely(path, text, force=False):
+def write_text_safely(path: Path | str, text: str, force: bool = False) -> Path:
     """Write ``text`` atomically (temporary file then rename), refusing to overwrite.
 
     A failure half-way leaves any earlier file untouched.

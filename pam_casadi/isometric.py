@@ -6,16 +6,20 @@ the law the parameter vector selects, limited, scaled, never negative), without 
 actuator's mounting spring ``K_S``. Built from the parameter vector, so fits can free any
 of the law's parameters.
 """
+from __future__ import annotations
+
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ._typing import FloatArray
 from .muscle import isometric_force
-from .params import symbols
+from .params import ParameterSet, symbols
 
-_FUNCTIONS = {}
+_FUNCTIONS: dict[bool, ca.Function] = {}
 
 
-def force_map_function(smooth=False):
+def force_map_function(smooth: bool = False) -> ca.Function:
     """CasADi ``(k, p_kpa, l0_m, branch, p) -> F`` [N]: the muscle's static force at rest
     length ``l0_m``, limited as in the model and never negative, without the actuator's
     mounting spring ``K_S`` (an isometric test has no initial contraction); ``branch`` +1
@@ -29,7 +33,8 @@ def force_map_function(smooth=False):
     return _FUNCTIONS[smooth]
 
 
-def evaluate(params, k, p_kpa, l0_m, smooth=False, branch=0.0):
+def evaluate(params: ParameterSet, k: ArrayLike, p_kpa: ArrayLike, l0_m: ArrayLike,
+             smooth: bool = False, branch: ArrayLike = 0.0) -> FloatArray:
     """:func:`force_map_function` at points (arrays) for a parameter set [N]."""
     k = np.atleast_1d(np.asarray(k, float))
     f = force_map_function(smooth).map(k.size)

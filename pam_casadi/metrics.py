@@ -1,11 +1,18 @@
 """Figures of merit: RMSE (the one definition), overshoot and oscillation peaks."""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+from ._typing import FloatArray, IntArray
 
 #: the final-value columns of a steady-state table
 STEADY_FINAL_COLUMNS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
 
 
-def rmse(a, b):
+def rmse(a: ArrayLike, b: ArrayLike) -> float:
     """Root-mean-square difference of two arrays over the cells where both are finite.
 
     Returns NaN when no cell is finite in both (nothing to compare).
@@ -15,7 +22,9 @@ def rmse(a, b):
     return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2))) if ok.any() else float("nan")
 
 
-def rmse_by_column(pred, table, rows=None, columns=STEADY_FINAL_COLUMNS):
+def rmse_by_column(pred: Mapping[str, ArrayLike], table: Mapping[str, ArrayLike],
+                   rows: Sequence[int] | IntArray | None = None,
+                   columns: Sequence[str] = STEADY_FINAL_COLUMNS) -> dict[str, float]:
     """RMSE per column between two tables (dicts of arrays), NaN cells skipped.
 
     Parameters
@@ -32,7 +41,8 @@ def rmse_by_column(pred, table, rows=None, columns=STEADY_FINAL_COLUMNS):
     return out
 
 
-def overshoot_percent(t_s, theta_deg, theta_final_deg, t_after=0.0):
+def overshoot_percent(t_s: ArrayLike, theta_deg: ArrayLike, theta_final_deg: float,
+                      t_after: float = 0.0) -> float:
     """Largest excursion beyond the final angle, in % of the final deflection.
 
     ``100 (max |theta| - |theta_final|) / |theta_final|`` over ``t >= t_after``. This is
@@ -47,7 +57,8 @@ def overshoot_percent(t_s, theta_deg, theta_final_deg, t_after=0.0):
     return float(100.0 * (peak - abs(theta_final_deg)) / abs(theta_final_deg))
 
 
-def peaks_of_deviation(t_s, signal, final):
+def peaks_of_deviation(t_s: ArrayLike, signal: ArrayLike,
+                       final: float) -> tuple[FloatArray, FloatArray]:
     """Successive local maxima of ``|signal - final|`` (times and values)."""
     d = np.abs(np.asarray(signal) - final)
     idx = np.flatnonzero((d[1:-1] > d[:-2]) & (d[1:-1] >= d[2:])) + 1

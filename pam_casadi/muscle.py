@@ -1,16 +1,21 @@
 """One muscle: static spring, pressure-dependent damper, and pressure dynamics."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
 import casadi as ca
 import numpy as np
 
 from . import force as force_mod
 from . import force_laws
+from ._typing import Expr, ParamLookup
 from .volume import volume, volume_rate
 
 #: Width of the smooth pull-only floor on the total tension [N].
 PULL_ONLY_WIDTH_N = 5.0
 
 
-def pull_only(force, smooth=False, width=PULL_ONLY_WIDTH_N):
+def pull_only(force: Expr, smooth: bool = False, width: float = PULL_ONLY_WIDTH_N) -> Expr:
     """A muscle only pulls: ``max(F, 0)`` (hard, for simulation) or the softplus
     ``s log(1 + exp(F / s))`` with ``s = width`` [N] (smooth, for optimisers; within
     ``s ln 2`` of the hard form at 0 and equal to it to machine precision beyond ~40 s)."""
@@ -20,7 +25,8 @@ def pull_only(force, smooth=False, width=PULL_ONLY_WIDTH_N):
     return width * (ca.fmax(z, 0) + ca.log1p(ca.exp(-ca.fabs(z))))
 
 
-def _limited_law(k, p_kpa, l0_m, prm, smooth):
+def _limited_law(k: Expr, p_kpa: Expr, l0_m: Expr, prm: ParamLookup, smooth: bool) -> Expr:
+    """The selected force law, limited to ``[F_min, F_max]`` and scaled [N]."""
     raw = force_laws.raw_force(k, p_kpa, l0_m, prm)
     limit = force_mod.smooth_limit if smooth else force_mod.hard_limit
     scale = prm["force_scale"] + prm["force_scale_per_mpa"] * p_kpa / 1e3
@@ -32,7 +38,7 @@ def _limited_law(k, p_kpa, l0_m, prm, smooth):
 _STRETCH_FLOOR = 0.05
 
 
-def bladder_energy(k, alpha0):
+def bladder_energy(k: Expr, alpha0: Expr) -> Expr:
     """Strain energy of the bladder per unit ``E`` [-], neo-Hookean thin tube whose
     stretches follow the braid (numeric or CasADi)::
 
@@ -54,7 +60,7 @@ def bladder_energy(k, alpha0):
     return 0.5 * (a + b + 1 / (a * b) - 3)
 
 
-def bladder_force(k, prm):
+def bladder_force(k: Expr, prm: ParamLookup) -> Expr:
     """Passive elasticity: the rubber bladder's own pull [N], ``F_b = -E dW/dk``
     (:func:`bladder_energy`; ``E = bladder_stiffness_n = pi D0 t G`` [N], the bladder's
     wall section times its shear modulus, on the braid's rest angle ``braid_alpha0_rad``).
@@ -82,7 +88,8 @@ def bladder_force(k, prm):
     return -prm["bladder_stiffness_n"] * dw
 
 
-def spring_force(k, p_abs, prm, k_ref, smooth=False):
+def spring_force(k: Expr, p_abs: Expr, prm: ParamLookup, k_ref: Expr,
+                 smooth: bool = False) -> Expr:
     """Spring force of one muscle before the pull-only floor [N].
 
     ``F_S = (s0 + s1 p_gauge/1000) lim(F(k, p_gauge)) + K_S (k_ref - k) + F_b(k)`` with
@@ -109,13 +116,15 @@ def spring_force(k, p_abs, prm, k_ref, smooth=False):
             + bladder_force(k, prm))
 
 
-def static_force(k, p_abs, prm, k_ref, smooth=False):
+def static_force(k: Expr, p_abs: Expr, prm: ParamLookup, k_ref: Expr,
+                 smooth: bool = False) -> Expr:
     """Static (zero-speed) tension of one muscle [N]: :func:`spring_force`, never negative
     (:func:`pull_only`)."""
     return pull_only(spring_force(k, p_abs, prm, k_ref, smooth), smooth)
 
 
-def isometric_force(k, p_kpa, l0_m, prm, smooth=False, branch=0.0):
+def isometric_force(k: Expr, p_kpa: Expr, l0_m: Expr, prm: ParamLookup, smooth: bool = False,
+                    branch: Expr = 0.0) -> Expr:
     """Static force of a muscle of rest length ``l0_m`` [m] held at contraction ``k`` with
     gauge pressure ``p_kpa`` [kPa] (an isometric test): the limited, scaled law, never
     negative, without the actuator's mounting spring ``K_S`` (with the bladder's own
@@ -136,7 +145,7 @@ def isometric_force(k, p_kpa, l0_m, prm, smooth=False, branch=0.0):
 DAMPER_SMOOTH_RATE = 1e-3
 
 
-def damper_force(k_dot, p_abs, prm):
+def damper_force(k_dot: Expr, p_abs: Expr, prm: ParamLookup) -> Expr:
     """Damper force [N], P absolute [Pa], dk/dt [1/s]::
 
         F_D = -P (1 + f [dk/dt < 0]) (R dk/dt + R_quad |dk/dt| dk/dt)
@@ -156,7 +165,8 @@ def damper_force(k_dot, p_abs, prm):
     return -p_abs * asym * (prm["R_m2s"] * k_dot + prm["R_quad_m2s2"] * speed * k_dot)
 
 
-def tension(k, k_dot, p_abs, prm, k_ref, smooth=False, hysteresis_force=0.0):
+def tension(k: Expr, k_dot: Expr, p_abs: Expr, prm: ParamLookup, k_ref: Expr,
+            smooth: bool = False, hysteresis_force: Expr = 0.0) -> Expr:
     """Total pulling force of one muscle [N]: spring plus damper, eq. (1), less the
     hysteresis force ``z`` [N] of the hysteresis variant, never negative (a slack muscle
     carries no load; :func:`pull_only`, hard or smooth)."""
@@ -164,7 +174,7 @@ def tension(k, k_dot, p_abs, prm, k_ref, smooth=False, hysteresis_force=0.0):
                      + damper_force(k_dot, p_abs, prm) - hysteresis_force, smooth)
 
 
-def pressure_rate(p_abs, k, k_dot, q_in, prm):
+def pressure_rate(p_abs: Expr, k: Expr, k_dot: Expr, q_in: Expr, prm: ParamLookup) -> Expr:
     """Muscle pressure rate, eq. (8), polytropic form [Pa/s].
 
     ``dP/dt = n (P_a q_in - P dV/dt) / (V(k) + V_dead)``, with ``q_in`` the net normal
@@ -181,7 +191,8 @@ def pressure_rate(p_abs, k, k_dot, q_in, prm):
 GAMMA_AIR = 1.4
 
 
-def thermal_rates(p_abs, temp_rel, k, k_dot, flows, prm):
+def thermal_rates(p_abs: Expr, temp_rel: Expr, k: Expr, k_dot: Expr,
+                  flows: Sequence[tuple[Expr, Expr]], prm: ParamLookup) -> tuple[Expr, Expr]:
     """Pressure and temperature rates of a muscle whose air exchanges heat with its walls
     (the thermal variant; open-system energy balance, ideal gas ``P V = m R T``).
 
@@ -227,7 +238,8 @@ def thermal_rates(p_abs, temp_rel, k, k_dot, flows, prm):
     return p_dot, temp_dot / t_wall
 
 
-def closed_hold(p_abs, temp_rel, dt, prm):
+def closed_hold(p_abs: Expr, temp_rel: Expr, dt: Expr,
+                prm: ParamLookup) -> tuple[Expr, Expr]:
     """Pressure and temperature of a muscle's air after ``dt`` [s] at rest with its valve
     closed and no leak: the exact solution of :func:`thermal_rates` (and of eq. (8)) with
     no flow and ``dV/dt = 0``::
@@ -257,7 +269,7 @@ def closed_hold(p_abs, temp_rel, dt, prm):
     return p_abs * (1 + temp_after) / (1 + temp_rel), temp_after
 
 
-def muscle_volume(k, prm):
+def muscle_volume(k: Expr, prm: ParamLookup) -> Expr:
     """Air volume of one muscle including the dead volume [m3]."""
     coeffs = [prm[n] for n in ("V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3")]
     return volume(k, coeffs) + prm["dead_volume_m3"]

@@ -5,17 +5,26 @@ Every model function takes the parameters as one symbolic vector built from this
 SI inside the code; the JSON file (``pam params --json``) uses the keys the project agreed
 on, where pressures are in kPa and the polynomials are lists/objects.
 """
+from __future__ import annotations
+
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from . import force as force_mod
 from . import force_laws
+from ._typing import FloatArray
 from .errors import DataError, InputError
 from .paths import data_file
-from .volume import VolumeGeometry, braid_angle_from_datasheet, D0_M
+from .results import JsonResult
+from .volume import D0_M, VolumeGeometry, braid_angle_from_datasheet
+
+if TYPE_CHECKING:
+    from .data import Columns
 
 
 @dataclass(frozen=True)
@@ -32,13 +41,15 @@ class ParamSpec:
         What it is.
     source : str
         Where its nominal value comes from.
+    bounds : (float, float)
+        Physical range of the value (a fit's bounds, the effects' checks).
     """
 
     name: str
     unit: str
     description: str
     source: str
-    bounds: tuple = (-np.inf, np.inf)
+    bounds: tuple[float, float] = (-np.inf, np.inf)
 
 
 _VOLUME_NAMES = ["V_a_m3", "V_b_m3", "V_c_m3", "V_d_m3"]
@@ -69,8 +80,10 @@ SPECS = [
     ParamSpec("force_scale_per_mpa", "1/MPa", "pressure-dependent part of the force scale, "
               "F_S = (force_scale + force_scale_per_mpa p[MPa]) F(k, p) + K_S (k0 - k)",
               "0: the datasheet surface", (-1.0, 1.0)),
-    ParamSpec("T0_K", "K", "reference temperature of the normal flow", "ISO 6358 (20 degC)", (200.0, 400.0)),
-    ParamSpec("T1_K", "K", "upstream air temperature (isothermal model)", "room temperature", (200.0, 400.0)),
+    ParamSpec("T0_K", "K", "reference temperature of the normal flow", "ISO 6358 (20 degC)",
+              (200.0, 400.0)),
+    ParamSpec("T1_K", "K", "upstream air temperature (isothermal model)", "room temperature",
+              (200.0, 400.0)),
     ParamSpec("p_supply_pa", "Pa", "absolute supply pressure",
               "600 kPa gauge: the MAS-20's maximum operating pressure (not in the paper)",
               (2e5, 1.2e6)),
@@ -262,7 +275,7 @@ PAPER_F0_N = 695.8  # initial force, Table 2
 
 
 @dataclass
-class ParameterSet:
+class ParameterSet(JsonResult):
     """Values of every parameter in :data:`SPECS`, SI, in vector order.
 
     Attributes
@@ -273,22 +286,22 @@ class ParameterSet:
         Anything else carried along in the JSON file (fit reports, provenance).
     """
 
-    values: dict
-    meta: dict = field(default_factory=dict)
+    values: dict[str, float]
+    meta: dict[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         missing = [n for n in NAMES if n not in self.values]
         if missing:
             raise KeyError(f"parameter set lacks {missing}")
 
-    def __getitem__(self, name):
+    def __getitem__(self, name: str) -> float:
         return self.values[name]
 
-    def vector(self):
+    def vector(self) -> FloatArray:
         """Values as a numpy vector in :data:`NAMES` order."""
         return np.array([self.values[n] for n in NAMES], dtype=float)
 
-    def replace(self, **changes):
+    def replace(self, **changes: float) -> ParameterSet:
         """A copy with some values changed (by vector name)."""
         unknown = set(changes) - set(NAMES)
         if unknown:
@@ -297,7 +310,7 @@ class ParameterSet:
         vals.update({k: float(v) for k, v in changes.items()})
         return ParameterSet(vals, dict(self.meta))
 
-    def scale_of(self, name):
+    def scale_of(self, name: str) -> float:
         """Typical magnitude of a parameter, for scaling fits: |value|, else its bounds."""
         v = abs(self.values[name])
         if v > 0:
@@ -307,16 +320,18 @@ class ParameterSet:
             else 1.0
         return 0.1 * span
 
-    def force_coefficients(self):
+    def force_coefficients(self) -> list[float]:
+        """The 21 coefficients of eq. (3), :data:`pam_casadi.force.COEFFICIENT_NAMES` order."""
         return [self.values[n] for n in force_mod.COEFFICIENT_NAMES]
 
-    def volume_coefficients(self):
+    def volume_coefficients(self) -> list[float]:
+        """``[a, b, c, d]`` of the volume cubic, eq. (9) [m3]."""
         return [self.values[n] for n in _VOLUME_NAMES]
 
     # -- JSON ---------------------------------------------------------------------------
-    def to_json_dict(self):
-        """The agreed JSON schema (kPa where the key says so)."""
-        out = {k: self.values[v] for k, v in _JSON_SCALARS.items()}
+    def to_dict(self) -> dict[str, Any]:
+        """The parameter file's JSON schema as a dict (kPa where the key says so)."""
+        out: dict[str, Any] = {k: self.values[v] for k, v in _JSON_SCALARS.items()}
         out["p_atm_kpa"] = self.values["p_atm_pa"] / 1e3
         out["p_supply_kpa"] = (self.values["p_supply_pa"] - self.values["p_atm_pa"]) / 1e3
         out["volume_poly_m3"] = self.volume_coefficients()
@@ -334,16 +349,13 @@ class ParameterSet:
         out.update({k: v for k, v in self.meta.items() if k not in _FORCE_LAW_KEYS})
         return out
 
-    def to_json(self, indent=2):
-        return json.dumps(self.to_json_dict(), indent=indent)
-
-    def save(self, path, force=False):
-        """Write the JSON file; refuse to overwrite an existing file unless ``force``."""
-        from .io import write_text_safely
-        write_text_safely(path, self.to_json() + "\n", force=force)
+    def save(self, path: Path | str, force: bool = False) -> None:
+        """Write the parameter file (:meth:`to_json` with a path); refuse to overwrite an
+        existing file unless ``force``."""
+        self.to_json(path, force=force)
 
 
-def symbols():
+def symbols() -> tuple[ca.SX, dict[str, ca.SX]]:
     """Symbolic parameter vector and a dict name -> its SX element.
 
     Returns
@@ -357,25 +369,26 @@ def symbols():
     return p, {n: p[i] for i, n in enumerate(NAMES)}
 
 
-def _load_datasheet():
+def _load_datasheet() -> Columns:
+    """The built-in FESTO datasheet points."""
     from .data import load_datasheet
     return load_datasheet(data_file("festo_20mm_datasheet_points.csv"))
 
 
-def force_fit():
+def force_fit() -> force_mod.ForceFit:
     """Fit of eq. (3) to the built-in datasheet points (see :mod:`pam_casadi.force`)."""
     ds = _load_datasheet()
     return force_mod.fit_polynomial(ds["contraction"], ds["pressure_kpa"], ds["force_n"])
 
 
-def volume_geometry(l0_m=0.25):
+def volume_geometry(l0_m: float = 0.25) -> VolumeGeometry:
     """Braid geometry of the MAS-20 from the datasheet (see :mod:`pam_casadi.volume`)."""
     ds = _load_datasheet()
     alpha0 = braid_angle_from_datasheet(ds["contraction"], ds["pressure_kpa"], ds["force_n"])
     return VolumeGeometry(l0_m, D0_M, alpha0)
 
 
-def gear_radius_from_table4(l0_m=0.25, k0=0.108):
+def gear_radius_from_table4(l0_m: float = 0.25, k0: float = 0.108) -> float:
     """Gear radius [m] from Table 4: least squares of ``k2 - k0 = r theta / l0`` (no intercept)."""
     from .data import load_steady_table
     t4 = load_steady_table(data_file("table4_paper_model.csv"))
@@ -384,7 +397,7 @@ def gear_radius_from_table4(l0_m=0.25, k0=0.108):
     return float(l0_m * (dk @ theta) / (theta @ theta))
 
 
-def datasheet_parameters():
+def datasheet_parameters() -> ParameterSet:
     """Parameters from the paper and datasheets alone, before any calibration."""
     l0, k0 = 0.25, 0.108
     vals = {
@@ -421,7 +434,7 @@ MEASURED_FORCE_FILE = "force_law_measured.json"
 PRESETS = ("calibrated", "datasheet", "measured")
 
 
-def measured_force_parameters(base=None):
+def measured_force_parameters(base: ParameterSet | None = None) -> ParameterSet:
     """``base`` (default the datasheet set) with the braid force law measured on real
     20 mm FESTO muscles (``data/force_law_measured.json``, written by
     ``pam identify --force-map data/festo20_plateaus.csv``) selected, and its force limit."""
@@ -435,7 +448,7 @@ def measured_force_parameters(base=None):
     return out
 
 
-def measured_start_parameters():
+def measured_start_parameters() -> ParameterSet:
     """The start of ``pam identify --start measured``: the measured braid force law
     (:func:`measured_force_parameters`) on the calibrated set's actuator quantities (the
     valve's effective conductance and the mounting spring fitted to Table 4,
@@ -457,7 +470,7 @@ def measured_start_parameters():
     return out
 
 
-def default_parameters(preset="calibrated"):
+def default_parameters(preset: str = "calibrated") -> ParameterSet:
     """The nominal parameter set.
 
     Parameters
@@ -487,13 +500,14 @@ def default_parameters(preset="calibrated"):
     return out
 
 
-def _number(path, key, value):
+def _number(path: Path | str, key: str, value: object) -> float:
+    """``value`` as a float, or a :class:`DataError` naming the key."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
         raise DataError(path, f"key '{key}' must be a finite number, got {value!r}")
     return float(value)
 
 
-def parameters_from_json_dict(d, path="<json>"):
+def parameters_from_json_dict(d: object, path: Path | str = "<json>") -> ParameterSet:
     """Parse the agreed JSON schema into a :class:`ParameterSet`; errors name the key.
 
     Long on purpose: one check per key of the file format, each with its own message.
@@ -504,7 +518,7 @@ def parameters_from_json_dict(d, path="<json>"):
     if missing:
         raise DataError(path, f"missing key(s) {missing}; write a complete file with "
                         "`pam params --json > FILE` and edit it")
-    vals = {}
+    vals: dict[str, float] = {}
     for k, v in _JSON_SCALARS.items():
         if k in d:
             vals[v] = _number(path, k, d[k])
@@ -577,7 +591,7 @@ def parameters_from_json_dict(d, path="<json>"):
     return ParameterSet(vals, meta)
 
 
-def load_parameters(path):
+def load_parameters(path: Path | str) -> ParameterSet:
     """Read a parameter JSON file (``--params FILE``), with errors naming the file and key."""
     try:
         with open(path) as f:

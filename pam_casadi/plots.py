@@ -1,19 +1,32 @@
 """Figures (matplotlib, headless-safe: the Agg backend, files only)."""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from numpy.typing import ArrayLike  # noqa: E402
+
+if TYPE_CHECKING:
+    from .simulate import Trace
 
 
-def _save(fig, path):
+def _save(fig: Figure, path: Path | str) -> Path | str:
+    """Write ``fig`` to ``path`` and close it."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def trace_plot(trace, path, title="", measured=None):
+def trace_plot(trace: Trace, path: Path | str, title: str = "",
+               measured: Mapping[str, ArrayLike] | None = None) -> Path | str:
     """Angle, pressures and forces of one trace; optional measured trace dict overlaid."""
     fig, ax = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
     ax[0].plot(trace.t_s, trace.y["theta_deg"], label="model")
@@ -36,7 +49,9 @@ def trace_plot(trace, path, title="", measured=None):
     return _save(fig, path)
 
 
-def response_family(traces, key, ylabel, path, title, finals=None):
+def response_family(traces: Mapping[str, Trace], key: str, ylabel: str, path: Path | str,
+                    title: str,
+                    finals: Mapping[str, Sequence[tuple[float, str]]] | None = None) -> Path | str:
     """One signal for several experiments (the paper's Figs. 8-16)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, tr in traces.items():
@@ -52,7 +67,8 @@ def response_family(traces, key, ylabel, path, title, finals=None):
     return _save(fig, path)
 
 
-def relative_errors(t_open, errors, path, title):
+def relative_errors(t_open: ArrayLike, errors: Mapping[str, tuple[ArrayLike, ArrayLike]],
+                    path: Path | str, title: str) -> Path | str:
     """Relative errors of predicted steady-state values against T0 (the paper's Fig. 7)."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for label, (ours, paper) in errors.items():
@@ -67,7 +83,8 @@ def relative_errors(t_open, errors, path, title):
     return _save(fig, path)
 
 
-def force_surface(ds, coefficients, path, limits=(0, 1200)):
+def force_surface(ds: Mapping[str, Any], coefficients: Sequence[float], path: Path | str,
+                  limits: tuple[float, float] = (0, 1200)) -> Path | str:
     """Datasheet points and the fitted polynomial (the paper's Figs. 3-4)."""
     from .force import polynomial
     fig, ax = plt.subplots(figsize=(7, 4.5))

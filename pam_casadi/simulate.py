@@ -6,24 +6,46 @@ across a discontinuity). RK4 uses a fixed step (default 0.1 ms, the paper's) bui
 ``mapaccum``; valve switches are applied at the nearest step. The valves act
 ``valve_delay_s`` after their commands (0 by default); traces report the commands.
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any, ClassVar, TypeAlias, cast
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .actuator import OUTPUT_NAMES, build_model, initial_state, pad_state, variant_flags
+from ._typing import Expr, FloatArray, IntArray, Numbers
+from .actuator import (
+    OUTPUT_NAMES,
+    ModelFunctions,
+    build_model,
+    initial_state,
+    pad_state,
+    variant_flags,
+)
 from .errors import InputError, SolverError
-from .measurement import SIGNALS, Actuation, ValveLine, named
+from .measurement import SIGNALS, Actuation, Sensors, ValveLine, named
 from .model import ActuatorModel
-from .params import default_parameters
+from .params import ParameterSet, default_parameters
+from .results import JsonResult, data_frame
 from .schedule import ValveSchedule
 
+if TYPE_CHECKING:
+    import pandas
+
+    from .experiment import Experiment
+
 METHODS = ("cvodes", "idas", "rk4")
+#: an interval of :func:`_event_intervals`: length [s], its change with the delay (-1, 0,
+#: +1), the valve codes acting over it, whether it ends at a sample
+Interval: TypeAlias = tuple[float, int, tuple[int, int], bool]
 
 
 @dataclass
-class Trace:
+class Trace(JsonResult):
     """A simulated (or measured) experiment.
 
     Attributes
@@ -38,13 +60,13 @@ class Trace:
         Outputs by name (theta_deg, p1_kpa, p2_kpa, force1_n, force2_n, k1, k2).
     """
 
-    t_s: np.ndarray
-    x: np.ndarray
-    valve1: np.ndarray
-    valve2: np.ndarray
-    y: dict = field(default_factory=dict)
+    t_s: FloatArray
+    x: FloatArray
+    valve1: IntArray
+    valve2: IntArray
+    y: dict[str, FloatArray] = field(default_factory=dict)
 
-    def to_experiment(self, name="sim"):
+    def to_experiment(self, name: str = "sim") -> Experiment:
         """This trace as an :class:`~pam_casadi.experiment.Experiment` (fit data): its
         commands, its readings, its initial state."""
         from .experiment import Experiment
@@ -52,7 +74,16 @@ class Trace:
         return Experiment(name, sched, float(self.t_s[-1] - self.t_s[0]), self.t_s,
                           {c: self.y[c] for c in SIGNALS}, self.x[:, 0].copy())
 
-    def columns(self, experiment="sim"):
+    def to_dict(self) -> dict[str, Any]:
+        """Sample times, valve codes and every output by name (the trace file's units)."""
+        return {"t_s": self.t_s, "valve1": self.valve1, "valve2": self.valve2, **self.y}
+
+    def to_frame(self) -> pandas.DataFrame:
+        """:meth:`to_dict` as a pandas DataFrame, one row per sample (the ``pandas``
+        extra)."""
+        return data_frame(self.to_dict())
+
+    def columns(self, experiment: str = "sim") -> dict[str, Any]:
         """The trace CSV columns (``pam_casadi.data.TRACE_COLUMNS``)."""
         n = len(self.t_s)
         return {"experiment": [experiment] * n, "t_s": self.t_s, "valve1": self.valve1,
@@ -61,7 +92,7 @@ class Trace:
                 "force1_n": self.y["force1_n"], "force2_n": self.y["force2_n"]}
 
 
-def rk4(rate, x, h, steps=1):
+def rk4(rate: Callable[[Expr], Expr], x: Expr, h: Expr, steps: int = 1) -> Expr:
     """``steps`` classical RK4 steps of length ``h`` of ``dx/dt = rate(x)`` (symbolic or
     numeric): the fixed-step integrator of the measured-muscle fits."""
     for _ in range(steps):
@@ -73,8 +104,9 @@ def rk4(rate, x, h, steps=1):
     return x
 
 
-def rk4_step_function(n_sub=1, smooth=False, relaxed=False, hysteresis=False, thermal=False,
-                      line=False):
+def rk4_step_function(n_sub: int = 1, smooth: bool = False, relaxed: bool = False,
+                      hysteresis: bool = False, thermal: bool = False,
+                      line: bool = False) -> ca.Function:
     """One RK4 sample step ``(x, u, p, dt) -> x_next`` with ``n_sub`` equal sub-steps.
 
     Parameters
@@ -113,12 +145,15 @@ class Simulator:
     """Simulate experiments with one of :data:`METHODS`, whole or step by step.
 
     ``Simulator(method, ...)`` simulates whole experiments (:meth:`simulate`, parameters
-    per call). ``Simulator(model)`` with an :class:`~pam_casadi.model.ActuatorModel` is
-    also a plant to step (:meth:`reset`, :meth:`make_step`), in the style of do-mpc.
+    per call). ``Simulator(model=model)`` with an :class:`~pam_casadi.model.ActuatorModel`
+    is also a plant to step (:meth:`reset`, :meth:`make_step`), in the style of do-mpc: its
+    parameters are the default of every call and its variant (hysteresis, thermal,
+    supply line, smooth force limit) is the simulated one.
 
     Parameters
     ----------
-    method : {"cvodes", "idas", "rk4"} or ActuatorModel
+    method : {"cvodes", "idas", "rk4"}
+        The integrator.
     dt_out : float
         Output sample period [s] (a multiple of ``rk4_dt`` for RK4).
     rk4_dt : float
@@ -139,18 +174,38 @@ class Simulator:
         source's pressure).
     sensors : pam_casadi.measurement.Sensors, optional
         Noise that :meth:`make_step` adds to its readings (default none).
+    model : ActuatorModel, optional
+        The plant's model (keyword only); its variant flags replace ``smooth``,
+        ``hysteresis``, ``thermal`` and ``line``.
     """
 
-    def __init__(self, method="cvodes", dt_out=1e-3, rk4_dt=1e-4, reltol=1e-8, abstol=1e-6,
-                 jit=False, smooth=False, integrator_options=None, hysteresis=False,
-                 sensors=None, thermal=False, line=False):
-        if isinstance(method, ActuatorModel):  # Simulator(model, ...): do-mpc style
-            self.actuator = method
-            method = "cvodes"
-            smooth, hysteresis = self.actuator.smooth, self.actuator.hysteresis
-            thermal, line = self.actuator.thermal, self.actuator.line
-        else:
-            self.actuator = None
+    RK4_CHUNK: ClassVar[int] = 10  # steps unrolled per SX chunk: small enough to compile in seconds
+
+    actuator: ActuatorModel | None
+    method: str
+    dt_out: float
+    rk4_dt: float
+    decimate: int
+    model: ModelFunctions
+    reltol: float
+    abstol: float
+    jit: bool
+    integrator_options: dict[str, Any]
+    sensors: Sensors | None
+
+    def __init__(self, method: str = "cvodes", dt_out: float = 1e-3,
+                 rk4_dt: float = 1e-4, reltol: float = 1e-8, abstol: float = 1e-6,
+                 jit: bool = False, smooth: bool = False,
+                 integrator_options: Mapping[str, Any] | None = None, hysteresis: bool = False,
+                 sensors: Sensors | None = None, thermal: bool = False, line: bool = False,
+                 *, model: ActuatorModel | None = None) -> None:
+        if isinstance(method, ActuatorModel):
+            raise InputError("Simulator's first argument is the integrator; pass a model as "
+                             "Simulator(model=...)")
+        self.actuator = model
+        if model is not None:
+            smooth, hysteresis = model.smooth, model.hysteresis
+            thermal, line = model.thermal, model.line
         if method not in METHODS:
             raise InputError(f"unknown method {method!r}; choose one of {METHODS}")
         if not (np.isfinite(dt_out) and dt_out > 0 and np.isfinite(rk4_dt) and rk4_dt > 0):
@@ -169,11 +224,11 @@ class Simulator:
         self.jit = jit
         self.integrator_options = dict(integrator_options or {})
         self.sensors = sensors
-        self._cache = {}
-        self._stepper = None
+        self._cache: dict[Any, ca.Function] = {}
+        self._stepper: dict[str, Any] | None = None
 
     # -- integrator building blocks -------------------------------------------------------
-    def _integrator(self, m):
+    def _integrator(self, m: int) -> ca.Function:
         """CasADi integrator over m output points of spacing h: dx/dtau = h f, tau = 1..m."""
         key = ("int", m)
         if key not in self._cache:
@@ -182,7 +237,7 @@ class Simulator:
             p = ca.SX.sym("p", self.model.n_p)
             h = ca.SX.sym("h")
             ode = h * self.model.ode(x, u, p)
-            opts = {"reltol": self.reltol, "abstol": self.abstol}
+            opts: dict[str, Any] = {"reltol": self.reltol, "abstol": self.abstol}
             if self.method == "cvodes":
                 # Adams is the cheaper multistep family here: the ODE is not stiff (the
                 # supply line's bounds keep its time constant above milliseconds)
@@ -194,15 +249,14 @@ class Simulator:
                 opts)
         return self._cache[key]
 
-    RK4_CHUNK = 10  # steps unrolled per SX chunk: small enough to compile in seconds
-
-    def _jit_options(self):
+    def _jit_options(self) -> dict[str, Any]:
+        """CasADi options that JIT-compile a function (empty without :attr:`jit`)."""
         if not self.jit:
             return {}
         return {"jit": True, "compiler": "shell",
                 "jit_options": {"flags": ["-O2"], "verbose": False}}
 
-    def _rk4_chain(self, n_chunks):
+    def _rk4_chain(self, n_chunks: int) -> ca.Function:
         """RK4 steps chained: (x0, U[2 x K n], p, dt) -> X[4 x K n], K = RK4_CHUNK.
 
         Each chunk of K steps is one unrolled SX function (optionally JIT-compiled), and
@@ -230,7 +284,8 @@ class Simulator:
             self._cache[key] = chunk.mapaccum(f"rk4_chain_{n_chunks}", n_chunks, [0], [0])
         return self._cache[key]
 
-    def _outputs(self, n):
+    def _outputs(self, n: int) -> ca.Function:
+        """The model's outputs mapped over ``n`` states (JIT-compiled with :attr:`jit`)."""
         key = ("out", n)
         if key not in self._cache:
             f = self.model.outputs
@@ -241,7 +296,8 @@ class Simulator:
         return self._cache[key]
 
     # -- public ---------------------------------------------------------------------------
-    def simulate(self, schedule, t_end, x0=None, params=None):
+    def simulate(self, schedule: ValveSchedule, t_end: float, x0: ArrayLike | None = None,
+                 params: ParameterSet | None = None) -> Trace:
         """Simulate one experiment.
 
         Parameters
@@ -254,7 +310,7 @@ class Simulator:
         x0 : array_like, optional
             Initial state; default the paper's (548 kPa in both muscles, theta = 0).
         params : ParameterSet, optional
-            Default: the model's (``Simulator(model)``), else
+            Default: the model's (``Simulator(model=...)``), else
             :func:`pam_casadi.params.default_parameters`.
 
         Returns
@@ -266,21 +322,23 @@ class Simulator:
             raise InputError(f"the duration must be positive, got {t_end}")
         return self._run(Actuation.of(params).applied(schedule), schedule, t_end, x0, params)
 
-    def _params(self, params):
+    def _params(self, params: ParameterSet | None) -> ParameterSet:
+        """``params``, else the model's (``Simulator(model=...)``), else the default set."""
         if params is not None:
             return params
         return self.actuator.params if self.actuator is not None else default_parameters()
 
-    def _run(self, acting, commands, t_end, x0, params):
+    def _run(self, acting: ValveSchedule, commands: ValveSchedule, t_end: float,
+             x0: ArrayLike | None, params: ParameterSet) -> Trace:
         """Simulate valves ``acting`` (already through the actuation edge); the trace
         reports ``commands``."""
-        x0 = initial_state(params) if x0 is None else np.asarray(x0, float)
-        x0 = pad_state(x0, self.model.n_x)
+        start = pad_state(initial_state(params) if x0 is None else np.asarray(x0, float),
+                          self.model.n_x)
         pv = params.vector()
         if self.method == "rk4":
-            t, xs = self._simulate_rk4(acting, t_end, x0, pv)
+            t, xs = self._simulate_rk4(acting, t_end, start, pv)
         else:
-            t, xs = self._simulate_integrator(acting, t_end, x0, pv)
+            t, xs = self._simulate_integrator(acting, t_end, start, pv)
             # the integrator also stops where delayed valves switch: report the output grid
             # and the command times only
             on_grid = np.abs(t / self.dt_out - np.round(t / self.dt_out)) < 1e-6
@@ -292,7 +350,8 @@ class Simulator:
         return Trace(t, xs, v1, v2, dict(zip(OUTPUT_NAMES, y)))
 
     # -- stepwise: the plant of a closed loop -----------------------------------------------
-    def reset(self, x0=None, t0=0.0, params=None):
+    def reset(self, x0: ArrayLike | None = None, t0: float = 0.0,
+              params: ParameterSet | None = None) -> dict[str, float]:
         """Start stepping from state ``x0`` (default the set-up) at time ``t0`` [s].
 
         Returns
@@ -308,30 +367,32 @@ class Simulator:
         return self.readings()
 
     @property
-    def x(self):
+    def x(self) -> FloatArray:
         """The current state of the stepped plant (SI)."""
-        self._require_stepper()
-        return self._stepper["x"].copy()
+        return self._require_stepper()["x"].copy()
 
     @property
-    def t(self):
+    def t(self) -> float:
         """The current time of the stepped plant [s]."""
-        self._require_stepper()
-        return self._stepper["t"]
+        return float(self._require_stepper()["t"])
 
-    def _require_stepper(self):
+    def _require_stepper(self) -> dict[str, Any]:
+        """The stepped plant's state (params, t, valve line, x); an error before :meth:`reset`."""
         if self._stepper is None:
             raise RuntimeError("call reset(x0) before make_step")
+        return self._stepper
 
-    def readings(self, noisy=True):
+    def readings(self, noisy: bool = True) -> dict[str, float]:
         """What the sensors read now (dict of :data:`~pam_casadi.measurement.SIGNALS`)."""
-        self._require_stepper()
-        st = self._stepper
+        st = self._require_stepper()
         y = np.array(self.model.outputs(st["x"], st["params"].vector())).ravel()
         clean = {k: float(v) for k, v in zip(OUTPUT_NAMES[:len(SIGNALS)], y[:len(SIGNALS)])}
-        return self.sensors.measure(clean) if (noisy and self.sensors is not None) else clean
+        if noisy and self.sensors is not None:
+            # scalar readings stay scalar: Sensors.measure returns a float for each
+            return cast(dict[str, float], self.sensors.measure(clean))
+        return clean
 
-    def make_step(self, u, dt=None):
+    def make_step(self, u: Numbers, dt: float | None = None) -> dict[str, float]:
         """Send valve command ``u = (valve1, valve2)`` now and advance ``dt`` [s].
 
         Commands pass the actuation edge: with a valve delay, the previous command keeps
@@ -342,23 +403,25 @@ class Simulator:
         dict
             The readings at the end of the step.
         """
-        self._require_stepper()
+        st = self._require_stepper()
         dt = self.dt_out if dt is None else float(dt)
         if not dt > 0:
             raise InputError(f"the step must be positive, got {dt}")
         codes = tuple(int(c) for c in np.asarray(u).ravel())
         if len(codes) != 2 or any(c not in (-1, 0, 1) for c in codes):
             raise InputError(f"a valve command is two codes in {{-1, 0, +1}}, got {u}")
-        st = self._stepper
         st["line"].send(st["t"], codes)
         acting = st["line"].applied_over(st["t"], st["t"] + dt)
         tr = self._run(acting, acting, dt, st["x"], st["params"])
         st["x"], st["t"] = tr.x[:, -1], st["t"] + dt
         return self.readings()
 
-    def _simulate_integrator(self, schedule, t_end, x0, pv):
+    def _simulate_integrator(self, schedule: ValveSchedule, t_end: float, x0: FloatArray,
+                             pv: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """CVODES or IDAS, restarted at every valve switch: sample times and states."""
         dt = self.dt_out
-        times, states = [0.0], [x0]
+        times: list[float] = [0.0]
+        states: list[FloatArray] = [x0]
         x = x0
         for a, b, u in schedule.segments(t_end):
             # output times: global multiples of dt inside (a, b), then b itself; runs of
@@ -369,12 +432,12 @@ class Simulator:
             steps = np.diff(np.r_[a, out_t])
             keep = steps > 1e-12
             out_t, steps = out_t[keep], steps[keep]
-            pieces = []
+            pieces: list[tuple[float, int]] = []  # (spacing, number of equal steps)
             for h in steps:
                 if pieces and abs(pieces[-1][0] - h) <= 1e-9 * dt:
-                    pieces[-1][1] += 1
+                    pieces[-1] = (pieces[-1][0], pieces[-1][1] + 1)
                 else:
-                    pieces.append([h, 1])
+                    pieces.append((float(h), 1))
             t_now = a
             for h, m in pieces:
                 try:
@@ -391,7 +454,9 @@ class Simulator:
             times.extend(out_t)
         return np.array(times), np.array(states).T
 
-    def _simulate_rk4(self, schedule, t_end, x0, pv):
+    def _simulate_rk4(self, schedule: ValveSchedule, t_end: float, x0: FloatArray,
+                      pv: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Fixed-step RK4, switches at the nearest step: sample times and states."""
         n_out = int(round(t_end / self.dt_out))
         n = n_out * self.decimate
         k = self.RK4_CHUNK
@@ -399,20 +464,23 @@ class Simulator:
         # the code applied during each step; switches land on the nearest step
         mid = (np.arange(n_chunks * k) + 0.5) * self.rk4_dt
         v1, v2 = schedule.codes_at(mid)
-        _, xs = self._rk4_chain(n_chunks)(x0, np.vstack([v1, v2]), pv, self.rk4_dt)
-        xs = np.array(xs)[:, :n]
-        t = np.arange(n_out + 1) * self.dt_out
+        _, chain = self._rk4_chain(n_chunks)(x0, np.vstack([v1, v2]), pv, self.rk4_dt)
+        xs = np.array(chain)[:, :n]
+        t = np.arange(n_out + 1, dtype=float) * self.dt_out
         return t, np.hstack([x0[:, None], xs[:, self.decimate - 1::self.decimate]])
 
 
-def simulate(schedule, t_end=2.0, params=None, method="cvodes", x0=None, **options):
-    """Simulate one experiment (see :class:`Simulator`)."""
+def simulate(schedule: ValveSchedule, t_end: float = 2.0, params: ParameterSet | None = None,
+             method: str = "cvodes", x0: ArrayLike | None = None,
+             **options: Any) -> Trace:
+    """Simulate one experiment (see :class:`Simulator`; ``options`` are its settings,
+    ``model=`` among them)."""
     return Simulator(method, **options).simulate(schedule, t_end, x0, params)
 
 
 @lru_cache(maxsize=None)
-def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False, thermal=False,
-                     line=False):
+def _grid_integrator(m: int, reltol: float = 1e-9, abstol: float = 1e-7, hysteresis: bool = False,
+                     thermal: bool = False, line: bool = False) -> ca.Function:
     """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing).
 
     Adams with functional iteration, the non-stiff pairing: no Newton matrix to factor,
@@ -431,7 +499,8 @@ def _grid_integrator(m, reltol=1e-9, abstol=1e-7, hysteresis=False, thermal=Fals
                           "nonlinear_solver_iteration": "functional"})
 
 
-def _event_intervals(schedule, t_samples, delay_ref):
+def _event_intervals(schedule: ValveSchedule, t_samples: FloatArray,
+                     delay_ref: float) -> list[Interval]:
     """Intervals between sample times and delayed valve switches, in time order.
 
     Switch ``k`` acts at ``t_k + delay``. Returns a list of ``(length, moves, codes,
@@ -442,39 +511,44 @@ def _event_intervals(schedule, t_samples, delay_ref):
     times, so the map is exact at ``delay_ref`` itself.
     """
     t0, t_end = t_samples[0], t_samples[-1]
-    switches = []
+    switches: list[tuple[float, float, tuple[int, int]]] = []
     arrivals = Actuation(delay_ref).arrival(schedule.t_s)
     for t_true, c1, c2 in zip(arrivals, schedule.valve1, schedule.valve2):
         t_order = t_true
         while np.min(np.abs(t_samples - t_order)) < 1e-9:
             t_order += 1e-6
         switches.append((t_order, t_true, (int(c1), int(c2))))
-    codes = (0, 0)
+    codes: tuple[int, int] = (0, 0)
     for t_order, _, c in switches:
         if t_order <= t0:
             codes = c
-    events = sorted([(t, t, "s", None) for t in t_samples[1:]]
-                    + [(a, b, "w", c) for a, b, c in switches if t0 < a < t_end])
-    out, prev_t, prev_kind = [], t0, "s"
-    for _, t_true, kind, c in events:
+    events: list[tuple[float, float, str, tuple[int, int] | None]] = sorted(
+        [(t, t, "s", None) for t in t_samples[1:]]
+        + [(a, b, "w", c) for a, b, c in switches if t0 < a < t_end])
+    out: list[Interval] = []
+    prev_t, prev_kind = t0, "s"
+    for _, t_true, kind, switched in events:
         moves = (1 if kind == "w" else 0) - (1 if prev_kind == "w" else 0)
         out.append((t_true - prev_t, moves, codes, kind == "s"))
-        if kind == "w":
-            codes = c
+        if switched is not None:  # a switch (kind "w")
+            codes = switched
         prev_t, prev_kind = t_true, kind
     return out
 
 
-def same_event_order(schedule, t_samples, delay_a, delay_b):
+def same_event_order(schedule: ValveSchedule, t_samples: ArrayLike, delay_a: float,
+                     delay_b: float) -> bool:
     """Whether delays ``a`` and ``b`` put every valve switch between the same two samples
     (then a :func:`trace_function` built at one is exact at the other)."""
-    def order(d):
+    def order(d: float) -> list[tuple[int, tuple[int, int], bool]]:
         iv = _event_intervals(schedule, np.asarray(t_samples, float), d)
         return [(m, c, s) for _, m, c, s in iv]
     return order(delay_a) == order(delay_b)
 
 
-def _shoot_intervals(intervals, x_now, integrate, delay_change):
+def _shoot_intervals(intervals: Sequence[Interval], x_now: list[Expr],
+                     integrate: Callable[[int, tuple[int, int], Expr], Expr],
+                     delay_change: Expr) -> list[Expr]:
     """States at the samples, integrating interval by interval (see :func:`trace_function`).
 
     ``x_now`` is a one-element list holding the running state (updated in place);
@@ -509,8 +583,10 @@ def _shoot_intervals(intervals, x_now, integrate, delay_change):
     return cols
 
 
-def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
-                   hysteresis=False, reltol=1e-9, abstol=1e-7, thermal=False, line=False):
+def trace_function(schedule: ValveSchedule, t_samples: ArrayLike, x0: ArrayLike | None,
+                   with_states: bool = False, delay_ref: float | None = None,
+                   hysteresis: bool = False, reltol: float = 1e-9, abstol: float = 1e-7,
+                   thermal: bool = False, line: bool = False) -> ca.Function:
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -555,15 +631,17 @@ def trace_function(schedule, t_samples, x0, with_states=False, delay_ref=None,
     x = x0_in if x0 is None else ca.DM(pad_state(x0, model.n_x))
     x_now = [x]
 
-    def integrate(m, codes, h):
+    def integrate(m: int, codes: tuple[int, int], h: Expr) -> ca.MX:
         return _grid_integrator(m, reltol, abstol, hysteresis, thermal, line)(
             x0=x_now[0], p=ca.vertcat(ca.DM(codes), p, h))["xf"]
 
-    cols = _shoot_intervals(_event_intervals(schedule, t_samples, d_ref), x_now, integrate,
-                            named(p)["valve_delay_s"] - d_ref)
+    # the states at the samples (the first a DM when x0 is given: CasADi promotes it to MX)
+    cols: list[ca.MX] = _shoot_intervals(_event_intervals(schedule, t_samples, d_ref), x_now,
+                                         integrate, named(p)["valve_delay_s"] - d_ref)
     xs = ca.horzcat(*cols)
     y = model.outputs.map(xs.shape[1])(xs, ca.repmat(p, 1, xs.shape[1]))
-    outs, onames = ([y[:5, :], xs], ["Y", "X"]) if with_states else ([y[:5, :]], ["Y"])
+    outs: list[ca.MX] = [y[:5, :], xs] if with_states else [y[:5, :]]
+    onames = ["Y", "X"] if with_states else ["Y"]
     if x0 is None:
         return ca.Function("trace", [x0_in, p], outs, ["x0", "p"], onames)
     return ca.Function("trace", [p], outs, ["p"], onames)

@@ -9,22 +9,29 @@ The root is found with CasADi's Newton rootfinder, started from the angle at the
 the valves closed, so it carries exact parametric sensitivities (implicit function
 theorem). A long simulation converges to the same state (tested).
 """
+from __future__ import annotations
+
 import re
+from collections.abc import Mapping
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import muscle
+from ._typing import FloatArray, Numbers
 from .actuator import build_model, contractions, initial_state
 from .errors import InputError, NoRestStateError, SolverError, solver_dump_withheld
 from .measurement import named, state_from_readings
-from .params import symbols
+from .params import ParameterSet, symbols
+from .schedule import ValveSchedule
 from .simulate import Simulator
 
 
 @lru_cache(maxsize=None)
-def equilibrium_function(smooth=False):
+def equilibrium_function(smooth: bool = False) -> ca.Function:
     """CasADi Function ``(x_closed[4], p) -> x_rest[4]`` for closed valves (see module)."""
     model = build_model(smooth)
     theta = ca.SX.sym("theta")
@@ -48,7 +55,7 @@ def equilibrium_function(smooth=False):
                        ["x_closed", "p"], ["x_rest"])
 
 
-def settle(x_closed, params, smooth=False):
+def settle(x_closed: FloatArray, params: ParameterSet, smooth: bool = False) -> FloatArray:
     """Rest state [theta, 0, p1, p2] after both valves close in state ``x_closed``."""
     try:
         return np.array(equilibrium_function(smooth)(x_closed, params.vector())).ravel()
@@ -59,7 +66,9 @@ def settle(x_closed, params, smooth=False):
             "equilibrium in the muscles' range") from None
 
 
-def steady_after_schedule(schedule, params, x0=None, method="cvodes", simulator=None):
+def steady_after_schedule(schedule: ValveSchedule, params: ParameterSet,
+                          x0: ArrayLike | None = None, method: str = "cvodes",
+                          simulator: Simulator | None = None) -> dict[str, float]:
     """Simulate to the last switch of ``schedule`` (which must end holding), then settle.
 
     Returns
@@ -87,7 +96,7 @@ STEADY_OUTPUTS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_fin
 
 
 @lru_cache(maxsize=None)
-def _pulse_integrator(reltol=1e-8, abstol=1e-6):
+def _pulse_integrator(reltol: float = 1e-8, abstol: float = 1e-6) -> ca.Function:
     """CVODES over one valve-open interval, time scaled: dx/dtau = h f(x, u, p), tau in [0, 1]."""
     model = build_model()
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
@@ -102,7 +111,7 @@ def _pulse_integrator(reltol=1e-8, abstol=1e-6):
 
 
 @lru_cache(maxsize=None)
-def steady_row_function():
+def steady_row_function() -> ca.Function:
     """One steady-state experiment: ``(y0, u, t_open, p) -> y`` with
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
@@ -124,14 +133,15 @@ def steady_row_function():
 
 
 @lru_cache(maxsize=None)
-def steady_row_jacobian():
+def steady_row_jacobian() -> ca.Function:
     """``(y0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
     g = steady_row_function()
     return g.factory("steady_row_jac", ["y0", "u", "t_open", "p"], ["jac:y:p"])
 
 
-def steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa=None, mode="exhaust",
-                  muscle=2):
+def steady_inputs(t_open: Numbers, p1_initial_kpa: Numbers, p2_initial_kpa: Numbers,
+                  p_atm_pa: float | None = None, mode: str = "exhaust",
+                  muscle: int = 2) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Numeric inputs (Y0, U, T) of the mapped :func:`steady_row_function`: the initial
     pressure readings [kPa], the valve codes and the opening times of each row.
     (``p_atm_pa`` is not needed: the readings are gauge; kept for callers.)"""
@@ -143,8 +153,9 @@ def steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa=None, mode="e
     return y0, np.tile(np.array(u, float)[:, None], (1, n)), np.asarray(t_open, float)[None, :]
 
 
-def steady_table_function(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode="exhaust",
-                          muscle=2):
+def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
+                          p2_initial_kpa: Numbers, p_atm_pa: float | None,
+                          mode: str = "exhaust", muscle: int = 2) -> ca.Function:
     """Symbolic map ``p -> Y`` of a steady-state table's final values, exact derivatives.
 
     Each row starts at rest at theta = 0 with its own initial pressures, opens ``muscle``'s
@@ -162,7 +173,9 @@ def steady_table_function(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode
     return ca.Function("steady_table", [p], [y.T], ["p"], ["Y"])
 
 
-def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes"):
+def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
+                         mode: str = "exhaust", muscle: int = 2,
+                         method: str = "cvodes") -> dict[str, FloatArray]:
     """Model's final values for each row of a steady-state table.
 
     Each row starts at rest at theta = 0 with its own initial pressures and opens
@@ -197,7 +210,9 @@ def predict_steady_table(table, params, mode="exhaust", muscle=2, method="cvodes
     return out
 
 
-def predict_steady_rows(table, params, mode="exhaust", muscle=2, method="cvodes"):
+def predict_steady_rows(table: Mapping[str, Numbers], params: ParameterSet,
+                        mode: str = "exhaust", muscle: int = 2,
+                        method: str = "cvodes") -> tuple[dict[str, FloatArray], dict[int, str]]:
     """:func:`predict_steady_table` that does not give up a table for one row: a row on
     which the solver fails gets NaN final values and is named with the reason: no rest
     state (the rootfinder finds no torque balance in the muscles' range, e.g. a slack
@@ -216,9 +231,10 @@ def predict_steady_rows(table, params, mode="exhaust", muscle=2, method="cvodes"
         pass
     n = len(table["t_open_s"])
     out = {c: np.array(v, float).copy() for c, v in table.items()}
-    failed = {}
+    failed: dict[int, str] = {}
     for i in range(n):
         row = {c: np.asarray(v, float)[i:i + 1] for c, v in table.items()}
+        pred: Mapping[str, Any]
         try:
             pred = predict_steady_table(row, params, mode, muscle, method)
         except SolverError as e:
@@ -229,7 +245,7 @@ def predict_steady_rows(table, params, mode="exhaust", muscle=2, method="cvodes"
     return out, failed
 
 
-def _failure_reason(err):
+def _failure_reason(err: SolverError) -> str:
     """Why a steady row was not predicted, in the model's terms (one short phrase)."""
     if isinstance(err, NoRestStateError):
         return "no rest state (no torque balance in the muscles' range, e.g. a slack muscle)"
@@ -240,7 +256,7 @@ def _failure_reason(err):
     return str(err).split("failed: ", 1)[-1]
 
 
-def rest_state_at(theta_deg, params, p_high_kpa=548.0):
+def rest_state_at(theta_deg: float, params: ParameterSet, p_high_kpa: float = 548.0) -> FloatArray:
     """A state at rest at ``theta_deg``: one muscle at ``p_high_kpa``, the other's pressure
     chosen so that the static torque vanishes (negative angles: muscle 2 lower).
 
@@ -256,7 +272,7 @@ def rest_state_at(theta_deg, params, p_high_kpa=548.0):
     th = np.radians(theta_deg)
     hi = pa + 1e3 * p_high_kpa
 
-    def torque(p_low, low_is_2):
+    def torque(p_low: float, low_is_2: bool) -> float:
         p1, p2 = (hi, p_low) if low_is_2 else (p_low, hi)
         return float(model.static_torque(th, p1, p2, pv))
 

@@ -18,19 +18,24 @@ integrator Jacobians. Above ``r_lam`` (default 0.999) it is replaced by the quad
 pressure difference near zero, so :func:`signed_flow` is continuously differentiable
 through ``p_a = p_b`` and flow reverses when the pressures cross.
 """
+from __future__ import annotations
+
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
+
+from ._typing import Expr, FloatArray
 
 LAMINAR_RATIO = 0.999
 
 
-def _index_factor(a, m):
+def _index_factor(a: Expr, m: Expr) -> Expr:
     """``a^(m - 1/2)``, so that ``sqrt(a) a^(m - 1/2) = a^m`` is bit for bit ``sqrt(a)`` at
     ``m = 1/2`` (``x^0 = 1`` exactly) and its derivative by ``m`` is finite at ``a = 0``."""
     return ca.fmax(a, 1e-300) ** (m - 0.5)
 
 
-def _laminar_coefficients(b, r_lam, m=0.5):
+def _laminar_coefficients(b: Expr, r_lam: float, m: Expr = 0.5) -> tuple[Expr, Expr]:
     """Coefficients ``A, B`` of ``phi = A s + B s^2`` on ``s = 1 - r in [0, 1 - r_lam]``."""
     x = (r_lam - b) / (1 - b)
     a = 1 - x ** 2
@@ -43,7 +48,7 @@ def _laminar_coefficients(b, r_lam, m=0.5):
     return big_a, big_b
 
 
-def flow_function(ratio, b, r_lam=LAMINAR_RATIO, m=0.5):
+def flow_function(ratio: Expr, b: Expr, r_lam: float = LAMINAR_RATIO, m: Expr = 0.5) -> Expr:
     """Dimensionless flow function ``phi(r)`` of ISO 6358 with the laminar end region.
 
     Parameters
@@ -66,7 +71,8 @@ def flow_function(ratio, b, r_lam=LAMINAR_RATIO, m=0.5):
     return ca.if_else(ratio <= b, 1.0, ca.if_else(ratio <= r_lam, subsonic, laminar))
 
 
-def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO, m=0.5):
+def flow(p_up: Expr, p_down: Expr, conductance: Expr, b: Expr, t0_k: Expr, t_up_k: Expr,
+         r_lam: float = LAMINAR_RATIO, m: Expr = 0.5) -> Expr:
     """Normal volume flow through the valve from ``p_up`` to ``p_down``, eq. (6) [m3/s].
 
     Parameters
@@ -86,7 +92,8 @@ def flow(p_up, p_down, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO, m=0.5)
                                                                          m)
 
 
-def signed_flow(p_from, p_to, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO, m=0.5):
+def signed_flow(p_from: Expr, p_to: Expr, conductance: Expr, b: Expr, t0_k: Expr,
+                t_up_k: Expr, r_lam: float = LAMINAR_RATIO, m: Expr = 0.5) -> Expr:
     """Normal volume flow from port ``p_from`` to port ``p_to`` [m3/s], negative if reversed.
 
     Eq. (6) applied with the higher pressure as upstream; antisymmetric in its ports.
@@ -97,8 +104,9 @@ def signed_flow(p_from, p_to, conductance, b, t0_k, t_up_k, r_lam=LAMINAR_RATIO,
     return ca.if_else(p_from >= p_to, q, -q)
 
 
-def flow_numeric(p_up, p_down, conductance, b, t0_k=293.15, t_up_k=293.15,
-                 r_lam=LAMINAR_RATIO, m=0.5):
+def flow_numeric(p_up: ArrayLike, p_down: ArrayLike, conductance: float, b: float,
+                 t0_k: float = 293.15, t_up_k: float = 293.15, r_lam: float = LAMINAR_RATIO,
+                 m: float = 0.5) -> float | FloatArray:
     """:func:`flow` evaluated for numbers, returning a float or numpy array."""
     p_up_s, p_down_s = ca.SX.sym("pu"), ca.SX.sym("pd")
     fun = ca.Function("q", [p_up_s, p_down_s],

@@ -19,15 +19,20 @@ it follows from the datasheet through the same ideal geometry (Chou & Hannaford 
 the force at zero contraction is ``F(0, p) = p (pi D0^2 / 4) (3 cos^2 alpha0 - 1) /
 sin^2 alpha0``, and the slope ``F(0, p) / p`` is fitted to the datasheet points at k = 0.
 """
+from __future__ import annotations
+
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from ._typing import Expr
 from .errors import InputError
 
 D0_M = 0.020  # [m] inner diameter of the MAS-20 (the "20" in its name)
 #: The public re-implementation's cubic ``[a, b, c, d]`` [m3] for a 0.25 m muscle.
-REFERENCE_COEFFICIENTS_M3 = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
+REFERENCE_COEFFICIENTS_M3: list[float] = [1.6e-4, -6.4e-4, 5.5e-4, 0.8e-4]
 
 
 @dataclass
@@ -49,25 +54,21 @@ class VolumeGeometry:
     alpha0_rad: float
 
     @property
-    def rest_volume_m3(self):
+    def rest_volume_m3(self) -> float:
         """``V0 = pi D0^2 l0 / 4`` [m3]."""
-        return np.pi * self.d0_m ** 2 * self.l0_m / 4.0
+        return float(np.pi * self.d0_m ** 2 * self.l0_m / 4.0)
 
     @property
-    def coefficients(self):
+    def coefficients(self) -> list[float]:
         """``[a, b, c, d]`` of eq. (9), ``V = a k^3 + b k^2 + c k + d`` [m3], k a fraction."""
-        beta = 1.0 / np.cos(self.alpha0_rad) ** 2
+        beta = float(1.0 / np.cos(self.alpha0_rad) ** 2)
         v0 = self.rest_volume_m3
         s = v0 / (beta - 1.0)
         return [s * 1.0, s * -3.0, s * (3.0 - beta), s * (beta - 1.0)]
 
-    @property
-    def max_contraction(self):
-        """Ideal free contraction (braid angle 54.7 deg, zero force) [-]."""
-        return 1.0 - 1.0 / (np.sqrt(3.0) * np.cos(self.alpha0_rad))
 
-
-def braid_angle_from_datasheet(k, p_kpa, force_n, d0_m=D0_M):
+def braid_angle_from_datasheet(k: ArrayLike, p_kpa: ArrayLike, force_n: ArrayLike,
+                               d0_m: float = D0_M) -> float:
     """Rest braid angle [rad] from the datasheet force at zero contraction.
 
     Fits ``F = p * A_eff`` through the origin to the points with ``k = 0`` and ``p > 0``,
@@ -84,7 +85,7 @@ def braid_angle_from_datasheet(k, p_kpa, force_n, d0_m=D0_M):
     return float(np.arccos(np.sqrt(cos2)))
 
 
-def volume(k, coefficients):
+def volume(k: Expr, coefficients: Sequence[Expr]) -> Expr:
     """Muscle volume, eq. (9): ``V = a k^3 + b k^2 + c k + d`` [m3].
 
     Parameters
@@ -98,7 +99,7 @@ def volume(k, coefficients):
     return ((a * k + b) * k + c) * k + d
 
 
-def volume_rate(k, k_dot, coefficients):
+def volume_rate(k: Expr, k_dot: Expr, coefficients: Sequence[Expr]) -> Expr:
     """Rate of muscle volume, eq. (10): ``dV/dt = (3 a k^2 + 2 b k + c) dk/dt`` [m3/s]."""
     a, b, c, _ = coefficients
     return (3 * a * k ** 2 + 2 * b * k + c) * k_dot

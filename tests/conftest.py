@@ -6,11 +6,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
 import csv  # noqa: E402
 
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from identification.heat_exchange import VOLUME_LAW  # noqa: E402

@@ -11,22 +11,46 @@
 ``pam diagnose`` (``pam_app.diagnose``) reads the file, calls :func:`diagnose` and writes
 the JSON, report and plots of the :class:`DiagnosisReport`.
 """
+from __future__ import annotations
+
+import logging
 import os
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from pam_casadi.errors import PamError
+from pam_casadi.experiment import Experiment
+from pam_casadi.model import ActuatorModel
+from pam_casadi.params import ParameterSet
+from pam_casadi.results import JsonResult, jsonable
 
+from .._typing import Columns
 from ..datasets import keep_residual_graphs
+from ..heat_exchange import Series
 from . import localize, noise_floor, report, sindy, subsystem
-from ._blas import single_thread
 from .candidates import CANDIDATES, applicable, parse_candidates
+from .cases import (
+    BASELINE_FREE,
+    FIT_TOL,
+    REFERENCE_FIT_TOL,
+    REFERENCE_TOLERANCES,
+    TOLERANCES,
+    Case,
+    Evaluation,
+    SeriesCase,
+    SteadyCase,
+    TraceCase,
+    default_series_holdout,
+    default_trace_holdout,
+    series_start,
+)
 from .crossval import whiteness
-from .cases import (BASELINE_FREE, FIT_TOL, REFERENCE_FIT_TOL, REFERENCE_TOLERANCES,
-                    TOLERANCES, SeriesCase, SteadyCase, TraceCase, default_series_holdout,
-                    default_trace_holdout, series_start)
 from .rank import Model, effect_parameters, forward_selection, held_out_cells
 
 CRITERIA = {"significant": "decided on whole units (experiments, rows of a steady table, "
@@ -50,6 +74,8 @@ CRITERIA = {"significant": "decided on whole units (experiments, rows of a stead
             "estimated from the data (high-frequency content of traces; the assumed reading "
             "resolution of a steady table; the pressure channel's count for a series)"}
 
+_log = logging.getLogger(__name__)
+
 
 @dataclass
 class DiagnosisSettings:
@@ -72,27 +98,30 @@ class DiagnosisSettings:
     fit_tol : float
         Stopping tolerance of the trace fits' trust region (:data:`.cases.FIT_TOL`).
     blas_threads : int or None
-        BLAS threads while diagnosing (one: the Jacobians are thin, see :mod:`._blas`);
+        BLAS threads while diagnosing (one: the Jacobians are thin, see :func:`diagnose`);
         None leaves them as they are.
     """
 
-    effects: list = None
-    free: list = None
-    jobs: int = None
+    effects: list[str] | None = None
+    free: list[str] | None = None
+    jobs: int | None = None
     max_effects: int = 3
     decimate: int = 10
-    tolerances: tuple = TOLERANCES
+    tolerances: tuple[float, float] = TOLERANCES
     fit_tol: float = FIT_TOL
-    blas_threads: int = 1
+    blas_threads: int | None = 1
 
     @classmethod
-    def reference(cls, **changes):
-        """The settings used before the speed work (tighter CVODES tolerances and stop,
-        default BLAS threads): the benchmark's comparison."""
+    def reference(cls, **changes: Any) -> DiagnosisSettings:
+        """Tighter settings (CVODES tolerances and the fits' stop) with the default BLAS
+        threads: what ``benchmarks/bench_diagnosis.py`` compares the defaults with."""
         return cls(tolerances=REFERENCE_TOLERANCES, fit_tol=REFERENCE_FIT_TOL,
                    blas_threads=None, **changes)
 
-    def validate(self):
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> DiagnosisSettings:
         """Raise ``ValueError`` naming the first setting out of its range; unknown effect
         names raise :class:`~pam_casadi.errors.PamError`."""
         checks = [("jobs", self.jobs is None or self.jobs >= 1),
@@ -110,7 +139,7 @@ class DiagnosisSettings:
 
 
 @dataclass
-class DiagnosisReport:
+class DiagnosisReport(JsonResult):
     """Result of :func:`diagnose`.
 
     Attributes
@@ -122,28 +151,30 @@ class DiagnosisReport:
     kind : {"traces", "steady"}
     """
 
-    result: dict
-    baseline: object = field(repr=False)
-    final: object = field(repr=False)
+    result: dict[str, Any]
+    baseline: Model = field(repr=False)
+    final: Model = field(repr=False)
     kind: str = "traces"
 
     @property
-    def verdict(self):
+    def verdict(self) -> str:
         """The first effect selected, or ``"none"``."""
         return self.result["verdict"]
 
     @property
-    def selected(self):
+    def selected(self) -> list[str]:
+        """The selected effects, in order."""
         return list(self.result["selected"])
 
-    def to_json(self):
+    def to_dict(self) -> dict[str, Any]:
+        """Every finding in JSON types."""
         return self.result
 
-    def markdown(self):
+    def markdown(self) -> str:
         """The report text (:func:`.report.markdown`)."""
         return report.markdown(self.result)
 
-    def write_plots(self, folder):
+    def write_plots(self, folder: Path) -> None:
         """``localization.png``, ``ranking.png``, ``responses.png`` into ``folder``."""
         sel = self.result["selected"]
         report.localization_plot(self.result, folder / "localization.png")
@@ -152,7 +183,10 @@ class DiagnosisReport:
                              "with " + ", ".join(sel), folder / "responses.png", self.kind)
 
 
-def _case(experiments, steady, holdout, source, settings, series=None):
+def _case(experiments: Sequence[Experiment] | None, steady: Columns | None,
+          holdout: Iterable[Any] | None, source: str, settings: DiagnosisSettings,
+          series: tuple[Mapping[str, Any], Sequence[Series]] | None = None
+          ) -> tuple[Case, list[str]]:
     """The training / held-out split of the data, and the scope notes it implies."""
     if sum(x is not None for x in (experiments, steady, series)) != 1:
         raise PamError("give one of experiments, a steady table or pressure series")
@@ -169,14 +203,16 @@ def _case(experiments, steady, holdout, source, settings, series=None):
         hold = default_trace_holdout(names) if holdout is None else list(holdout)
         return TraceCase(experiments, hold, source, settings.decimate,
                          tolerances=settings.tolerances, fit_tol=settings.fit_tol), []
+    assert steady is not None  # exactly one of the three is given (checked above)
     n_rows = len(steady["t_open_s"])
-    hold = list(range(1, n_rows, 2)) if holdout is None else list(holdout)
+    rows = list(range(1, n_rows, 2)) if holdout is None else list(holdout)
     note = ("steady-state table: only settled final values, so only effects that change "
             "where the arm comes to rest can be told apart")
-    return SteadyCase(steady, hold, source), [note]
+    return SteadyCase(steady, rows, source), [note]
 
 
-def _scope(case, settings, notes):
+def _scope(case: Case, settings: DiagnosisSettings, notes: list[str]
+           ) -> tuple[list[str], list[str], dict[str, str], list[str]]:
     """Candidates the data can test, those they cannot, and the baseline's free set."""
     signals = case.signals()
     if not any(s.startswith("p") for s in signals):
@@ -196,22 +232,23 @@ def _scope(case, settings, notes):
 
 
 class _Clock:
-    """Elapsed time of a diagnosis, the time of each stage, and progress lines that say
+    """Elapsed time of a diagnosis, the time of each stage, and log records that say
     both (``[  12.3 s] stage: ...``)."""
 
-    def __init__(self, progress):
+    def __init__(self, log_level: int) -> None:
         self.t0 = self.t_last = time.perf_counter()
-        self.progress = progress
-        self.stages = {}
+        self.log_level = log_level
+        self.stages: dict[str, float] = {}
 
-    def elapsed(self):
+    def elapsed(self) -> float:
+        """Seconds since the diagnosis started."""
         return time.perf_counter() - self.t0
 
-    def echo(self, text):
-        if self.progress:
-            self.progress(f"  [{self.elapsed():6.1f} s] {text}")
+    def echo(self, text: str) -> None:
+        """Log ``text`` with the elapsed time."""
+        _log.log(self.log_level, f"  [{self.elapsed():6.1f} s] {text}")
 
-    def stage(self, name):
+    def stage(self, name: str) -> float:
         """Close the stage running since the last call under ``name``; its seconds."""
         now = time.perf_counter()
         self.stages[name] = self.stages.get(name, 0.0) + now - self.t_last
@@ -219,7 +256,10 @@ class _Clock:
         return self.stages[name]
 
 
-def _baseline(case, nominal, base_free, clock):
+def _baseline(case: Case, nominal: ParameterSet, base_free: list[str], clock: _Clock
+              ) -> tuple[Model, float]:
+    """The nominal model refitted on the training part and evaluated on the held-out part,
+    and the seconds it took."""
     clock.echo(f"baseline: fitting {', '.join(base_free)} on {len(case.split()['train'])} "
                "training unit(s) ...")
     res = case.fit_model(base_free, nominal, max_nfev=80)
@@ -234,7 +274,7 @@ def _baseline(case, nominal, base_free, clock):
     return baseline, t_fit + t_ev
 
 
-def _trends(evaluation, model_name):
+def _trends(evaluation: Evaluation, model_name: str) -> list[dict[str, Any]]:
     """The held-out error trends of a steady table over the opening time."""
     out = []
     for s in ("p1_final_kpa", "theta_final_deg"):
@@ -244,8 +284,10 @@ def _trends(evaluation, model_name):
     return out
 
 
-def _where(case, baseline):
+def _where(case: Case, baseline: Model) -> dict[str, Any]:
     """Localisation of the baseline's held-out error (shares, regions, oscillation)."""
+    trend: list[dict[str, Any]]
+    osc: dict[str, Any] | None
     if case.kind == "traces":
         loc, regions = localize.localize_traces(baseline.eval, baseline.params)
         osc, trend = localize.oscillation_summary(baseline.eval), []
@@ -260,12 +302,13 @@ def _where(case, baseline):
             "trend": trend}
 
 
-def _sparse(case, baseline, sel):
+def _sparse(case: Case, baseline: Model, sel: Mapping[str, Any]) -> dict[str, Any] | None:
     """Sparse regression of the residual rates before (and after) the selected effects."""
-    if case.kind != "traces":
+    if not isinstance(case, TraceCase):
         return None
     final = sel["final"]
-    sparse = {"baseline": sindy.sparse_regression(case.experiments, baseline.params)}
+    sparse: dict[str, Any] = {
+        "baseline": sindy.sparse_regression(case.experiments, baseline.params)}
     if sel["selected"] and not (final.hysteresis or final.thermal or final.line):
         after = sindy.sparse_regression(case.experiments, final.params)
         sparse["after_selected"] = after
@@ -279,7 +322,8 @@ def _sparse(case, baseline, sel):
     return sparse
 
 
-def _caveat(sparse, selected):
+def _caveat(sparse: Mapping[str, Any] | None, selected: Sequence[str]) -> str | None:
+    """The verdict's caveat when the sparse regression still explains structure."""
     if not (sparse and sparse.get("unexplained")):
         return None
     return ("the sparse regression still explains "
@@ -290,7 +334,7 @@ def _caveat(sparse, selected):
             "for an effect outside the library")
 
 
-def _strongest_term(sparse):
+def _strongest_term(sparse: Mapping[str, Any] | None) -> dict[str, Any] | None:
     """The sparse regression's largest term (by R^2 of its target) of the final model."""
     if not sparse:
         return None
@@ -305,12 +349,14 @@ def _strongest_term(sparse):
     return {"target": target, "r2": float(r2), "feature": big["feature"], "hint": big["hint"]}
 
 
-def _unexplained(case, baseline, sel, signals, sparse):
+def _unexplained(case: Case, baseline: Model, sel: Mapping[str, Any], signals: list[str],
+                 sparse: Mapping[str, Any] | None) -> dict[str, Any]:
     """How much of the final model's held-out error lies above the data's noise floor
     (:mod:`.noise_floor`), where, the residuals' whiteness, the strongest unexplained
     sparse-regression term."""
     final = sel["final"] if sel["selected"] else baseline
-    if case.kind == "traces":
+    floor: Mapping[str, float | None]
+    if isinstance(case, TraceCase):
         floor = noise_floor.trace_floor(case.experiments, signals)
         loc = localize.localize_traces(final.eval, final.params)[0]
         source = "high-frequency content of the traces (second differences)"
@@ -333,7 +379,8 @@ def _unexplained(case, baseline, sel, signals, sparse):
     return out
 
 
-def _unexplained_text(u):
+def _unexplained_text(u: Mapping[str, Any]) -> str | None:
+    """The sentence on unexplained structure (None when none remains)."""
     if not u["remains"]:
         return None
     w = u["signals"][u["worst"]]
@@ -348,11 +395,11 @@ def _unexplained_text(u):
     return text
 
 
-def _balance(case, baseline, sel):
+def _balance(case: Case, baseline: Model, sel: Mapping[str, Any]) -> dict[str, Any] | None:
     """The rest states' static balance (:func:`.subsystem.rest_state_balance`) of a steady
     table, for the baseline and for the model with the selected effects: where the gap
     lies, mechanics or air, row by row."""
-    if case.kind != "steady":
+    if not isinstance(case, SteadyCase):
         return None
     out = {"baseline": subsystem.rest_state_balance(case.table, baseline.params,
                                                     sigma=case.sigma)}
@@ -362,7 +409,9 @@ def _balance(case, baseline, sel):
     return out
 
 
-def _headline(case, where, sel, how_far, unexplained, balance):
+def _headline(case: Case, where: Mapping[str, Any], sel: Mapping[str, Any],
+              how_far: Mapping[str, Any] | None, unexplained: Mapping[str, Any],
+              balance: Mapping[str, Any] | None) -> str:
     """One sentence that says where the gap lies, with its number, first in the report."""
     selected = sel["selected"]
     after = f"With {', '.join(selected)}: " if selected else ""
@@ -391,7 +440,8 @@ def _headline(case, where, sel, how_far, unexplained, balance):
     return text + "."
 
 
-def _how_far(case, baseline, sel, trend):
+def _how_far(case: Case, baseline: Model, sel: Mapping[str, Any], trend: list[dict[str, Any]]
+             ) -> dict[str, Any] | None:
     """Held-out RMSE before and after the selected effects, and their fitted values."""
     if not sel["selected"]:
         return None
@@ -413,8 +463,11 @@ def _how_far(case, baseline, sel, trend):
                        for e in sel["selected"]}}
 
 
-def diagnose(model, experiments=None, settings=None, *, steady=None, series=None,
-             holdout=None, source="<experiments>", progress=print):
+def diagnose(model: ActuatorModel, experiments: Sequence[Experiment] | None = None,
+             settings: DiagnosisSettings | None = None, *, steady: Columns | None = None,
+             series: tuple[Mapping[str, Any], Sequence[Series]] | None = None,
+             holdout: Iterable[Any] | None = None, source: str = "<experiments>",
+             log_level: int = logging.INFO) -> DiagnosisReport:
     """Where ``model`` misses the data, which candidate effect explains it, how far.
 
     Parameters
@@ -436,7 +489,9 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
         of the second rest length (:func:`.cases.default_series_holdout`).
     source : str
         What the data are called in messages and in ``result["data"]["path"]``.
-    progress : callable or None
+    log_level : int
+        Level of the diagnosis' log records, each stage with its elapsed time
+        (:data:`logging.DEBUG` inside a larger job).
 
     Returns
     -------
@@ -448,14 +503,22 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
     is a function of its own above.
     """
     settings = (settings or DiagnosisSettings()).validate()
-    clock = _Clock(progress)
+    clock = _Clock(log_level)
     case, notes = _case(experiments, steady, holdout, source, settings, series)
     signals, cands, skipped, base_free = _scope(case, settings, notes)
     start = series_start(model.params) if case.kind == "series" else model.params
-    if progress:
-        progress(f"pam diagnose: {source} ({case.kind}); held out: {case.split()['holdout']}")
+    _log.log(log_level, f"pam diagnose: {source} ({case.kind}); held out: "
+             f"{case.split()['holdout']}")
     clock.stage("setup")
-    with single_thread(settings.blas_threads), keep_residual_graphs():
+    # One BLAS thread by default: the fits' linear algebra is on tall, thin Jacobians
+    # (thousands of residuals by a few dozen parameters), where a threaded OpenBLAS spends
+    # far longer synchronising its threads than computing, the more so when the candidate
+    # fits already occupy every core with worker processes (one SVD of a 9320 x 26
+    # Jacobian: 0.1-0.3 s with the default threads on 2 busy cores, 6 ms with one).
+    # threadpoolctl limits every BLAS loaded (numpy's and scipy's wheels bundle their own)
+    # and gives the previous counts back after the block; limits=None leaves them.
+    with threadpool_limits(limits=settings.blas_threads, user_api="blas"), \
+            keep_residual_graphs():
         baseline, t_base = _baseline(case, start, base_free, clock)
         where = _where(case, baseline)
         clock.stage("where")
@@ -463,7 +526,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
         jobs = min(settings.jobs or os.cpu_count() or 1, len(cands))
         clock.echo(f"which: {len(cands)} candidates on {jobs} process(es): " + ", ".join(cands))
         sel = forward_selection(case, baseline, cands, jobs, settings.max_effects,
-                                progress and clock.progress, clock.t0,
+                                log_level, clock.t0,
                                 settings.blas_threads)
         t_rank = clock.stage("ranking")
         if case.kind == "traces":
@@ -500,7 +563,7 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
         "criteria": dict(CRITERIA),
     }
     clock.stage("how_far")
-    stages = dict(clock.stages)
+    stages: dict[str, Any] = dict(clock.stages)
     stages["rounds"] = list(sel["round_times_s"])
     result["timing"] = {"baseline_s": t_base, "ranking_s": t_rank, "sparse_s": t_sparse,
                         "total_s": clock.elapsed(), "jobs": jobs,
@@ -508,4 +571,4 @@ def diagnose(model, experiments=None, settings=None, *, steady=None, series=None
                         "stages_s": stages}
     sel_words = (f" (then {', '.join(sel['selected'][1:])})" if len(sel["selected"]) > 1 else "")
     clock.echo(f"verdict: {result['verdict']}" + sel_words + f" ({clock.elapsed():.1f} s in all)")
-    return DiagnosisReport(report.jsonable(result), baseline, sel["final"], case.kind)
+    return DiagnosisReport(jsonable(result), baseline, sel["final"], case.kind)

@@ -10,10 +10,15 @@ tried.
 A steady-state table (settled final values after exhaust pulses) cannot show effects that
 act only while the arm moves or a valve fills; those are left out of its scope, by name.
 """
-from dataclasses import dataclass
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 from pam_casadi.effects import EFFECTS
 from pam_casadi.errors import PamError
+from pam_casadi.params import ParameterSet
 
 
 @dataclass(frozen=True)
@@ -52,22 +57,18 @@ class Candidate:
     """
 
     effect: str
-    free: tuple
-    start: dict
-    kinds: tuple = ("traces",)
-    needs: tuple = ()
+    free: tuple[str, ...]
+    start: dict[str, float]
+    kinds: tuple[str, ...] = ("traces",)
+    needs: tuple[str, ...] = ()
     hysteresis: bool = False
-    scale: dict = None
+    scale: dict[str, float] | None = None
     thermal: bool = False
-    switch: dict = None
+    switch: dict[str, float] | None = None
     line: bool = False
-    other_starts: dict = None
+    other_starts: dict[str, tuple[dict[str, float], ...]] = field(default_factory=dict)
 
-    def __post_init__(self):
-        if self.other_starts is None:
-            object.__setattr__(self, "other_starts", {})
-
-    def effect_values(self, params):
+    def effect_values(self, params: ParameterSet) -> list[Any]:
         """The fitted effect in the units ``pam synth --effect`` takes (see EFFECTS)."""
         v = params
         if self.effect == "sensor_offset":
@@ -151,16 +152,16 @@ CANDIDATES = {c.effect: c for c in [
 ]}
 
 
-def scales_of(effects):
+def scales_of(effects: Iterable[str]) -> dict[str, float]:
     """The fit scales of the parameters of ``effects``."""
-    out = {}
+    out: dict[str, float] = {}
     for e in effects:
         out.update(CANDIDATES[e].scale or {})
     return out
 assert set(CANDIDATES) == set(EFFECTS)
 
 
-def parse_candidates(spec):
+def parse_candidates(spec: str | None) -> list[str]:
     """``--effects`` (comma list, or None for all) -> list of names; unknown names fail."""
     if spec is None or spec.strip() in ("", "all"):
         return list(CANDIDATES)
@@ -214,9 +215,11 @@ SERIES_BLIND = {
 }
 
 
-def applicable(names, kind, signals):
+def applicable(names: Iterable[str], kind: str, signals: Sequence[str]
+               ) -> tuple[list[str], dict[str, str]]:
     """Split ``names`` into those the data can show and ``{name: reason}`` for the rest."""
-    ok, skipped = [], {}
+    ok: list[str] = []
+    skipped: dict[str, str] = {}
     blind = SERIES_BLIND if kind == "series" else STEADY_BLIND
     for n in names:
         c = CANDIDATES[n]

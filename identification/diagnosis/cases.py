@@ -13,18 +13,28 @@ On held-out experiments only the initial state (3 numbers each, the first sample
 neighbourhood) is estimated, with every model parameter fixed: the first sample is one
 noisy reading, and an error in where an experiment starts is not an error of the model.
 """
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar, TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.errors import DataError, PamError, SolverError
+from pam_casadi.experiment import Experiment
+from pam_casadi.params import ParameterSet
 from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
 
-from ..datasets import (STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData,
-                        rmse_or_none as rmse)
-from ..fit import FitSettings, fit
-from ..heat_exchange import rig_base
-from ..series_data import LOST_RANGE_S, SERIES_SIGMA_KPA, SIGNAL as SERIES_SIGNAL, SeriesData
+from .._typing import Columns, FloatArray
+from ..datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
+from ..datasets import rmse_or_none as rmse
+from ..fit import FitResult, FitSettings, fit
+from ..heat_exchange import Series, rig_base
+from ..series_data import LOST_RANGE_S, SERIES_SIGMA_KPA, SeriesData
+from ..series_data import SIGNAL as SERIES_SIGNAL
 
 #: The baseline's free parameters: the paper's model with its uncertain quantities (the
 #: damper R, the initial contraction, the effective valve conductance, the spring K_S);
@@ -71,14 +81,15 @@ class Evaluation:
         array), ``pred`` and ``meas`` (signal -> arrays), plus what localisation needs.
     """
 
-    rmse: dict
+    rmse: dict[str, float | None]
     sse: float
     n: int
-    cells: list
-    x0_offsets: dict = None  # held-out experiment -> its fitted initial-state offsets
+    cells: list[dict[str, Any]]
+    #: held-out experiment -> its fitted initial-state offsets
+    x0_offsets: dict[str, list[float]] | None = None
 
     @property
-    def rms(self):
+    def rms(self) -> float:
         """Pooled RMS of the weighted residuals (1 = at the noise level of sigma)."""
         return float(np.sqrt(self.sse / max(self.n, 1)))
 
@@ -88,10 +99,13 @@ class TraceCase:
     and held-out ones; the fits use every ``decimate``-th sample, the sparse regression
     all of them (:attr:`experiments`)."""
 
-    kind = "traces"
+    kind: ClassVar[str] = "traces"
 
-    def __init__(self, experiments, holdout, path="<traces>", decimate=10, sigma=None,
-                 tolerances=TOLERANCES, fit_tol=FIT_TOL):
+    def __init__(self, experiments: Iterable[Experiment], holdout: Sequence[str],
+                 path: str = "<traces>", decimate: int = 10,
+                 sigma: Mapping[str, float] | None = None,
+                 tolerances: tuple[float, float] = TOLERANCES, fit_tol: float = FIT_TOL
+                 ) -> None:
         self.path = path
         self.experiments = list(experiments)
         self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
@@ -113,20 +127,23 @@ class TraceCase:
         self.hold = self.all.subset(self.holdout)
         self.n_train = self.train.n_measured()
 
-    def signals(self):
+    def signals(self) -> list[str]:
         return self.all.signals()
 
-    def split(self):
+    def split(self) -> dict[str, Any]:
         return {"unit": "experiment", "train": self.train_names, "holdout": self.holdout}
 
-    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
-                  scales=None, thermal=False, line=False):
+    def fit_model(self, free: Sequence[str], start: ParameterSet, hysteresis: bool = False,
+                  nuisance_start: ArrayLike | None = None, max_nfev: int = 40,
+                  scales: Mapping[str, float] | None = None, thermal: bool = False,
+                  line: bool = False) -> FitResult:
         return fit([self.train.variant(hysteresis, thermal, line)], start, list(free),
-                   self.fit_settings.replace(max_nfev=max_nfev), progress=None,
+                   self.fit_settings.replace(max_nfev=max_nfev), log_level=logging.DEBUG,
                    nuisance_start=nuisance_start, scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
-                 fit_result=None):
+    def evaluate(self, params: ParameterSet, hysteresis: bool = False,
+                 start: Evaluation | None = None, thermal: bool = False, line: bool = False,
+                 fit_result: FitResult | None = None) -> Evaluation:
         """Held-out residuals of ``params``, each held-out initial state fitted first
         (from ``start``, an :class:`Evaluation` whose offsets are near, e.g. the model's
         that this one extends; default the first samples)."""
@@ -135,8 +152,8 @@ class TraceCase:
         nuis = (np.concatenate([x0[n] for n in hold.names()])
                 if x0 and all(n in x0 for n in hold.names()) else None)
         try:
-            st = fit([hold], params, [], self.fit_settings.replace(max_nfev=8), progress=None,
-                     nuisance_start=nuis)
+            st = fit([hold], params, [], self.fit_settings.replace(max_nfev=8),
+                     log_level=logging.DEBUG, nuisance_start=nuis)
             dx0 = st.extra["x0_offsets"]
         except (SolverError, RuntimeError):  # the first samples then give the start
             dx0 = None
@@ -145,11 +162,17 @@ class TraceCase:
         ev.x0_offsets = dx0
         return ev
 
-    def _evaluation(self, data, pred):
-        cells, sse, n = [], 0.0, 0
-        pairs = {c: ([], []) for c in TRACE_SIGNALS}
+    def _evaluation(self, data: TraceData, pred: Mapping[str, Mapping[str, FloatArray]]
+                    ) -> Evaluation:
+        """The held-out residuals of ``pred``, per experiment and pooled."""
+        cells: list[dict[str, Any]] = []
+        sse, n = 0.0, 0
+        pairs: dict[str, tuple[list[FloatArray], list[FloatArray]]] = {
+            c: ([], []) for c in TRACE_SIGNALS}
         for e in data.experiments:
-            resid, meas, prd = {}, {}, {}
+            resid: dict[str, FloatArray] = {}
+            meas: dict[str, FloatArray] = {}
+            prd: dict[str, FloatArray] = {}
             for c in e.measured_signals():
                 m, y = e.signal(c)[1:], pred[e.name][c][1:]
                 r = y - m
@@ -172,10 +195,11 @@ class TraceCase:
 class SteadyCase:
     """Rows of a steady-state table split into training and held-out rows."""
 
-    kind = "steady"
+    kind: ClassVar[str] = "steady"
 
-    def __init__(self, table, holdout_rows, path="<table>", sigma=None,
-                 fit_tol=REFERENCE_FIT_TOL):
+    def __init__(self, table: Columns, holdout_rows: Iterable[int], path: str = "<table>",
+                 sigma: Mapping[str, float] | None = None,
+                 fit_tol: float = REFERENCE_FIT_TOL) -> None:
         # the steady fits are cheap (one rootfinder per row): they keep the tight stop
         self.path = path
         self.table = table
@@ -191,23 +215,29 @@ class SteadyCase:
         self.n_train = int(sum(np.isfinite(table[c][self.train_rows]).sum()
                                for c in STEADY_OUTPUTS))
 
-    def signals(self):
+    def signals(self) -> list[str]:
         return [c for c in STEADY_OUTPUTS if np.isfinite(self.table[c]).any()]
 
-    def split(self):
+    def split(self) -> dict[str, Any]:
         return {"unit": "row", "train": [int(r) + 1 for r in self.train_rows],
                 "holdout": [int(r) + 1 for r in self.hold_rows]}
 
-    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
-                  scales=None, thermal=False, line=False):
+    def fit_model(self, free: Sequence[str], start: ParameterSet, hysteresis: bool = False,
+                  nuisance_start: ArrayLike | None = None, max_nfev: int = 40,
+                  scales: Mapping[str, float] | None = None, thermal: bool = False,
+                  line: bool = False) -> FitResult:
         return fit([self.data], start, list(free),
-                   self.fit_settings.replace(max_nfev=max_nfev), progress=None, scales=scales)
+                   self.fit_settings.replace(max_nfev=max_nfev), log_level=logging.DEBUG,
+                   scales=scales)
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
-                 fit_result=None):
+    def evaluate(self, params: ParameterSet, hysteresis: bool = False,
+                 start: Evaluation | None = None, thermal: bool = False, line: bool = False,
+                 fit_result: FitResult | None = None) -> Evaluation:
         pred = predict_steady_table(self.table, params)
         rows = self.hold_rows
-        cells, sse, n, rmse_ = [], 0.0, 0, {}
+        cells: list[dict[str, Any]] = []
+        sse, n = 0.0, 0
+        rmse_: dict[str, float | None] = {}
         for c in STEADY_OUTPUTS:
             r = pred[c][rows] - self.table[c][rows]
             ok = np.isfinite(r)
@@ -232,12 +262,14 @@ class SeriesCase:
     estimated, as a held-out experiment's initial state is.
     """
 
-    kind = "series"
+    kind: ClassVar[str] = "series"
     #: parameters a candidate's start leaves at the case's value: the rig's own reading at
     #: atmosphere is where a sensor offset starts
-    keep_start = ("p1_sensor_offset_pa", "p2_sensor_offset_pa")
+    keep_start: ClassVar[tuple[str, ...]] = ("p1_sensor_offset_pa", "p2_sensor_offset_pa")
 
-    def __init__(self, data, series, holdout, path="<series>", fit_tol=FIT_TOL):
+    def __init__(self, data: Mapping[str, Any], series: Iterable[Series],
+                 holdout: Sequence[str], path: str = "<series>", fit_tol: float = FIT_TOL
+                 ) -> None:
         self.path = path
         self.data = data
         self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
@@ -257,14 +289,14 @@ class SeriesCase:
         self.segments = self.all.segments()
         self.series = {s.label: s for s in self.all.series}
 
-    def signals(self):
+    def signals(self) -> list[str]:
         return [SERIES_SIGNAL]
 
-    def split(self):
+    def split(self) -> dict[str, Any]:
         return {"unit": "series", "train": self.train_names, "holdout": self.holdout}
 
     @staticmethod
-    def _nuisance_start(ds, given):
+    def _nuisance_start(ds: SeriesData, given: ArrayLike | None) -> FloatArray | None:
         """The nuisance start for ``ds`` from a fit of another variant (``given``: the
         lost opening first, then any initial temperatures)."""
         n = len(ds.nuisance_names())
@@ -283,27 +315,30 @@ class SeriesCase:
     #: determined (the valve's conductance against the dead volume when it is the only
     #: other contraction of its muscle, against the lost opening when the only other
     #: pulse width): the linear step along it is unbounded, the refit it stands for is not
-    LOO_RCOND = 1e-3
+    LOO_RCOND: ClassVar[float] = 1e-3
 
-    def fit_model(self, free, start, hysteresis=False, nuisance_start=None, max_nfev=40,
-                  scales=None, thermal=False, line=False):
+    def fit_model(self, free: Sequence[str], start: ParameterSet, hysteresis: bool = False,
+                  nuisance_start: ArrayLike | None = None, max_nfev: int = 40,
+                  scales: Mapping[str, float] | None = None, thermal: bool = False,
+                  line: bool = False) -> FitResult:
         ds = self.train.variant(thermal=thermal)
         res = fit([ds], start, list(free), self.fit_settings.replace(max_nfev=max_nfev),
-                  progress=None, nuisance_start=self._nuisance_start(ds, nuisance_start),
-                  scales=scales)
+                  log_level=logging.DEBUG,
+                  nuisance_start=self._nuisance_start(ds, nuisance_start), scales=scales)
         res.extra["loo_rcond"] = self.LOO_RCOND
         return res
 
     @staticmethod
-    def lost_opening_of(fit_result):
+    def lost_opening_of(fit_result: FitResult | None) -> float:
         """The lost opening [s] a series fit found."""
         if fit_result is None:
             return 0.0
         v = fit_result.uncertainty["nuisance"].get("lost_opening", {}).get("value", 0.0)
         return float(LOST_RANGE_S * np.tanh(v))
 
-    def evaluate(self, params, hysteresis=False, start=None, thermal=False, line=False,
-                 fit_result=None):
+    def evaluate(self, params: ParameterSet, hysteresis: bool = False,
+                 start: Evaluation | None = None, thermal: bool = False, line: bool = False,
+                 fit_result: FitResult | None = None) -> Evaluation:
         """Held-out residuals of ``params`` with the lost opening of ``fit_result``, each
         held-out series' initial air temperature fitted first (thermal variant)."""
         hold = self.hold.variant(thermal=thermal).with_lost_opening(
@@ -312,13 +347,15 @@ class SeriesCase:
         if hold.nuisance_names():
             try:
                 st = fit([hold], params, [], self.fit_settings.replace(max_nfev=8),
-                         progress=None)
+                         log_level=logging.DEBUG)
                 zn = [st.uncertainty["nuisance"][n]["value"] for n in hold.nuisance_names()]
             except (SolverError, RuntimeError):
                 zn = None
         pred = hold.predictions(params, zn)
-        cells, sse, n = [], 0.0, 0
-        ys, ms = [], []
+        cells: list[dict[str, Any]] = []
+        sse, n = 0.0, 0
+        ys: list[FloatArray] = []
+        ms: list[FloatArray] = []
         for s in hold.series:
             m = self.data["pressure_kpa"][s.fit_rows]
             y = pred[s.label]
@@ -344,14 +381,18 @@ SERIES_START = {"C_m3_per_s_pa": 6e-9, "p_supply_pa": 7.4e5, "subsonic_index_m":
                 "dead_volume_m3": 2.5e-5}
 
 
-def series_start(nominal):
+#: any of the three kinds of data a diagnosis works on
+Case: TypeAlias = TraceCase | SteadyCase | SeriesCase
+
+
+def series_start(nominal: ParameterSet) -> ParameterSet:
     """The start of a series diagnosis from a parameter set: the rig's pressure reading
     at atmosphere as the sensor offset (:data:`identification.pulses.
     RIG_SENSOR_OFFSET_KPA`), every effect off, :data:`SERIES_START`."""
     return rig_base(nominal).replace(**SERIES_START)
 
 
-def default_series_holdout(series):
+def default_series_holdout(series: Sequence[Series]) -> list[str]:
     """The held-out series: those of the second rest length (sorted) when the data hold
     several lengths; else the one series of the largest contraction and the last test
     (the training part keeps every other contraction and protocol: with one contraction
@@ -366,7 +407,7 @@ def default_series_holdout(series):
     return [last.label]
 
 
-def default_trace_holdout(names):
+def default_trace_holdout(names: Sequence[str]) -> list[str]:
     """Every third experiment, starting with the second (a documented, fixed split)."""
     return list(names[1::3])
 

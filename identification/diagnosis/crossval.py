@@ -19,7 +19,18 @@ Residual whiteness (:func:`whiteness`): the lag-1 autocorrelation of each signal
 residuals within each unit, pooled; near 0 for white residuals, near 1 where a model
 error, not noise, dominates.
 """
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterable, Mapping, Sequence
+from typing import Any, TypeVar
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+from .._typing import FloatArray
+
+#: a unit of evidence: an experiment's name, a table's row, a series' label
+U = TypeVar("U", bound=Hashable)
 
 #: singular values of the rest's Jacobian below this share of its largest are cut in the
 #: leave-one-out step (a fit may ask for the identifiability check's 1e-3 instead, see
@@ -30,7 +41,9 @@ N_BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 12
 
 
-def leave_one_out(jac, resid, units, own_columns=None, rcond=None):
+def leave_one_out(jac: ArrayLike, resid: ArrayLike, units: Sequence[U],
+                  own_columns: Mapping[U, Sequence[int]] | None = None,
+                  rcond: float | None = None) -> dict[U, FloatArray]:
     """Approximate leave-one-unit-out residuals of a least-squares fit.
 
     Parameters
@@ -56,13 +69,13 @@ def leave_one_out(jac, resid, units, own_columns=None, rcond=None):
         order; NaN where the residual or its Jacobian row is not finite).
     """
     jac, resid = np.asarray(jac, float), np.asarray(resid, float)
-    units = np.asarray(units, dtype=object)
+    unit_of = np.asarray(units, dtype=object)
     own = own_columns or {}
     ok = np.isfinite(resid) & np.all(np.isfinite(jac), axis=1)
-    out = {}
-    for u in dict.fromkeys(units.tolist()):
-        rows = (units == u) & ok
-        rest = ~(units == u) & ok
+    out: dict[U, FloatArray] = {}
+    for u in dict.fromkeys(unit_of.tolist()):
+        rows = (unit_of == u) & ok
+        rest = ~(unit_of == u) & ok
         cols_own = np.asarray(own.get(u, []), int)
         keep = np.setdiff1d(np.arange(jac.shape[1]), cols_own)
         j_rest, r_rest = jac[np.ix_(rest, keep)], resid[rest]
@@ -71,27 +84,30 @@ def leave_one_out(jac, resid, units, own_columns=None, rcond=None):
         if cols_own.size:
             j_own = jac[np.ix_(rows, cols_own)]
             r_i = r_i - j_own @ np.linalg.lstsq(j_own, r_i, rcond=1e-12)[0]
-        full = np.full(int(np.sum(units == u)), np.nan)
-        full[ok[units == u]] = r_i
+        full = np.full(int(np.sum(unit_of == u)), np.nan)
+        full[ok[unit_of == u]] = r_i
         out[u] = full
     return out
 
 
-def unit_errors(residuals):
+def unit_errors(residuals: Mapping[U, ArrayLike]) -> dict[U, tuple[float, int]]:
     """Per unit: ``(sum of squares, count)`` of a dict unit -> residual array."""
     return {u: (float(np.nansum(np.asarray(r) ** 2)), int(np.isfinite(r).sum()))
             for u, r in residuals.items()}
 
 
-def pooled_rms(errors, units=None):
+def pooled_rms(errors: Mapping[U, tuple[float, int]], units: Iterable[U] | None = None
+               ) -> float:
     """RMS over the units' residuals from :func:`unit_errors`."""
-    units = list(errors) if units is None else units
-    sse = sum(errors[u][0] for u in units)
-    n = sum(errors[u][1] for u in units)
+    chosen = list(errors) if units is None else list(units)
+    sse = sum(errors[u][0] for u in chosen)
+    n = sum(errors[u][1] for u in chosen)
     return float(np.sqrt(sse / max(n, 1)))
 
 
-def paired_improvement(before, after, seed=BOOTSTRAP_SEED, n_boot=N_BOOTSTRAP):
+def paired_improvement(before: Mapping[U, tuple[float, int]],
+                       after: Mapping[U, tuple[float, int]], seed: int = BOOTSTRAP_SEED,
+                       n_boot: int = N_BOOTSTRAP) -> dict[str, Any]:
     """How much a model lowers the cross-validated error, unit by unit.
 
     Parameters
@@ -121,11 +137,12 @@ def paired_improvement(before, after, seed=BOOTSTRAP_SEED, n_boot=N_BOOTSTRAP):
             "log_ratio_sd": float(np.std(np.log(ratios))),
             "std_error": float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else np.inf,
             "ratio": float(np.sqrt(sb.sum() / max(sa.sum(), 1e-300))),
-            "ci95_ratio": [float(np.percentile(ratios, 2.5)), float(np.percentile(ratios, 97.5))],
+            "ci95_ratio": [float(np.percentile(ratios, 2.5)),
+                           float(np.percentile(ratios, 97.5))],
             "wins": int(np.sum(d > 0))}
 
 
-def whiteness(cells):
+def whiteness(cells: Iterable[Mapping[str, Any]]) -> dict[str, float | None]:
     """Pooled lag-1 autocorrelation of each signal's residuals within each unit.
 
     Parameters
@@ -138,7 +155,8 @@ def whiteness(cells):
     dict
         Signal -> lag-1 autocorrelation (None with fewer than 3 samples per unit).
     """
-    num, den = {}, {}
+    num: dict[str, float] = {}
+    den: dict[str, float] = {}
     for cell in cells:
         for s, r in cell["resid"].items():
             r = np.asarray(r, float)

@@ -11,18 +11,30 @@ signals in different units add up. Phases of a trace sample (from the commands):
 Operating regions: bands of the gauge pressure and of the contraction of the muscle the
 signal belongs to (muscle 2 for the angle: the paper's tests exhaust it).
 """
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
 import numpy as np
+from numpy.typing import NDArray
 
 from pam_casadi.actuator import contractions
+from pam_casadi.params import ParameterSet
 
-from .cases import UNITS
+from .._typing import FloatArray
+from .cases import UNITS, Evaluation
+
+#: shares of the held-out error: ``signal``, ``phase`` (or ``region``), ``share``
+Shares = list[dict[str, Any]]
 
 PRESSURE_BANDS_KPA = [(-np.inf, 200.0), (200.0, 400.0), (400.0, np.inf)]
 CONTRACTION_BANDS = [(-np.inf, 0.09), (0.09, 0.125), (0.125, np.inf)]
 PHASES = ["valve open", "transient", "settled"]
 
 
-def _band_name(lo, hi, unit, scale=1.0):
+def _band_name(lo: float, hi: float, unit: str, scale: float = 1.0) -> str:
+    """A band's name, e.g. ``200-400 kPa`` or ``< 200 kPa``."""
     if not np.isfinite(lo):
         return f"< {hi * scale:g} {unit}"
     if not np.isfinite(hi):
@@ -30,12 +42,13 @@ def _band_name(lo, hi, unit, scale=1.0):
     return f"{lo * scale:g}-{hi * scale:g} {unit}"
 
 
-def _noise(x):
+def _noise(x: FloatArray) -> float:
+    """Robust white-noise standard deviation from second differences."""
     d = np.diff(x[np.isfinite(x)])
     return float(np.median(np.abs(np.diff(d))) / 0.6745 / np.sqrt(6)) if d.size > 3 else 0.0
 
 
-def phase_of_samples(cell):
+def phase_of_samples(cell: Mapping[str, Any]) -> NDArray[np.object_]:
     """Phase label of each sample of one trace experiment (see module docstring)."""
     t = cell["t_s"]
     open_ = (cell["valve1"] != 0) | (cell["valve2"] != 0)
@@ -53,7 +66,8 @@ def phase_of_samples(cell):
     return ph
 
 
-def _region_of(cell, signal, params):
+def _region_of(cell: Mapping[str, Any], signal: str, params: ParameterSet
+               ) -> tuple[FloatArray, FloatArray]:
     """Pressure [kPa] and contraction [-] of the muscle a trace signal belongs to."""
     muscle = 1 if signal in ("p1_kpa", "force1_n") else 2
     p = cell["meas"].get(f"p{muscle}_kpa")
@@ -65,9 +79,11 @@ def _region_of(cell, signal, params):
     return p, contractions(np.radians(th), params)[muscle - 1]
 
 
-def localize_traces(evaluation, params):
+def localize_traces(evaluation: Evaluation, params: ParameterSet) -> tuple[Shares, Shares]:
     """Shares of the held-out weighted squared error (see module docstring)."""
-    by_phase, by_region, total = {}, {}, 0.0
+    by_phase: dict[tuple[str, str], float] = {}
+    by_region: dict[tuple[str, str], float] = {}
+    total = 0.0
     for cell in evaluation.cells:
         ph = phase_of_samples(cell)
         for s, r in cell["resid"].items():
@@ -91,11 +107,12 @@ def localize_traces(evaluation, params):
     return loc, reg
 
 
-def localize_steady(evaluation):
+def localize_steady(evaluation: Evaluation) -> tuple[Shares, Shares]:
     """Shares for a steady-state table: by final-value column, and by opening-time band."""
     total = sum(float(np.nansum(r ** 2)) for c in evaluation.cells for r in c["resid"].values())
     total = max(total, 1e-300)
-    loc, reg = {}, {}
+    loc: dict[str, float] = {}
+    reg: dict[tuple[str, str], float] = {}
     t_all = np.array([c["t_open_s"] for c in evaluation.cells])
     edges = np.quantile(t_all, [1 / 3, 2 / 3]) if t_all.size >= 3 else [np.inf, np.inf]
     for c in evaluation.cells:
@@ -113,7 +130,8 @@ def localize_steady(evaluation):
     return out, regions
 
 
-def error_trend_with_opening_time(evaluation, signal):
+def error_trend_with_opening_time(evaluation: Evaluation, signal: str
+                                  ) -> dict[str, Any] | None:
     """Slope and correlation of the held-out residual of ``signal`` against opening time."""
     t = np.array([c["t_open_s"] for c in evaluation.cells])
     r = np.array([c["pred"][signal][0] - c["meas"][signal][0] for c in evaluation.cells])
@@ -126,7 +144,8 @@ def error_trend_with_opening_time(evaluation, signal):
             "correlation": corr, "unit": UNITS[signal]}
 
 
-def oscillation(t, theta, t_from, guess_hz=None):
+def oscillation(t: FloatArray, theta: FloatArray, t_from: float,
+                guess_hz: float | None = None) -> dict[str, float] | None:
     """Frequency [Hz] and damping ratio of the angle's decaying oscillation after
     ``t_from``: least squares of ``c + A exp(-sigma t) cos(omega_d t + phi)``, started from
     the zero crossings of the (moving-average smoothed) deviation from the final value.
@@ -153,7 +172,7 @@ def oscillation(t, theta, t_from, guess_hz=None):
     wd0 = 2 * np.pi * guess_hz
     a0 = dev[0]
 
-    def res(q):
+    def res(q: FloatArray) -> FloatArray:
         c, a, sig, wd, ph = q
         return c + a * np.exp(-sig * t) * np.cos(wd * t + ph) - dev
 
@@ -175,7 +194,7 @@ def oscillation(t, theta, t_from, guess_hz=None):
             "amplitude": float(amp)}
 
 
-def oscillation_summary(evaluation):
+def oscillation_summary(evaluation: Evaluation) -> dict[str, Any]:
     """Measured versus model oscillation of each held-out experiment (where visible)."""
     rows = []
     for c in evaluation.cells:
@@ -196,15 +215,17 @@ def oscillation_summary(evaluation):
     return {"experiments": rows, "frequency_ratio": fr, "damping_ratio_ratio": dr}
 
 
-def describe(localization, regions, osc=None, trend=None):
+def describe(localization: Sequence[Mapping[str, Any]], regions: Sequence[Mapping[str, Any]],
+             osc: Mapping[str, Any] | None = None, trend: Mapping[str, Any] | None = None
+             ) -> str:
     """The localisation in words."""
     if not localization:
         return "no held-out residual to localise"
     top = localization[0]
-    by_signal = {}
+    by_signal: dict[str, float] = {}
     for d in localization:
         by_signal[d["signal"]] = by_signal.get(d["signal"], 0.0) + d["share"]
-    s_top = max(by_signal, key=by_signal.get)
+    s_top = max(by_signal, key=lambda s: by_signal[s])
     words = [f"Most of the held-out error is in {s_top} ({100 * by_signal[s_top]:.0f} % of "
              f"the weighted squared error); the largest single cell is {top['signal']} "
              f"while {top['phase']} ({100 * top['share']:.0f} %)."]
@@ -223,13 +244,15 @@ def describe(localization, regions, osc=None, trend=None):
     return " ".join(words)
 
 
-def localize_series(evaluation):
+def localize_series(evaluation: Evaluation) -> tuple[Shares, Shares]:
     """Shares for isometric pressure series: by cell of each series' readings (each
     plateau's level, which the pulse that starts it sets, and the shape within it, the
     relaxation after the pulse: :func:`identification.series_data.cell_components`), and
     by operating region (pressure band, rest length, contraction)."""
     from .rank import cells_of
-    by_cell, by_region, total = {}, {}, 0.0
+    by_cell: dict[str, float] = {}
+    by_region: dict[tuple[str, str], float] = {}
+    total = 0.0
     several = {k: len({c[k] for c in evaluation.cells}) > 1
                for k in ("rest_length_m", "contraction")}
     for cell in evaluation.cells:

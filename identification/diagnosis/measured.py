@@ -27,8 +27,17 @@ repeats' drift, or without a ``test`` column the force channel's 1.74 N count,
 verdict's held-out RMSE is at least :data:`RATIO` times it,
 "unexplained structure remains".
 """
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
 import numpy as np
 
+from pam_casadi.params import ParameterSet
+
+from .._typing import Columns, FloatArray
+from ..force_map import LawFit
 from .noise_floor import PRESSURE_COUNT_KPA, RATIO
 from .rank import PRACTICAL_GAIN
 
@@ -40,10 +49,11 @@ KINDS = ("force_map", "pulses")
 STRUCTURES = ("polynomial", "braid", "braid+bladder", "braid+branch")
 
 
-def _verdict(baseline, candidates):
+def _verdict(baseline: Mapping[str, Any], candidates: Mapping[str, Mapping[str, Any]]
+             ) -> tuple[list[dict[str, Any]], str]:
     """Apply the rule to ``candidates`` (name -> {"pooled", "folds": [rmse per length],
     "on_bound": [...]}) against ``baseline`` (same keys)."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for name, c in candidates.items():
         gain = baseline["pooled"] / c["pooled"] if c["pooled"] else np.inf
         better = sum(cf < bf for cf, bf in zip(c["folds"], baseline["folds"]))
@@ -62,7 +72,8 @@ def _verdict(baseline, candidates):
     return rows, (accepted[0]["candidate"] if accepted else "none")
 
 
-def _remains(rmse_value, floor, unit):
+def _remains(rmse_value: float, floor: float, unit: str) -> dict[str, Any]:
+    """How far ``rmse_value`` lies above the noise floor ``floor`` (both in ``unit``)."""
     ratio = rmse_value / floor if floor else np.inf
     return {"floor": float(floor), "unit": unit, "ratio": float(ratio),
             "ratio_threshold": RATIO, "remains": bool(ratio >= RATIO),
@@ -70,7 +81,7 @@ def _remains(rmse_value, floor, unit):
             if rmse_value else 0.0}
 
 
-def repeat_scatter_n(data):
+def repeat_scatter_n(data: Columns) -> float | None:
     """The force map's repeatability [N]: within each configuration (rest length,
     contraction) and branch, each test's force against the mean force of the other tests
     interpolated at its pressure (inside their range); the RMS of these deviations times
@@ -79,14 +90,15 @@ def repeat_scatter_n(data):
     if "test" not in data:
         return None
     phase = data["phase"] if "phase" in data else np.full(len(data["force_n"]), "")
-    dev, weights = [], []
+    dev: list[float] = []
+    weights: list[float] = []
     for key in set(zip(data["rest_length_m"], data["contraction"], phase)):
         sel = np.flatnonzero((data["rest_length_m"] == key[0]) & (data["contraction"] == key[1])
                              & (phase == key[2]))
         tests = np.unique(data["test"][sel])
         if len(tests) < 2:
             continue
-        curves = {}
+        curves: dict[Any, tuple[FloatArray, FloatArray]] = {}
         for t in tests:
             r = sel[data["test"][sel] == t]
             order = np.argsort(data["pressure_kpa"][r])
@@ -94,7 +106,7 @@ def repeat_scatter_n(data):
         n = len(tests)
         for t in tests:
             p, f = curves[t]
-            others = []
+            others: list[FloatArray] = []
             for u in tests:
                 if u != t:
                     pu, fu = curves[u]
@@ -109,32 +121,40 @@ def repeat_scatter_n(data):
     return float(np.sqrt(np.sum(np.asarray(dev) ** 2 * np.asarray(weights)) / len(dev)))
 
 
-def diagnose_force_map(data, nominal):
-    from identification.force_map import (BRAID_STRUCTURES, branch_rmse, holdout_groups,
-                                          predict, refit_force_map)
+def diagnose_force_map(data: Columns, nominal: ParameterSet) -> dict[str, Any]:
+    """The force map's structures ranked on held-out rest lengths (see module docstring)."""
+    from identification.force_map import (
+        BRAID_STRUCTURES,
+        branch_rmse,
+        holdout_groups,
+        predict,
+        refit_force_map,
+    )
     res = refit_force_map(data, None, "length", "braid", STRUCTURES)
     groups = dict(holdout_groups(data, "length"))
     weights = [f["n_points"] for f in res.folds]
 
-    def pooled(per_fold):
+    def pooled(per_fold: Sequence[Any]) -> float:
         return float(np.sqrt(sum(r ** 2 * w for r, w in zip(per_fold, weights)) / sum(weights)))
     # the baseline is the file's law as it is (nothing fitted): the same on every fold
     base = [branch_rmse(data, groups[f["held_out"]], predict(nominal, data,
                                                              groups[f["held_out"]]))["all"]
             for f in res.folds]
-    baseline = {"name": "the parameter file's force law, unchanged", "folds": base,
-                "pooled": pooled(base), "on_bound": []}
-    cands = {}
+    baseline: dict[str, Any] = {"name": "the parameter file's force law, unchanged",
+                                "folds": base, "pooled": pooled(base), "on_bound": []}
+    cands: dict[str, dict[str, Any]] = {}
     for name in STRUCTURES:
         folds = [f[name]["all"] for f in res.folds]
         cands[name] = {"pooled": pooled(folds), "folds": folds,
                        "on_bound": sorted({b for f in res.folds for b in f[name + "_on_bound"]})}
     rows, verdict = _verdict(baseline, cands)
-    floor = repeat_scatter_n(data)
+    scatter = repeat_scatter_n(data)
     source = "scatter of repeated tests of one configuration and branch at equal pressure"
-    if floor is None:
+    if scatter is None:
         floor, source = FORCE_COUNT_N / np.sqrt(12), ("the force channel's count (no "
                                                       "repeated tests to compare)")
+    else:
+        floor = scatter
     best = cands[verdict]["pooled"] if verdict != "none" else baseline["pooled"]
     return {"kind": "force_map", "unit": "rest length", "n_points": len(data["force_n"]),
             "baseline": baseline, "ranking": rows, "verdict": verdict,
@@ -146,38 +166,43 @@ def diagnose_force_map(data, nominal):
                        for name in STRUCTURES if BRAID_STRUCTURES.get(name)}}
 
 
-def _extras(extra, lf):
+def _extras(extra: Sequence[str], lf: LawFit) -> dict[str, dict[str, Any]]:
     """The new candidates' constants ``extra`` of a braid structure fitted to all points,
     with their standard errors, and the braid law's contraction gain and passive term."""
+    assert lf.uncertainty is not None  # a braid-law fit has its uncertainty analysis
     par = lf.uncertainty["parameters"]
     return {n: {"value": lf.values[n], "std_error": par[n]["std_error"],
                 "on_bound": n in lf.on_bound}
             for n in list(extra) + ["braid_mu", "braid_K_el_N"]}
 
 
-def branch_difference_by_contraction(table):
+def branch_difference_by_contraction(table: Sequence[Mapping[str, Any]]
+                                     ) -> dict[str, float | None]:
     """Mean of the measured ``F_exhaust - F_inflate`` [N] (the force map's hysteresis
     table) at ``k = 0`` and at ``k > 0``: a static branch difference of one sign cannot
     describe both when they differ in sign."""
-    out = {}
-    for label, sel in (("k = 0", lambda k: k == 0), ("k > 0", lambda k: k > 0)):
+    out: dict[str, float | None] = {}
+    tests: tuple[tuple[str, Callable[[float], bool]], ...] = (("k = 0", lambda k: k == 0),
+                                                             ("k > 0", lambda k: k > 0))
+    for label, sel in tests:
         v = [x for r in table if sel(r["contraction"]) for x in r["at_kpa"].values()
              if x is not None]
         out[label] = float(np.mean(v)) if v else None
     return out
 
 
-def diagnose_pulses(data, nominal):
+def diagnose_pulses(data: Mapping[str, Any], nominal: ParameterSet) -> dict[str, Any]:
+    """The pulse table's volume laws and flow forms ranked on held-out rest lengths."""
     from identification.pulses import refit_pulses
     res = refit_pulses(data, None)
 
-    def rec(name):
+    def rec(name: str) -> dict[str, Any]:
         r = res["laws"][name]
         return {"pooled": r["length"]["rmse_kpa"],
                 "folds": [f["rmse_kpa"] for f in r["length"]["folds"]],
                 "on_bound": sorted({b for f in r["length"]["folds"] for b in f["on_bound"]})}
     base_name = "geometric"  # the paper's: geometric volume, no dead volume, ISO 6358-1
-    baseline = dict(rec(base_name), name=base_name)
+    baseline: dict[str, Any] = dict(rec(base_name), name=base_name)
     cands = {n: rec(n) for n in res["laws"] if n != base_name}
     rows, verdict = _verdict(baseline, cands)
     floor = np.sqrt(2) * PRESSURE_COUNT_KPA / np.sqrt(12)
@@ -188,12 +213,15 @@ def diagnose_pulses(data, nominal):
             "floor_source": "the pressure channel's count, for a rise of two readings"}
 
 
-def diagnose_measured(kind, data, nominal):
+def diagnose_measured(kind: str, data: Mapping[str, Any], nominal: ParameterSet
+                      ) -> dict[str, Any]:
     """The diagnosis of one measured table (``kind`` in :data:`KINDS`), as a JSON dict."""
-    return {"force_map": diagnose_force_map, "pulses": diagnose_pulses}[kind](data, nominal)
+    run: dict[str, Callable[[Any, ParameterSet], dict[str, Any]]] = {
+        "force_map": diagnose_force_map, "pulses": diagnose_pulses}
+    return run[kind](data, nominal)
 
 
-def markdown(res, source):
+def markdown(res: Mapping[str, Any], source: str) -> str:
     """Report of :func:`diagnose_measured`."""
     lines = [f"# pam diagnose {source} ({res['kind'].replace('_', ' ')})", "",
              f"{res['n_points']} points; each {res['unit']} held out in turn. Rule: a "

@@ -15,36 +15,46 @@ themselves, not from the fit's assumed sigma:
 The share of a signal's held-out mean square above the floor is
 ``1 - floor^2 / RMSE^2``; :data:`RATIO` decides when that is "structure".
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+from pam_casadi.experiment import Experiment
 
 from ..datasets import STEADY_SIGMA
+from .cases import Evaluation
 
 #: held-out RMSE / noise floor above which a signal has unexplained structure (at 1.2,
 #: 31 % of its mean square is not noise)
 RATIO = 1.2
 
 
-def second_difference_noise(y):
+def second_difference_noise(y: ArrayLike) -> float | None:
     """Robust white-noise standard deviation of a uniformly sampled signal (see module)."""
-    y = np.asarray(y, float)
-    y = y[np.isfinite(y)]
-    if y.size < 5:
+    v = np.asarray(y, float)
+    v = v[np.isfinite(v)]
+    if v.size < 5:
         return None
-    d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
+    d2 = v[2:] - 2.0 * v[1:-1] + v[:-2]
     return float(np.median(np.abs(d2)) / 0.6745 / np.sqrt(6.0))
 
 
-def trace_floor(experiments, signals):
+def trace_floor(experiments: Sequence[Experiment], signals: Iterable[str]
+                ) -> dict[str, float | None]:
     """Signal -> noise floor [the signal's unit] of trace experiments (median over them)."""
-    out = {}
+    out: dict[str, float | None] = {}
     for s in signals:
-        vals = [second_difference_noise(e.signal(s)) for e in experiments]
-        vals = [v for v in vals if v is not None]
+        vals = [v for e in experiments
+                if (v := second_difference_noise(e.signal(s))) is not None]
         out[s] = float(np.median(vals)) if vals else None
     return out
 
 
-def steady_floor(signals):
+def steady_floor(signals: Iterable[str]) -> dict[str, float]:
     """Signal -> the reading resolution a steady table's fit assumes."""
     return {s: float(STEADY_SIGMA[s]) for s in signals if s in STEADY_SIGMA}
 
@@ -53,7 +63,7 @@ def steady_floor(signals):
 PRESSURE_COUNT_KPA = 0.7654
 
 
-def series_floor(signals):
+def series_floor(signals: Iterable[str]) -> tuple[dict[str, float], str]:
     """Signal -> noise floor of an isometric pressure series [kPa], and its source: the
     pressure channel's count, ``0.77 / sqrt(12)`` per reading (the series hold no
     repeated protocol to measure a scatter from)."""
@@ -61,7 +71,7 @@ def series_floor(signals):
     return floor, "the pressure channel's count (0.77 kPa / sqrt(12) per reading)"
 
 
-def floor_rms(evaluation, floor):
+def floor_rms(evaluation: Evaluation, floor: Mapping[str, float | None]) -> float | None:
     """The pooled weighted held-out RMS ``evaluation`` would have with every signal's
     residuals at its noise floor (same signals, samples and weights)::
 
@@ -76,8 +86,8 @@ def floor_rms(evaluation, floor):
     """
     sse, n = 0.0, 0
     for s, r in evaluation.rmse.items():
-        res = [c["resid"][s] for c in evaluation.cells if s in c["resid"]]
-        res = np.concatenate(res) if res else np.zeros(0)
+        parts = [c["resid"][s] for c in evaluation.cells if s in c["resid"]]
+        res = np.concatenate(parts) if parts else np.zeros(0)
         res = res[np.isfinite(res)]
         if r is None or not np.isfinite(r) or res.size == 0:
             continue  # not measured on the held-out part
@@ -89,13 +99,16 @@ def floor_rms(evaluation, floor):
     return float(np.sqrt(sse / n)) if n else None
 
 
-def _phase_of_excess(localization, signal):
+def _phase_of_excess(localization: Sequence[Mapping[str, Any]] | None, signal: str
+                     ) -> str | None:
     """The phase holding the largest share of ``signal``'s held-out error, if known."""
     rows = [r for r in (localization or []) if r["signal"] == signal]
     return max(rows, key=lambda r: r["share"])["phase"] if rows else None
 
 
-def assess(holdout_rmse, floor, localization=None, source="high-frequency content"):
+def assess(holdout_rmse: Mapping[str, float | None], floor: Mapping[str, float | None],
+           localization: Sequence[Mapping[str, Any]] | None = None,
+           source: str = "high-frequency content") -> dict[str, Any]:
     """Whether a model's held-out error stays above the noise floor, where, and how much.
 
     Parameters
@@ -117,7 +130,8 @@ def assess(holdout_rmse, floor, localization=None, source="high-frequency conten
         ``structured_share`` (of the whole held-out mean square, each signal in units of
         its floor), ``worst`` (the signal with the largest ratio).
     """
-    rows, num, den = {}, 0.0, 0.0
+    rows: dict[str, dict[str, Any]] = {}
+    num, den = 0.0, 0.0
     for s, r in holdout_rmse.items():
         f = floor.get(s)
         if r is None or not f:

@@ -39,22 +39,32 @@ After a round, a candidate that showed no sign of its effect (pooled cross-valid
 <= 1 and no cell cut by :data:`SCREEN_SIGNAL_GAIN`) is not refitted in the next round
 (:func:`worth_refitting`).
 """
+from __future__ import annotations
+
+import logging
 import multiprocessing as mp
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Hashable, Iterable, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import ExitStack
+from typing import Any, TypeAlias, TypeVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
+from threadpoolctl import threadpool_limits
 
 from pam_casadi.errors import SolverError
-from pam_casadi.params import SPEC_BY_NAME
+from pam_casadi.params import SPEC_BY_NAME, ParameterSet
+from pam_casadi.progress import progress, shows_bar
 
+from .._typing import FloatArray
 from ..datasets import keep_residual_graphs
-from ._blas import set_threads
-from .candidates import CANDIDATES, scales_of
+from ..fit import FitResult
 from ..series_data import cell_components
+from .candidates import CANDIDATES, scales_of
+from .cases import Case, Evaluation
 from .crossval import leave_one_out, paired_improvement, pooled_rms
 
 #: the cut of the cross-validated RMS on the signal an effect helps most that counts as
@@ -65,15 +75,28 @@ PRACTICAL_GAIN = 0.10
 #: practical gain); see :func:`worth_refitting`
 SCREEN_SIGNAL_GAIN = 0.05
 
+_log = logging.getLogger(__name__)
 
-def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None,
-              other_starts=()):
+#: ``unit -> (sum of squares, count)`` of weighted residuals (:func:`.crossval.unit_errors`)
+UnitErrors: TypeAlias = dict[Hashable, tuple[float, int]]
+#: :func:`cv_errors`: pooled, per signal, per cell
+CvErrors: TypeAlias = tuple[UnitErrors, dict[str, UnitErrors], dict[str, UnitErrors]]
+#: the arguments of :func:`_fit_task` after the case
+FitTask: TypeAlias = tuple[Any, ...]
+_T = TypeVar("_T")
+
+
+def _fit_task(case: Case, free: Sequence[str], start: ParameterSet,
+              states: tuple[bool, bool, bool], nuisance_start: ArrayLike | None,
+              scales: Mapping[str, float] | None, eval_start: Evaluation | None = None,
+              other_starts: Sequence[Mapping[str, float]] = ()) -> dict[str, Any]:
     """Fit and evaluate one model (``states``: the variant's ``(hysteresis, thermal,
     line)``), from ``start`` and from each of ``other_starts`` (changes to it), keeping
     the lowest cost; runs in a worker process."""
     t0 = time.perf_counter()
     hysteresis, thermal, line = states
-    res, error = None, None
+    res: FitResult | None = None
+    error: str | None = None
     for changes in ({}, *other_starts):
         try:
             r = case.fit_model(free, start.replace(**changes), hysteresis, nuisance_start,
@@ -90,32 +113,35 @@ def _fit_task(case, free, start, states, nuisance_start, scales, eval_start=None
     return {"ok": True, "fit": res, "eval": ev, "time_s": time.perf_counter() - t0}
 
 
-_WORKER_CASE = []  # the case of this worker process (set once, by _init_worker)
-_WORKER_STACK = ExitStack()  # its residual-graph cache (see _init_worker)
+_WORKER_CASE: list[Case] = []  # the case of this worker process (set once, by _init_worker)
+_WORKER_STACK = ExitStack()  # its BLAS limit and residual-graph cache (see _init_worker)
 
 
-def _init_worker(case, blas_threads):
+def _init_worker(case: Case, blas_threads: int | None) -> None:
     """Worker start: keep the case (sent once, not with every task) and the residual
     graphs of its fits (:func:`~identification.datasets.keep_residual_graphs`, for the
-    worker's life), set the BLAS threads (None: as inherited)."""
-    if blas_threads is not None:
-        set_threads(blas_threads)
+    worker's life), limit the BLAS threads (None: as inherited; one by default, the
+    Jacobians are thin: see :func:`~identification.diagnosis.diagnose`)."""
+    _WORKER_STACK.enter_context(threadpool_limits(limits=blas_threads, user_api="blas"))
     _WORKER_CASE[:] = [case]
     _WORKER_STACK.enter_context(keep_residual_graphs())  # left when the worker exits
 
 
-def _pooled_task(task):
+def _pooled_task(task: FitTask) -> dict[str, Any]:
+    """:func:`_fit_task` on this worker's case."""
     return _fit_task(_WORKER_CASE[0], *task)
 
 
-def bic(sse, n, k):
+def bic(sse: float, n: int, k: int) -> float:
+    """Bayesian information criterion of ``k`` parameters fitted to ``n`` residuals."""
     return float(n * np.log(max(sse, 1e-300) / n) + k * np.log(n))
 
 
 class Model:
     """A fitted model: which effects are on, its fit, its held-out evaluation."""
 
-    def __init__(self, effects, free, fit_result, evaluation, n_train, n_nuisance):
+    def __init__(self, effects: Iterable[str], free: Sequence[str], fit_result: FitResult,
+                 evaluation: Evaluation, n_train: int, n_nuisance: int) -> None:
         self.effects = list(effects)
         self.free = list(free)
         self.fit = fit_result
@@ -124,32 +150,37 @@ class Model:
         self.n_train = n_train
         self.sse = float(fit_result.cost)
         self.bic = bic(self.sse, n_train, self.k)
+        self._cv: CvErrors | None = None
 
     @property
-    def hysteresis(self):
+    def hysteresis(self) -> bool:
+        """Whether an effect on needs the hysteresis states."""
         return any(CANDIDATES[e].hysteresis for e in self.effects)
 
     @property
-    def thermal(self):
+    def thermal(self) -> bool:
+        """Whether an effect on needs the thermal states."""
         return any(CANDIDATES[e].thermal for e in self.effects)
 
     @property
-    def line(self):
+    def line(self) -> bool:
+        """Whether an effect on needs the supply-line state."""
         return any(CANDIDATES[e].line for e in self.effects)
 
     @property
-    def cv(self):
+    def cv(self) -> CvErrors:
         """Cross-validated errors (:func:`cv_errors`), computed once."""
-        if not hasattr(self, "_cv"):
+        if self._cv is None:
             self._cv = cv_errors(self.fit, self.eval)
         return self._cv
 
     @property
-    def params(self):
+    def params(self) -> ParameterSet:
+        """The fitted parameter set."""
         return self.fit.params
 
 
-def cv_errors(fit_result, evaluation):
+def cv_errors(fit_result: FitResult, evaluation: Evaluation) -> CvErrors:
     """Per unit ``(sum of squares, count)`` of the weighted cross-validated residuals:
     training units left out one at a time (:func:`.crossval.leave_one_out`, each unit's
     own nuisance columns refitted on it), held-out units as ``evaluation`` has them.
@@ -163,14 +194,16 @@ def cv_errors(fit_result, evaluation):
     units = [lab[1] for lab in fit_result.labels]
     signals = np.array([lab[2] for lab in fit_result.labels], dtype=object)
     segments = np.array([lab[3] if len(lab) > 3 else -1 for lab in fit_result.labels])
-    own = {}
+    by_name: dict[str, list[int]] = {}
     for j, c in enumerate(fit_result.extra["columns"]):
         if ":" in c:
-            own.setdefault(c.rsplit(":", 1)[0], []).append(j)
-    own = {u: own.get(str(u), []) for u in set(units)}
+            by_name.setdefault(c.rsplit(":", 1)[0], []).append(j)
+    own: dict[Hashable, list[int]] = {u: by_name.get(str(u), []) for u in set(units)}
     loo = leave_one_out(fit_result.extra["jacobian"], fit_result.residual, units, own,
                         fit_result.extra.get("loo_rcond"))
-    pooled, by_signal, by_cell = {}, {}, {}
+    pooled: UnitErrors = {}
+    by_signal: dict[str, UnitErrors] = {}
+    by_cell: dict[str, UnitErrors] = {}
     unit_arr = np.array(units, dtype=object)
     for u, r in loo.items():
         sig, seg = signals[unit_arr == u], segments[unit_arr == u]
@@ -182,32 +215,36 @@ def cv_errors(fit_result, evaluation):
     return pooled, by_signal, by_cell
 
 
-def cells_of(resid, segments=None):
+def cells_of(resid: Mapping[str, ArrayLike], segments: Mapping[str, ArrayLike] | None = None
+             ) -> dict[str, FloatArray]:
     """The cells a unit's residuals are scored in: each signal, or where the residuals lie
     on segments (a series' plateaus) each segment's level and the shape within it
     (:func:`identification.series_data.cell_components`)."""
-    out = {}
+    out: dict[str, FloatArray] = {}
     for s, r in resid.items():
         out.update(cell_components(s, r, None if segments is None else segments.get(s)))
     return out
 
 
-def _add(pooled, by_signal, by_cell, unit, resid, segments=None):
-    for s, r in resid.items():
-        r = np.asarray(r, float)
+def _add(pooled: UnitErrors, by_signal: dict[str, UnitErrors], by_cell: dict[str, UnitErrors],
+         unit: Hashable, resid: Mapping[str, ArrayLike],
+         segments: Mapping[str, ArrayLike] | None = None) -> None:
+    """Add one unit's residuals to the pooled, per-signal and per-cell errors."""
+    for s, rs in resid.items():
+        r = np.asarray(rs, float)
         ok = np.isfinite(r)
         sse, n = float(np.sum(r[ok] ** 2)), int(ok.sum())
         a, b = pooled.get(unit, (0.0, 0))
         pooled[unit] = (a + sse, b + n)
         by_signal.setdefault(s, {})[unit] = (sse, n)
-    for c, r in cells_of(resid, segments).items():
-        ok = np.isfinite(r)
-        by_cell.setdefault(c, {})[unit] = (float(np.sum(r[ok] ** 2)), int(ok.sum()))
+    for c, rc in cells_of(resid, segments).items():
+        ok = np.isfinite(rc)
+        by_cell.setdefault(c, {})[unit] = (float(np.sum(rc[ok] ** 2)), int(ok.sum()))
 
 
-def held_out_cells(evaluation):
+def held_out_cells(evaluation: Evaluation) -> dict[str, tuple[float, int]]:
     """``cell -> (sse, n)`` of the held-out residuals of ``evaluation``."""
-    out = {}
+    out: dict[str, tuple[float, int]] = {}
     for cell in evaluation.cells:
         for c, r in cells_of(cell["resid"], cell.get("segments")).items():
             ok = np.isfinite(r)
@@ -216,9 +253,9 @@ def held_out_cells(evaluation):
     return out
 
 
-def effect_parameters(fit_result, names):
+def effect_parameters(fit_result: FitResult, names: Iterable[str]) -> dict[str, dict[str, Any]]:
     """Fitted value, standard error and 95 % interval of each named parameter (SI)."""
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     unc = fit_result.uncertainty["parameters"]
     for n in names:
         u = unc.get(n, {})
@@ -228,7 +265,8 @@ def effect_parameters(fit_result, names):
     return out
 
 
-def compare(base, cand, effect, explained_sd=0.0):
+def compare(base: Model, cand: Model, effect: str, explained_sd: float = 0.0
+            ) -> dict[str, Any]:
     """Scores of ``cand`` (the model ``base`` plus ``effect``) against ``base``.
 
     ``explained_sd``: the bootstrap standard deviation of the log cross-validated RMS
@@ -249,7 +287,7 @@ def compare(base, cand, effect, explained_sd=0.0):
     (pb, sb, cb), (pc, sc, cc) = base.cv, cand.cv
     cv = paired_improvement(pb, pc)
     cv_signal = {s: pooled_rms(sb[s]) / max(pooled_rms(sc[s]), 1e-300) for s in sb if s in sc}
-    best_signal = max(cv_signal, key=cv_signal.get)
+    best_signal = max(cv_signal, key=lambda s: cv_signal[s])
     cells = {c: paired_improvement(cb[c], cc[c]) for c in cb if c in cc}
     best_cell = max(cells, key=lambda c: cells[c]["ratio"])
     hb, hc = held_out_cells(base.eval), held_out_cells(cand.eval)
@@ -282,9 +320,7 @@ def compare(base, cand, effect, explained_sd=0.0):
             "holdout_rmse": cand.eval.rmse, "holdout_rms_weighted": cand.eval.rms,
             "improvement": float(improvement),
             "improvement_per_signal": {
-                s: (base.eval.rmse[s] / cand.eval.rmse[s]
-                    if cand.eval.rmse.get(s) and base.eval.rmse.get(s) else None)
-                for s in cand.eval.rmse},
+                s: _ratio(base.eval.rmse.get(s), cand.eval.rmse.get(s)) for s in cand.eval.rmse},
             "cv_ratio": cv["ratio"], "cv_ci95": cv["ci95_ratio"], "cv_units": cv["units"],
             "cv_units_improved": cv["wins"], "cv_log_ratio_sd": cv["log_ratio_sd"],
             "cv_ratio_per_signal": cv_signal, "cv_best_signal": best_signal,
@@ -299,7 +335,12 @@ def compare(base, cand, effect, explained_sd=0.0):
             "at_bound": at_bound, "converged": converged}
 
 
-def worth_refitting(score):
+def _ratio(before: float | None, after: float | None) -> float | None:
+    """``before / after``, None unless both are given and non-zero."""
+    return before / after if after and before else None
+
+
+def worth_refitting(score: Mapping[str, Any]) -> bool:
     """Whether a candidate's scores of one round earn it a fit in the next.
 
     A candidate whose fit made the cross-validated RMS worse (pooled ratio <= 1) and cut no
@@ -313,7 +354,8 @@ def worth_refitting(score):
                 or (gains and max(gains) >= 1.0 + SCREEN_SIGNAL_GAIN))
 
 
-def _parsimonious(best, scores):
+def _parsimonious(best: str | None, scores: Mapping[str, tuple[dict[str, Any], Model]]
+                  ) -> str | None:
     """``best``, or the significant candidate nested in it that predicts nearly as well.
 
     A candidate nests in another when its free parameters are a strict subset of the
@@ -339,7 +381,7 @@ def _parsimonious(best, scores):
 LOG_RANGE_RATIO = 100.0
 
 
-def _at_bound(name, value, off):
+def _at_bound(name: str, value: float, off: float) -> bool:
     """Whether ``value`` sits on a bound of ``name``'s range other than its "off" value:
     within 1e-3 of the range, measured on a log scale for a positive range spanning more
     than :data:`LOG_RANGE_RATIO` (a time constant of 0.04 s is not on the bound 0.005 s
@@ -360,19 +402,21 @@ class CandidatePool:
     ``jobs <= 1`` the fits run in this process. A context manager.
     """
 
-    def __init__(self, case, jobs, blas_threads=1):
-        self.case, self.jobs, self._ex = case, max(1, int(jobs)), None
+    def __init__(self, case: Case, jobs: int, blas_threads: int | None = 1) -> None:
+        self.case, self.jobs = case, max(1, int(jobs))
+        self._ex: ProcessPoolExecutor | None = None
         self.blas_threads = blas_threads
 
-    def __enter__(self):
+    def __enter__(self) -> CandidatePool:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         if self._ex is not None:
             self._ex.shutdown(wait=True, cancel_futures=True)
             self._ex = None
 
-    def _executor(self):
+    def _executor(self) -> ProcessPoolExecutor:
+        """The worker processes, started on first use."""
         if self._ex is None:
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
             self._ex = ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx,
@@ -380,51 +424,57 @@ class CandidatePool:
                                            initargs=(self.case, self.blas_threads))
         return self._ex
 
-    def run(self, tasks, echo, label, t_begin=None):
+    def run(self, tasks: Mapping[str, FitTask], log_level: int, label: str,
+            t_begin: float | None = None) -> dict[str, dict[str, Any]]:
         """Run ``tasks`` (name -> arguments of :func:`_fit_task` after the case), in
-        their order (longest expected first), reporting each as it finishes."""
-        out, n, t_begin = {}, len(tasks), t_begin or time.perf_counter()
+        their order (longest expected first), logging each at ``log_level`` as it
+        finishes."""
+        out: dict[str, dict[str, Any]] = {}
+        n, t_begin = len(tasks), t_begin or time.perf_counter()
+
+        def shown(items: Iterable[_T]) -> Iterable[_T]:
+            if log_level < logging.INFO or not shows_bar(_log):
+                return items  # off a terminal each finished fit is a record already
+            return progress(items, total=n, desc=f"{label} candidate fits", logger=_log,
+                            unit="fit")
+
         if self.jobs <= 1 or n == 1:
-            for name, t in tasks.items():
+            for name, t in shown(tasks.items()):
                 out[name] = _fit_task(self.case, *t)
-                _report(echo, label, len(out), n, name, out[name], t_begin)
+                _report(log_level, label, len(out), n, name, out[name], t_begin)
             return out
         ex = self._executor()
-        futs = {ex.submit(_pooled_task, t): name for name, t in tasks.items()}
-        for fu in as_completed(futs):
+        futs: dict[Future[dict[str, Any]], str] = {ex.submit(_pooled_task, t): name
+                                                   for name, t in tasks.items()}
+        for fu in shown(as_completed(futs)):
             name = futs[fu]
             out[name] = fu.result()
-            _report(echo, label, len(out), n, name, out[name], t_begin)
+            _report(log_level, label, len(out), n, name, out[name], t_begin)
         return out
 
 
-def fit_many(case, tasks, jobs, echo, label):
-    """Run ``tasks`` (name -> (free, start, (hysteresis, thermal, line), nuisance_start,
-    scales)) on a pool of their own."""
-    with CandidatePool(case, min(jobs, len(tasks))) as pool:
-        return pool.run(tasks, echo, label)
-
-
-def _report(echo, label, i, n, name, r, t_begin):
-    if not echo:
-        return
+def _report(log_level: int, label: str, i: int, n: int, name: str, r: Mapping[str, Any],
+            t_begin: float) -> None:
+    """Log one finished candidate fit (its held-out RMS, or why it failed)."""
     head = f"  [{time.perf_counter() - t_begin:6.1f} s] {label} [{i}/{n}, {n - i} left] {name}"
     if r["ok"]:
-        echo(f"{head}: held-out weighted RMS {r['eval'].rms:.3g} (fit {r['time_s']:.1f} s)")
+        _log.log(log_level, f"{head}: held-out weighted RMS {r['eval'].rms:.3g} "
+                 f"(fit {r['time_s']:.1f} s)")
     else:
-        echo(f"{head}: fit failed ({r['error'][:80]})")
+        _log.log(log_level, f"{head}: fit failed ({r['error'][:80]})")
 
 
-def _start_params(base_params, effect_names, keep=()):
+def _start_params(base_params: ParameterSet, effect_names: Iterable[str],
+                  keep: Sequence[str] = ()) -> ParameterSet:
     """``base_params`` with the candidates' start values (those in ``keep`` left)."""
-    changes = {}
+    changes: dict[str, float] = {}
     for e in effect_names:
         changes.update(CANDIDATES[e].start)
         changes.update(CANDIDATES[e].switch or {})
     return base_params.replace(**{n: v for n, v in changes.items() if n not in keep})
 
 
-def _expected_cost(effect, last_time):
+def _expected_cost(effect: str, last_time: Mapping[str, float]) -> float:
     """Sort key of a candidate fit, longest first: its previous round's time, else its
     size (parameters it adds, the hysteresis, thermal and line states)."""
     cd = CANDIDATES[effect]
@@ -433,8 +483,10 @@ def _expected_cost(effect, last_time):
              * 1e-3)
 
 
-def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo=print,
-                      t_begin=None, blas_threads=1):
+def forward_selection(case: Case, baseline: Model, candidates: Iterable[str],
+                      jobs: int | None = None, max_effects: int = 3,
+                      log_level: int = logging.INFO, t_begin: float | None = None,
+                      blas_threads: int | None = 1) -> dict[str, Any]:
     """Rank ``candidates`` on top of ``baseline``; add the best significant one and rank
     the rest again, until none is significant (or ``max_effects`` are in).
 
@@ -454,11 +506,17 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
     piece; its steps (fits, comparison, reporting) are the functions above.
     """
     jobs = jobs or os.cpu_count() or 1
-    echo = echo or None
     t_begin = t_begin or time.perf_counter()
-    current, selected, rounds, last, failed = baseline, [], [], {}, {}
+    current = baseline
+    selected: list[str] = []
+    rounds: list[list[dict[str, Any]]] = []
+    last: dict[str, dict[str, Any]] = {}
+    failed: dict[str, str] = {}
     explained_sd = 0.0
-    remaining, times, round_times, fit_times = list(candidates), {}, [], []
+    remaining = list(candidates)
+    times: dict[str, float] = {}
+    round_times: list[float] = []
+    fit_times: list[dict[str, float]] = []
     keep = getattr(case, "keep_start", ())
     with CandidatePool(case, min(jobs, len(remaining)), blas_threads) as pool:
         while remaining and len(selected) < max_effects:
@@ -475,11 +533,10 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                             scales_of(current.effects + [e]), current.eval,
                             CANDIDATES[e].other_starts.get(case.kind, ()))
             label = f"round {len(rounds) + 1}"
-            if echo:
-                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: fitting "
+            _log.log(log_level, f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: fitting "
                      f"{len(tasks)} candidate(s) on top of "
                      f"{' + '.join(['baseline'] + current.effects)}, {pool.jobs} process(es)")
-            res = pool.run(tasks, echo, label, t_begin)
+            res = pool.run(tasks, log_level, label, t_begin)
             scores = {}
             for e in tasks:  # in a fixed order, whichever finished first
                 r = res[e]
@@ -499,14 +556,12 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
             best = _parsimonious(next((e for e in order if scores[e][0]["significant"]),
                                       None), scores)
             if best is None:
-                if echo:
-                    echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: no further "
-                         f"effect significant ({round_times[-1]:.1f} s)")
+                _log.log(log_level, f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: "
+                         f"no further effect significant ({round_times[-1]:.1f} s)")
                 break
-            if echo:
-                sc = scores[best][0]
-                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: adding {best} "
-                     f"(cross-validated RMS /{sc['cv_ratio']:.3g}, 95 % "
+            sc = scores[best][0]
+            _log.log(log_level, f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: adding "
+                     f"{best} (cross-validated RMS /{sc['cv_ratio']:.3g}, 95 % "
                      f"{sc['cv_ci95'][0]:.3g}-{sc['cv_ci95'][1]:.3g} over "
                      f"{sc['cv_units']} units; {round_times[-1]:.1f} s)")
             selected.append(best)
@@ -520,9 +575,10 @@ def forward_selection(case, baseline, candidates, jobs=None, max_effects=3, echo
                     last[e]["screened_after"] = len(rounds)
             screened = [e for e in remaining if last.get(e, {}).get("screened_after")]
             remaining = [e for e in remaining if e not in screened]
-            if echo and screened:
-                echo(f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: not refitted "
-                     f"(no sign of their effect in this selection round): {', '.join(screened)}")
+            if screened:
+                _log.log(log_level, f"  [{time.perf_counter() - t_begin:6.1f} s] {label}: "
+                         "not refitted (no sign of their effect in this selection round): "
+                         + ", ".join(screened))
             explained_sd = paired_improvement(baseline.cv[0], current.cv[0])["log_ratio_sd"]
             last[best] = scores[best][0]
     rest = sorted((e for e in last if e not in selected), key=lambda e: -last[e]["cv_ratio"])

@@ -1,16 +1,22 @@
 """The diagnosis as a Markdown report and plots (matplotlib, files only)."""
-import numpy as np
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 from pam_casadi import plots
 
-from .cases import UNITS
+from .cases import UNITS, Evaluation
 
 
-def _f(x, digits=3):
+def _f(x: float | None, digits: int = 3) -> str:
+    """A number with ``digits`` significant digits, ``-`` for None."""
     return "-" if x is None else f"{x:.{digits}g}"
 
 
-def _baseline_lines(result):
+def _baseline_lines(result: Mapping[str, Any]) -> list[str]:
+    """The report's baseline section."""
     b = result["baseline"]
     lines = [f"# pam diagnose: {result['data']['path']}", "",
              f"Data: {result['data']['kind']}; training {result['split']['unit']} units "
@@ -32,7 +38,8 @@ def _baseline_lines(result):
     return lines
 
 
-def _ranking_lines(result):
+def _ranking_lines(result: Mapping[str, Any]) -> list[str]:
+    """The report's ranking section: every candidate's scores, the rule."""
     lines = ["", "## Which effect", "",
              f"**Verdict: {result['verdict']}**"
              + (f" (selected in order: {', '.join(result['selected'])})"
@@ -73,7 +80,8 @@ def _ranking_lines(result):
     return lines
 
 
-def _how_far_lines(hf):
+def _how_far_lines(hf: Mapping[str, Any] | None) -> list[str]:
+    """The report's "how far" section: held-out RMSE before and after the effects."""
     if not hf:
         return []
     lines = ["", "## How far it shrinks", "", f"Model with {', '.join(hf['effects'])}.", "",
@@ -98,8 +106,9 @@ def _how_far_lines(hf):
     return lines
 
 
-def _sparse_and_trend_lines(result):
-    lines = []
+def _sparse_and_trend_lines(result: Mapping[str, Any]) -> list[str]:
+    """The sparse regression's and the error trends' lines of the report."""
+    lines: list[str] = []
     sr = result.get("sparse_regression")
     if sr and sr.get("baseline"):
         lines += ["", "## Sparse regression of the baseline's residual rates", ""]
@@ -118,7 +127,7 @@ def _sparse_and_trend_lines(result):
     return lines
 
 
-def _reachable_line(u, hf):
+def _reachable_line(u: Mapping[str, Any], hf: Mapping[str, Any] | None) -> list[str]:
     """What the data leave to cut, against what the selected effects cut."""
     reach = u.get("reachable_improvement")
     if not reach:
@@ -131,7 +140,8 @@ def _reachable_line(u, hf):
     return ["", text + "."]
 
 
-def _noise_floor_lines(u, hf=None):
+def _noise_floor_lines(u: Mapping[str, Any] | None, hf: Mapping[str, Any] | None = None
+                      ) -> list[str]:
     if not u:
         return []
     lines = ["", "## What remains", "",
@@ -155,7 +165,7 @@ def _noise_floor_lines(u, hf=None):
     return lines
 
 
-def _balance_lines(balance):
+def _balance_lines(balance: Mapping[str, Any] | None) -> list[str]:
     """The rest states' static balance (steady tables), of the final model if any."""
     if not balance:
         return []
@@ -165,7 +175,7 @@ def _balance_lines(balance):
             *markdown_lines(balance[which])]
 
 
-def markdown(result):
+def markdown(result: Mapping[str, Any]) -> str:
     """The report text of a diagnosis result (the JSON's content, for a person): the
     sentence that says where the gap lies first."""
     head = result.get("headline")
@@ -179,7 +189,8 @@ def markdown(result):
     return "\n".join(lines) + "\n"
 
 
-def localization_plot(result, path):
+def localization_plot(result: Mapping[str, Any], path: Path | str) -> Any:
+    """Bar chart of the baseline's held-out error shares by signal and phase."""
     import matplotlib.pyplot as plt
     loc = result["localization"][:10]
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -191,7 +202,8 @@ def localization_plot(result, path):
     return plots._save(fig, path)
 
 
-def ranking_plot(result, path):
+def ranking_plot(result: Mapping[str, Any], path: Path | str) -> Any:
+    """Bar chart of the candidates' held-out improvement (the significant ones green)."""
     import matplotlib.pyplot as plt
     rk = result["ranking"]
     fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -206,7 +218,8 @@ def ranking_plot(result, path):
     return plots._save(fig, path)
 
 
-def response_plot(before, after, label_after, path, kind):
+def response_plot(before: Evaluation, after: Evaluation | None, label_after: str,
+                  path: Path | str, kind: str) -> Any:
     """Measured, baseline and augmented responses of the held-out part."""
     import matplotlib.pyplot as plt
     if kind == "steady":
@@ -243,20 +256,3 @@ def response_plot(before, after, label_after, path, kind):
     for a in ax[-1]:
         a.set_xlabel("t [s]")
     return plots._save(fig, path)
-
-
-def jsonable(x):
-    """Numpy scalars and arrays into plain JSON types."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        return float(x) if np.isfinite(x) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

@@ -13,12 +13,20 @@ library of features by sequentially thresholded least squares (STLSQ, Brunton et
 (R^2 above ``flag_r2``) *after* the selected effects are in flags structure that the
 candidate effects do not cover.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
 import numpy as np
 from scipy.signal import savgol_filter
 
 from pam_casadi.actuator import build_model, contraction_rates
-from pam_casadi.experiment import experiments_from_traces
+from pam_casadi.experiment import Experiment, experiments_from_traces
 from pam_casadi.measurement import Actuation, pressure_from_reading_pa
+from pam_casadi.params import ParameterSet
+
+from .._typing import Columns, FloatArray
 
 #: feature -> the effects (or model terms) it points to
 HINTS = {
@@ -37,7 +45,10 @@ HINTS = {
 }
 
 
-def _stlsq(a, b, threshold=0.1, iters=10):
+def _stlsq(a: FloatArray, b: FloatArray, threshold: float = 0.1, iters: int = 10
+           ) -> tuple[FloatArray, float]:
+    """Sequentially thresholded least squares of ``b`` on the columns of ``a``: the
+    coefficients and R^2."""
     scale = a.std(axis=0)
     scale[scale == 0] = 1.0
     an = a / scale
@@ -56,7 +67,7 @@ def _stlsq(a, b, threshold=0.1, iters=10):
     return coef, 1.0 - float(np.sum((b - pred) ** 2)) / ss
 
 
-def _uniform_step(e):
+def _uniform_step(e: Experiment) -> float | None:
     """Sample step of an experiment with angle and both pressures on a uniform grid of at
     least 100 samples, else None."""
     if not all(e.mask(c).all() for c in ("theta_deg", "p1_kpa", "p2_kpa")):
@@ -68,7 +79,9 @@ def _uniform_step(e):
     return dt if np.ptp(np.diff(t)) <= 1e-6 * max(dt, 1e-9) else None
 
 
-def _experiment_rates(e, params, model, dt, guard_s, window_theta_s, window_p_s):
+def _experiment_rates(e: Experiment, params: ParameterSet, model: Any, dt: float,
+                      guard_s: float, window_theta_s: float, window_p_s: float
+                      ) -> dict[str, FloatArray]:
     """Smoothed state, residual rates and features of one experiment (samples kept)."""
     t, pa = e.t_s, params["p_atm_pa"]
     wt = max(5, int(round(window_theta_s / dt)) | 1)
@@ -96,7 +109,9 @@ def _experiment_rates(e, params, model, dt, guard_s, window_theta_s, window_p_s)
     return {k: v[keep] for k, v in vals.items()}
 
 
-def residual_rates(experiments, params, guard_s=0.04, window_theta_s=0.08, window_p_s=0.04):
+def residual_rates(experiments: Iterable[Experiment] | dict[str, Columns],
+                   params: ParameterSet, guard_s: float = 0.04, window_theta_s: float = 0.08,
+                   window_p_s: float = 0.04) -> dict[str, FloatArray] | None:
     """Stacked features and residual rates of all experiments with angle and pressures.
 
     ``experiments``: :class:`~pam_casadi.experiment.Experiment` objects (or the
@@ -106,11 +121,11 @@ def residual_rates(experiments, params, guard_s=0.04, window_theta_s=0.08, windo
     pressure transients. Pressures enter through the sensor edge, valve codes through the
     actuation edge (:mod:`pam_casadi.measurement`).
     """
-    if isinstance(experiments, dict):
-        experiments = experiments_from_traces(experiments)
+    exps = (experiments_from_traces(experiments) if isinstance(experiments, dict)
+            else experiments)
     model = build_model()
     parts = []
-    for e in experiments:
+    for e in exps:
         dt = _uniform_step(e)
         if dt is not None:
             parts.append(_experiment_rates(e, params, model, dt, guard_s, window_theta_s,
@@ -120,7 +135,9 @@ def residual_rates(experiments, params, guard_s=0.04, window_theta_s=0.08, windo
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _library(r):
+def _library(r: Mapping[str, FloatArray]
+             ) -> tuple[dict[str, FloatArray], list[dict[str, FloatArray]]]:
+    """The torque library and each muscle's pressure-rate library (feature -> column)."""
     mpa = 1e-6
     torque = {"1": np.ones_like(r["theta"]), "theta": r["theta"], "omega": r["omega"],
               "tanh(omega/0.05)": np.tanh(r["omega"] / 0.05),
@@ -135,7 +152,8 @@ def _library(r):
     return torque, press
 
 
-def sparse_regression(experiments, params, threshold=0.1):
+def sparse_regression(experiments: Iterable[Experiment] | dict[str, Columns],
+                      params: ParameterSet, threshold: float = 0.1) -> dict[str, Any] | None:
     """STLSQ of the residual torque [N m] and pressure rates [Pa/s] (see module docstring).
 
     Returns
@@ -148,7 +166,7 @@ def sparse_regression(experiments, params, threshold=0.1):
     if r is None or r["tau"].size < 20:
         return None
     torque, press = _library(r)
-    out = {}
+    out: dict[str, Any] = {}
     names = list(torque)
     coef, r2 = _stlsq(np.column_stack([torque[n] for n in names]), r["tau"], threshold)
     out["torque_nm"] = {"terms": [{"feature": n, "coefficient": float(c), "hint": HINTS[n]}
@@ -166,7 +184,8 @@ def sparse_regression(experiments, params, threshold=0.1):
     return {"targets": out, "threshold": threshold, "n_samples": int(r["tau"].size)}
 
 
-def flag_unexplained(after, flag_r2=0.3):
+def flag_unexplained(after: Mapping[str, Any] | None, flag_r2: float = 0.3
+                     ) -> list[dict[str, Any]]:
     """Residual structure left after the selected effects (targets with R^2 > flag_r2)."""
     if not after:
         return []

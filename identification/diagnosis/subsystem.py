@@ -68,20 +68,25 @@ In a diagnosis: ``rest_state_balance(table, report.final.params)`` (or
 ``report.baseline.params``) for a steady table; the result's ``sentence`` opens the
 report, :func:`markdown_lines` gives its section.
 """
-from collections.abc import Sequence
-from functools import lru_cache
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache, partial
+from typing import Any
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from pam_casadi.actuator import build_model, contractions
 from pam_casadi.measurement import named, pressure_reading_kpa, state_from_readings
 from pam_casadi.muscle import muscle_volume
 from pam_casadi.params import ParameterSet, symbols
+from pam_casadi.results import jsonable
 from pam_casadi.steady import predict_steady_rows
 
+from .._typing import Columns, FloatArray, IntArray
 from ..datasets import STEADY_SIGMA
-from .report import jsonable
 
 #: Joint friction the overshoot figures allow [N m]: the Coulomb friction fitted with the
 #: viscous damper to the paper's two overshoot figures together with Table 3's steady rows
@@ -98,7 +103,7 @@ VERDICTS = ("mechanics", "air", "both", "neither", "unknown")
 
 
 @lru_cache(maxsize=None)
-def _torque_function():
+def _torque_function() -> Any:
     """``(y[3] = theta deg, p1 kPa, p2 kPa readings; p) -> (T [N m], dT/dy [1 x 3])``."""
     model = build_model()
     y = ca.SX.sym("y", 3)
@@ -109,7 +114,7 @@ def _torque_function():
 
 
 @lru_cache(maxsize=None)
-def _air_function():
+def _air_function() -> Any:
     """``(theta_m deg, x_s[3] = model rest readings theta deg, p1, p2 kPa; p) ->
     (pressure readings [kPa] at theta_m from the model's air content, d/dtheta_m)``."""
     model = build_model()
@@ -127,11 +132,13 @@ def _air_function():
     return ca.Function("air_at_angle", [th_m, ys, p], [pr, ca.jacobian(pr, th_m)])
 
 
-def _half_width(grad, sig):
+def _half_width(grad: ArrayLike, sig: FloatArray) -> float:
+    """Half-width of the 95 % interval of a quantity linear in readings of std ``sig``."""
     return Z95 * float(np.sqrt(np.sum((np.asarray(grad, float) * sig) ** 2)))
 
 
-def _sigma(sigma):
+def _sigma(sigma: Mapping[str, float] | None) -> dict[str, float]:
+    """The readings' standard deviations: the steady fit's, changed by ``sigma``."""
     s = {**STEADY_SIGMA, **(sigma or {})}
     s.setdefault("p1_initial_kpa", s["p1_final_kpa"])
     s.setdefault("p2_initial_kpa", s["p2_final_kpa"])
@@ -142,7 +149,7 @@ def _sigma(sigma):
     return s
 
 
-def _torques(params, y):
+def _torques(params: ParameterSet, y: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Torque and its gradient at readings ``y`` [n x 3] (NaN where a reading is)."""
     f = _torque_function()
     pv = np.asarray(params.vector(), float).ravel()
@@ -155,7 +162,8 @@ def _torques(params, y):
     return t, g
 
 
-def _air(params, table, rows, theta_m, mode, muscle_no):
+def _air(params: ParameterSet, table: Columns, rows: IntArray, theta_m: FloatArray, mode: str,
+         muscle_no: int) -> tuple[FloatArray, FloatArray, FloatArray, Columns]:
     """Pressures [kPa] at the measured angles from the model's air, d/dtheta_m, d/d initial
     readings (central differences), and the model's full prediction of the rows."""
     sub = {c: np.asarray(v, float)[rows].copy() for c, v in table.items()}
@@ -163,7 +171,7 @@ def _air(params, table, rows, theta_m, mode, muscle_no):
     f = _air_function()
     pv = np.asarray(params.vector(), float).ravel()
 
-    def pressures(pr):
+    def pressures(pr: Columns) -> tuple[FloatArray, FloatArray]:
         ys = np.c_[pr["theta_final_deg"], pr["p1_final_kpa"], pr["p2_final_kpa"]]
         out = np.full((len(rows), 2), np.nan)
         dth = np.full((len(rows), 2), np.nan)
@@ -176,7 +184,7 @@ def _air(params, table, rows, theta_m, mode, muscle_no):
     base, dth = pressures(pred)
     dinit = np.full((len(rows), 2, 2), np.nan)  # row, muscle, initial reading
     for k, col in enumerate(INITIAL):
-        side = []
+        side: list[FloatArray] = []
         for s in (1.0, -1.0):
             moved = {**sub, col: sub[col] + s * _INITIAL_STEP_KPA}
             side.append(pressures(predict_steady_rows(moved, params, mode,
@@ -185,10 +193,11 @@ def _air(params, table, rows, theta_m, mode, muscle_no):
     return base, dth, dinit, pred
 
 
-def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | None = None,
-                       sigma: dict | None = None, law_family: list | None = None,
+def rest_state_balance(table: Columns, params: ParameterSet, rows: ArrayLike | None = None,
+                       sigma: Mapping[str, float] | None = None,
+                       law_family: Sequence[tuple[str, ParameterSet]] | None = None,
                        friction_nm: float = FRICTION_ALLOWANCE_NM, mode: str = "exhaust",
-                       muscle: int = 2) -> dict:
+                       muscle: int = 2) -> dict[str, Any]:
     """Which subsystem carries each steady row's gap: the torque left at the measured rest
     state against the pressures the air gives at the measured angle (see the module).
 
@@ -255,25 +264,25 @@ def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | 
         ``friction_allowance_nm`` : float;  ``n_laws`` : int.
     """
     n_all = len(table["theta_final_deg"])
-    rows = np.arange(n_all) if rows is None else np.asarray(rows, int)
-    if rows.size == 0:
+    idx = np.arange(n_all) if rows is None else np.asarray(rows, int)
+    if idx.size == 0:
         raise ValueError("rest_state_balance needs at least one row")
     if not np.isfinite(friction_nm) or friction_nm < 0:
         raise ValueError(f"friction_nm must be finite and >= 0, got {friction_nm}")
     sig = _sigma(sigma)
-    col = {c: np.asarray(table[c], float)[rows] for c in (*READINGS, *INITIAL, "t_open_s")}
+    col = {c: np.asarray(table[c], float)[idx] for c in (*READINGS, *INITIAL, "t_open_s")}
     y = np.c_[[col[c] for c in READINGS]].T
     s_y = np.array([sig[c] for c in READINGS])
     s_init = np.array([sig[c] for c in INITIAL])
 
     torque, grad = _torques(params, y)
     h_t = np.array([_half_width(g, s_y) for g in grad])
-    air, dth, dinit, pred = _air(params, table, rows, col["theta_final_deg"], mode, muscle)
+    air, dth, dinit, pred = _air(params, table, idx, col["theta_final_deg"], mode, muscle)
     d_air = air - np.c_[col["p1_final_kpa"], col["p2_final_kpa"]]
     # each pressure residual: the angle through the volume, its own reading (-1), the
     # initial readings through the prediction
-    h_air = np.full((rows.size, 2), np.nan)
-    for j in range(rows.size):
+    h_air = np.full((idx.size, 2), np.nan)
+    for j in range(idx.size):
         for m in range(2):
             g = np.r_[dth[j, m] * s_y[0], s_y[1 + m], dinit[j, m] * s_init]
             h_air[j, m] = Z95 * np.sqrt(np.sum(g ** 2))
@@ -282,10 +291,10 @@ def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | 
     _, k2 = contractions(np.radians(col["theta_final_deg"]),
                          {n: params[n] for n in ("k0", "k0_offset", "r_m", "l0_m")})
     k2_gap = 100.0 * np.asarray(k2, float) - np.asarray(table["k2_final_percent"],
-                                                         float)[rows]
+                                                         float)[idx]
 
-    out_rows = []
-    for j, i in enumerate(rows):
+    out_rows: list[dict[str, Any]] = []
+    for j, i in enumerate(idx):
         t_ok = np.isfinite(torque[j]) and np.isfinite(h_t[j])
         a_ok = np.all(np.isfinite(d_air[j])) and np.all(np.isfinite(h_air[j]))
         t_sig = bool(t_ok and abs(torque[j]) > h_t[j])
@@ -295,7 +304,7 @@ def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | 
         else:
             verdict = {(True, True): "both", (True, False): "mechanics",
                        (False, True): "air", (False, False): "neither"}[(t_sig, any(a_sig))]
-        r = {"row": int(i) + 1, "t_open_s": col["t_open_s"][j],
+        r: dict[str, Any] = {"row": int(i) + 1, "t_open_s": col["t_open_s"][j],
              **{c: col[c][j] for c in READINGS},
              "torque_nm": torque[j], "torque_ci95": [-h_t[j], h_t[j]],
              "torque_significant": t_sig,
@@ -319,11 +328,12 @@ def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | 
 
     ranges = _ranges(out_rows, friction_nm, bool(law_family))
     sentence = _sentence(out_rows, friction_nm, len(laws))
-    scatter = [float(np.nanstd(np.asarray(table[c], float), ddof=1)) for c in INITIAL] \
+    scatter: list[float | None] = [
+        float(np.nanstd(np.asarray(table[c], float), ddof=1)) for c in INITIAL] \
         if n_all > 1 else [None, None]
     for r in out_rows:
         r.pop("_laws_carry", None)
-    result = {
+    result: dict[str, Any] = {
         "rows": out_rows, "ranges": ranges,
         "sentence": sentence,
         "noise_model": (
@@ -342,15 +352,21 @@ def rest_state_balance(table: dict, params: ParameterSet, rows: Sequence[int] | 
     return jsonable(result)
 
 
-def _ranges(out_rows, friction_nm, with_laws):
-    groups = []
+#: a run of contiguous rows of :func:`rest_state_balance`
+Run = list[dict[str, Any]]
+
+
+def _ranges(out_rows: Sequence[dict[str, Any]], friction_nm: float, with_laws: bool
+            ) -> list[dict[str, Any]]:
+    """Contiguous rows with one verdict, with their regime and numbers."""
+    groups: list[Run] = []
     for r in out_rows:
         if groups and groups[-1][-1]["row"] + 1 == r["row"] \
                 and groups[-1][-1]["subsystem"] == r["subsystem"]:
             groups[-1].append(r)
         else:
             groups.append([r])
-    out = []
+    out: list[dict[str, Any]] = []
     for g in groups:
         t = [r["torque_nm"] for r in g if np.isfinite(r["torque_nm"])]
         t = sorted(t, key=abs)
@@ -374,9 +390,10 @@ def _ranges(out_rows, friction_nm, with_laws):
     return out
 
 
-def _runs(out_rows, flag):
+def _runs(out_rows: Sequence[dict[str, Any]], flag: Callable[[dict[str, Any]], bool]
+          ) -> list[Run]:
     """Contiguous runs (by row number) of rows where ``flag(row)`` holds."""
-    runs = []
+    runs: list[Run] = []
     for r in out_rows:
         if not flag(r):
             continue
@@ -387,19 +404,20 @@ def _runs(out_rows, flag):
     return runs
 
 
-def _span(run):
+def _span(run: Run) -> str:
+    """``row 4`` or ``rows 4-6``."""
     a, b = run[0]["row"], run[-1]["row"]
     return f"row {a}" if a == b else f"rows {a}-{b}"
 
 
-def _spans(runs):
+def _spans(runs: Sequence[Run]) -> str:
     """``rows 1, 8-9`` of several runs (``row 4`` for one single row)."""
     parts = [str(run[0]["row"]) if len(run) == 1 else f"{run[0]['row']}-{run[-1]['row']}"
              for run in runs]
     return ("row " if parts == [str(runs[0][0]["row"])] else "rows ") + ", ".join(parts)
 
 
-def _between(values, unit):
+def _between(values: Sequence[float], unit: str) -> str:
     """``lo to hi unit``: smallest to largest magnitude, or by value when signs differ."""
     v = sorted(values, key=abs)
     lo, hi = v[0], v[-1]
@@ -410,12 +428,23 @@ def _between(values, unit):
     return f"{lo:.2g} to {hi:.2g} {unit}"
 
 
-def _marginal(run, value, half_width):
+def _marginal(run: Run, value: Callable[[dict[str, Any]], float],
+              half_width: Callable[[dict[str, Any]], float]) -> bool:
     """A single row less than twice its interval outside: named, not stated."""
     return len(run) == 1 and abs(value(run[0])) < 2.0 * half_width(run[0])
 
 
-def _sentence(out_rows, friction_nm, laws):
+def _pressure_of(muscle: str, row: Mapping[str, Any]) -> float:
+    """The air's pressure residual [kPa] of ``muscle`` (``p1``, ``p2``) in a row."""
+    return row["pressure_kpa"][muscle]
+
+
+def _pressure_half_width(muscle: str, row: Mapping[str, Any]) -> float:
+    """The half-width [kPa] of that residual's 95 % interval."""
+    return row["pressure_ci95"][muscle][1]
+
+
+def _sentence(out_rows: Sequence[dict[str, Any]], friction_nm: float, laws: int) -> str:
     """One sentence: the runs of rows with a significant torque (mechanics) and with a
     significant pressure at the measured angle (air), each with its numbers."""
     mech = _runs(out_rows, lambda r: r["torque_significant"])
@@ -449,8 +478,7 @@ def _sentence(out_rows, friction_nm, laws):
                                                for v in r["pressure_kpa"].values())):
         worst = max(("p1", "p2"), key=lambda m: abs(run[0]["pressure_kpa"][m])
                     - run[0]["pressure_ci95"][m][1])
-        if _marginal(run, lambda r, m=worst: r["pressure_kpa"][m],
-                     lambda r, m=worst: r["pressure_ci95"][m][1]):
+        if _marginal(run, partial(_pressure_of, worst), partial(_pressure_half_width, worst)):
             faint.append(f"{_span(run)} marginally (muscle {worst[1]} "
                          f"{run[0]['pressure_kpa'][worst]:.2g} kPa)")
             continue
@@ -496,7 +524,7 @@ def _sentence(out_rows, friction_nm, laws):
     return text[0].upper() + text[1:] + "."
 
 
-def markdown_lines(result: dict) -> list[str]:
+def markdown_lines(result: Mapping[str, Any]) -> list[str]:
     """Markdown of :func:`rest_state_balance`'s result: the sentence, then a table per row.
 
     Parameters
@@ -508,7 +536,7 @@ def markdown_lines(result: dict) -> list[str]:
     -------
     list of str
     """
-    def f(v, fmt):
+    def f(v: float | None, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
 
     lines = [result["sentence"], "",

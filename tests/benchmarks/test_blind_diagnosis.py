@@ -44,13 +44,13 @@ def first_of_each_kind(cases):
 @pytest.fixture(scope="module")
 def outcomes():
     params = default_parameters()
-    pj = params.to_json_dict()
+    pj = params.to_dict()
     return {c["name"]: run_case(c, params, pj)[1]
             for c in first_of_each_kind(build_cases(pj))}
 
 
 def test_one_case_of_each_kind():
-    cases = first_of_each_kind(build_cases(default_parameters().to_json_dict()))
+    cases = first_of_each_kind(build_cases(default_parameters().to_dict()))
     assert [c["name"][:6] for c in cases] == [f"case{i:02d}" for i in (*range(1, 10), 13, 14)]
 
 

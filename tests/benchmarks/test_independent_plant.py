@@ -10,8 +10,13 @@ import pytest
 
 import pam_casadi
 from benchmarks import blind_cases
-from benchmarks.independent_plant import (EFFECTS, IndependentPlant, draw, key_magnitude,
-                                          write_trace_csv)
+from benchmarks.independent_plant import (
+    EFFECTS,
+    IndependentPlant,
+    draw,
+    key_magnitude,
+    write_trace_csv,
+)
 from pam_casadi.data import load_traces
 
 PLANT_SOURCE = Path(__file__).resolve().parents[2] / "benchmarks" / "independent_plant.py"
@@ -20,7 +25,7 @@ QUIET = {k: 0.0 for k in blind_cases.MIX_NOISE}
 
 @pytest.fixture(scope="module")
 def pj():
-    return pam_casadi.default_parameters().to_json_dict()
+    return pam_casadi.default_parameters().to_dict()
 
 
 def pulse(plant, t_open, t_end=2.5, muscle=2, **kw):

@@ -10,8 +10,15 @@ interval.
 import numpy as np
 import pytest
 
-from benchmarks.bench_specificity import (MOVED, SHIFT, draw_plant, fleet_day, fleet_trends,
-                                         run_draw, wilson)
+from benchmarks.bench_specificity import (
+    MOVED,
+    SHIFT,
+    draw_plant,
+    fleet_day,
+    fleet_trends,
+    run_draw,
+    wilson,
+)
 from pam_casadi import default_parameters
 
 

@@ -6,8 +6,7 @@ import pytest
 
 from identification.synthetic import paper_experiments, synthetic_traces
 from pam_app.cli import main
-from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, \
-    write_csv
+from pam_casadi.data import STEADY_COLUMNS, TRACE_COLUMNS, load_steady_table, load_traces, write_csv
 from pam_casadi.paths import data_file
 
 

@@ -23,7 +23,7 @@ def synthetic_table(params):
 def test_recovers_known_parameters_from_steady_states(params, synthetic_table):
     free = list(TRUE_CHANGES)
     res = fit([SteadyData(synthetic_table, np.arange(15))], params, free, n_starts=2,
-              seed=1, progress=None)
+              seed=1)
     assert res.n_at_best == 2
     for name, true in TRUE_CHANGES.items():
         ci = res.uncertainty["parameters"][name]["ci95"]
@@ -37,7 +37,7 @@ def test_recovers_R_from_traces(params):
     traces = synthetic_traces(true, paper_experiments(), seed=1)
     start = params.replace(R_m2s=0.0006, C_m3_per_s_pa=1.2e-9, K_S_N=1100.0)  # perturbed
     res = fit([TraceData.from_traces(traces)], start,
-              ["R_m2s", "C_m3_per_s_pa", "K_S_N", "force_scale"], n_starts=1, progress=None)
+              ["R_m2s", "C_m3_per_s_pa", "K_S_N", "force_scale"], n_starts=1)
     for name in ("R_m2s", "C_m3_per_s_pa", "K_S_N", "force_scale"):
         ci = res.uncertainty["parameters"][name]["ci95"]
         assert ci[0] <= true[name] <= ci[1], (name, true[name], ci)
@@ -47,7 +47,7 @@ def test_recovers_R_from_traces(params):
 
 def test_steady_states_do_not_determine_R(params, synthetic_table):
     res = fit([SteadyData(synthetic_table, np.arange(15))], params,
-              ["R_m2s", "C_m3_per_s_pa", "K_S_N"], n_starts=1, progress=None)
+              ["R_m2s", "C_m3_per_s_pa", "K_S_N"], n_starts=1)
     assert "R_m2s" in res.uncertainty["undetermined"]
     assert res.uncertainty["parameters"]["R_m2s"]["ci95"] is None
     assert "C_m3_per_s_pa" not in res.uncertainty["undetermined"]
@@ -59,16 +59,15 @@ def test_held_out_rows_are_unused(params, synthetic_table):
     changed["theta_final_deg"][1::2] += 5.0     # wreck every held-out row
     changed["p2_final_kpa"][1::2] = np.nan
     free = ["C_m3_per_s_pa", "K_S_N"]
-    a = fit([SteadyData(synthetic_table, train)], params, free, n_starts=1, progress=None)
-    b = fit([SteadyData(changed, train)], params, free, n_starts=1, progress=None)
+    a = fit([SteadyData(synthetic_table, train)], params, free, n_starts=1)
+    b = fit([SteadyData(changed, train)], params, free, n_starts=1)
     np.testing.assert_array_equal(a.params.vector(), b.params.vector())
 
 
 def test_missing_cells_are_missing_not_zero(params):
     t = synthetic_steady_table(params.replace(C_m3_per_s_pa=1.4e-9), seed=3)
     t["p1_final_kpa"][:] = np.nan
-    res = fit([SteadyData(t, np.arange(15))], params, ["C_m3_per_s_pa"], n_starts=1,
-              progress=None)
+    res = fit([SteadyData(t, np.arange(15))], params, ["C_m3_per_s_pa"], n_starts=1)
     assert all(lab[2] != "p1_final_kpa" for lab in res.labels)
     assert res.params["C_m3_per_s_pa"] == pytest.approx(1.4e-9, rel=0.05)
 
@@ -76,7 +75,7 @@ def test_missing_cells_are_missing_not_zero(params):
 
 def test_real_table3_odd_rows_fit_even_rows_held_out(params, table3, table4):
     odd, even = np.arange(0, 15, 2), np.arange(1, 15, 2)
-    res = fit([SteadyData(table3, odd)], params, resolve_free(), n_starts=1, progress=None)
+    res = fit([SteadyData(table3, odd)], params, resolve_free(), n_starts=1)
     held, _ = steady_scores(table3, res.params, even, table4)
     m = held["model"]
     # the targets; the paper's own model: 1.9 deg, 32.5, 5.4 kPa, 0.60 %
@@ -111,12 +110,12 @@ def test_rows_not_predicted_are_named_in_the_scores(params, table3):
 def test_non_convergence_is_reported(params, synthetic_table):
     with pytest.raises(SolverError, match=r"did not converge.*start 1: status 0"):
         fit([SteadyData(synthetic_table, np.arange(15))], params, ["C_m3_per_s_pa", "K_S_N"],
-            n_starts=1, max_nfev=1, progress=None)
+            n_starts=1, max_nfev=1)
 
 
 def test_too_few_data(params, synthetic_table):
     with pytest.raises(SolverError, match="cannot determine"):
-        fit([SteadyData(synthetic_table, np.arange(1))], params, resolve_free(), progress=None)
+        fit([SteadyData(synthetic_table, np.arange(1))], params, resolve_free())
 
 @pytest.mark.slow
 
@@ -126,8 +125,8 @@ def test_multiple_shooting_agrees_with_single_shooting(params):
     start = params.replace(C_m3_per_s_pa=0.9e-9, K_S_N=400.0)
     data = [TraceData.from_traces(traces)]
     free = ["C_m3_per_s_pa", "K_S_N"]
-    ms = fit(data, start, free, method="multiple", ms_interval=0.25, progress=None)
-    ss = fit(data, start, free, n_starts=1, progress=None)
+    ms = fit(data, start, free, method="multiple", ms_interval=0.25)
+    ss = fit(data, start, free, n_starts=1)
     assert ms.extra["multiple_shooting"]["status"] == "Solve_Succeeded"
     for n in free:
         assert ms.params[n] == pytest.approx(ss.params[n], rel=1e-5)

@@ -4,8 +4,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from identification import (FitSettings, Identification, IdentifySettings, SteadyData,
-                            TraceData, fit, identify)
+from identification import (
+    FitSettings,
+    Identification,
+    IdentifySettings,
+    SteadyData,
+    TraceData,
+    fit,
+    identify,
+)
 from identification.uncertainty import analyze
 from pam_casadi.experiment import Experiment
 from pam_casadi.experiments import paper_pulses
@@ -15,16 +22,16 @@ from pam_casadi.schedule import ValveSchedule
 from pam_casadi.simulate import Simulator
 
 
-def test_fit_settings_are_checked():
+def test_fit_settings_are_checked_when_made():
     with pytest.raises(ValueError, match="n_starts"):
-        FitSettings(n_starts=0).validate()
+        FitSettings(n_starts=0)
     with pytest.raises(ValueError, match="method"):
         FitSettings().replace(method="triple")
     assert FitSettings().replace(max_nfev=7).max_nfev == 7
     with pytest.raises(ValueError, match="decimate"):
-        IdentifySettings(decimate=0).validate()
+        IdentifySettings(decimate=0)
     with pytest.raises(ValueError, match="sigma"):
-        IdentifySettings(sigma={"theta_deg": -1.0}).validate()
+        IdentifySettings(sigma={"theta_deg": -1.0})
 
 
 def test_steady_columns_choose_the_fitted_cells(table3):
@@ -36,7 +43,7 @@ def test_steady_columns_choose_the_fitted_cells(table3):
 
 def test_one_column_fit_leaves_the_others_out(params, table3):
     res = fit([SteadyData(table3, np.arange(15), columns=("theta_final_deg",))], params,
-              ["K_S_N"], n_starts=1, progress=None)
+              ["K_S_N"], n_starts=1)
     assert {lab[2] for lab in res.labels} == {"theta_final_deg"} and len(res.labels) == 15
     assert res.uncertainty["parameters"]["K_S_N"]["determined"]
 
@@ -74,16 +81,19 @@ def test_identify_recovers_a_parameter_from_experiments(params, simulated):
     true, exps = simulated
     settings = IdentifySettings(FitSettings(n_starts=1), force_poly="none")
     res = identify(ActuatorModel(params), exps, ["C_m3_per_s_pa"], settings,
-                   holdout=[exps[1].name], progress=None)
+                   holdout=[exps[1].name])
     assert isinstance(res, Identification)
     assert res.params["C_m3_per_s_pa"] == pytest.approx(1.3e-9, rel=1e-4)
     assert res.holdout_rmse()["p2_kpa"] < 0.05  # kPa, noiseless
     assert res.holdout_rmse("steady") is None
     frame = res.to_frame()
-    assert frame["parameter"] == ["C_m3_per_s_pa"] and frame["determined"] == [True]
-    assert frame["ci95_low"][0] < frame["value"][0] < frame["ci95_high"][0]
-    assert frame["std_error"][0] < 1e-4 * 1.3e-9  # noiseless data
-    rec = res.to_json()
+    assert list(frame.columns) == ["parameter", "value", "std_error", "ci95_low", "ci95_high",
+                                   "determined"]
+    row = frame.iloc[0]
+    assert len(frame) == 1 and row["parameter"] == "C_m3_per_s_pa" and row["determined"]
+    assert row["ci95_low"] < row["value"] < row["ci95_high"]
+    assert row["std_error"] < 1e-4 * 1.3e-9  # noiseless data
+    rec = res.to_dict()
     assert rec["free"] == ["C_m3_per_s_pa"] and rec["method"] == "single"
     assert rec["data"]["trace_holdout_experiments"] == [exps[1].name]
     assert "C_m3_per_s_pa" in res.report()

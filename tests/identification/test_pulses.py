@@ -5,8 +5,14 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from identification.pulses import (RIG_SENSOR_OFFSET_KPA, fit_pulses, refit_pulses,
-                                  repeatability_kpa, usable_rows, volume_coefficients)
+from identification.pulses import (
+    RIG_SENSOR_OFFSET_KPA,
+    fit_pulses,
+    refit_pulses,
+    repeatability_kpa,
+    usable_rows,
+    volume_coefficients,
+)
 from pam_app.cli import main
 from pam_app.identify import parse_holdout
 from pam_casadi.data import load_pulses

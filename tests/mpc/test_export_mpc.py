@@ -17,12 +17,12 @@ import pytest
 
 from mpc import Controller, LoopSettings, OcpSettings, Reference, RtiOCP, run_closed_loop
 from mpc.estimator import ExtendedKalmanFilter
-from mpc.export_c import export_mpc_c
+from mpc.export_c import FILES, export_mpc_c, fill
 from mpc.loop import SimulatedPlant
 from mpc.ocp import HOLD
-from pam_casadi.measurement import Sensors
 from pam_app.cli import main
 from pam_casadi.errors import PamError
+from pam_casadi.measurement import Sensors
 
 CC = shutil.which("gcc")
 needs_cc = pytest.mark.skipif(CC is None or shutil.which("make") is None
@@ -329,7 +329,7 @@ NOISE_FREE = {"noise_deg": 0.0, "noise_kpa": 0.0}
 def python_loop(params, plant, settings, **loop):
     """run_closed_loop on the example's reference (scheme rti, LoopSettings(**loop))."""
     return run_closed_loop(params, plant, Reference.steps_of(list(TARGETS), 2.0), settings,
-                           LoopSettings(**loop), progress=None, scheme="rti")
+                           LoopSettings(**loop), scheme="rti")
 
 
 def _compare(c_err, c_sw, result):
@@ -470,6 +470,18 @@ def test_delay_and_filter_are_in_the_header(delayed, tmp_path):
     header = (tmp_path / "c" / "pam_mpc.h").read_text()
     assert f"#define PAM_MPC_DELAY_S {DELAY_S!r}" in header
     assert "#define PAM_MPC_EKF 1" in header and "PAM_MPC_EKF_ZSCALE" in header
+
+
+def test_templates_are_filled(params, tmp_path):
+    """Every file of both variants is written from the package's templates, no ``${...}``
+    field left unfilled."""
+    for estimator in ("ekf", "none"):
+        files = export_mpc_c(tmp_path / estimator, params, estimator=estimator)
+        assert sorted(f.name for f in files) == sorted(FILES)
+        for f in files:
+            assert "${" not in f.read_text(), f.name
+    with pytest.raises(KeyError):
+        fill("pam_mpc_data.h.in")
 
 
 def test_refuses_an_unknown_estimator(params, tmp_path):

@@ -5,8 +5,15 @@ import numpy as np
 import pytest
 
 from mpc import LoopSettings, OcpSettings, Reference, run_closed_loop, single_pulse
-from mpc.rounding import (cia_milp, codes_of, count_switches, integral_error, round_schedule,
-                          sum_up_rounding, weights_of)
+from mpc.rounding import (
+    cia_milp,
+    codes_of,
+    count_switches,
+    integral_error,
+    round_schedule,
+    sum_up_rounding,
+    weights_of,
+)
 from pam_app.cli import main
 from pam_casadi import initial_state
 from pam_casadi.errors import PamError
@@ -79,7 +86,7 @@ def test_rounded_schedule_cost_close_to_relaxed(ocp, params):
 def test_closed_loop_reaches_target(params, scheme):
     ref = Reference.steps_of([-12.0], 1.5)
     res = run_closed_loop(params, params, ref, OcpSettings(), LoopSettings(seed=1),
-                          progress=None, scheme=scheme)
+                          scheme=scheme)
     step = res.steps[0]
     assert step["steady_error_deg"] < 0.5 and step["settling_time_s"] is not None
     assert res.fallbacks["count"] == 0
@@ -99,7 +106,7 @@ def test_solver_failure_falls_back_to_hold(params, monkeypatch):
 
     monkeypatch.setattr(ocp_mod.RelaxedOCP, "solve", failing)
     res = run_closed_loop(params, params, Reference.steps_of([-10.0], 0.2),
-                          OcpSettings(), LoopSettings(), progress=None, scheme="nlp")
+                          OcpSettings(), LoopSettings(), scheme="nlp")
     assert res.fallbacks["count"] == 10
     assert res.fallbacks["events"][0]["reason"] == "Maximum_Iterations_Exceeded"
     assert [e["t_s"] for e in res.fallbacks["events"]] == pytest.approx(0.02 * np.arange(10))
@@ -149,15 +156,18 @@ def test_mpc_cli_outputs(tmp_path, capsys, params):
     d = json.loads(js.read_text())
     # the same loop through the Python API gives the same figures (all but the timings)
     api = run_closed_loop(params, params, Reference.steps_of([-6.0], 0.6), OcpSettings(),
-                          LoopSettings(), progress=None, scheme="rti").to_dict()
+                          LoopSettings(), scheme="rti").to_dict()
     assert set(d) == set(api) >= {"tracking_rmse_deg", "steps", "switches", "air_nl",
                                   "solve_time_ms", "fallbacks", "deadband_holds",
                                   "cold_start_retries", "settings"}
     for key in ("tracking_rmse_deg", "air_nl"):
         assert d[key] == pytest.approx(api[key], rel=1e-9)
     assert d["steps"] == api["steps"] and d["switches"] == api["switches"]
-    assert d["steps"][0]["target_deg"] == -6.0 and d["steps"][0]["steady_error_deg"] < 0.5
-    assert 0 < d["tracking_rmse_deg"] < 6.0 and d["air_nl"] > 0
+    step = d["steps"][0]
+    assert step["target_deg"] == -6.0 and step["steady_error_deg"] < 0.1  # 0.03 deg reached
+    assert step["settled"] and step["settling_time_s"] <= 0.3             # 0.22 s reached
+    # the step itself dominates the RMSE over its 0.6 s: 2.64 deg reached
+    assert 2.0 < d["tracking_rmse_deg"] < 3.0 and d["air_nl"] > 0
     assert d["fallbacks"] == {"count": 0, "events": []}
     t = d["solve_time_ms"]
     assert set(t) == {"median", "p95", "max"} and 0 < t["median"] <= t["p95"] <= t["max"]

@@ -5,13 +5,23 @@ import json
 import numpy as np
 import pytest
 
-from mpc import (Controller, Estimator, EstimatorSettings, LoopSettings, OcpSettings,
-                 Reference, RoundingSettings, SumUpRounding, run_closed_loop, sum_up_rounding)
+from mpc import (
+    Controller,
+    Estimator,
+    EstimatorSettings,
+    LoopSettings,
+    OcpSettings,
+    Reference,
+    RoundingSettings,
+    SumUpRounding,
+    run_closed_loop,
+    sum_up_rounding,
+)
 from mpc.ocp import OcpSolution
-from pam_casadi.model import ActuatorModel
-from pam_casadi.simulate import Simulator
 from pam_casadi.errors import PamError
+from pam_casadi.model import ActuatorModel
 from pam_casadi.schedule import ValveSchedule
+from pam_casadi.simulate import Simulator
 
 CODES_SEQ = [(0, -1)] * 6 + [(1, 0)] * 4 + [(0, 0)] * 3 + [(-1, 1)] * 5 + [(0, -1)] * 4
 
@@ -37,7 +47,7 @@ def test_sum_up_rounding_object_is_sum_up_rounding_over_samples(rng):
 def test_estimator_converges_to_the_true_speed(model):
     """Noise-free plant (the controller's own parameters): after a wrong start the speed
     estimate follows the plant's speed."""
-    sim = Simulator(model, dt_out=0.02)
+    sim = Simulator(model=model, dt_out=0.02)
     est = Estimator(model, EstimatorSettings(dt=0.02, speed_gain=0.5))
     y = sim.reset()
     x_hat = est.make_step(y)
@@ -56,7 +66,7 @@ def test_estimator_converges_to_the_true_speed(model):
 
 def test_controller_make_step_returns_valve_codes(model):
     ctrl = Controller(model, OcpSettings(), RoundingSettings(), scheme="rti")
-    sim = Simulator(model, dt_out=0.02)
+    sim = Simulator(model=model, dt_out=0.02)
     est = Estimator(model)
     y, u, seen = sim.reset(), None, set()
     for _ in range(25):
@@ -135,10 +145,9 @@ def test_deadband_holds_near_a_constant_target(model):
     (lambda: EstimatorSettings(speed_gain=-0.1), "speed_gain"),
     (lambda: LoopSettings(noise_kpa=-1.0), "noise_kpa"),
 ])
-def test_settings_are_validated(bad, match):
+def test_settings_are_validated_when_made(bad, match):
     with pytest.raises(PamError, match=match):
-        obj = bad()
-        obj.validate()
+        bad()
 
 
 def test_controller_refuses_an_unknown_scheme(model):
@@ -153,9 +162,9 @@ def test_closed_loop_plant_continues_the_previous_command_under_a_valve_delay(pa
     interval, which held both valves for the first 15 ms of each)."""
     plant = params.replace(valve_delay_s=0.015)
     res = run_closed_loop(params, plant, Reference.steps_of([-10.0], 0.5), OcpSettings(),
-                          LoopSettings(noise_deg=0.0, noise_kpa=0.0), progress=None,
+                          LoopSettings(noise_deg=0.0, noise_kpa=0.0),
                           scheme="rti")
-    log = res.to_frame()
+    log = {k: np.asarray(v) for k, v in res.log.items()}
     t, v1, v2 = log["t_s"], log["valve1"], log["valve2"]
     assert np.sum(v1[:-1] != 0) + np.sum(v2[:-1] != 0) >= 5  # the valves do work
     whole = Simulator("cvodes", dt_out=0.02).simulate(
@@ -168,11 +177,12 @@ def test_closed_loop_plant_continues_the_previous_command_under_a_valve_delay(pa
 
 def test_closed_loop_result_serialises(params):
     res = run_closed_loop(params, params, Reference.steps_of([-5.0], 0.2), OcpSettings(),
-                          LoopSettings(), progress=None, scheme="rti")
+                          LoopSettings(), scheme="rti")
     d = json.loads(res.to_json())
     assert d == json.loads(json.dumps(res.to_dict(), default=float))
     assert "log" not in d and d["steps"][0]["target_deg"] == -5.0
     frame = res.to_frame()
-    assert set(frame) == {"t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa",
-                          "force1_n", "force2_n"}
-    assert all(len(v) == 11 for v in frame.values())  # 10 samples and the final state
+    assert list(frame.columns) == ["t_s", "valve1", "valve2", "theta_deg", "p1_kpa", "p2_kpa",
+                                   "force1_n", "force2_n"]
+    assert len(frame) == 11  # 10 samples and the final state
+    np.testing.assert_array_equal(frame["theta_deg"].to_numpy(), res.log["theta_deg"])

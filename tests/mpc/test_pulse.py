@@ -75,7 +75,7 @@ def test_rounding_settings_check_the_resolution():
     with pytest.raises(PamError):
         PulseRounding(DT, 0.03)
     with pytest.raises(PamError):
-        RoundingSettings(pulse_resolution_s=-1.0).validate()
+        RoundingSettings(pulse_resolution_s=-1.0)
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.013])
@@ -91,7 +91,7 @@ def test_stepped_plant_honours_an_opening_within_the_interval(params, delay):
     t = np.r_[[k * DT + o for k in range(3) for o in (0.0, 0.007)], 3 * DT]
     v1 = np.r_[[c for _ in range(3) for c in (-1, 0)], 0]
     v2 = np.r_[[1] * 6, 0]
-    tr = Simulator(ActuatorModel(p), dt_out=0.001).simulate(ValveSchedule(t, v1, v2), 3 * DT)
+    tr = Simulator(model=ActuatorModel(p), dt_out=0.001).simulate(ValveSchedule(t, v1, v2), 3 * DT)
     np.testing.assert_allclose(plant.sim.x, tr.x[:, -1], rtol=1e-5, atol=1e-6)
     # a whole-interval exhaust of valve 1 would move the arm differently
     whole = SimulatedPlant(p, DT)

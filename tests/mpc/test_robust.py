@@ -4,9 +4,19 @@ import json
 import numpy as np
 import pytest
 
-from mpc import (Controller, ExtendedKalmanFilter, EkfSettings, LoopSettings,
-                 MovingHorizonEstimator, MheSettings, OcpSettings, Reference, RtiOCP,
-                 RelaxedOCP, run_closed_loop)
+from mpc import (
+    Controller,
+    EkfSettings,
+    ExtendedKalmanFilter,
+    LoopSettings,
+    MheSettings,
+    MovingHorizonEstimator,
+    OcpSettings,
+    Reference,
+    RelaxedOCP,
+    RtiOCP,
+    run_closed_loop,
+)
 from mpc.disturbance import DISTURBANCE_NAMES, DisturbanceModel, acting_segments
 from mpc.estimator import innovation_whiteness
 from pam_app.cli import main
@@ -25,7 +35,7 @@ BIASED = {"load_torque_nm": 1.5, "valve1_flow_scale": 0.8, "valve2_flow_scale": 
 
 def _estimate_open_loop(estimator, plant, codes, seed=1):
     """Run ``estimator`` on ``plant`` under ``codes``; the disturbance estimates per sample."""
-    sim = Simulator(ActuatorModel(plant), dt_out=0.02, sensors=Sensors(NOISE, seed=seed))
+    sim = Simulator(model=ActuatorModel(plant), dt_out=0.02, sensors=Sensors(NOISE, seed=seed))
     estimator.make_step(sim.reset())
     out = []
     for u in codes:
@@ -90,7 +100,7 @@ def test_ekf_predicts_with_the_commands_acting_under_a_valve_delay(params):
     errs = {}
     for name, model in (("aware", plant), ("unaware", params)):
         est = ExtendedKalmanFilter(model)
-        sim = Simulator(ActuatorModel(plant), dt_out=0.02)
+        sim = Simulator(model=ActuatorModel(plant), dt_out=0.02)
         est.make_step(sim.reset())
         for u in EXCITE[:40]:
             est.make_step(sim.make_step(u), u)
@@ -104,7 +114,7 @@ def test_controller_solves_from_the_state_when_its_command_arrives(params):
     already sent (CVODES simulation of the same command schedule)."""
     delayed = params.replace(valve_delay_s=0.015)
     ctrl = Controller(delayed, OcpSettings(horizon_s=0.1), scheme="rti")
-    sim = Simulator(ActuatorModel(delayed), dt_out=0.02)
+    sim = Simulator(model=ActuatorModel(delayed), dt_out=0.02)
     sim.reset()
     for u in [(0, -1), (1, 0), (0, -1)]:
         ctrl.make_step(sim.x, -10.0)
@@ -182,7 +192,7 @@ def test_offset_free_with_a_constant_load_torque(params):
     errs = {}
     for kind in ("ekf", "none"):
         res = run_closed_loop(params, plant, Reference.steps_of([-10.0], 2.0), OcpSettings(),
-                              LoopSettings(estimator=kind, seed=2), progress=None,
+                              LoopSettings(estimator=kind, seed=2),
                               scheme="rti")
         errs[kind] = res.steps[0]["steady_error_deg"]
         if kind == "ekf":
@@ -202,14 +212,14 @@ def test_offset_free_with_a_constant_load_torque(params):
 def test_estimator_settings_are_validated(bad, match):
     from pam_casadi.errors import PamError
     with pytest.raises(PamError, match=match):
-        bad().validate()
+        bad()
 
 
 def test_mpc_cli_estimator_json(tmp_path, params):
     """``--estimator`` reaches the loop; the JSON holds the final estimates, the plant's
     values and a per-step ``settled`` flag."""
     plant = tmp_path / "plant.json"
-    plant.write_text(json.dumps(params.replace(load_torque_nm=1.0).to_json_dict()))
+    plant.write_text(json.dumps(params.replace(load_torque_nm=1.0).to_dict()))
     out = {}
     for kind in ("ekf", "none"):
         js = tmp_path / f"{kind}.json"
@@ -261,7 +271,7 @@ def test_predictive_hold_sees_a_swing_that_the_instantaneous_deadband_misses(par
     of 1.5 deg/s (below the deadband's 2 deg/s) the instantaneous deadband holds, the
     prediction of the held arm swinging out of the band does not."""
     ctrl = Controller(params, OcpSettings(), scheme="rti")
-    sim = Simulator(ActuatorModel(params), dt_out=0.02)
+    sim = Simulator(model=ActuatorModel(params), dt_out=0.02)
     sim.reset()
     for u in [(1, -1)] * 8 + [(0, 0)] * 100:        # a move, then held until at rest
         sim.make_step(u)
@@ -296,7 +306,7 @@ def test_ekf_default_settles_the_nominal_steps_without_a_limit_cycle(params):
         out[kind] = run_closed_loop(params, params, Reference.steps_of([-10.0, -25.0, -5.0], 2.0),
                                     OcpSettings(), LoopSettings(estimator=kind, seed=0,
                                                                 settle_band_deg=1.0),
-                                    progress=None, scheme="rti")
+                                    scheme="rti")
     ekf = out["ekf"]
     for st in ekf.steps:
         assert st["steady_error_deg"] < 0.5, ekf.steps

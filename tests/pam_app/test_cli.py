@@ -103,7 +103,8 @@ def test_reproduce(tmp_path, capsys):
         assert f"T0 = {t} s: plant {fig['plant']} %" in text
         assert f"ours {fig['ours']:.1f} %" in text
     # the paper's trend: a shorter pulse overshoots more (15.4 % at 0.1 s, 1.5 % at 0.3 s)
-    assert summary["overshoot_percent"]["0.1"]["ours"] > summary["overshoot_percent"]["0.3"]["ours"] > 0
+    ov = summary["overshoot_percent"]
+    assert ov["0.1"]["ours"] > ov["0.3"]["ours"] > 0
     # steady states close to the paper's own model (Table 4), which the calibration targets
     rm = summary["steady"]["rmse_ours_vs_table4"]
     assert rm["theta_final_deg"] < 1.0 and rm["p2_final_kpa"] < 5.0

@@ -100,8 +100,8 @@ def test_cache_key_changes_with_every_input_of_a_result(tmp_path, monkeypatch):
     import scipy
 
     import pam_casadi
-    from pam_casadi import paths
     import pam_casadi.params as params_mod
+    from pam_casadi import paths
     data = tmp_path / "data"
     shutil.copytree(paths.data_dir(), data)
     monkeypatch.setattr(paths, "data_dir", lambda: data)

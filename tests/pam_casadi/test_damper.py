@@ -48,10 +48,10 @@ def test_damper_never_adds_energy(kw):
 def test_json_round_trip_keeps_the_damper_law():
     from pam_casadi.params import parameters_from_json_dict
     prm = default_parameters("calibrated").replace(R_quad_m2s2=2e-3, R_exhaust_factor=0.4)
-    back = parameters_from_json_dict(prm.to_json_dict())
+    back = parameters_from_json_dict(prm.to_dict())
     assert back["R_quad_m2s2"] == 2e-3 and back["R_exhaust_factor"] == 0.4
     # an older file without the keys means eq. (5)
-    d = prm.to_json_dict()
+    d = prm.to_dict()
     del d["R_quad_m2s2"], d["R_exhaust_factor"]
     old = parameters_from_json_dict(d)
     assert old["R_quad_m2s2"] == 0.0 and old["R_exhaust_factor"] == 0.0

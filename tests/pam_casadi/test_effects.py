@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from pam_casadi import Simulator, ValveSchedule, initial_state
 from pam_app.cli import main
+from pam_app.synth import experiment_set, synthesize
+from pam_casadi import Simulator, ValveSchedule, initial_state
 from pam_casadi.data import load_steady_table, load_traces
 from pam_casadi.effects import EFFECTS, PlantEffects, parse_effect
 from pam_casadi.errors import PamError
-from pam_app.synth import experiment_set, synthesize
 
 
 def run(params, effects, sched, duration=1.5):
@@ -59,9 +59,9 @@ def test_supply_droop_slows_filling(params):
 
 def test_delay_and_sensor_offset_in_synth(params):
     exps = {"e": (ValveSchedule.pulse(0.3), 0.6)}
-    clean = synthesize(params, PlantEffects({}), exps, 1e-3, 0, 0, 0, progress=None)
+    clean = synthesize(params, PlantEffects({}), exps, 1e-3, 0, 0, 0)
     shifted = synthesize(params, PlantEffects({"valve_delay": [0.02], "sensor_offset": [3, -2]}),
-                         exps, 1e-3, 0, 0, 0, progress=None)
+                         exps, 1e-3, 0, 0, 0)
     np.testing.assert_array_equal(clean["valve2"], shifted["valve2"])  # commands as sent
     i = int(np.flatnonzero(np.isclose(clean["t_s"], 0.3))[0])
     j = int(np.flatnonzero(np.isclose(clean["t_s"], 0.32))[0])
@@ -113,6 +113,7 @@ def test_trace_function_follows_the_valve_delay(params):
     """The delayed switches: trace_function agrees with the restarted integrator, and its
     derivative in the delay matches central finite differences."""
     import casadi as ca
+
     from pam_casadi.actuator import initial_state
     from pam_casadi.params import NAMES
     from pam_casadi.simulate import trace_function
@@ -167,8 +168,9 @@ def test_hysteresis_variant(params):
     # rate independence of the Dahl law: integrate dz/dk along k(t) and k(t/2)
     model = build_model(False, True)
     pv = params.replace(hysteresis_n=h).vector()
-    from pam_casadi.actuator import hysteresis_rate
     import casadi as ca
+
+    from pam_casadi.actuator import hysteresis_rate
     z, kd = ca.SX.sym("z"), ca.SX.sym("kd")
     from pam_casadi.params import symbols
     p, prm = symbols()

@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pam_casadi import Simulator, ValveSchedule, initial_state
 from pam_app.cli import main
+from pam_casadi import Simulator, ValveSchedule, initial_state
 from pam_casadi.export import export_c, max_relative_error, model_functions
 
 CC = shutil.which("gcc")

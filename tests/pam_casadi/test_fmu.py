@@ -1,6 +1,7 @@
 """FMU export checked by an independent client (FMPy): validation, ME with FMPy's CVODE and
 CS against ``Simulator("cvodes")``, parameters through ``start_values``, rejected inputs."""
 import ctypes
+import logging
 import shutil
 import subprocess
 import zipfile
@@ -10,6 +11,7 @@ import pytest
 
 fmpy = pytest.importorskip("fmpy")
 from fmpy import read_model_description, simulate_fmu  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from pam_casadi import PamError, Simulator  # noqa: E402
@@ -23,7 +25,7 @@ pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc
 
 DT_OUT = 1e-3
 SIGNALS = ["theta_deg", "p1_kpa", "p2_kpa", "force1_n", "force2_n"]
-#: (theta [deg], pressures [kPa]) tolerances of the issue, per FMI type
+#: (theta [deg], pressures [kPa]) tolerances against the simulator, per FMI type
 TOLERANCES = {"ModelExchange": (0.01, 0.1), "CoSimulation": (0.05, 0.5)}
 ME_RTOL = 1e-8  # FMPy's CVODE: atol = rtol * nominal (1 rad, 1 rad/s, 1e5 Pa)
 
@@ -31,7 +33,7 @@ ME_RTOL = 1e-8  # FMPy's CVODE: atol = rtol * nominal (1 rad, 1 rad/s, 1e5 Pa)
 @pytest.fixture(scope="module")
 def fmu(tmp_path_factory, params):
     """One FMU (ME + CS) of the calibrated set, for the whole module."""
-    return export_fmu(tmp_path_factory.mktemp("fmu") / "actuator.fmu", params, progress=None)
+    return export_fmu(tmp_path_factory.mktemp("fmu") / "actuator.fmu", params)
 
 
 valve_input = input_table
@@ -92,8 +94,12 @@ def test_interface(fmu, params):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["me", "cs"])
-def test_one_kind_only_validates(params, tmp_path, kind):
-    path = export_fmu(tmp_path / f"{kind}.fmu", params, kind=kind, progress=None)
+def test_one_kind_only_validates(params, tmp_path, kind, caplog, capsys):
+    with caplog.at_level(logging.INFO, logger="pam_casadi.fmu"):
+        path = export_fmu(tmp_path / f"{kind}.fmu", params, kind=kind)
+    assert capsys.readouterr().out == ""  # the stages are log records, nothing is printed
+    assert any(r.getMessage().startswith(f"wrote {path} (FMI 2.0, {kind},")
+               for r in caplog.records)
     assert validate_fmu(str(path)) == []
     md = read_model_description(str(path))
     assert (md.modelExchange is not None, md.coSimulation is not None) == \
@@ -194,10 +200,16 @@ def slave(fmu, tmp_path):
     """An initialised Co-Simulation instance, its value references and its log messages
     (our own logger callback, kept alive here; FMPy's ``simulate_fmu(logger=...)`` leaves a
     dangling callback behind in its logging proxy)."""
-    from fmpy import extract
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
     from ctypes import util
+
+    from fmpy import extract
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
     md = read_model_description(str(fmu))
     messages = []
     libc = ctypes.CDLL(util.find_library("c"))
@@ -237,27 +249,27 @@ def test_out_of_range_valve_is_rejected(fmu, slave):
 
 def test_fixed_parameter_and_valve_delay_are_guarded(slave, params, tmp_path):
     s, vr, messages = slave
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         s.setReal([vr["p1_0_kpa"]], [300.0])  # fixed: only before initialization
-    with pytest.raises(Exception):
+    with pytest.raises(FMICallException):
         s.setReal([vr["valve_delay_s"]], [0.01])
     assert any("fixed parameter" in m for m in messages)
     s.setReal([vr["C_m3_per_s_pa"]], [2e-9])  # tunable
     assert s.getReal([vr["C_m3_per_s_pa"]]) == [2e-9]
     with pytest.raises(PamError, match="valve_delay_s"):
-        export_fmu(tmp_path / "d.fmu", params.replace(valve_delay_s=0.01), progress=None)
+        export_fmu(tmp_path / "d.fmu", params.replace(valve_delay_s=0.01))
 
 
 def test_refuses_to_overwrite_and_fails_cleanly(fmu, params, tmp_path, monkeypatch):
     before = fmu.read_bytes()
     with pytest.raises(PamError, match="exists"):
-        export_fmu(fmu, params, progress=None)
+        export_fmu(fmu, params)
     assert fmu.read_bytes() == before
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     with pytest.raises(PamError, match="compiler"):
-        export_fmu(tmp_path / "a.fmu", params, progress=None)
+        export_fmu(tmp_path / "a.fmu", params)
     assert list(tmp_path.iterdir()) == []
     for kwargs, match in (({"fmi": "3"}, "FMI"), ({"kind": "sim"}, "kind"),
                           ({"cs_step_s": 0.0}, "cs-step")):
         with pytest.raises(PamError, match=match):
-            export_fmu(tmp_path / "a.fmu", params, progress=None, **kwargs)
+            export_fmu(tmp_path / "a.fmu", params, **kwargs)

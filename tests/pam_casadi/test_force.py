@@ -4,8 +4,8 @@ import pytest
 
 from pam_casadi import force
 from pam_casadi.data import load_datasheet
-from pam_casadi.paths import data_file
 from pam_casadi.params import force_fit
+from pam_casadi.paths import data_file
 
 
 def test_exponents_follow_eq3_order():

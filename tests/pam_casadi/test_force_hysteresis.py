@@ -13,7 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from pam_casadi import default_parameters
-from pam_casadi.actuator import _P_DOT_SMOOTH as P_DOT_SMOOTH, hysteresis_rate
+from pam_casadi.actuator import _P_DOT_SMOOTH as P_DOT_SMOOTH
+from pam_casadi.actuator import hysteresis_rate
 from pam_casadi.effects import EFFECTS, PlantEffects
 from pam_casadi.params import symbols
 
@@ -114,7 +115,7 @@ def test_the_branch_force_never_leaves_its_amplitude(branch, beta, speed):
     z = 0.0
     for _ in range(30):
         rate = rng.choice([-1, 1]) * speed
-        sol = solve_ivp(lambda t, y: [float(RATE(y[0], 0.0, rate, pv))],
+        sol = solve_ivp(lambda t, y, rate=rate: [float(RATE(y[0], 0.0, rate, pv))],
                         (0, rng.uniform(0.02, 1.0) * 1e5 / speed), [z], rtol=1e-9,
                         atol=1e-9)
         z = sol.y[0, -1]

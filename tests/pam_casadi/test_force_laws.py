@@ -87,6 +87,7 @@ def test_measured_start_keeps_both_muscles_taut_on_table3():
     finite sensitivity (the measured preset's datasheet conductance empties muscle 2 below
     the braid threshold on the long openings, which leaves the rest angle undetermined)."""
     import numpy as np
+
     from pam_casadi.data import load_steady_table
     from pam_casadi.params import measured_start_parameters
     from pam_casadi.paths import data_file

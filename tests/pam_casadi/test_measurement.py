@@ -3,8 +3,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pam_casadi.measurement import (Actuation, Sensors, ValveLine, named, pressure_from_reading_pa,
-                                    pressure_reading_kpa, state_from_readings)
+from pam_casadi.measurement import (
+    Actuation,
+    Sensors,
+    ValveLine,
+    named,
+    pressure_from_reading_pa,
+    pressure_reading_kpa,
+    state_from_readings,
+)
 from pam_casadi.schedule import ValveSchedule
 
 

@@ -31,7 +31,7 @@ def test_make_step_matches_a_whole_simulation_with_delay(model):
     a valve delay that straddles the step boundaries (a command in flight continues)."""
     plant = model.with_params(valve_delay_s=0.015)
     codes = [(0, -1)] * 4 + [(1, 0)] * 3 + [(0, 0)] * 3
-    sim = Simulator(plant, dt_out=0.02)
+    sim = Simulator(model=plant, dt_out=0.02)
     sim.reset()
     for c in codes:
         y = sim.make_step(c)
@@ -50,7 +50,7 @@ def test_make_step_matches_a_whole_simulation_with_delay(model):
 
 
 def test_make_step_readings_carry_sensor_noise(model):
-    sim = Simulator(model, dt_out=0.02, sensors=Sensors({"theta_deg": 0.5}, seed=1))
+    sim = Simulator(model=model, dt_out=0.02, sensors=Sensors({"theta_deg": 0.5}, seed=1))
     y0 = sim.reset()
     assert y0["theta_deg"] != 0.0 and y0["p1_kpa"] == pytest.approx(548.0)
     with pytest.raises(ValueError):
@@ -94,3 +94,11 @@ def test_each_paper_experiment_is_defined_once():
                              "exhaust_1.3"] and len(mix) == 10
     with pytest.raises(ValueError):
         experiments.experiment_set("nope")
+
+
+def test_simulator_takes_the_model_by_keyword_only(model):
+    from pam_casadi.errors import InputError
+    with pytest.raises(InputError, match=r"Simulator\(model=\.\.\.\)"):
+        Simulator(model)
+    sim = Simulator(model=model.variant(thermal=True), dt_out=0.01)
+    assert sim.actuator is not None and sim.model.n_x == 8 and sim.method == "cvodes"

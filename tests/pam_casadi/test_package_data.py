@@ -121,3 +121,10 @@ def test_the_wheel_ships_the_data_and_no_generic_top_level_name(tmp_path):
         assert f"pam_casadi/{rel}" in names, rel
     assert any(n.endswith(".dist-info/licenses/LICENSE") or n.endswith(".dist-info/LICENSE")
                for n in names)
+
+
+def test_the_model_package_ships_its_type_hints():
+    """PEP 561: ``py.typed`` marks the package's annotations as its interface for type
+    checkers, and the build ships it."""
+    assert (ROOT / "pam_casadi" / "py.typed").is_file()
+    assert "py.typed" in _config()["package-data"]["pam_casadi"]

@@ -5,9 +5,16 @@ import pytest
 
 from pam_app.calibrate import calibrate
 from pam_casadi.errors import DataError
-from pam_casadi.params import (NAMES, REQUIRED_JSON_KEYS, SPECS, default_parameters,
-                               gear_radius_from_table4, load_parameters,
-                               parameters_from_json_dict, symbols)
+from pam_casadi.params import (
+    NAMES,
+    REQUIRED_JSON_KEYS,
+    SPECS,
+    default_parameters,
+    gear_radius_from_table4,
+    load_parameters,
+    parameters_from_json_dict,
+    symbols,
+)
 from pam_casadi.paths import data_file
 
 
@@ -23,7 +30,7 @@ def test_symbolic_vector_matches_table():
 
 
 def test_json_round_trip(params, tmp_path):
-    d = params.to_json_dict()
+    d = params.to_dict()
     for key in REQUIRED_JSON_KEYS:
         assert key in d
     assert d["force_poly"]["k_unit"] == "fraction" and d["force_poly"]["p_unit"] == "kPa"
@@ -87,7 +94,7 @@ def test_unreadable_json(tmp_path):
 def test_stored_calibration_is_reproducible():
     # data/calibration.json is what `pam calibrate` computes, not a typed-in number
     stored = json.loads(data_file("calibration.json").read_text())
-    fresh = calibrate(progress=None)
+    fresh = calibrate()
     assert fresh["quantity"] == stored["quantity"] == "C_m3_per_s_pa"
     for k, v in stored["values"].items():
         assert fresh["values"][k] == pytest.approx(v, rel=1e-4)

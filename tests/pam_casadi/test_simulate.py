@@ -41,7 +41,7 @@ def test_rk4_fourth_order(params):
     ValveSchedule([0.0, 0.6, 1.1, 1.3], [0, 1, -1, 0], [-1, 0, 1, 0]),
 ], ids=["exhaust0.3", "exhaust1.2", "fill1", "mixed"])
 def test_matches_independent_scipy_model(params, sched):
-    ref = ReferenceModel(params.to_json_dict())
+    ref = ReferenceModel(params.to_dict())
     x0 = initial_state(params)
     tr = Simulator("cvodes", dt_out=1e-2).simulate(sched, 2.0, x0, params)
     xr = ref.simulate(sched.segments(2.0), x0, tr.t_s, rtol=1e-10, atol=1e-4)

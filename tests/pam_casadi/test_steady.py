@@ -22,7 +22,7 @@ def test_settle_of_rest_state_is_itself(params):
 
 def test_reproduces_paper_table4(params, table4):
     # The calibrated parameters (C fitted to p2, K_S to theta) must reproduce the paper's
-    # own model. Tolerances: the issue's "about 1 deg, 2 kPa (p2)"; p1 and k2 were not fitted
+    # own model. Tolerances: about 1 deg and 2 kPa (p2); p1 and k2 were not fitted
     # and depend on the volume law, which the paper does not give: within the spread of the
     # two volume laws (ours, derived from braid geometry, gives 11 kPa; the public
     # re-implementation's cubic about 5 kPa), and within the table's 0.1 % rounding x 2 for k2.
@@ -42,7 +42,7 @@ def test_closer_to_the_plant_than_the_paper(params, table3, table4):
 
 
 def test_datasheet_conductance_empties_too_fast(datasheet_params, table4):
-    # the inconsistency stated in the issue: with the datasheet C the exhaust is far faster
+    # the datasheet C and the paper's tables disagree: with it the exhaust is far faster
     pred = predict_steady_table(table4, datasheet_params)
     i = int(np.argmin(np.abs(table4["t_open_s"] - 0.5)))
     assert pred["p2_final_kpa"][i] < 0.7 * table4["p2_final_kpa"][i]
@@ -55,8 +55,9 @@ def test_steady_needs_holding_valves(params):
 
 def test_rows_the_solver_fails_on_are_named_not_fatal(params, table3):
     """A destabilising mounting spring leaves the longer openings without a stable balance
-    (the arm runs away): those rows come back NaN and named with a reason, the others as the whole-table prediction of the
-    rows that settle gives them; a table that settles is the plain prediction."""
+    (the arm runs away): those rows come back NaN and named with a reason, the others as the
+    whole-table prediction of the rows that settle gives them; a table that settles is the
+    plain prediction."""
     from pam_casadi.steady import predict_steady_rows
     unstable = params.replace(K_S_N=-6000.0)
     pred, failed = predict_steady_rows(table3, unstable)

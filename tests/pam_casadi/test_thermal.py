@@ -75,7 +75,7 @@ def test_adiabatic_compression_keeps_p_v_gamma():
 
 def _exhaust_pulse(params, thermal, t_open=0.2, t_end=1.0):
     model = ActuatorModel(params, thermal=thermal)
-    sim = Simulator(model, dt_out=1e-3)
+    sim = Simulator(model=model, dt_out=1e-3)
     return sim.simulate(ValveSchedule.pulse(t_open), t_end)
 
 

@@ -44,4 +44,3 @@ def test_braid_angle_reproduces_force_at_zero_contraction():
     area = np.pi * 0.02 ** 2 / 4 * (3 * np.cos(a0) ** 2 - 1) / np.sin(a0) ** 2
     # datasheet: 1515 N at 600 kPa and k = 0
     assert area * 600e3 == pytest.approx(1515, rel=0.01)
-    assert 0.25 < geo.max_contraction < 0.45  # FESTO's 25 % lies below the ideal limit

@@ -1,28 +1,43 @@
 """Fast, direct tests of the diagnosis: the object API on Table 3, the significance test on
 known numbers, the sparse regression's edges on a simulated experiment."""
+import logging
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scipy import stats
+from threadpoolctl import threadpool_info
 
-from identification.diagnosis import DiagnosisSettings, diagnose
+from identification.diagnosis import DiagnosisSettings, diagnose, rank
 from identification.diagnosis.cases import Evaluation
 from identification.diagnosis.rank import Model, compare
 from pam_casadi.model import ActuatorModel
 
 
-def test_table3_object_api(params, table3):
-    rep = diagnose(ActuatorModel(params), steady=table3,
-                   settings=DiagnosisSettings(effects=["force_scale", "dead_volume"], jobs=1),
-                   progress=None)
+def test_table3_object_api(params, table3, caplog, monkeypatch):
+    threads = []  # BLAS threads while each candidate is fitted
+
+    def fit_task(*args, **kwargs):
+        threads.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        return fit_task_of_rank(*args, **kwargs)
+
+    fit_task_of_rank = rank._fit_task
+    monkeypatch.setattr(rank, "_fit_task", fit_task)
+    with caplog.at_level(logging.INFO, logger="identification"):
+        rep = diagnose(ActuatorModel(params), steady=table3,
+                       settings=DiagnosisSettings(effects=["force_scale", "dead_volume"],
+                                                  jobs=1))
+    # the stages and the selection rounds are logged; the nested fits only at DEBUG
+    assert "round 1 [" in caplog.text and "baseline: fitted" in caplog.text
+    assert not any(r.name == "identification.fit" for r in caplog.records)
+    assert threads and set(threads) == {1}
     assert rep.verdict == "dead_volume" and rep.result["ranking"][0]["significant"]
-    hf = rep.to_json()["how_far"]
+    hf = rep.to_dict()["how_far"]
     assert hf["holdout_rmse_after"]["p1_final_kpa"] < hf["holdout_rmse_before"]["p1_final_kpa"] / 3
-    assert rep.to_json()["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
+    assert rep.to_dict()["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
     assert "**Verdict: dead_volume**" in rep.markdown()
     with pytest.raises(ValueError, match="max_effects"):
-        DiagnosisSettings(max_effects=0).validate()
+        DiagnosisSettings(max_effects=0)
 
 
 def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=(), unit_sse=None,

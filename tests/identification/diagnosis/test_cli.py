@@ -6,17 +6,16 @@ import json
 import pytest
 
 from pam_app.cli import main
+from pam_app.synth import experiment_set, synthesize
 from pam_casadi.data import TRACE_COLUMNS, write_csv
 from pam_casadi.effects import PlantEffects
 from pam_casadi.paths import data_file
-from pam_app.synth import experiment_set, synthesize
 
 
 @pytest.fixture(scope="module")
 def small_traces(tmp_path_factory, params):
     exps = dict(list(experiment_set("mix", seed=2).items())[:4])
-    cols = synthesize(params, PlantEffects({"dead_volume": [6e-5]}), exps, dt=5e-3, seed=2,
-                      progress=None)
+    cols = synthesize(params, PlantEffects({"dead_volume": [6e-5]}), exps, dt=5e-3, seed=2)
     path = tmp_path_factory.mktemp("diag") / "traces.csv"
     write_csv(path, TRACE_COLUMNS, cols)
     return path, cols

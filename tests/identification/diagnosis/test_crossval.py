@@ -3,8 +3,12 @@ refits: on a linear least-squares problem the one-step leave-one-out is exact.""
 import numpy as np
 import pytest
 
-from identification.diagnosis.crossval import (leave_one_out, paired_improvement,
-                                               unit_errors, whiteness)
+from identification.diagnosis.crossval import (
+    leave_one_out,
+    paired_improvement,
+    unit_errors,
+    whiteness,
+)
 
 
 def _problem(rng, n_units=6, n_per=40, p=3):

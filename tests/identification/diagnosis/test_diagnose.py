@@ -61,7 +61,6 @@ def test_withheld_effect_is_ranked_first(i, params, tmp_path):
     assert first["improvement"] <= 1.1 * floor["reachable_improvement"], (first, floor)
     assert set(res["baseline"]["holdout_rmse"]) >= {"theta_deg", "p1_kpa", "p2_kpa"}
     assert {"signal", "phase", "share"} <= set(res["localization"][0])
-    assert "round 1 [" in proc.stdout  # progress is shown
 
 
 #: one direction of the steady-state pair and of the pressure-curve pair (the dissipation

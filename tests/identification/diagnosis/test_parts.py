@@ -12,7 +12,7 @@ from pam_casadi.errors import PamError
 
 def test_every_effect_is_a_candidate_with_its_parameters():
     assert set(CANDIDATES) == set(EFFECTS)
-    for name, c in CANDIDATES.items():
+    for c in CANDIDATES.values():
         assert c.free and set(c.start) == set(c.free)
         assert not set(c.switch or {}) & set(c.free)
 

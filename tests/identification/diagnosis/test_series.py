@@ -42,8 +42,8 @@ def test_default_holdout_keeps_every_protocol_in_training(synthetic_series):
 def _diagnose(path, **kw):
     data = load_pressure_series(path)
     rep = diagnose(ActuatorModel(), series=(data, prepare(data)), source=str(path),
-                   settings=DiagnosisSettings(jobs=2, **kw), progress=None)
-    return rep.to_json()
+                   settings=DiagnosisSettings(jobs=2, **kw))
+    return rep.to_dict()
 
 
 @pytest.mark.slow
