@@ -294,23 +294,22 @@ def _groups(data: Mapping[str, Any], rows: IntArray, by: str) -> list[tuple[str,
     return [(name, rows[s]) for name, s in bands if s.any()]
 
 
-def repeatability_kpa(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
-                      ) -> dict[float, float]:
-    """The pulse table's own scatter [kPa] per rest length: what no deterministic model of
-    the rise can undercut.
+def scatter_residuals(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
+                      ) -> dict[float, FloatArray]:
+    """The pulse table's pulse-to-pulse scatter [kPa]: per rest length, the residuals of
+    the rise about a smooth curve of the pressure before the pulse.
 
     Within one test, contraction and pulse width, the rise is a smooth function of the
     pressure before the pulse; a polynomial of ``degree`` in ``p_before_kpa`` is fitted to
-    each such group (with more than ``degree + 3`` pulses) and the residuals, scaled by
-    ``sqrt(n / (n - degree - 1))`` for the fitted coefficients, pooled per rest length
-    (RMS). What remains is the pulse-to-pulse variation of the rig itself (the valve's
-    opening, the supply's ripple): a model fitted to other muscles cannot be expected
-    below it.
+    each such group (with more than ``degree + 3`` pulses) and its residuals are scaled by
+    ``sqrt(n / (n - degree - 1))`` for the fitted coefficients. What remains is the
+    pulse-to-pulse variation of the rig itself (the valve's opening, the supply's ripple):
+    a deterministic model of the rise cannot be expected below it.
 
     Returns
     -------
     dict
-        ``{rest length [m]: scatter [kPa]}`` for the lengths with such groups.
+        ``{rest length [m]: residuals [kPa]}`` for the lengths with such groups.
     """
     rows = np.asarray(rows, int)
     l0, k, ms = (data[c][rows] for c in ("rest_length_m", "contraction", "pulse_ms"))
@@ -318,7 +317,7 @@ def repeatability_kpa(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
     p_before = data["p_before_kpa"][rows]
     rise = data["p_after_kpa"][rows] - p_before
     keys = np.stack([l0, k, ms, test.astype(float)], axis=1)
-    out: dict[float, float] = {}
+    out: dict[float, FloatArray] = {}
     for length in np.unique(l0):
         res = []
         for key in np.unique(keys[l0 == length], axis=0):
@@ -328,8 +327,16 @@ def repeatability_kpa(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
                 c = np.polyfit(p_before[s], rise[s], degree)
                 res.append((rise[s] - np.polyval(c, p_before[s])) * np.sqrt(n / (n - degree - 1)))
         if res:
-            out[float(length)] = float(np.sqrt(np.mean(np.concatenate(res) ** 2)))
+            out[float(length)] = np.concatenate(res)
     return out
+
+
+def repeatability_kpa(data: Mapping[str, Any], rows: ArrayLike, degree: int = 3
+                      ) -> dict[float, float]:
+    """The pulse-to-pulse scatter [kPa] per rest length (RMS of
+    :func:`scatter_residuals`): what no deterministic model of the rise can undercut."""
+    return {length: float(np.sqrt(np.mean(r ** 2)))
+            for length, r in scatter_residuals(data, rows, degree).items()}
 
 
 def candidate_name(law: str, flow_form: str) -> str:

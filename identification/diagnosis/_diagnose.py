@@ -355,19 +355,30 @@ def _unexplained(case: Case, baseline: Model, sel: Mapping[str, Any], signals: l
     (:mod:`.noise_floor`), where, the residuals' whiteness, the strongest unexplained
     sparse-regression term."""
     final = sel["final"] if sel["selected"] else baseline
-    floor: Mapping[str, float | None]
+    layers: dict[str, list[tuple[str, float | None]]]
     if isinstance(case, TraceCase):
-        floor = noise_floor.trace_floor(case.experiments, signals)
+        noise = noise_floor.trace_floor(case.experiments, signals)
+        repeat = noise_floor.trace_replicate_floor(case.experiments, signals)
+        layers = {s: [(noise_floor.TRACE_NOISE_LAYER, noise[s]),
+                      (noise_floor.TRACE_REPEAT_LAYER, repeat[s])] for s in signals}
         loc = localize.localize_traces(final.eval, final.params)[0]
-        source = "high-frequency content of the traces (second differences)"
-    elif case.kind == "series":
-        floor, source = noise_floor.series_floor(signals)
+    elif isinstance(case, SeriesCase):
+        one = noise_floor.series_floor_layers(case.data, list(case.series.values()))
+        layers = {s: one for s in signals}
         loc = localize.localize_series(final.eval)[0]
     else:
-        floor = noise_floor.steady_floor(signals)
+        reading = noise_floor.steady_floor(signals)
+        repeat = noise_floor.steady_replicate_floor(case.table, signals)
+        layers = {s: [(noise_floor.STEADY_READING_LAYER, reading.get(s)),
+                      (noise_floor.STEADY_REPEAT_LAYER, repeat[s])] for s in signals}
         loc = localize.localize_steady(final.eval)[0]
-        source = "the reading resolution assumed for the table (it has no repeated data)"
+    tops = {s: noise_floor.floor_layers(1.0, ly) for s, ly in layers.items()}
+    floor: dict[str, float | None] = {s: t["floor"] for s, t in tops.items()}
+    sources = sorted({str(t["source"]) for t in tops.values() if t["source"]})
+    source = "; ".join(sources) if sources else "nothing the data measure"
     out = noise_floor.assess(final.eval.rmse, floor, loc, source)
+    out["layers"] = {s: noise_floor.floor_layers(r, layers[s])
+                     for s, r in final.eval.rmse.items() if r is not None and s in layers}
     out["model"] = ["baseline"] + list(sel["selected"])
     out["whiteness_lag1"] = {"baseline": whiteness(baseline.eval.cells),
                              "final": whiteness(final.eval.cells)}

@@ -19,13 +19,17 @@ the pooled held-out RMSE by at least :data:`PRACTICAL_GAIN` (10 %), improves mor
 of the held-out rest lengths, and no fitted constant of any fold sits on a bound. The
 verdict is the accepted candidate with the lowest pooled held-out RMSE.
 
-What remains: the floor is the data's own repeatability (force map: the scatter of
-repeated tests of one configuration and branch at equal pressure, which includes the
-repeats' drift, or without a ``test`` column the force channel's 1.74 N count,
-``1.74 / sqrt(12)``) or the reading resolution (pulse table: the pressure channel's
-0.77 kPa count, ``0.77 / sqrt(12)`` per reading, ``sqrt(2)`` that for a rise); when the
-verdict's held-out RMSE is at least :data:`RATIO` times it,
-"unexplained structure remains".
+What remains is judged against the data's own repeatability, in layers
+(:func:`.noise_floor.floor_layers`): the reading resolution of the rig's channel (force:
+its 1.74 N count, ``1.74 / sqrt(12)``; pressure: its 0.77 kPa count, ``0.77 / sqrt(12)``
+per reading, ``sqrt(2)`` that for a rise), the pulse-to-pulse scatter of a pulse table
+(:func:`identification.pulses.scatter_residuals`), and the scatter of repeated tests of
+one protocol (:func:`.noise_floor.replicate_scatter`: a force map's tests of one
+configuration and branch at equal pressure; the drift of a pulse table's tests of one
+configuration and pulse width, their smooth curves compared). The floor is the top layer the data
+measure; when the verdict's held-out RMSE is at least :data:`RATIO` times it,
+"unexplained structure remains", and the report gives each layer's share of the held-out
+mean square: which part of what remains is repeatability and which is structure.
 """
 from __future__ import annotations
 
@@ -36,9 +40,15 @@ import numpy as np
 
 from pam_casadi.params import ParameterSet
 
-from .._typing import Columns, FloatArray
+from .._typing import Columns
 from ..force_map import LawFit
-from .noise_floor import PRESSURE_COUNT_KPA, RATIO
+from .noise_floor import (
+    PRESSURE_COUNT_KPA,
+    RATIO,
+    floor_layers,
+    replicate_scatter,
+    rise_floor_layers,
+)
 from .rank import PRACTICAL_GAIN
 
 #: the rig's force channel: N per ADC count (source README; the pressure channel's:
@@ -72,53 +82,39 @@ def _verdict(baseline: Mapping[str, Any], candidates: Mapping[str, Mapping[str, 
     return rows, (accepted[0]["candidate"] if accepted else "none")
 
 
-def _remains(rmse_value: float, floor: float, unit: str) -> dict[str, Any]:
-    """How far ``rmse_value`` lies above the noise floor ``floor`` (both in ``unit``)."""
+def _remains(rmse_value: float, layers: Sequence[tuple[str, float | None]], unit: str
+             ) -> dict[str, Any]:
+    """How far ``rmse_value`` lies above the floor's top layer, and each layer's share of
+    its mean square (``layers``: :func:`.noise_floor.floor_layers`; all in ``unit``)."""
+    split = floor_layers(rmse_value, layers)
+    floor = split["floor"]
     ratio = rmse_value / floor if floor else np.inf
     return {"floor": float(floor), "unit": unit, "ratio": float(ratio),
             "ratio_threshold": RATIO, "remains": bool(ratio >= RATIO),
-            "share_above_floor": float(max(0.0, 1 - (floor / rmse_value) ** 2))
-            if rmse_value else 0.0}
+            "share_above_floor": split["structure_share"], "source": split["source"],
+            "layers": split["layers"]}
 
 
-def repeat_scatter_n(data: Columns) -> float | None:
-    """The force map's repeatability [N]: within each configuration (rest length,
-    contraction) and branch, each test's force against the mean force of the other tests
-    interpolated at its pressure (inside their range); the RMS of these deviations times
-    ``sqrt((n - 1) / n)`` (the deviation from a mean of n - 1 others). None without a
-    ``test`` column or repeated tests."""
+def force_map_scatter_n(data: Columns) -> float | None:
+    """The force map's test-to-test scatter [N] (:func:`.noise_floor.replicate_scatter`
+    of the force against the pressure, within each configuration and branch); None
+    without a ``test`` column or repeated tests."""
     if "test" not in data:
         return None
     phase = data["phase"] if "phase" in data else np.full(len(data["force_n"]), "")
-    dev: list[float] = []
-    weights: list[float] = []
-    for key in set(zip(data["rest_length_m"], data["contraction"], phase)):
-        sel = np.flatnonzero((data["rest_length_m"] == key[0]) & (data["contraction"] == key[1])
-                             & (phase == key[2]))
-        tests = np.unique(data["test"][sel])
-        if len(tests) < 2:
-            continue
-        curves: dict[Any, tuple[FloatArray, FloatArray]] = {}
-        for t in tests:
-            r = sel[data["test"][sel] == t]
-            order = np.argsort(data["pressure_kpa"][r])
-            curves[t] = (data["pressure_kpa"][r][order], data["force_n"][r][order])
-        n = len(tests)
-        for t in tests:
-            p, f = curves[t]
-            others: list[FloatArray] = []
-            for u in tests:
-                if u != t:
-                    pu, fu = curves[u]
-                    inside = (p >= pu[0]) & (p <= pu[-1])
-                    others.append(np.where(inside, np.interp(p, pu, fu), np.nan))
-            mean = np.nanmean(np.array(others), axis=0) if len(others) > 1 else others[0]
-            ok = np.isfinite(mean)
-            dev.extend((f[ok] - mean[ok]).tolist())
-            weights.extend([(n - 1) / n] * int(ok.sum()))
-    if not dev:
-        return None
-    return float(np.sqrt(np.sum(np.asarray(dev) ** 2 * np.asarray(weights)) / len(dev)))
+    group = list(zip(data["rest_length_m"], data["contraction"], phase))
+    return replicate_scatter(data["pressure_kpa"], data["force_n"], group, data["test"])
+
+
+def pulse_floor_layers(data: Mapping[str, Any]) -> list[tuple[str, float | None]]:
+    """The pulse table's floor layers [kPa] (:func:`.noise_floor.rise_floor_layers`) on the
+    pulses the candidates are fitted to and scored on; a rise is two readings."""
+    from identification.pulses import usable_rows
+    rows = usable_rows(data)
+    cols = ("rest_length_m", "contraction", "pulse_ms", "test", "p_before_kpa",
+            "p_after_kpa")
+    table = {c: data[c][rows] for c in cols if c in data}
+    return rise_floor_layers(table, PRESSURE_COUNT_KPA / np.sqrt(12), rises=2)
 
 
 def diagnose_force_map(data: Columns, nominal: ParameterSet) -> dict[str, Any]:
@@ -148,17 +144,15 @@ def diagnose_force_map(data: Columns, nominal: ParameterSet) -> dict[str, Any]:
         cands[name] = {"pooled": pooled(folds), "folds": folds,
                        "on_bound": sorted({b for f in res.folds for b in f[name + "_on_bound"]})}
     rows, verdict = _verdict(baseline, cands)
-    scatter = repeat_scatter_n(data)
-    source = "scatter of repeated tests of one configuration and branch at equal pressure"
-    if scatter is None:
-        floor, source = FORCE_COUNT_N / np.sqrt(12), ("the force channel's count (no "
-                                                      "repeated tests to compare)")
-    else:
-        floor = scatter
+    layers = [("reading resolution (the force channel's count)",
+               float(FORCE_COUNT_N / np.sqrt(12))),
+              ("scatter between repeated tests of one configuration and branch",
+               force_map_scatter_n(data))]
     best = cands[verdict]["pooled"] if verdict != "none" else baseline["pooled"]
+    nf = _remains(best, layers, "N")
     return {"kind": "force_map", "unit": "rest length", "n_points": len(data["force_n"]),
             "baseline": baseline, "ranking": rows, "verdict": verdict,
-            "noise_floor": _remains(best, floor, "N"), "floor_source": source,
+            "noise_floor": nf, "floor_source": nf["source"],
             "rmse_by_region": res.failures,
             "branch_difference_n": res.hysteresis,
             "branch_difference_mean_n": branch_difference_by_contraction(res.hysteresis),
@@ -205,12 +199,11 @@ def diagnose_pulses(data: Mapping[str, Any], nominal: ParameterSet) -> dict[str,
     baseline: dict[str, Any] = dict(rec(base_name), name=base_name)
     cands = {n: rec(n) for n in res["laws"] if n != base_name}
     rows, verdict = _verdict(baseline, cands)
-    floor = np.sqrt(2) * PRESSURE_COUNT_KPA / np.sqrt(12)
     best = cands[verdict]["pooled"] if verdict != "none" else baseline["pooled"]
+    nf = _remains(best, pulse_floor_layers(data), "kPa")
     return {"kind": "pulses", "unit": "rest length", "n_points": res["n_rows"],
             "baseline": baseline, "ranking": rows, "verdict": verdict,
-            "noise_floor": _remains(best, floor, "kPa"),
-            "floor_source": "the pressure channel's count, for a rise of two readings"}
+            "noise_floor": nf, "floor_source": nf["source"]}
 
 
 def diagnose_measured(kind: str, data: Mapping[str, Any], nominal: ParameterSet
@@ -240,10 +233,17 @@ def markdown(res: Mapping[str, Any], source: str) -> str:
     nf = res.get("noise_floor")
     if nf:
         lines.append(f"\nNoise floor ({res['floor_source']}): {nf['floor']:.3g} {nf['unit']}; "
-                     f"the verdict's held-out RMSE is {nf['ratio']:.1f}x it"
+                     f"the verdict's held-out RMSE is {nf['ratio']:.2f}x it"
                      + (f": **unexplained structure remains** ({100 * nf['share_above_floor']:.0f} "
                         "% of the held-out squared error above the floor)."
                         if nf["remains"] else ": nothing left above it."))
+        parts = [f"{r['name']} {100 * r['share']:.0f} %" for r in nf.get("layers", [])
+                 if r["share"] is not None]
+        missing = [r["name"] for r in nf.get("layers", []) if r["floor"] is None]
+        lines.append("Of the verdict's held-out mean square: " + ", ".join(parts)
+                     + f", structure above the floor {100 * nf['share_above_floor']:.0f} %"
+                     + (f" (not measured by these data: {'; '.join(missing)})"
+                        if missing else "") + ".")
     if res.get("rmse_by_region") and res["verdict"] != "none":
         regs = {k: v.get(res["verdict"]) for k, v in res["rmse_by_region"].items()
                 if v.get(res["verdict"]) is not None}

@@ -156,6 +156,14 @@ def _noise_floor_lines(u: Mapping[str, Any] | None, hf: Mapping[str, Any] | None
         lines.append(f"| {s} [{UNITS[s]}] | {r['rmse']:.3g} | {r['floor']:.3g} | "
                      f"{r['ratio']:.2f} | {100 * r['structured_share']:.0f} % | "
                      f"{r['phase'] or '-'} |")
+    for s, split in (u.get("layers") or {}).items():
+        parts = [f"{r['name']} {100 * r['share']:.0f} %" for r in split["layers"]
+                 if r["share"] is not None]
+        missing = [r["name"] for r in split["layers"] if r["floor"] is None]
+        lines += ["", f"Of {s}'s held-out mean square: " + ", ".join(parts)
+                  + f"; structure above the floor {100 * split['structure_share']:.0f} %"
+                  + (f" (not measured by these data: {'; '.join(missing)})" if missing
+                     else "") + "."]
     w = u.get("whiteness_lag1") or {}
     if w.get("final"):
         lines += ["", "Lag-1 autocorrelation of the held-out residuals (0: white), baseline "

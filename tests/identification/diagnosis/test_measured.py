@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from identification.diagnosis.measured import _verdict, repeat_scatter_n
+from identification.diagnosis.measured import _verdict, force_map_scatter_n
 from pam_app.cli import main
 from pam_app.diagnose import data_kind
 from pam_casadi.data import load_force_map
@@ -24,13 +24,37 @@ def test_rule_on_rest_lengths():
     assert "C_m3_per_s_pa" in why["bound"][0]
 
 
-def test_repeat_scatter_is_the_spread_between_tests():
+def test_force_map_scatter_is_the_spread_between_tests():
     data = {"rest_length_m": [0.2] * 6, "contraction": [0.0] * 6, "test": [1, 1, 1, 2, 2, 2],
             "pressure_kpa": [100, 200, 300, 100, 200, 300], "force_n": [10, 20, 30, 14, 24, 34]}
     import numpy as np
     data = {k: np.array(v, float) for k, v in data.items()}
     # each test 2 N from the two-test mean, 4 N from the other test: sqrt(16 / 2) = 2.83 N
-    assert repeat_scatter_n(data) == pytest.approx(np.sqrt(8.0))
+    assert force_map_scatter_n(data) == pytest.approx(np.sqrt(8.0))
+
+
+def test_pulse_table_floor_with_repeats(tmp_path):
+    """A repeat of the rig's test 4 (the same rises with 1 kPa more scatter and 1.5 kPa
+    higher) makes the between-test layer: it sits above the pulse-to-pulse layer by about
+    the drift (1.5 kPa between the two tests, 1.06 kPa for one)."""
+    import numpy as np
+
+    from identification.diagnosis.measured import pulse_floor_layers
+    from pam_casadi.data import load_pulses
+    d = load_pulses(data_file("festo20_pulses.csv"))
+    four = np.flatnonzero(d["test"] == 4)
+    rng = np.random.default_rng(7)
+    rep = {k: np.concatenate([v, v[four]]) for k, v in d.items() if k != "_header"}
+    n = four.size
+    rep["test"][-n:] = 3
+    rep["p_after_kpa"][-n:] += 1.5 + rng.normal(0, 1.0, n)
+    alone = dict(pulse_floor_layers(d))
+    layers = pulse_floor_layers(rep)
+    (_, reading), (_, pulse), (_, between) = layers
+    assert alone["drift between repeated tests of one protocol"] is None
+    assert pulse > reading and between is not None
+    drift = np.sqrt(between ** 2 - pulse ** 2)
+    assert drift == pytest.approx(1.5 / np.sqrt(2), rel=0.1)
 
 
 def test_data_kinds():
@@ -62,7 +86,7 @@ def test_force_map_diagnosis(tmp_path, capsys):
     bd = res["branch_difference_mean_n"]
     assert bd["k = 0"] < 0 < bd["k > 0"]
     floor = res["noise_floor"]
-    assert floor["floor"] == pytest.approx(repeat_scatter_n(load_force_map(
+    assert floor["floor"] == pytest.approx(force_map_scatter_n(load_force_map(
         data_file("festo20_plateaus.csv"))))
     assert floor["remains"]  # the law is far above the repeatability of the tests
     assert "Verdict: braid+bladder" in capsys.readouterr().out
@@ -78,9 +102,16 @@ def test_options_of_trace_diagnosis_refused_for_measured_tables(tmp_path):
 def test_pulse_diagnosis_on_the_rig(tmp_path):
     """The paper's structure (geometric volume, no dead volume, eq. (6)) against the other
     volume laws and flow forms on the rig's pulses: a dead volume and the ISO 6358-2 flow
-    form are needed, and the rise stays above the pressure channel's resolution."""
+    form are needed. What remains is judged against the rig's own pulse-to-pulse scatter,
+    not the pressure channel's count: the verdict's held-out error lies 10-30 % above that
+    scatter (about 30 % of its mean square is structure), and nine times the count."""
     out = tmp_path / "d.json"
     assert main(["diagnose", str(data_file("festo20_pulses.csv")), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
     assert res["verdict"].endswith("+dead, iso6358-2")
-    assert res["noise_floor"]["remains"]
+    nf = res["noise_floor"]
+    reading, pulse, drift = nf["layers"]
+    assert drift["floor"] is None          # tests 4 and 8 differ in pulse width: no repeats
+    assert nf["source"] == pulse["name"] and pulse["floor"] > 5 * reading["floor"]
+    assert 1.1 < nf["ratio"] < 1.3 and not nf["remains"]
+    assert 0.15 < nf["share_above_floor"] < 0.35 and reading["share"] < 0.02

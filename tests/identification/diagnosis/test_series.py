@@ -72,7 +72,8 @@ def test_measured_series_name_the_heat_exchange(tmp_path):
     selected on the shape within the plateaus (the pulse's heat relaxing), its time
     constant determined and inside the range the all-series fit of
     :mod:`identification.heat_exchange` gives (0.41 s, README); what remains is the
-    plateau level (the rise per pulse), far above the pressure channel's count."""
+    plateau level (the rise per pulse): the rig's own pulse-to-pulse scatter of the rise
+    (read off the data, 14x the pressure channel's count) holds most of it."""
     out = tmp_path / "d.json"
     assert main(["diagnose", str(data_file("festo20_series.csv")), "--json", str(out)]) == 0
     res = json.loads(out.read_text())
@@ -83,7 +84,13 @@ def test_measured_series_name_the_heat_exchange(tmp_path):
     assert th["holdout_improvement_per_cell"]["pressure_kpa: within plateau"] > 1.25
     assert th["cv_ci95"][0] > 1.0
     nf = res["noise_floor"]
-    assert nf["remains"] and nf["signals"]["pressure_kpa"]["phase"] == "plateau level"
+    assert nf["signals"]["pressure_kpa"]["phase"] == "plateau level"
+    split = nf["layers"]["pressure_kpa"]
+    reading, pulse, repeat = split["layers"]
+    assert repeat["floor"] is None     # tests 5 and 8 differ in pulse width: no repeats
+    assert pulse["floor"] > 10 * reading["floor"] and nf["source"] == pulse["name"]
+    assert 1.0 < split["ratio"] < 1.2 and not nf["remains"]
+    assert pulse["share"] > 0.75 and split["structure_share"] < 0.25
     assert res["headline"].startswith("The baseline's held-out error lies most in "
                                       "pressure_kpa, plateau level")
 
