@@ -579,3 +579,35 @@ def write_trace_csv(path, experiments):
                 w.writerow([name, f"{cols['t_s'][j]:.10g}", int(cols["valve1"][j]),
                             int(cols["valve2"][j])]
                            + [f"{cols[s][j]:.10g}" for s in NOISE_SIGNALS])
+
+
+#: the header of a steady-state table (``pam diagnose`` reads it as one)
+STEADY_HEADER = ["t_open_s", "p1_initial_kpa", "p2_initial_kpa", "p1_final_kpa",
+                 "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
+
+
+def write_rest_table(path, plant, t_opens, settle_s=2.0, noise=(0.02, 0.5, 0.02),
+                     p_initial_kpa=548.0, p_initial_spread_kpa=3.0, seed=0):
+    """Write the steady-state table of exhaust pulses of muscle 2 as this plant makes it:
+    each row from rest at 0 deg with initial pressures ``p_initial_kpa`` (+- a normal
+    spread), muscle 2's valve open for its ``t_open_s``, the rest state read ``settle_s``
+    after the valve closed (the plant's own dynamics: its friction holds the arm where it
+    stops). ``noise``: standard deviations of theta [deg], the pressures [kPa] and k2 [%]
+    readings. Returns the rows."""
+    rng = np.random.default_rng(seed)
+    r = plant.ref
+    rows = []
+    for t_open in t_opens:
+        p1, p2 = p_initial_kpa + rng.normal(0, p_initial_spread_kpa, 2)
+        out = plant.simulate([0.0, t_open], [0, 0], [-1, 0], t_open + settle_s, dt_out=0.01,
+                             x0={"theta_deg": 0.0, "p1_kpa": p1, "p2_kpa": p2})
+        theta = out["theta_deg"][-1]
+        k2 = r.k0 + r.dk0 + r.r * math.radians(theta) / r.l0
+        rows.append([t_open, p1, p2, out["p1_kpa"][-1] + rng.normal(0, noise[1]),
+                     out["p2_kpa"][-1] + rng.normal(0, noise[1]),
+                     100 * k2 + rng.normal(0, noise[2]), theta + rng.normal(0, noise[0])])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(STEADY_HEADER)
+        w.writerows([[f"{v:.6g}" for v in row] for row in rows])
+    return rows

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 import casadi as ca
@@ -23,6 +23,7 @@ from pam_casadi.metrics import rmse
 from pam_casadi.params import ParameterSet
 from pam_casadi.simulate import same_event_order, trace_function
 from pam_casadi.steady import (
+    REST_KINDS,
     STEADY_OUTPUTS,
     steady_inputs,
     steady_row_function,
@@ -68,6 +69,11 @@ class SteadyData:
     columns : tuple of str
         The final-value columns fitted (default all of :data:`STEADY_OUTPUTS`); the others
         are left out of the residual, e.g. to fit one quantity to one column.
+    rest : str
+        How a row's rest state is found (:data:`pam_casadi.steady.REST_KINDS`): the torque
+        balance (default) or the dynamics simulated until it is read.
+    hysteresis : bool
+        With ``rest="simulated"``: the model variant with the hysteresis states.
     """
 
     table: Columns
@@ -78,17 +84,21 @@ class SteadyData:
     muscle: int = 2
     name: str = "steady"
     columns: tuple[str, ...] = tuple(STEADY_OUTPUTS)
+    rest: str = "balance"
+    hysteresis: bool = False
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.columns if c not in STEADY_OUTPUTS]
         if unknown or not self.columns:
             raise InputError(f"SteadyData.columns must be some of {STEADY_OUTPUTS}, got "
                              f"{list(self.columns)}")
+        if self.rest not in REST_KINDS:
+            raise InputError(f"SteadyData.rest must be one of {', '.join(REST_KINDS)}, got "
+                             f"{self.rest!r}")
 
     def subset(self, rows: ArrayLike) -> SteadyData:
         """The same table and settings on other rows (0-based)."""
-        return SteadyData(self.table, np.asarray(rows, int), self.sigma, self.weight, self.mode,
-                          self.muscle, self.name, self.columns)
+        return replace(self, rows=np.asarray(rows, int))
 
     def measured(self) -> FloatArray:
         """Rows x :data:`STEADY_OUTPUTS` of measured values; NaN where not measured or
@@ -117,7 +127,8 @@ class SteadyData:
         """Weighted residual (MX) of a symbolic parameter vector ``p``, and its labels."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
-        y = steady_row_function().map(n)(y0, u, tt, ca.repmat(p, 1, n))  # 4 x n
+        y = steady_row_function(self.rest, self.hysteresis).map(n)(
+            y0, u, tt, ca.repmat(p, 1, n))  # 4 x n
         ii, jj, w, target, labels = self._cells()
         parts = [w[k] * (y[int(jj[k]), int(ii[k])] - target[k]) for k in range(len(w))]
         return ca.vertcat(*parts), labels
@@ -127,8 +138,8 @@ class SteadyData:
         """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule)."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
-        g = steady_row_function().map(n)
-        gj = steady_row_jacobian().map(n)
+        g = steady_row_function(self.rest, self.hysteresis).map(n)
+        gj = steady_row_jacobian(self.rest, self.hysteresis).map(n)
         ii, jj, w, target, labels = self._cells()
         npar = build_model().n_p
 

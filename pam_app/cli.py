@@ -243,7 +243,7 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     diagnose(args.data, _load_params(args), effects=args.effects, holdout=args.holdout,
              json_out=args.json, report_out=args.report, plots=args.plots, jobs=args.jobs,
              decimate=args.decimate, free=args.free.split(",") if args.free else None,
-             force=args.force, max_effects=args.max_effects)
+             force=args.force, max_effects=args.max_effects, table_rest=args.table_rest)
     return 0
 
 
@@ -619,6 +619,10 @@ def _parser_diagnose(sub: Subparsers) -> None:
                    help="fit every N-th trace sample (default 10: 10 ms at 1 ms data)")
     p.add_argument("--max-effects", type=count(0), default=3, metavar="N",
                    help="most effects forward selection adds (default 3)")
+    p.add_argument("--table-rest", choices=("simulated", "balance"), default=None,
+                   help="a steady table's rest states: each row's experiment simulated "
+                   "until it is read (default: friction and hysteresis act on the table) "
+                   "or the frictionless torque balance (about ten times faster)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     _add_params(p)
     p.set_defaults(func=cmd_diagnose)

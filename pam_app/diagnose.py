@@ -20,7 +20,7 @@ from identification.diagnosis import diagnose as run_diagnosis
 from identification.diagnosis.candidates import parse_candidates
 from identification.diagnosis.cases import default_trace_holdout
 from pam_casadi.data import load_pressure_series, load_steady_table, load_traces
-from pam_casadi.errors import DataError, PamError
+from pam_casadi.errors import DataError, InputError, PamError
 from pam_casadi.experiment import experiments_from_traces
 from pam_casadi.io import check_writable, write_text_safely
 from pam_casadi.model import ActuatorModel
@@ -190,17 +190,24 @@ def diagnose(data_path: Path | str, nominal: ParameterSet, effects: str | None =
              holdout: str | None = None, json_out: Path | str | None = None,
              report_out: Path | str | None = None, plots: Path | str | None = None,
              jobs: int | None = None, decimate: int = 10, free: list[str] | None = None,
-             force: bool = False, echo: Echo | None = print, max_effects: int = 3) -> Record:
+             force: bool = False, echo: Echo | None = print, max_effects: int = 3,
+             table_rest: str | None = None) -> Record:
     """Run the diagnosis of a data file; write the JSON (and report, plots); return the
-    result dict. The file job around :func:`identification.diagnosis.diagnose`."""
+    result dict. The file job around :func:`identification.diagnosis.diagnose`
+    (``table_rest``: :attr:`~identification.diagnosis.DiagnosisSettings.table_rest`, for
+    steady tables only; None: its default)."""
     for p in (json_out, report_out):
         if p:
             check_writable(p, force)
     kind = data_kind(data_path)
+    if table_rest is not None and kind != "steady":
+        raise InputError(f"{data_path}: --table-rest applies to steady-state tables; this "
+                         f"file holds {kind.replace('_', ' ')} data")
     if kind in MEASURED_LOADERS:
         return _diagnose_measured(kind, data_path, nominal, json_out, report_out, force, echo,
                                   effects=effects, holdout=holdout, free=free)
-    settings = DiagnosisSettings(parse_candidates(effects), free, jobs, max_effects, decimate)
+    settings = DiagnosisSettings(parse_candidates(effects), free, jobs, max_effects, decimate,
+                                 table_rest=table_rest or "simulated")
     data = _data(data_path, kind, holdout)
     plot_dir = _plots_dir(plots, force)
     try:

@@ -94,6 +94,18 @@ def steady_after_schedule(schedule: ValveSchedule, params: ParameterSet,
 
 STEADY_OUTPUTS = ["p1_final_kpa", "p2_final_kpa", "k2_final_percent", "theta_final_deg"]
 
+#: How a table row's rest state is found once its valve closes: ``"balance"``, the
+#: frictionless torque balance at the air's conserved content (:func:`equilibrium_function`,
+#: exact and cheap); ``"simulated"``, the full dynamics held for :data:`SETTLE_S` (the
+#: friction, the hysteresis branches and the damper act as the arm settles: rest states
+#: that depend on the path).
+REST_KINDS = ("balance", "simulated")
+#: How long after its valve closes a simulated row's rest state is read [s]: the paper's
+#: arm settles within about 1 s of the longest pulse (Figs. 8-16); a smooth friction sign
+#: (``friction_speed_rad_s``) lets an arm held by friction creep on, so a simulated rest
+#: is the state at this reading time, not a limit.
+SETTLE_S = 2.0
+
 
 @lru_cache(maxsize=None)
 def _pulse_integrator(reltol: float = 1e-8, abstol: float = 1e-6) -> ca.Function:
@@ -111,31 +123,60 @@ def _pulse_integrator(reltol: float = 1e-8, abstol: float = 1e-6) -> ca.Function
 
 
 @lru_cache(maxsize=None)
-def steady_row_function() -> ca.Function:
+def _variant_integrator(hysteresis: bool) -> ca.Function:
+    """:func:`_pulse_integrator` of the model variant a simulated rest needs (the
+    hysteresis states with ``hysteresis``), with the steps a settling arm takes."""
+    model = build_model(False, hysteresis)
+    x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
+    p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
+    return ca.integrator(f"pulse_h{int(hysteresis)}", "cvodes",
+                         {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
+                         0.0, 1.0, {"reltol": 1e-8, "abstol": 1e-6,
+                                    "linear_multistep_method": "adams",
+                                    "max_num_steps": 50000})
+
+
+def _check_rest(rest: str) -> None:
+    if rest not in REST_KINDS:
+        raise InputError(f"rest must be one of {', '.join(REST_KINDS)}, got {rest!r}")
+
+
+@lru_cache(maxsize=None)
+def steady_row_function(rest: str = "balance", hysteresis: bool = False) -> ca.Function:
     """One steady-state experiment: ``(y0, u, t_open, p) -> y`` with
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
     From rest at theta = 0 with the pressure *readings* ``y0 = [p1_initial_kpa,
     p2_initial_kpa]`` (the sensor edge takes the offsets of ``p`` off them), the valves
-    ``u`` are open for ``t_open``, then both hold and the arm settles
-    (:func:`equilibrium_function`); ``y`` is read through the same edge. Its Jacobian
-    w.r.t. ``p`` (:func:`steady_row_jacobian`) is computed in reverse mode: four adjoint
-    sweeps of the integrator, much cheaper than one forward sensitivity per parameter.
+    ``u`` are open for ``t_open``, then both hold and the arm settles: with ``rest =
+    "balance"`` at the torque balance (:func:`equilibrium_function`), with
+    ``"simulated"`` as the full dynamics leave it :data:`SETTLE_S` after the valve
+    closed (``hysteresis``: the variant with the hysteresis states, started at 0); ``y``
+    is read through the same edge. Its Jacobian w.r.t. ``p`` (:func:`steady_row_jacobian`)
+    is computed in reverse mode: four adjoint sweeps of the integrator, much cheaper than
+    one forward sensitivity per parameter.
     """
-    model = build_model()
+    _check_rest(rest)
+    model = build_model(False, hysteresis and rest == "simulated")
     y0, u = ca.MX.sym("y0", 2), ca.MX.sym("u", 2)
     t, p = ca.MX.sym("t_open"), ca.MX.sym("p", model.n_p)
-    x0 = state_from_readings(0.0, y0[0], y0[1], named(p))
-    xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
-    y = model.outputs(equilibrium_function()(xc, p), p)
+    x0 = state_from_readings(0.0, y0[0], y0[1], named(p), n_x=model.n_x)
+    if rest == "balance":
+        xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
+        xr = equilibrium_function()(xc, p)
+    else:
+        integ = _variant_integrator(hysteresis)
+        xc = integ(x0=x0, p=ca.vertcat(u, p, t))["xf"]
+        xr = integ(x0=xc, p=ca.vertcat(ca.DM.zeros(2), p, SETTLE_S))["xf"]
+    y = model.outputs(xr, p)
     return ca.Function("steady_row", [y0, u, t, p], [ca.vertcat(y[1], y[2], 100 * y[6], y[0])],
                        ["y0", "u", "t_open", "p"], ["y"])
 
 
 @lru_cache(maxsize=None)
-def steady_row_jacobian() -> ca.Function:
+def steady_row_jacobian(rest: str = "balance", hysteresis: bool = False) -> ca.Function:
     """``(y0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
-    g = steady_row_function()
+    g = steady_row_function(rest, hysteresis)
     return g.factory("steady_row_jac", ["y0", "u", "t_open", "p"], ["jac:y:p"])
 
 
@@ -155,7 +196,8 @@ def steady_inputs(t_open: Numbers, p1_initial_kpa: Numbers, p2_initial_kpa: Numb
 
 def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
                           p2_initial_kpa: Numbers, p_atm_pa: float | None,
-                          mode: str = "exhaust", muscle: int = 2) -> ca.Function:
+                          mode: str = "exhaust", muscle: int = 2, rest: str = "balance",
+                          hysteresis: bool = False) -> ca.Function:
     """Symbolic map ``p -> Y`` of a steady-state table's final values, exact derivatives.
 
     Each row starts at rest at theta = 0 with its own initial pressures, opens ``muscle``'s
@@ -169,17 +211,20 @@ def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
     x0, u, t = steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode, muscle)
     n = x0.shape[1]
     p = ca.MX.sym("p", build_model().n_p)
-    y = steady_row_function().map(n)(x0, u, t, ca.repmat(p, 1, n))
+    y = steady_row_function(rest, hysteresis).map(n)(x0, u, t, ca.repmat(p, 1, n))
     return ca.Function("steady_table", [p], [y.T], ["p"], ["Y"])
 
 
 def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
                          mode: str = "exhaust", muscle: int = 2,
-                         method: str = "cvodes") -> dict[str, FloatArray]:
+                         method: str = "cvodes", rest: str = "balance",
+                         hysteresis: bool = False) -> dict[str, FloatArray]:
     """Model's final values for each row of a steady-state table.
 
     Each row starts at rest at theta = 0 with its own initial pressures and opens
-    ``muscle``'s valve in ``mode`` for its ``t_open_s`` (see :func:`steady_table_function`).
+    ``muscle``'s valve in ``mode`` for its ``t_open_s``, then settles as ``rest`` says
+    (:data:`REST_KINDS`; see :func:`steady_row_function` and
+    :func:`steady_table_function`).
 
     Parameters
     ----------
@@ -192,7 +237,8 @@ def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
         The same columns, final values predicted.
     """
     f = steady_table_function(table["t_open_s"], table["p1_initial_kpa"],
-                              table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle)
+                              table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle,
+                              rest, hysteresis)
     try:
         with solver_dump_withheld():
             y = np.array(f(params.vector()))

@@ -29,6 +29,7 @@ from pam_casadi.experiment import Experiment
 from pam_casadi.model import ActuatorModel
 from pam_casadi.params import ParameterSet
 from pam_casadi.results import JsonResult, jsonable
+from pam_casadi.steady import REST_KINDS, SETTLE_S
 
 from .._typing import Columns
 from ..datasets import keep_residual_graphs
@@ -100,6 +101,13 @@ class DiagnosisSettings:
     blas_threads : int or None
         BLAS threads while diagnosing (one: the Jacobians are thin, see :func:`diagnose`);
         None leaves them as they are.
+    table_rest : str
+        How a steady table's rest states are predicted
+        (:data:`pam_casadi.steady.REST_KINDS`): ``"simulated"`` (the default), each row's
+        experiment simulated until its rest state is read, so that the path-dependent
+        candidates (:data:`.candidates.PATH_DEPENDENT`) are tested on the table too; or
+        ``"balance"``, the frictionless torque balance (about ten times faster; friction
+        and hysteresis cannot act, and other effects may absorb theirs).
     """
 
     effects: list[str] | None = None
@@ -110,6 +118,7 @@ class DiagnosisSettings:
     tolerances: tuple[float, float] = TOLERANCES
     fit_tol: float = FIT_TOL
     blas_threads: int | None = 1
+    table_rest: str = "simulated"
 
     @classmethod
     def reference(cls, **changes: Any) -> DiagnosisSettings:
@@ -128,7 +137,8 @@ class DiagnosisSettings:
                   ("max_effects", self.max_effects >= 1), ("decimate", self.decimate >= 1),
                   ("tolerances", len(self.tolerances) == 2 and min(self.tolerances) > 0),
                   ("fit_tol", self.fit_tol > 0),
-                  ("blas_threads", self.blas_threads is None or self.blas_threads >= 1)]
+                  ("blas_threads", self.blas_threads is None or self.blas_threads >= 1),
+                  ("table_rest", self.table_rest in REST_KINDS)]
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"DiagnosisSettings.{name} = {getattr(self, name)!r} is out "
@@ -207,8 +217,12 @@ def _case(experiments: Sequence[Experiment] | None, steady: Columns | None,
     n_rows = len(steady["t_open_s"])
     rows = list(range(1, n_rows, 2)) if holdout is None else list(holdout)
     note = ("steady-state table: only settled final values, so only effects that change "
-            "where the arm comes to rest can be told apart")
-    return SteadyCase(steady, rows, source), [note]
+            "where the arm comes to rest can be told apart; rest states "
+            + ("simulated: each row's experiment held for "
+               f"{SETTLE_S:g} s after its valve closes (friction and hysteresis act as the "
+               "arm settles)" if settings.table_rest == "simulated"
+               else "from the frictionless torque balance"))
+    return SteadyCase(steady, rows, source, rest=settings.table_rest), [note]
 
 
 def _scope(case: Case, settings: DiagnosisSettings, notes: list[str]
@@ -219,7 +233,8 @@ def _scope(case: Case, settings: DiagnosisSettings, notes: list[str]
         notes.append("no pressure is measured: the diagnosis uses "
                      + ", ".join(signals) + " only, and cannot test sensor offsets")
     names = list(CANDIDATES) if settings.effects is None else list(settings.effects)
-    cands, skipped = applicable(names, case.kind, signals)
+    cands, skipped = applicable(names, case.kind, signals,
+                                getattr(case, "rest", "balance"))
     if not cands:
         raise PamError("no candidate effect can be tested on these data: "
                        + "; ".join(f"{k}: {v}" for k, v in skipped.items()))

@@ -176,11 +176,12 @@ def parse_candidates(spec: str | None) -> list[str]:
 #: why a steady-state table of exhaust pulses cannot show an effect
 STEADY_BLIND = {
     "valve_delay": "a delayed pulse lasts as long, so it ends in the same rest state",
-    "coulomb_friction": "acts only while the arm moves (and the table's rest states come "
-                        "from the frictionless torque balance)",
-    "stribeck_friction": "acts only while the arm moves (and the table's rest states come "
-                         "from the frictionless torque balance)",
-    "hysteresis": "its rest state depends on the path, which a table does not record",
+    "coulomb_friction": "acts only while the arm moves, and the table's rest states come "
+                        "from the frictionless torque balance (rest='simulated' tests it)",
+    "stribeck_friction": "acts only while the arm moves, and the table's rest states come "
+                         "from the frictionless torque balance (rest='simulated' tests it)",
+    "hysteresis": "its rest state depends on the path, and the table's rest states come "
+                  "from the torque balance (rest='simulated' tests it)",
     "leakage": "with a leak there is no rest state to compare: the muscles drain",
     "supply_droop": "acts only while a valve fills; the table's pulses only exhaust",
     "thermal": "the steady-state solver settles isothermal rest states (the air back at the "
@@ -190,7 +191,8 @@ STEADY_BLIND = {
     "force_hysteresis": "its rest state depends on the path; on the table's rows both "
                         "pressures fall (muscle 2 exhausted, muscle 1 expanding with its "
                         "valve closed), so both muscles end on the unloading branch and "
-                        "equal branch forces cancel in the torque",
+                        "equal branch forces cancel in the torque balance "
+                        "(rest='simulated' tests it)",
 }
 
 
@@ -215,15 +217,22 @@ SERIES_BLIND = {
 }
 
 
-def applicable(names: Iterable[str], kind: str, signals: Sequence[str]
-               ) -> tuple[list[str], dict[str, str]]:
-    """Split ``names`` into those the data can show and ``{name: reason}`` for the rest."""
+#: effects whose rest state depends on the path: they act on a steady table whose rest
+#: states are simulated (``rest="simulated"``), not on the torque balance
+PATH_DEPENDENT = ("coulomb_friction", "stribeck_friction", "hysteresis", "force_hysteresis")
+
+
+def applicable(names: Iterable[str], kind: str, signals: Sequence[str],
+               rest: str = "balance") -> tuple[list[str], dict[str, str]]:
+    """Split ``names`` into those the data can show and ``{name: reason}`` for the rest
+    (``rest``: how a steady table's rest states are predicted)."""
     ok: list[str] = []
     skipped: dict[str, str] = {}
     blind = SERIES_BLIND if kind == "series" else STEADY_BLIND
     for n in names:
         c = CANDIDATES[n]
-        if kind not in c.kinds:
+        path_ok = kind == "steady" and rest == "simulated" and n in PATH_DEPENDENT
+        if kind not in c.kinds and not path_ok:
             skipped[n] = blind.get(n, f"not visible in {kind} data")
         elif c.needs and not any(s in signals for s in c.needs):
             skipped[n] = "needs a measured pressure"

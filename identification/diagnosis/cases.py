@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, TypeAlias
 
 import numpy as np
@@ -193,13 +193,19 @@ class TraceCase:
 
 
 class SteadyCase:
-    """Rows of a steady-state table split into training and held-out rows."""
+    """Rows of a steady-state table split into training and held-out rows.
+
+    ``rest`` is how a row's rest state is predicted (:data:`pam_casadi.steady.REST_KINDS`):
+    the torque balance, or the dynamics simulated until the state is read, with which
+    the path-dependent candidates (friction, hysteresis) act on a table too.
+    """
 
     kind: ClassVar[str] = "steady"
 
     def __init__(self, table: Columns, holdout_rows: Iterable[int], path: str = "<table>",
                  sigma: Mapping[str, float] | None = None,
-                 fit_tol: float = REFERENCE_FIT_TOL) -> None:
+                 fit_tol: float = REFERENCE_FIT_TOL, rest: str = "balance") -> None:
+        self.rest = rest
         # the steady fits are cheap (one rootfinder per row): they keep the tight stop
         self.path = path
         self.table = table
@@ -211,7 +217,7 @@ class SteadyCase:
             raise PamError(f"{path}: needs at least two training rows and one held-out row "
                            f"(table has {n} row(s))")
         self.sigma = dict(STEADY_SIGMA, **(sigma or {}))
-        self.data = SteadyData(table, self.train_rows, self.sigma)
+        self.data = SteadyData(table, self.train_rows, self.sigma, rest=rest)
         self.n_train = int(sum(np.isfinite(table[c][self.train_rows]).sum()
                                for c in STEADY_OUTPUTS))
 
@@ -226,14 +232,17 @@ class SteadyCase:
                   nuisance_start: ArrayLike | None = None, max_nfev: int = 40,
                   scales: Mapping[str, float] | None = None, thermal: bool = False,
                   line: bool = False) -> FitResult:
-        return fit([self.data], start, list(free),
+        data = replace(self.data, hysteresis=hysteresis) if self.rest == "simulated" \
+            else self.data
+        return fit([data], start, list(free),
                    self.fit_settings.replace(max_nfev=max_nfev), log_level=logging.DEBUG,
                    scales=scales)
 
     def evaluate(self, params: ParameterSet, hysteresis: bool = False,
                  start: Evaluation | None = None, thermal: bool = False, line: bool = False,
                  fit_result: FitResult | None = None) -> Evaluation:
-        pred = predict_steady_table(self.table, params)
+        pred = predict_steady_table(self.table, params, rest=self.rest,
+                                    hysteresis=hysteresis and self.rest == "simulated")
         rows = self.hold_rows
         cells: list[dict[str, Any]] = []
         sse, n = 0.0, 0

@@ -15,6 +15,7 @@ from benchmarks.independent_plant import (
     IndependentPlant,
     draw,
     key_magnitude,
+    write_rest_table,
     write_trace_csv,
 )
 from pam_casadi.data import load_traces
@@ -387,3 +388,27 @@ def test_every_case_differs_visibly_from_nominal(pj):
             assert max(vis["overall"].values()) >= 2.0, (case["name"], vis["overall"])
         else:
             assert max(vis["overall"].values()) == 0.0
+
+
+@pytest.mark.slow
+def test_rest_table_of_a_sticking_arm(pj, tmp_path, params, table3):
+    """The plant's rest-state table: without effects it is the library's torque balance
+    (to 0.05 deg and 0.1 kPa, the rows' own initial pressures); with Stribeck friction
+    (sliding 1.5, static 2.5 N m) the arm sticks 0.8-1.9 deg short of it, more on the longer
+    swings."""
+    from pam_casadi.data import load_steady_table
+    from pam_casadi.steady import predict_steady_table
+    t_opens = np.round(np.arange(0.1, 1.55, 0.1), 2)
+    clean = np.array(write_rest_table(tmp_path / "c.csv", IndependentPlant(pj), t_opens,
+                                      noise=(0, 0, 0), seed=5))
+    pred = predict_steady_table(load_steady_table(tmp_path / "c.csv"), params)
+    np.testing.assert_allclose(clean[:, 6], pred["theta_final_deg"], atol=0.05)
+    np.testing.assert_allclose(clean[:, 3:5], np.column_stack(
+        [pred["p1_final_kpa"], pred["p2_final_kpa"]]), atol=0.1)
+    rough = IndependentPlant(pj, {"stribeck_friction": {
+        "coulomb_nm": 1.5, "static_nm": 2.5, "stribeck_speed_rad_s": 0.1,
+        "viscous_nm_s": 0.05}})
+    held = np.array(write_rest_table(tmp_path / "f.csv", rough, t_opens, noise=(0, 0, 0),
+                                     seed=5))
+    short = held[:, 6] - clean[:, 6]
+    assert np.all((short > 0.7) & (short < 2.0)) and short[-1] > 2 * short[1]

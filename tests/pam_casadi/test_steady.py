@@ -72,3 +72,38 @@ def test_rows_the_solver_fails_on_are_named_not_fatal(params, table3):
     assert none == {}
     assert plain["theta_final_deg"] == pytest.approx(
         predict_steady_table(table3, params)["theta_final_deg"], rel=1e-12)
+
+
+def test_simulated_rest_without_friction_is_the_balance(params, table3):
+    """The dynamics held 2 s after each valve closes come to the torque balance's rest
+    state when nothing path-dependent acts (friction 0, hysteresis 0)."""
+    bal = predict_steady_table(table3, params)
+    sim = predict_steady_table(table3, params, rest="simulated")
+    hyst = predict_steady_table(table3, params, rest="simulated", hysteresis=True)
+    for pred in (sim, hyst):
+        np.testing.assert_allclose(pred["theta_final_deg"], bal["theta_final_deg"], atol=0.02)
+        for c in ("p1_final_kpa", "p2_final_kpa"):
+            np.testing.assert_allclose(pred[c], bal[c], atol=0.1)
+        np.testing.assert_allclose(pred["k2_final_percent"], bal["k2_final_percent"],
+                                   atol=0.01)
+
+
+def test_friction_holds_a_simulated_rest_short_of_the_balance(params, table3):
+    """Joint friction stops the arm short of the balance of its air at the valve's closing
+    on the side it came from (muscle 2 exhausted pulls it to negative angles: friction
+    leaves it less negative), by more on the longer swings; a level the torque overcomes
+    until the arm creeps to rest (the friction's smooth sign, 0.05 rad/s wide) leaves
+    nothing 2 s after the valve closed."""
+    def gap(level):
+        rough = params.replace(friction_nm=level)
+        sim = predict_steady_table(table3, rough, rest="simulated")
+        return sim["theta_final_deg"] - predict_steady_table(table3, rough)["theta_final_deg"]
+    held = gap(2.0)
+    assert np.all(held > 0.1) and 0.3 < held.max() < 0.45 and held[-1] > 3 * held[0]
+    assert np.abs(gap(0.5)).max() < 0.01
+
+
+def test_unknown_rest_kind(params, table3):
+    from pam_casadi.errors import InputError
+    with pytest.raises(InputError, match="rest must be one of"):
+        predict_steady_table(table3, params, rest="settled")

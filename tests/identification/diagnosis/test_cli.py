@@ -84,11 +84,14 @@ def test_table3_runs_and_reports(tmp_path):
     res = json.loads(out.read_text())
     assert res["data"]["kind"] == "steady"
     assert res["split"]["holdout"] == [2, 4, 6, 8, 10, 12, 14]
-    assert set(res["scope"]["not_tested"]) == {"valve_delay", "coulomb_friction",
-                                               "hysteresis", "leakage", "supply_droop",
-                                               "thermal", "damping_asymmetry",
-                                               "force_hysteresis", "supply_line",
-                                               "stribeck_friction"}
+    # rest states simulated (the default): the path-dependent effects are tested too,
+    # and none is significant: friction and hysteresis do not carry the long openings' gap
+    assert set(res["scope"]["not_tested"]) == {"valve_delay", "leakage", "supply_droop",
+                                               "thermal", "damping_asymmetry", "supply_line"}
+    assert "held for 2 s" in " ".join(res["scope"]["notes"])
+    tried = {r["effect"]: r for r in res["ranking"]}
+    for name in ("coulomb_friction", "stribeck_friction", "hysteresis", "force_hysteresis"):
+        assert not tried[name]["significant"]
     # the paper's p1 error grows with the opening time; the selected effect must explain
     # most of it on rows it was not fitted to
     trend = next(t for t in res["trend"] if t["model"] == "baseline"
@@ -116,3 +119,74 @@ def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
     assert res["verdict"] == "dead_volume"
     assert res["how_far"]["values"]["dead_volume"][0] == pytest.approx(6e-5, rel=0.3)
     assert res["ranking"][0]["improvement"] >= 3
+
+
+@pytest.fixture(scope="module")
+def friction_table(params, tmp_path_factory):
+    """Exhaust pulses of the separately written plant with Stribeck joint friction
+    (sliding 1.5 N m, static 2.5 N m, its sign 0.01 rad/s wide, a little viscous
+    friction): its arm sticks 0.8-1.9 deg short of the torque balance."""
+    import numpy as np
+
+    from benchmarks.independent_plant import IndependentPlant, write_rest_table
+    plant = IndependentPlant(params.to_dict(), {"stribeck_friction": {
+        "coulomb_nm": 1.5, "static_nm": 2.5, "stribeck_speed_rad_s": 0.1,
+        "viscous_nm_s": 0.05}})
+    path = tmp_path_factory.mktemp("friction") / "table.csv"
+    write_rest_table(path, plant, np.round(np.arange(0.1, 1.55, 0.1), 2), seed=5)
+    return path
+
+
+@pytest.mark.diagnosis
+def test_friction_on_a_table_is_found_on_simulated_rest_states(friction_table, tmp_path):
+    """With each row's experiment simulated to its reading (the default), the joint
+    friction is named
+    (Stribeck: the library's Coulomb law alone creeps to the balance), its smooth sign's
+    width and its static level within 15 % of the plant's, the held-out error cut 4x and
+    nothing left above the floor; on the frictionless torque balance the friction
+    candidates are not tested and other effects absorb the gap (a sensor offset then the
+    mounting): what a table diagnosed without the path says."""
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(friction_table), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"] == "stribeck_friction" and res["selected"] == ["stribeck_friction"]
+    first = res["ranking"][0]
+    assert first["improvement"] > 4
+    par = first["params"]
+    assert par["friction_speed_rad_s"]["ci95"][0] < 0.01 < par["friction_speed_rad_s"]["ci95"][1]
+    static = par["friction_nm"]["value"] + par["friction_breakaway_nm"]["value"]
+    assert static == pytest.approx(2.5, rel=0.15)
+    assert not res["noise_floor"]["remains"]
+    assert "coulomb_friction" not in res["scope"]["not_tested"]
+    bal = tmp_path / "b.json"
+    assert main(["diagnose", str(friction_table), "--json", str(bal),
+                 "--table-rest", "balance"]) == 0
+    res = json.loads(bal.read_text())
+    assert {"coulomb_friction", "stribeck_friction"} <= set(res["scope"]["not_tested"])
+    assert "stribeck_friction" not in res["selected"]
+
+
+def test_table_rest_is_refused_for_traces(tmp_path, capsys):
+    """--table-rest names how a steady table's rest states are found: on traces it is bad
+    input (exit 2), and nothing is written."""
+    out = tmp_path / "d.json"
+    path = tmp_path / "tr.csv"
+    path.write_text(",".join(TRACE_COLUMNS) + "\n")
+    assert main(["diagnose", str(path), "--json", str(out), "--table-rest", "balance"]) == 2
+    assert "--table-rest applies to steady-state tables" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.diagnosis
+def test_clean_table_of_the_separate_plant_gives_none(params, tmp_path):
+    """The same plant without friction, its rows' rest states simulated: nothing named."""
+    import numpy as np
+
+    from benchmarks.independent_plant import IndependentPlant, write_rest_table
+    path = tmp_path / "clean.csv"
+    write_rest_table(path, IndependentPlant(params.to_dict()),
+                     np.round(np.arange(0.1, 1.55, 0.1), 2), seed=5)
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(path), "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["verdict"] == "none" and not res["noise_floor"]["remains"]

@@ -3,7 +3,12 @@ import numpy as np
 import pytest
 
 from identification.diagnosis import localize
-from identification.diagnosis.candidates import CANDIDATES, applicable, parse_candidates
+from identification.diagnosis.candidates import (
+    CANDIDATES,
+    PATH_DEPENDENT,
+    applicable,
+    parse_candidates,
+)
 from identification.diagnosis.cases import Evaluation
 from identification.diagnosis.sindy import _stlsq
 from pam_casadi.effects import EFFECTS
@@ -39,6 +44,11 @@ def test_steady_tables_leave_out_what_they_cannot_show():
             "supply_droop", "thermal", "damping_asymmetry", "force_hysteresis",
             "supply_line", "stribeck_friction"} == set(skipped)
     assert "passive_elasticity" in ok  # the bladder acts in every rest state
+    # simulated rest states: the path-dependent effects act on the table too
+    ok, skipped = applicable(list(CANDIDATES), "steady", ["p1_final_kpa", "theta_final_deg"],
+                             rest="simulated")
+    assert set(PATH_DEPENDENT) <= set(ok) and not set(PATH_DEPENDENT) & set(skipped)
+    assert "valve_delay" in skipped and "thermal" in skipped
     ok, skipped = applicable(list(CANDIDATES), "traces", ["theta_deg"])
     assert list(skipped) == ["sensor_offset"]
 
