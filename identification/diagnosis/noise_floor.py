@@ -8,12 +8,17 @@ themselves, not from the fit's assumed sigma:
   noise of standard deviation ``s`` the second difference ``y[k+1] - 2 y[k] + y[k-1]`` has
   standard deviation ``sqrt(6) s``, while a smooth signal's is far smaller; the median
   absolute second difference over 0.6745 (robust to the few samples at valve switches),
-  over ``sqrt(6)``, median over the experiments;
-* steady tables: no repeated or high-rate data, so the floor is the reading resolution
-  the fit assumes (``STEADY_SIGMA``), and the report says so;
-* measured muscle tables (force maps, pulse tables): the data's own repeatability where
-  they hold it (:func:`replicate_scatter`: repeated tests of one protocol; the pulse-to-
-  pulse scatter of a pulse table), above the reading resolution of the rig's channels.
+  over ``sqrt(6)``, median over the experiments; above it, the scatter between repeated
+  experiments of one valve schedule (:func:`trace_replicate_floor`);
+* steady tables: the reading resolution the fit assumes (``STEADY_SIGMA``), above it the
+  scatter between rows of one opening time (:func:`steady_replicate_floor`);
+* isometric pressure series and pulse tables: the pressure channel's count, above it the
+  pulse-to-pulse scatter of the rise and the drift between repeated tests
+  (:func:`rise_floor_layers`, :func:`series_floor_layers`);
+* force maps: the force channel's count, above it the scatter between repeated tests of
+  one configuration and branch (:func:`replicate_scatter`).
+
+A layer the data do not measure (no repeats) is named as such in the report.
 
 Where a floor has layers (reading resolution, then pulse-to-pulse scatter, then
 test-to-test scatter), :func:`floor_layers` splits a model's held-out mean square among

@@ -107,6 +107,8 @@ def test_table3_runs_and_reports(tmp_path):
 
 @pytest.mark.diagnosis
 def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
+    """A dead volume acts on the air, not on the path: the fast torque-balance rest states
+    find it (the simulated ones are tested on Table 3 and the friction table)."""
     from pam_app.synth import synthesize_steady
     from pam_casadi.data import STEADY_COLUMNS
     table = synthesize_steady(params, PlantEffects({"dead_volume": [6e-5]}), noise_deg=0.02,
@@ -114,7 +116,7 @@ def test_steady_table_with_a_withheld_dead_volume(params, tmp_path):
     path = tmp_path / "table.csv"
     write_csv(path, STEADY_COLUMNS, table)
     out = tmp_path / "d.json"
-    assert main(["diagnose", str(path), "--json", str(out)]) == 0
+    assert main(["diagnose", str(path), "--json", str(out), "--table-rest", "balance"]) == 0
     res = json.loads(out.read_text())
     assert res["verdict"] == "dead_volume"
     assert res["how_far"]["values"]["dead_volume"][0] == pytest.approx(6e-5, rel=0.3)
