@@ -1,8 +1,12 @@
 """Write ``data/festo20_series.csv``: the inflation phases of the raw pressure series of
 ``shared/data/festo20_isometric/timeseries.csv`` (tests 5 and 8, unkinked and one kinked
-configuration per rest length), in the pulse-series format ``pam identify --series`` reads.
+configuration per rest length), in the pulse-series format ``pam identify --series`` reads;
+and ``data/festo20_timeseries.csv``: whole tests (inflation and exhaust) of the unkinked
+muscles of the shortest and the longest rest length in the rig's own raw format (the
+valve commands sampled on the grid), thinned as below but every row where a command is
+open, and the row after, kept.
 
-Usage: ``python3 benchmarks/make_series_subset.py [--shared DIR] [--out CSV]``
+Usage: ``python3 benchmarks/make_series_subset.py [--shared DIR] [--out CSV] [--raw-out CSV]``
 
 What is kept: the inflation phase, to 0.44 s after its last inlet command (the rebuilt
 outlet commands can be late: in some tests the first exhaust drop comes ~0.47 s after
@@ -30,6 +34,7 @@ def main(argv=None):
     root = Path(__file__).resolve().parents[1]
     ap.add_argument("--shared", default=str(root.parent / "shared" / "data" / "festo20_isometric"))
     ap.add_argument("--out", default=str(root / "data" / "festo20_series.csv"))
+    ap.add_argument("--raw-out", default=str(root / "data" / "festo20_timeseries.csv"))
     a = ap.parse_args(argv)
     with open(Path(a.shared) / "timeseries.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -54,6 +59,30 @@ def main(argv=None):
     with open(a.out, "w", newline="") as f:
         csv.writer(f).writerows(out)
     print(f"wrote {a.out}: {len(out) - 1} rows, {len(series)} series")
+    _write_raw(series, a.raw_out)
+
+
+RAW_COLUMNS = ["rest_length_m", "contraction", "test", "t_s", "inlet_cmd", "outlet_cmd",
+               "pressure_kpa"]
+
+
+def _write_raw(series, path):
+    """Whole unkinked tests of the shortest and longest muscle, raw format, thinned."""
+    lengths = sorted({k[0] for k in series}, key=float)
+    out = [RAW_COLUMNS]
+    for (l0, k, _), rs in series.items():
+        if float(k) != 0.0 or l0 not in (lengths[0], lengths[-1]):
+            continue
+        t = np.array([float(r["t_s"]) for r in rs])
+        cmd = np.array([float(r["inlet_cmd"]) + float(r["outlet_cmd"]) for r in rs]) > 0
+        near = np.zeros(len(rs), bool)
+        for i in np.flatnonzero(cmd & ~np.r_[False, cmd[:-1]]):
+            near[i:np.searchsorted(t, t[i] + KEEP_AFTER_S + 1e-9)] = True
+        keep = near | cmd | np.r_[False, cmd[:-1]] | (np.arange(len(rs)) % THIN == 0)
+        out += [[rs[i][c] for c in RAW_COLUMNS] for i in np.flatnonzero(keep)]
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(out)
+    print(f"wrote {path}: {len(out) - 1} rows")
 
 
 if __name__ == "__main__":

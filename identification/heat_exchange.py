@@ -118,12 +118,40 @@ class Series:
                f"test {self.test:g}"
 
 
+#: readings denser than half this spacing [s] (a raw log on its own grid) are fitted one
+#: per spacing: the 200 Hz grid of the rig's file is a linear resampling of its logger's
+#: samples, so neighbouring readings are not independent, and the relaxation after a pulse
+#: (0.4-0.6 s) is resolved by one reading per 40 ms
+READING_SPACING_S = 0.04
+
+
+def _thinned(rows: IntArray, t: FloatArray) -> IntArray:
+    """``rows`` (in time order), one per :data:`READING_SPACING_S` where their median
+    spacing is below half of it; unchanged otherwise."""
+    if rows.size < 3 or np.median(np.diff(t[rows])) >= READING_SPACING_S / 2:
+        return rows
+    keep = [0]
+    for i in range(1, rows.size):
+        if t[rows[i]] - t[rows[keep[-1]]] >= READING_SPACING_S - 1e-9:
+            keep.append(i)
+    return rows[np.array(keep, int)]
+
+
 def prepare(data: Mapping[str, Any], path: Path | str | None = None) -> list[Series]:
     """The series of :func:`pam_casadi.data.load_pressure_series` data that can be fitted
-    (``path`` names the file in the error raised when none can)."""
+    (``path`` names the file in the error raised when none can).
+
+    A series ends before its first outlet opening (``exhaust_ms``): the model fills the
+    muscle through its inlet and holds it; the exhaust phase is read by
+    :func:`identification.diagnosis.relaxation.relaxations` instead. Readings denser than
+    :data:`READING_SPACING_S` are thinned to it (:func:`_thinned`).
+    """
     out = []
     t, pm, pr = data["t_s"], data["pulse_ms"], data["pressure_kpa"]
+    ex = data.get("exhaust_ms")
     for l0, k, test, rows in data["_series"]:
+        if ex is not None and (ex[rows] > 0).any():
+            rows = rows[:int(np.flatnonzero(ex[rows] > 0)[0])]
         cmd = rows[pm[rows] > 0]
         in_series = set(rows.tolist())
         first = [r for r in cmd if r - 1 in in_series and np.isfinite(pr[r - 1])
@@ -138,7 +166,7 @@ def prepare(data: Mapping[str, Any], path: Path | str | None = None) -> list[Ser
         later = rows[rows > start]
         last_cmd = np.searchsorted(ct, t[later], side="right") - 1
         blind = (last_cmd >= 0) & (t[later] - ct[np.maximum(last_cmd, 0)] < SENSOR_BLIND_S)
-        fit_rows = later[~blind & np.isfinite(pr[later])]
+        fit_rows = _thinned(later[~blind & np.isfinite(pr[later])], t)
         if fit_rows.size:
             out.append(Series(l0, k, test, start, cmds, fit_rows))
     if not out:

@@ -55,7 +55,7 @@ def data_kind(path: Path | str) -> str:
         return "steady"
     if {"rest_length_m", "p_before_kpa"} <= header:
         return "pulses"
-    if {"rest_length_m", "pulse_ms", "t_s", "pressure_kpa"} <= header:
+    if {"rest_length_m", "t_s", "pressure_kpa"} <= header and header & {"pulse_ms", "inlet_cmd"}:
         return "series"
     if {"rest_length_m", "pressure_kpa", "force_n"} <= header:
         return "force_map"
@@ -63,7 +63,7 @@ def data_kind(path: Path | str) -> str:
                     "signals), a steady-state table (t_open_s, ...), a force map "
                     "(rest_length_m, contraction, pressure_kpa, force_n), a pulse table "
                     "(..., p_before_kpa, p_after_kpa) or a pressure series (..., t_s, "
-                    "pulse_ms, pressure_kpa)", row=0)
+                    "pulse_ms or inlet_cmd, pressure_kpa)", row=0)
 
 
 def _holdout(spec: str | None, kind: str, names: Sequence[str], n_rows: int,

@@ -14,6 +14,7 @@ from typing import Any, TypeAlias
 import numpy as np
 from numpy.typing import NDArray
 
+from ._typing import FloatArray
 from .errors import DataError
 
 #: a table read by its header: column name -> array (floats; text columns as objects)
@@ -331,6 +332,43 @@ def load_pulses(path: Path | str) -> dict[str, Any]:
 
 SERIES_COLUMNS = ["rest_length_m", "contraction", "t_s", "pulse_ms", "pressure_kpa"]
 SERIES_OPTIONAL = ["test"]
+#: the rig's raw format: its valve commands sampled on the readings' grid (1 while the
+#: valve is commanded open) in place of ``pulse_ms``; its force reading is not used
+SERIES_COMMANDS = ["inlet_cmd", "outlet_cmd"]
+SERIES_RAW_OPTIONAL = ["outlet_cmd", "force_n"]
+
+
+def _openings_ms(path: Path | str, cols: Mapping[str, NDArray[Any]], column: str,
+                 rows: NDArray[Any]) -> FloatArray:
+    """Per row of one series, the opening [ms] of the command that rises there (0 where
+    none rises), from a 0/1 command ``column`` sampled on the readings' grid.
+
+    An opening lasts from the row where its command rises to the first row where it is 0
+    again: to within one sample spacing ``dt`` (the spacing at the rising rows). One
+    commanded width sampled at different phases of the grid spans runs one sample apart:
+    when all of a series' openings of this command lie within ``dt`` of the shortest,
+    each is read as the shortest (the width of that sampled command); otherwise each as
+    its own. A command still open at the series' end lasts to its last row plus ``dt``.
+    """
+    cmd = cols[column][rows]
+    for i, v in zip(rows, cmd):
+        if v not in (0.0, 1.0):
+            raise DataError(path, f"command {v:g} is neither 0 (closed) nor 1 (open)",
+                            row=int(i) + 1, column=column)
+    out = np.zeros(rows.size)
+    t = cols["t_s"][rows]
+    rises = np.flatnonzero((cmd > 0) & (np.r_[0.0, cmd[:-1]] == 0))
+    if rows.size < 2 or not rises.size:
+        return out
+    dt = float(np.median(np.diff(t)[np.minimum(rises, rows.size - 2)]))
+    widths = np.empty(rises.size)
+    for k, j in enumerate(rises):
+        closed = np.flatnonzero(cmd[j:] == 0)
+        widths[k] = (t[j + closed[0]] if closed.size else t[-1] + dt) - t[j]
+    if widths.max() - widths.min() <= dt * (1 + 1e-6):
+        widths[:] = widths.min()
+    out[rises] = 1e3 * widths
+    return out
 
 
 def load_pressure_series(path: Path | str) -> dict[str, Any]:
@@ -340,20 +378,33 @@ def load_pressure_series(path: Path | str) -> dict[str, Any]:
     empty); optional ``test``. A series is the rows of one (rest length, contraction,
     test), its times strictly increasing.
 
+    The rig's raw format is read too: ``inlet_cmd`` (and optionally ``outlet_cmd``) in
+    place of ``pulse_ms``, each 1 while its valve is commanded open, on the readings' own
+    grid (``force_n`` may be present and is not used). Each opening starts where its
+    command rises; its width is read from its run of open samples (:func:`_openings_ms`):
+    ``pulse_ms`` of the inlet's, ``exhaust_ms`` of the outlet's (to atmosphere).
+
     Returns
     -------
     dict
-        Column -> array, and ``"_series"``: list of ``(rest_length_m, contraction, test,
-        row indices)`` in file order.
+        Column -> array (``exhaust_ms`` too, zero without outlet commands), and
+        ``"_series"``: list of ``(rest_length_m, contraction, test, row indices)`` in file
+        order.
     """
-    cols: dict[str, Any] = _read_rows(path, SERIES_COLUMNS, optional=SERIES_OPTIONAL)
-    _require_present(path, cols, SERIES_COLUMNS[:4])
+    raw = _header_has(path, "inlet_cmd")
+    cols: dict[str, Any] = (
+        _read_rows(path, [c for c in SERIES_COLUMNS if c != "pulse_ms"] + ["inlet_cmd"],
+                   optional=SERIES_OPTIONAL + SERIES_RAW_OPTIONAL) if raw
+        else _read_rows(path, SERIES_COLUMNS, optional=SERIES_OPTIONAL))
+    _require_present(path, cols, SERIES_COLUMNS[:3] + (["inlet_cmd"] if raw else ["pulse_ms"])
+                     + (["outlet_cmd"] if "outlet_cmd" in cols else []))
     _check_isometric(path, cols)
     test = cols["test"] if "test" in cols else np.zeros(len(cols["t_s"]))
-    for i, v in enumerate(cols["pulse_ms"], start=1):
-        if not 0 <= v <= 1000:
-            raise DataError(path, f"pulse of {v:g} ms is not in [0, 1000] ms", row=i,
-                            column="pulse_ms")
+    if not raw:
+        for i, v in enumerate(cols["pulse_ms"], start=1):
+            if not 0 <= v <= 1000:
+                raise DataError(path, f"pulse of {v:g} ms is not in [0, 1000] ms", row=i,
+                                column="pulse_ms")
     for i, v in enumerate(cols["pressure_kpa"], start=1):
         if v < -101.325:
             raise DataError(path, f"gauge pressure {v:g} kPa is below vacuum", row=i,
@@ -370,4 +421,26 @@ def load_pressure_series(path: Path | str) -> dict[str, Any]:
                             "series (rest length, contraction, test)", row=i + 1, column="t_s")
         rows.append(i)
     cols["_series"] = [(float(k[0]), float(k[1]), k[2], np.array(series[k])) for k in order]
+    n = len(cols["t_s"])
+    if raw:
+        cols["pulse_ms"], cols["exhaust_ms"] = np.zeros(n), np.zeros(n)
+        for *_, rows in cols["_series"]:
+            cols["pulse_ms"][rows] = _openings_ms(path, cols, "inlet_cmd", rows)
+            if "outlet_cmd" in cols:
+                cols["exhaust_ms"][rows] = _openings_ms(path, cols, "outlet_cmd", rows)
+    else:
+        cols["exhaust_ms"] = np.zeros(n)
     return cols
+
+
+def _header_has(path: Path | str, column: str) -> bool:
+    """Whether the first non-empty line of ``path`` names ``column`` (False when the file
+    cannot be read: the reader then says why)."""
+    try:
+        with open(path, newline="") as f:
+            for row in csv.reader(f):
+                if any(c.strip() for c in row):
+                    return column in {c.strip() for c in row}
+    except (OSError, UnicodeDecodeError):
+        return False
+    return False

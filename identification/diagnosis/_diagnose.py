@@ -53,6 +53,7 @@ from .cases import (
 )
 from .crossval import whiteness
 from .rank import Model, effect_parameters, forward_selection, held_out_cells
+from .relaxation import relaxation_summary
 
 CRITERIA = {"significant": "decided on whole units (experiments, rows of a steady table, "
             "series), on the whole or on the part of a signal the candidate helps most (a "
@@ -207,6 +208,10 @@ def _case(experiments: Sequence[Experiment] | None, steady: Columns | None,
                 "an inlet-side sensor (readings within the sensor's blind time after each "
                 "command are left out); each plateau starts from the reading before its "
                 "pulse")
+        if (data.get("exhaust_ms", np.zeros(1)) > 0).any():
+            note += ("; the exhaust phase (outlet openings) is not simulated, each series "
+                     "is fitted up to its first outlet opening: the exhaust phase enters "
+                     "through the sign of the pressure change while the valves are closed")
         return SeriesCase(data, prepared, hold, source, fit_tol=settings.fit_tol), [note]
     if experiments is not None:
         names = [e.name for e in experiments]
@@ -435,9 +440,35 @@ def _balance(case: Case, baseline: Model, sel: Mapping[str, Any]) -> dict[str, A
     return out
 
 
+#: what a relaxation reading supports (:func:`.relaxation.relaxation_summary`): the
+#: effects that make the pressure change so while the valves are closed
+RELAXATION_EFFECTS = {"heat exchange": ("thermal",), "leak to atmosphere": ("leakage",),
+                      "inflow leak": ()}
+
+
+def _relaxation(case: Case, start: ParameterSet, selected: Sequence[str]
+                ) -> dict[str, Any] | None:
+    """The sign test of heat exchange against a leak on a series' closed intervals
+    (:mod:`.relaxation`), and whether the selected effects agree with it."""
+    if not isinstance(case, SeriesCase):
+        return None
+    out = relaxation_summary(case.data, start["p_atm_pa"] / 1e3)
+    if out is None:
+        return None
+    backs = RELAXATION_EFFECTS.get(out["reading"])
+    if backs is None:
+        out["agrees"] = None
+    else:
+        rivals = [e for ef in RELAXATION_EFFECTS.values() for e in ef if e not in backs]
+        out["agrees"] = (any(e in selected for e in backs)
+                         and not any(e in selected for e in rivals))
+    return out
+
+
 def _headline(case: Case, where: Mapping[str, Any], sel: Mapping[str, Any],
               how_far: Mapping[str, Any] | None, unexplained: Mapping[str, Any],
-              balance: Mapping[str, Any] | None) -> str:
+              balance: Mapping[str, Any] | None,
+              relaxation: Mapping[str, Any] | None = None) -> str:
     """One sentence that says where the gap lies, with its number, first in the report."""
     selected = sel["selected"]
     after = f"With {', '.join(selected)}: " if selected else ""
@@ -463,6 +494,11 @@ def _headline(case: Case, where: Mapping[str, Any], sel: Mapping[str, Any],
         w = u["signals"][u["worst"]]
         text += (f"; what remains is {w['ratio']:.1f}x the noise floor in {u['worst']}"
                  + (f", mostly {w['phase']}" if w.get("phase") else ""))
+    if relaxation and relaxation["reading"] != "not decided":
+        ph = relaxation["phases"]
+        text += ("; the closed valves' pressure changes ("
+                 + ", ".join(f"{v['median_percent']:+.2f} % {k}" for k, v in ph.items())
+                 + f") say {relaxation['reading']}")
     return text + "."
 
 
@@ -568,7 +604,13 @@ def diagnose(model: ActuatorModel, experiments: Sequence[Experiment] | None = No
         if unexplained["verdict"]:
             clock.echo(unexplained["verdict"])
         balance = _balance(case, baseline, sel)
-        headline = _headline(case, where, sel, how_far, unexplained, balance)
+        relax = _relaxation(case, start, sel["selected"])
+        if relax is not None and relax["agrees"] is False:
+            caveat = "; ".join(filter(None, [caveat, (
+                f"the pressure while the valves are closed says {relax['reading']} "
+                f"({relax['sentence'].split(': ')[-1].rstrip('.')}), which the selected "
+                "effects do not carry")]))
+        headline = _headline(case, where, sel, how_far, unexplained, balance, relax)
         clock.echo("where it lies: " + headline)
     res = baseline.fit
     result = {
@@ -585,7 +627,7 @@ def diagnose(model: ActuatorModel, experiments: Sequence[Experiment] | None = No
         "ranking": sel["ranking"], "rounds": sel["rounds"], "selected": sel["selected"],
         "failed": sel["failed"], "verdict": sel["selected"][0] if sel["selected"] else "none",
         "verdict_caveat": caveat, "how_far": how_far, "sparse_regression": sparse,
-        "noise_floor": unexplained, "rest_state_balance": balance,
+        "noise_floor": unexplained, "rest_state_balance": balance, "relaxation": relax,
         "criteria": dict(CRITERIA),
     }
     clock.stage("how_far")

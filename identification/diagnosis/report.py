@@ -183,6 +183,19 @@ def _balance_lines(balance: Mapping[str, Any] | None) -> list[str]:
             *markdown_lines(balance[which])]
 
 
+def _relaxation_lines(relax: Mapping[str, Any] | None) -> list[str]:
+    """The sign test of heat exchange against a leak (pressure series)."""
+    if not relax:
+        return []
+    agree = {True: "The selected effects agree with it.",
+             False: "The selected effects do not carry it.", None: ""}[relax.get("agrees")]
+    return ["", "## While the valves are closed: heat exchange or a leak", "",
+            relax["sentence"] + (" " + agree if agree else ""),
+            f"(Each closed interval from {relax['settle_s']:g} s after its command to the "
+            f"next; only commands that moved the pressure by at least "
+            f"{relax['min_step_kpa']:g} kPa; intervals by a bootstrap over the series.)"]
+
+
 def markdown(result: Mapping[str, Any]) -> str:
     """The report text of a diagnosis result (the JSON's content, for a person): the
     sentence that says where the gap lies first."""
@@ -192,6 +205,7 @@ def markdown(result: Mapping[str, Any]) -> str:
              + _how_far_lines(result["how_far"]) + _noise_floor_lines(result.get("noise_floor"),
                                                                 result["how_far"])
              + _balance_lines(result.get("rest_state_balance"))
+             + _relaxation_lines(result.get("relaxation"))
              + _sparse_and_trend_lines(result)
              + ["", f"Total time {result['timing']['total_s']:.1f} s."])
     return "\n".join(lines) + "\n"

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from pam_casadi.data import load_steady_table, load_traces, load_valve_file
@@ -61,3 +62,41 @@ def test_trace_file(tmp_path):
     assert list(ok) == ["a"] and ok["a"]["p1_kpa"][1] != ok["a"]["p1_kpa"][1]
     with pytest.raises(DataError, match=r"row 2, column 't_s'"):
         load_traces(write(tmp_path, "t.csv", head + "a,0,0,-1,0,548,548\na,0,0,0,-1,5,500\n"))
+
+
+RAW_HEADER = "rest_length_m,contraction,test,t_s,inlet_cmd,outlet_cmd,pressure_kpa\n"
+
+
+def test_raw_series_commands_become_openings(tmp_path):
+    """The rig's raw format: an opening lasts from the row where its command rises to the
+    first row where it is 0 again; runs one sample apart are one commanded width."""
+    from pam_casadi.data import load_pressure_series
+    rows = []
+    t = 0.0
+    for run in (2, 3, 2):           # one 10 ms command at two phases of a 5 ms grid
+        for i in range(40):
+            rows.append(f"0.2,0,1,{t:.3f},{int(i < run)},{int(20 <= i < 29)},150")
+            t += 0.005
+    p = tmp_path / "raw.csv"
+    p.write_text(RAW_HEADER + "\n".join(rows) + "\n")
+    d = load_pressure_series(p)
+    assert d["pulse_ms"][d["pulse_ms"] > 0] == pytest.approx([10.0, 10.0, 10.0])
+    assert d["exhaust_ms"][d["exhaust_ms"] > 0] == pytest.approx([45.0] * 3)
+    assert np.flatnonzero(d["pulse_ms"]).tolist() == [0, 40, 80]
+
+
+def test_raw_series_bad_command_names_row_and_column(tmp_path):
+    from pam_casadi.data import load_pressure_series
+    p = tmp_path / "raw.csv"
+    p.write_text(RAW_HEADER + "0.2,0,1,0.000,1,0,150\n0.2,0,1,0.005,0.5,0,150\n")
+    with pytest.raises(DataError) as e:
+        load_pressure_series(p)
+    assert e.value.row == 2 and e.value.column == "inlet_cmd"
+
+
+def test_raw_series_is_told_from_a_force_map(tmp_path):
+    """A raw series with the force reading beside the pressure is a series, not a force map."""
+    from pam_app.diagnose import data_kind
+    p = tmp_path / "raw.csv"
+    p.write_text(RAW_HEADER.replace("pressure_kpa", "pressure_kpa,force_n"))
+    assert data_kind(p) == "series"
