@@ -499,6 +499,8 @@ def _headline(case: Case, where: Mapping[str, Any], sel: Mapping[str, Any],
         text += ("; the closed valves' pressure changes ("
                  + ", ".join(f"{v['median_percent']:+.2f} % {k}" for k, v in ph.items())
                  + f") say {relaxation['reading']}")
+        if relaxation.get("agrees") is False and selected:
+            text += f", which {', '.join(selected)} does not explain"
     return text + "."
 
 

@@ -82,3 +82,19 @@ def test_diagnose_reads_the_rig_raw_format(tmp_path, exhausted_series_plants):
         assert res["kind"] == "series" and res["verdict"] == effect
         assert res["relaxation"]["reading"] == reading and res["relaxation"]["agrees"]
         assert any("exhaust phase" in n for n in res["scope"]["notes"])
+
+
+@pytest.mark.slow
+def test_measured_raw_tests_report_what_the_fit_leaves_out(tmp_path):
+    """The built-in raw tests (two muscles, the longer held out): the inflation phase alone
+    selects nothing, the exhaust phase says heat exchange, and the verdict's caveat and the
+    headline say that the selection does not carry it."""
+    out = tmp_path / "raw.json"
+    assert main(["diagnose", str(data_file("festo20_timeseries.csv")), "--json",
+                 str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["kind"] == "series" and res["verdict"] == "none"
+    assert res["relaxation"]["reading"] == "heat exchange"
+    assert res["relaxation"]["agrees"] is False
+    assert "says heat exchange" in res["verdict_caveat"]
+    assert res["headline"].endswith("say heat exchange.")
