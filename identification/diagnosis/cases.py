@@ -275,6 +275,9 @@ class SeriesCase:
     #: parameters a candidate's start leaves at the case's value: the rig's own reading at
     #: atmosphere is where a sensor offset starts
     keep_start: ClassVar[tuple[str, ...]] = ("p1_sensor_offset_pa", "p2_sensor_offset_pa")
+    #: candidate parameters no reading of a series depends on, left at their start: the
+    #: rig's one pressure sensor reads the clamped muscle, through muscle 1's offset
+    unseen: ClassVar[tuple[str, ...]] = ("p2_sensor_offset_pa",)
 
     def __init__(self, data: Mapping[str, Any], series: Iterable[Series],
                  holdout: Sequence[str], path: str = "<series>", fit_tol: float = FIT_TOL

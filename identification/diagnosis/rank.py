@@ -518,6 +518,7 @@ def forward_selection(case: Case, baseline: Model, candidates: Iterable[str],
     round_times: list[float] = []
     fit_times: list[dict[str, float]] = []
     keep = getattr(case, "keep_start", ())
+    unseen = getattr(case, "unseen", ())
     with CandidatePool(case, min(jobs, len(remaining)), blas_threads) as pool:
         while remaining and len(selected) < max_effects:
             t_round = time.perf_counter()
@@ -525,7 +526,8 @@ def forward_selection(case: Case, baseline: Model, candidates: Iterable[str],
             nuis = current.fit.extra.get("x0_offsets")
             nuis_vec = (np.concatenate([nuis[e] for e in nuis]) if nuis else None)
             for e in sorted(remaining, key=lambda e: _expected_cost(e, times)):
-                free = current.free + [n for n in CANDIDATES[e].free if n not in current.free]
+                free = current.free + [n for n in CANDIDATES[e].free
+                                       if n not in current.free and n not in unseen]
                 states = (current.hysteresis or CANDIDATES[e].hysteresis,
                           current.thermal or CANDIDATES[e].thermal,
                           current.line or CANDIDATES[e].line)

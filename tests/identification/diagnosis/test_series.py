@@ -8,6 +8,7 @@ import pytest
 from identification.diagnosis import DiagnosisSettings, diagnose
 from identification.diagnosis.cases import default_series_holdout
 from identification.heat_exchange import prepare
+from identification.pulses import RIG_SENSOR_OFFSET_KPA
 from identification.series_data import cell_components
 from pam_app.cli import main
 from pam_casadi.data import load_pressure_series
@@ -61,7 +62,8 @@ def test_series_plants_answered_by_the_pipeline(independent_series_plants):
     assert res["ranking"][0]["cv_best_cell"] == "pressure_kpa: within plateau"
     assert res["scope"]["not_tested"]["coulomb_friction"].startswith("the muscle is clamped")
     assert res["timing"]["total_s"] > 0 and res["baseline"]["holdout_rmse"]["pressure_kpa"]
-    assert _diagnose(independent_series_plants["isothermal"])["verdict"] == "none"
+    iso = _diagnose(independent_series_plants["isothermal"])
+    assert iso["verdict"] == "none"
     leak = _diagnose(independent_series_plants["leak"])
     assert leak["verdict"] == "leakage" and "thermal" not in leak["selected"]
 
@@ -93,6 +95,11 @@ def test_measured_series_name_the_heat_exchange(tmp_path):
     assert pulse["share"] > 0.75 and split["structure_share"] < 0.25
     assert res["headline"].startswith("The baseline's held-out error lies most in "
                                       "pressure_kpa, plateau level")
+    # the rig's one sensor reads muscle 1: the sensor-offset candidate frees its offset
+    # only (muscle 2's, which no reading depends on, stays where it started)
+    offset = next(r for r in res["ranking"] if r["effect"] == "sensor_offset")
+    assert offset["params"]["p2_sensor_offset_pa"]["value"] == 0.0
+    assert offset["params"]["p1_sensor_offset_pa"]["value"] != RIG_SENSOR_OFFSET_KPA * 1e3
 
 
 @pytest.mark.slow
