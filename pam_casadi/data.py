@@ -333,8 +333,8 @@ def load_pulses(path: Path | str) -> dict[str, Any]:
 SERIES_COLUMNS = ["rest_length_m", "contraction", "t_s", "pulse_ms", "pressure_kpa"]
 SERIES_OPTIONAL = ["test"]
 #: the rig's raw format: its valve commands sampled on the readings' grid (1 while the
-#: valve is commanded open) in place of ``pulse_ms``; its force reading is not used
-SERIES_COMMANDS = ["inlet_cmd", "outlet_cmd"]
+#: valve is commanded open), ``inlet_cmd`` in place of ``pulse_ms``, these optional (its
+#: force reading is not used)
 SERIES_RAW_OPTIONAL = ["outlet_cmd", "force_n"]
 
 
