@@ -21,7 +21,7 @@ from pam_casadi.experiment import Experiment, experiments_from_traces
 from pam_casadi.measurement import SIGNALS, named, state_from_readings
 from pam_casadi.metrics import rmse
 from pam_casadi.params import ParameterSet
-from pam_casadi.simulate import same_event_order, trace_function
+from pam_casadi.simulate import is_stiff, same_event_order, trace_function
 from pam_casadi.steady import (
     REST_KINDS,
     STEADY_OUTPUTS,
@@ -128,28 +128,40 @@ class SteadyData:
         y0, u, tt = self._inputs()
         n = len(self.rows)
         y = steady_row_function(self.rest, self.hysteresis).map(n)(
-            y0, u, tt, ca.repmat(p, 1, n))  # 4 x n
+            y0, u, tt, ca.repmat(p, 1, n))  # 4 x n (symbolic p: the non-stiff integrator)
         ii, jj, w, target, labels = self._cells()
         parts = [w[k] * (y[int(jj[k]), int(ii[k])] - target[k]) for k in range(len(w))]
         return ca.vertcat(*parts), labels
 
     def residual_functions(self, problem: FreeParameters) -> tuple[
             ResidualFunction, JacobianFunction, list[Label]]:
-        """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule)."""
+        """Numeric ``z -> r`` and ``z -> dr/dz`` (reverse-mode row Jacobians, chain rule).
+
+        Simulated rest states take the integrator each evaluation's parameters call for
+        (:func:`~pam_casadi.simulate.is_stiff`: a steep friction sign, BDF)."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
-        g = steady_row_function(self.rest, self.hysteresis).map(n)
-        gj = steady_row_jacobian(self.rest, self.hysteresis).map(n)
         ii, jj, w, target, labels = self._cells()
         npar = build_model().n_p
 
+        maps: dict[bool, tuple[Any, Any]] = {}
+
+        def mapped(pv: FloatArray) -> tuple[Any, Any]:
+            stiff = self.rest == "simulated" and is_stiff(pv)
+            if stiff not in maps:
+                maps[stiff] = (steady_row_function(self.rest, self.hysteresis, stiff).map(n),
+                               steady_row_jacobian(self.rest, self.hysteresis, stiff).map(n))
+            return maps[stiff]
+
         def r(z: FloatArray) -> FloatArray:
-            y = np.array(g(y0, u, tt, problem.full_vector(z)))  # 4 x n
+            pv = problem.full_vector(z)
+            y = np.array(mapped(pv)[0](y0, u, tt, pv))  # 4 x n
             return w * (y[jj, ii] - target)
 
         # reverse mode: four adjoint sweeps per row, all parameters at once
         def jac(z: FloatArray) -> FloatArray:
-            big = np.array(gj(y0, u, tt, problem.full_vector(z)))  # 4 x (n * np)
+            pv = problem.full_vector(z)
+            big = np.array(mapped(pv)[1](y0, u, tt, pv))  # 4 x (n * np)
             blocks = big.reshape(4, n, npar)                         # [output, row, param]
             dz = blocks[:, :, problem.index] * problem.scale
             return w[:, None] * dz[jj, ii, :]
@@ -346,30 +358,33 @@ class TraceData:
         return [f"{e.name}:{c}" for e in self.experiments
                 for c in ("theta0_rad", "p1_0_pa", "p2_0_pa")]
 
-    def _trace_function(self, e: Experiment, delay_ref: float) -> Any:
-        """The experiment's map ``(x0, p) -> Y``, built once per experiment, delay and
-        tolerances (a diagnosis refits the same experiments for every candidate effect)."""
+    def _trace_function(self, e: Experiment, delay_ref: float, stiff: bool = False) -> Any:
+        """The experiment's map ``(x0, p) -> Y``, built once per experiment, delay,
+        tolerances and integrator (a diagnosis refits the same experiments for every
+        candidate effect)."""
         key = (e.schedule.t_s.tobytes(), e.schedule.valve1.tobytes(),
                e.schedule.valve2.tobytes(), e.t_s.tobytes(), float(delay_ref),
                bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal),
-               bool(self.line))
+               bool(self.line), bool(stiff))
         if key not in _TRACE_FUNCTIONS:
             if len(_TRACE_FUNCTIONS) >= _TRACE_CACHE_SIZE:
                 _TRACE_FUNCTIONS.pop(next(iter(_TRACE_FUNCTIONS)))
             _TRACE_FUNCTIONS[key] = trace_function(
                 e.schedule, e.t_s, None, delay_ref=delay_ref, hysteresis=self.hysteresis,
                 reltol=self.tolerances[0], abstol=self.tolerances[1], thermal=self.thermal,
-                line=self.line)
+                line=self.line, stiff=stiff)
         return _TRACE_FUNCTIONS[key]
 
     def residual(self, p: Any, p_atm_pa: float | None = None, dx0: Any = None,
-                 delay_ref: float = 0.0) -> tuple[Any, list[Label]]:
-        """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states."""
+                 delay_ref: float = 0.0, stiff: bool = False) -> tuple[Any, list[Label]]:
+        """Weighted residual (MX); ``dx0`` (3 per experiment, scaled) shifts initial states;
+        ``stiff``: the trace maps' stiff integrator
+        (:func:`~pam_casadi.simulate.trace_function`)."""
         parts: list[Any] = []
         labels: list[Label] = []
         for k, e in enumerate(self.experiments):
             x0 = self.initial_state(e, p, None if dx0 is None else dx0[3 * k:3 * k + 3])
-            y = self._trace_function(e, delay_ref)(x0, p)
+            y = self._trace_function(e, delay_ref, stiff)(x0, p)
             for j, c in enumerate(TRACE_SIGNALS):
                 m = e.signal(c)
                 ok = np.flatnonzero(np.isfinite(m))
@@ -391,21 +406,23 @@ class TraceData:
                 bool(self.hysteresis), tuple(self.tolerances), bool(self.thermal),
                 bool(self.line))
 
-    def _residual_graphs(self, n_z: int, delay_ref: float) -> tuple[Any, Any, list[Label]]:
+    def _residual_graphs(self, n_z: int, delay_ref: float,
+                         stiff: bool = False) -> tuple[Any, Any, list[Label]]:
         """``(z, zn, fixed, sel) -> r`` and ``-> d r / d(z, zn)`` (dense), and the labels,
         with the full parameter vector ``fixed + sel @ z``
         (:meth:`~.problem.FreeParameters.affine`).
 
         Inside :func:`keep_residual_graphs`, built once per data, number of free
-        parameters and valve delay: the candidate fits of a diagnosis free different
-        parameters of the same data, and building the Jacobian (the integrators' forward
-        derivatives) cost about a quarter of each fit. Kept alive, the graphs also keep
-        CasADi's derivative functions of the trace maps, which it caches only weakly.
+        parameters, valve delay and integrator (``stiff``): the candidate fits of a
+        diagnosis free different parameters of the same data, and building the Jacobian
+        (the integrators' forward derivatives) cost about a quarter of each fit. Kept
+        alive, the graphs also keep CasADi's derivative functions of the trace maps, which
+        it caches only weakly.
         """
         cache = _RESIDUAL_FUNCTIONS
         key: tuple[Any, ...] = ()
         if cache is not None:
-            key = (self._content_key(), int(n_z), float(delay_ref))
+            key = (self._content_key(), int(n_z), float(delay_ref), bool(stiff))
             kept = cache.pop(key, None)
             if kept is not None:
                 cache[key] = kept  # most recently used last
@@ -414,7 +431,7 @@ class TraceData:
         z = ca.MX.sym("z", n_z)
         zn = ca.MX.sym("zn", 3 * len(self.experiments))
         fixed, sel = ca.MX.sym("fixed", n_p), ca.MX.sym("sel", n_p, n_z)
-        r, labels = self.residual(fixed + ca.mtimes(sel, z), None, zn, delay_ref)
+        r, labels = self.residual(fixed + ca.mtimes(sel, z), None, zn, delay_ref, stiff)
         inputs = [z, zn, fixed, sel]
         rf = ca.Function("r_traces", inputs, [r])
         # one Jacobian in (z, zn): each integrator's forward sensitivities in one sweep
@@ -430,18 +447,32 @@ class TraceData:
             ResidualFunction, JacobianFunction, list[Label]]:
         """``(z, zn) -> r`` and ``(z, zn) -> (dr/dz, dr/dzn)``, forward sensitivities.
 
-        ``zn`` are this set's nuisance parameters (:meth:`nuisance_names`).
+        ``zn`` are this set's nuisance parameters (:meth:`nuisance_names`). Each
+        evaluation takes the integrator its parameters call for
+        (:func:`~pam_casadi.simulate.is_stiff`: a fit whose friction grows steep moves to
+        the stiff one); each kind's graphs are built on first use.
         """
         n_z = len(problem.names)
-        rf, jf, labels = self._residual_graphs(n_z, problem.nominal["valve_delay_s"])
+        delay = problem.nominal["valve_delay_s"]
         fixed, sel = problem.affine()
-        r_eval, j_eval = _BufferCall(rf, fixed, sel), _BufferCall(jf, fixed, sel)
+        evals: dict[bool, tuple[_BufferCall, _BufferCall]] = {}
+
+        def pick(zz: FloatArray) -> tuple[_BufferCall, _BufferCall]:
+            stiff = is_stiff(fixed + sel @ np.asarray(zz, float))
+            if stiff not in evals:
+                rf, jf, _ = self._residual_graphs(n_z, delay, stiff)
+                evals[stiff] = (_BufferCall(rf, fixed, sel), _BufferCall(jf, fixed, sel))
+            return evals[stiff]
+
+        stiff0 = is_stiff(problem.nominal)
+        rf0, jf0, labels = self._residual_graphs(n_z, delay, stiff0)
+        evals[stiff0] = (_BufferCall(rf0, fixed, sel), _BufferCall(jf0, fixed, sel))
 
         def r(zz: FloatArray, nn: FloatArray) -> FloatArray:
-            return r_eval(zz, nn).ravel()
+            return pick(zz)[0](zz, nn).ravel()
 
         def jac(zz: FloatArray, nn: FloatArray) -> tuple[FloatArray, FloatArray]:
-            j = j_eval(zz, nn)
+            j = pick(zz)[1](zz, nn)
             return j[:, :n_z], j[:, n_z:]
 
         return r, jac, labels
@@ -454,7 +485,8 @@ class TraceData:
         for e in self.experiments:
             d = None if dx0 is None or e.name not in dx0 else np.asarray(dx0[e.name])
             x0 = self.initial_state(e, pv, d)
-            y = np.array(self._trace_function(e, params["valve_delay_s"])(x0, pv))
+            y = np.array(self._trace_function(e, params["valve_delay_s"],
+                                              is_stiff(params))(x0, pv))
             out[e.name] = dict(zip(TRACE_SIGNALS, y))
         return out
 

@@ -205,6 +205,19 @@ def friction_torque(omega: Expr, prm: ParamLookup) -> Expr:
     return level * ca.tanh(omega / prm["friction_speed_rad_s"])
 
 
+def friction_rate(prm: ParamLookup) -> Expr:
+    """Largest rate [1/s] at which the joint's friction acts on the arm's speed: the slope
+    of :func:`friction_torque` at rest over the inertia::
+
+        lambda_f = (T_c + T_b) / (omega_f J)
+
+    The arm's speed relaxes through the presliding range at this rate; far above the
+    pneumatic dynamics' own rates it makes the equations stiff.
+    """
+    return (prm["friction_nm"] + prm["friction_breakaway_nm"]) / (
+        prm["friction_speed_rad_s"] * prm["J_kgm2"])
+
+
 def hysteresis_rate(z: Expr, k_dot: Expr, prm: ParamLookup, p_dot: Expr = 0.0) -> Expr:
     """Hysteresis force rate [N/s] (smooth |.|) of a Bouc-Wen law with exponent 1, driven
     by the contraction or by the pressure (``d = hysteresis_pressure_driven``, 0 or 1)::

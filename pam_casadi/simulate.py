@@ -22,6 +22,7 @@ from .actuator import (
     OUTPUT_NAMES,
     ModelFunctions,
     build_model,
+    friction_rate,
     initial_state,
     pad_state,
     variant_flags,
@@ -478,25 +479,42 @@ def simulate(schedule: ValveSchedule, t_end: float = 2.0, params: ParameterSet |
     return Simulator(method, **options).simulate(schedule, t_end, x0, params)
 
 
+#: friction rate [1/s] (:func:`~pam_casadi.actuator.friction_rate`) above which the trace
+#: maps integrate with BDF and Newton iteration: below it Adams with functional iteration
+#: is faster, above it the friction's steep smooth sign limits Adams' step
+#: (``benchmarks/bench_stiff_friction.py`` measures both sides)
+STIFF_FRICTION_RATE = 250.0
+
+
+def is_stiff(params: ParameterSet | ArrayLike) -> bool:
+    """Whether a trace map at ``params`` (a set or a full vector) takes the stiff
+    integrator: its friction rate above :data:`STIFF_FRICTION_RATE`."""
+    prm = params if isinstance(params, ParameterSet) else named(params)
+    return bool(float(friction_rate(prm)) > STIFF_FRICTION_RATE)
+
+
 @lru_cache(maxsize=None)
 def _grid_integrator(m: int, reltol: float = 1e-9, abstol: float = 1e-7, hysteresis: bool = False,
-                     thermal: bool = False, line: bool = False) -> ca.Function:
+                     thermal: bool = False, line: bool = False,
+                     stiff: bool = False) -> ca.Function:
     """CVODES with m outputs at tau = 1..m of dx/dtau = h f(x, u, p) (h: sample spacing).
 
     Adams with functional iteration, the non-stiff pairing: no Newton matrix to factor,
     which halves the cost of the forward sensitivities (their augmented system is 4 (1 +
     n_directions) states) at no loss of accuracy on these dynamics (the supply line's
     bounds keep its time constant above milliseconds: its variant is not stiff either).
+    A steep friction sign (``stiff``) makes them stiff: then BDF with Newton iteration.
     """
     model = build_model(False, hysteresis, thermal, line)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
-    return ca.integrator(f"grid_{m}", "cvodes",
+    method = (("bdf", "newton") if stiff else ("adams", "functional"))
+    return ca.integrator(f"grid_{m}{'_stiff' if stiff else ''}", "cvodes",
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
                          0.0, list(range(1, m + 1)),
                          {"reltol": reltol, "abstol": abstol, "max_num_steps": 100000,
-                          "linear_multistep_method": "adams",
-                          "nonlinear_solver_iteration": "functional"})
+                          "linear_multistep_method": method[0],
+                          "nonlinear_solver_iteration": method[1]})
 
 
 def _event_intervals(schedule: ValveSchedule, t_samples: FloatArray,
@@ -586,7 +604,8 @@ def _shoot_intervals(intervals: Sequence[Interval], x_now: list[Expr],
 def trace_function(schedule: ValveSchedule, t_samples: ArrayLike, x0: ArrayLike | None,
                    with_states: bool = False, delay_ref: float | None = None,
                    hysteresis: bool = False, reltol: float = 1e-9, abstol: float = 1e-7,
-                   thermal: bool = False, line: bool = False) -> ca.Function:
+                   thermal: bool = False, line: bool = False,
+                   stiff: bool = False) -> ca.Function:
     """Symbolic map ``p -> Y`` of one experiment's outputs at its sample times.
 
     Single shooting with CVODES (forward sensitivities give exact derivatives), restarted at
@@ -615,6 +634,10 @@ def trace_function(schedule: ValveSchedule, t_samples: ArrayLike, x0: ArrayLike 
         The supply-line variant (7 entries, 9 with ``thermal``).
     reltol, abstol : float
         CVODES tolerances (states in SI: rad, rad/s, Pa, N).
+    stiff : bool
+        BDF with Newton iteration in place of Adams with functional iteration: for
+        parameters with a steep friction sign (:func:`is_stiff`); the same outputs to the
+        tolerances.
 
     Returns
     -------
@@ -632,7 +655,7 @@ def trace_function(schedule: ValveSchedule, t_samples: ArrayLike, x0: ArrayLike 
     x_now = [x]
 
     def integrate(m: int, codes: tuple[int, int], h: Expr) -> ca.MX:
-        return _grid_integrator(m, reltol, abstol, hysteresis, thermal, line)(
+        return _grid_integrator(m, reltol, abstol, hysteresis, thermal, line, stiff)(
             x0=x_now[0], p=ca.vertcat(ca.DM(codes), p, h))["xf"]
 
     # the states at the samples (the first a DM when x0 is given: CasADi promotes it to MX)

@@ -27,7 +27,7 @@ from .errors import InputError, NoRestStateError, SolverError, solver_dump_withh
 from .measurement import named, state_from_readings
 from .params import ParameterSet, symbols
 from .schedule import ValveSchedule
-from .simulate import Simulator
+from .simulate import Simulator, is_stiff
 
 
 @lru_cache(maxsize=None)
@@ -123,16 +123,17 @@ def _pulse_integrator(reltol: float = 1e-8, abstol: float = 1e-6) -> ca.Function
 
 
 @lru_cache(maxsize=None)
-def _variant_integrator(hysteresis: bool) -> ca.Function:
+def _variant_integrator(hysteresis: bool, stiff: bool = False) -> ca.Function:
     """:func:`_pulse_integrator` of the model variant a simulated rest needs (the
-    hysteresis states with ``hysteresis``), with the steps a settling arm takes."""
+    hysteresis states with ``hysteresis``), with the steps a settling arm takes; BDF in
+    place of Adams for a steep friction sign (``stiff``, :func:`.simulate.is_stiff`)."""
     model = build_model(False, hysteresis)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
-    return ca.integrator(f"pulse_h{int(hysteresis)}", "cvodes",
+    return ca.integrator(f"pulse_h{int(hysteresis)}{'_stiff' if stiff else ''}", "cvodes",
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
                          0.0, 1.0, {"reltol": 1e-8, "abstol": 1e-6,
-                                    "linear_multistep_method": "adams",
+                                    "linear_multistep_method": "bdf" if stiff else "adams",
                                     "max_num_steps": 50000})
 
 
@@ -142,7 +143,8 @@ def _check_rest(rest: str) -> None:
 
 
 @lru_cache(maxsize=None)
-def steady_row_function(rest: str = "balance", hysteresis: bool = False) -> ca.Function:
+def steady_row_function(rest: str = "balance", hysteresis: bool = False,
+                        stiff: bool = False) -> ca.Function:
     """One steady-state experiment: ``(y0, u, t_open, p) -> y`` with
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
@@ -151,8 +153,9 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False) -> ca.F
     ``u`` are open for ``t_open``, then both hold and the arm settles: with ``rest =
     "balance"`` at the torque balance (:func:`equilibrium_function`), with
     ``"simulated"`` as the full dynamics leave it :data:`SETTLE_S` after the valve
-    closed (``hysteresis``: the variant with the hysteresis states, started at 0); ``y``
-    is read through the same edge. Its Jacobian w.r.t. ``p`` (:func:`steady_row_jacobian`)
+    closed (``hysteresis``: the variant with the hysteresis states, started at 0;
+    ``stiff``: integrated by BDF, for a steep friction sign, :func:`.simulate.is_stiff`);
+    ``y`` is read through the same edge. Its Jacobian w.r.t. ``p`` (:func:`steady_row_jacobian`)
     is computed in reverse mode: four adjoint sweeps of the integrator, much cheaper than
     one forward sensitivity per parameter.
     """
@@ -165,7 +168,7 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False) -> ca.F
         xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
         xr = equilibrium_function()(xc, p)
     else:
-        integ = _variant_integrator(hysteresis)
+        integ = _variant_integrator(hysteresis, stiff)
         xc = integ(x0=x0, p=ca.vertcat(u, p, t))["xf"]
         xr = integ(x0=xc, p=ca.vertcat(ca.DM.zeros(2), p, SETTLE_S))["xf"]
     y = model.outputs(xr, p)
@@ -174,9 +177,10 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False) -> ca.F
 
 
 @lru_cache(maxsize=None)
-def steady_row_jacobian(rest: str = "balance", hysteresis: bool = False) -> ca.Function:
+def steady_row_jacobian(rest: str = "balance", hysteresis: bool = False,
+                        stiff: bool = False) -> ca.Function:
     """``(y0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
-    g = steady_row_function(rest, hysteresis)
+    g = steady_row_function(rest, hysteresis, stiff)
     return g.factory("steady_row_jac", ["y0", "u", "t_open", "p"], ["jac:y:p"])
 
 
@@ -197,11 +201,12 @@ def steady_inputs(t_open: Numbers, p1_initial_kpa: Numbers, p2_initial_kpa: Numb
 def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
                           p2_initial_kpa: Numbers, p_atm_pa: float | None,
                           mode: str = "exhaust", muscle: int = 2, rest: str = "balance",
-                          hysteresis: bool = False) -> ca.Function:
+                          hysteresis: bool = False, stiff: bool = False) -> ca.Function:
     """Symbolic map ``p -> Y`` of a steady-state table's final values, exact derivatives.
 
     Each row starts at rest at theta = 0 with its own initial pressures, opens ``muscle``'s
-    valve in ``mode`` for its ``t_open`` (CVODES), then settles (rootfinder).
+    valve in ``mode`` for its ``t_open`` (CVODES), then settles as ``rest`` says
+    (:func:`steady_row_function`, with its ``hysteresis`` and ``stiff``).
 
     Returns
     -------
@@ -211,7 +216,7 @@ def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
     x0, u, t = steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode, muscle)
     n = x0.shape[1]
     p = ca.MX.sym("p", build_model().n_p)
-    y = steady_row_function(rest, hysteresis).map(n)(x0, u, t, ca.repmat(p, 1, n))
+    y = steady_row_function(rest, hysteresis, stiff).map(n)(x0, u, t, ca.repmat(p, 1, n))
     return ca.Function("steady_table", [p], [y.T], ["p"], ["Y"])
 
 
@@ -238,7 +243,7 @@ def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
     """
     f = steady_table_function(table["t_open_s"], table["p1_initial_kpa"],
                               table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle,
-                              rest, hysteresis)
+                              rest, hysteresis, rest == "simulated" and is_stiff(params))
     try:
         with solver_dump_withheld():
             y = np.array(f(params.vector()))
