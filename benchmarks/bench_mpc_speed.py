@@ -16,7 +16,7 @@ same band is the first sample from which the angle stays inside it until the ste
 Bands 1, 0.5 and 0.3 deg; the ratio closed / open loop is printed for each.
 
 Controllers (:data:`CONTROLLERS`, all with the default EKF, RTI, 50 Hz, 0.5 s horizon):
-``previous``, the default settings (each valve opening a whole 20 ms interval), and
+``interval``, the default settings (each valve opening a whole 20 ms interval), and
 ``pulse``, openings of part of the interval (``RoundingSettings.valve_timing("pulse")``,
 :class:`mpc.pulse.PulseRounding`: 1 ms edge resolution, 5 ms shortest opening, a valve
 closed for at least 100 ms after closing). The
@@ -41,9 +41,9 @@ Targets (:data:`TARGETS`): nominal, every step to 0.5 deg within 1.5x its open-l
 + 0.1 s and to 0.3 deg within 2x + 0.1 s, overshoot <= 1 deg, steady error <= 0.3 deg;
 mismatched, 0.5 deg within max(0.9 s, 1.5x the open-loop time + 0.1 s) and steady error
 <= 0.5 deg on >= 90 % of the plants. Switches (every valve edge sent) and air per step are
-printed beside the times, with their ratio to the ``previous`` controller's. Solve times
+printed beside the times, with their ratio to the ``interval`` controller's. Solve times
 are per controller step (``OPENBLAS_NUM_THREADS=1``) on whatever machine runs this; the
-ratio to the ``previous`` controller measured in the same run is the comparable figure.
+ratio to the ``interval`` controller measured in the same run is the comparable figure.
 """
 import argparse
 import json
@@ -93,14 +93,14 @@ TARGETS = {"nominal_0.5": (1.5, 0.1), "nominal_0.3": (2.0, 0.1), "overshoot_deg"
            "nominal_steady_deg": 0.3, "mismatched_0.5_floor_s": 0.9,
            "mismatched_0.5": (1.5, 0.1), "mismatched_steady_deg": 0.5,
            "mismatched_share": 0.9, "switch_growth": 1.5}
-CONTROLLERS = {"previous": RoundingSettings.valve_timing("interval"),
+CONTROLLERS = {"interval": RoundingSettings.valve_timing("interval"),
                "pulse": RoundingSettings.valve_timing("pulse")}
 #: the trade-off runs of the diagnosis (nominal plant, steps -10, -25, -5)
 VARIANTS = {
-    "previous (whole 20 ms intervals)": RoundingSettings(),
-    "previous, hold band 0.1 / exit 0.2": RoundingSettings(hold_band_deg=0.1,
+    "interval (whole 20 ms intervals)": RoundingSettings(),
+    "interval, hold band 0.1 / exit 0.2": RoundingSettings(hold_band_deg=0.1,
                                                            deadband_exit_deg=0.2),
-    "previous, horizon 1.0 s": (RoundingSettings(), OcpSettings(horizon_s=1.0)),
+    "interval, horizon 1.0 s": (RoundingSettings(), OcpSettings(horizon_s=1.0)),
     "pulse 1 ms, min 2 ms": RoundingSettings(pulse_resolution_s=0.001, min_pulse_s=0.002),
     "pulse 1 ms, min 5 ms": RoundingSettings(pulse_resolution_s=0.001, min_pulse_s=0.005),
     "pulse 1 ms, min 5 ms, pause 100 ms (pulse)": RoundingSettings.valve_timing("pulse"),
@@ -383,7 +383,7 @@ def diagnosis(params, log):
             f"corr {s['corrections']:2d}" for s in rows)
             + f"  air {res.air_nl:.3f} NL, solve median {res.solve_time_ms['median']:.2f} "
             f"max {res.solve_time_ms['max']:.2f} ms", flush=True)
-        if name.startswith("previous ("):
+        if name.startswith("interval ("):
             sim_x = _states_at_ends(params, res, ref)
     print("  angle one opening moves the arm at the end of each step [deg] "
           "(fill1, exhaust1, fill2, exhaust2):")
@@ -445,7 +445,7 @@ def mismatched_plant(nominal, d, seed):
 def summary(name, runs, ol, checks):
     """Pass counts, worst ratios, switch and air growth, solve times of each controller."""
     out = {}
-    base = runs["previous"]
+    base = runs["interval"]
     for c, r in runs.items():
         miss = checks(r, ol)
         ratios = {b: [s["settle_s"][b] / o[b][0] for s, o in zip(r["steps"], ol)
@@ -469,7 +469,7 @@ def summary(name, runs, ol, checks):
               + ", ".join(f"{b:g} deg {_r(o['median_ratio'][b])} ({_r(o['max_ratio'][b])})"
                           for b in BANDS)
               + f"; edges {o['switches']} (per step at most {o['switch_growth_max']:.2f}x "
-              f"previous); air {o['air_nl']:.3f} NL"
+              f"interval); air {o['air_nl']:.3f} NL"
               + (f" (per step at most {o['air_growth_max']:.2f}x)" if air else "")
               + f"; solve median {r['solve_time_ms']['median']:.2f} ms, max "
               f"{r['solve_time_ms']['max']:.2f} ms", flush=True)
@@ -515,9 +515,9 @@ def main(argv=None):
             plant = SimulatedPlant(nominal, DT, LoopSettings().sensors())
             runs[c] = closed_loop(nominal, plant, ref, r, 0, lambda p=plant: np.array(p.sim.x))
         # the open loop starts from the plant's true state at the step's start in the
-        # previous controller's run (the rest its previous step left)
+        # interval controller's run (the rest its previous step left)
         ol = [open_loop_times(nominal, replay, np.asarray(s["x0"]), s["target_deg"])
-              for s in runs["previous"]["steps"]]
+              for s in runs["interval"]["steps"]]
         print_steps(label, runs, ol)
         out[f"nominal_{label}"] = {"runs": runs, "open_loop": _ol_json(ol),
                                    "summary": summary(label, runs, ol, nominal_checks)}
@@ -535,7 +535,7 @@ def main(argv=None):
                                       lambda p=plant_c: p.x.copy())
             ol = [open_loop_times(plan_params, independent_replay(plant), np.asarray(s["x0"]),
                                   s["target_deg"], bands=(0.5,))
-                  for s in runs["previous"]["steps"]]
+                  for s in runs["interval"]["steps"]]
             ol = [{b: o.get(b, (None, None)) for b in BANDS} for o in ol]
             print(f" plant {i + 1}: dead time {1e3 * d['dead_time_s']:.1f} ms, Coulomb "
                   f"{d['coulomb_nm']:.2f} N m, dead volume {1e6 * d['dead_volume_m3']:.0f} cm3,"
@@ -547,7 +547,7 @@ def main(argv=None):
         for c in CONTROLLERS:
             ok = sum(not any(p["missed"][c]) for p in plants)
             sw = max(s["switches"] / max(1, q["switches"]) for p in plants for s, q in
-                     zip(p["runs"][c]["steps"], p["runs"]["previous"]["steps"]))
+                     zip(p["runs"][c]["steps"], p["runs"]["interval"]["steps"]))
             med = [p["runs"][c]["solve_time_ms"]["median"] for p in plants]
             mx = [p["runs"][c]["solve_time_ms"]["max"] for p in plants]
             t05 = [s["settle_s"][0.5] for p in plants for s in p["runs"][c]["steps"]]
@@ -559,7 +559,7 @@ def main(argv=None):
                                                "solve_max_ms_max": max(mx)}
             print(f"  mismatched {c}: plants meeting both targets on every step {ok}/"
                   f"{len(plants)} ({100 * ok / len(plants):.0f} %); worst time to 0.5 deg "
-                  f"{worst:.2f} s; edges per step at most {sw:.2f}x previous; solve median "
+                  f"{worst:.2f} s; edges per step at most {sw:.2f}x interval; solve median "
                   f"<= {max(med):.2f} ms, max <= {max(mx):.2f} ms", flush=True)
     print(f"\nwall time {time.perf_counter() - t_start:.0f} s")
     if a.out:
@@ -597,7 +597,7 @@ def markdown(results):
                                      + f", {st['overshoot_deg']:.2f}, "
                                      f"{st['steady_error_deg']:.2f}, {st['switches']}, "
                                      f"{st['air_nl']:.3f}")
-                    lines.append(f"| {runs['previous']['steps'][i]['target_deg']:g} | "
+                    lines.append(f"| {runs['interval']['steps'][i]['target_deg']:g} | "
                                  + " / ".join(_r(o[str(b)]["time_s"]) for b in BANDS)
                                  + " | " + " | ".join(cells) + " |")
                 lines.append("")
@@ -611,7 +611,7 @@ def markdown(results):
                                 f"({_r(sm['max_ratio'][str(b)])})" for b in BANDS)
                     + f"; overshoot <= {worst_os:.2f} deg, steady error <= "
                     f"{worst_steady:.2f} deg; {sm['switches']} edges (per step at most "
-                    f"{sm['switch_growth_max']:.2f}x previous), air {sm['air_nl']:.3f} NL; "
+                    f"{sm['switch_growth_max']:.2f}x interval), air {sm['air_nl']:.3f} NL; "
                     f"controller step median {sm['solve_time_ms']['median']:.2f} ms, max "
                     f"{sm['solve_time_ms']['max']:.2f} ms")
         mm = res.get("mismatched")
@@ -625,7 +625,7 @@ def markdown(results):
                     f"- mismatched, {c}: {sm['plants_meeting']} of {sm['plants']} plants meet "
                     f"both targets on every step; worst time to 0.5 deg "
                     f"{sm['settle_0.5_worst_s']:.2f} s, worst steady error {steady:.2f} deg; "
-                    f"edges per step at most {sm['switch_growth_max']:.2f}x previous; "
+                    f"edges per step at most {sm['switch_growth_max']:.2f}x interval; "
                     f"controller step median <= {sm['solve_median_ms_max']:.2f} ms, max <= "
                     f"{sm['solve_max_ms_max']:.2f} ms; missing: "
                     + (", ".join(missed) or "none"))

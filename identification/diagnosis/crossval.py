@@ -123,9 +123,10 @@ def paired_improvement(before: Mapping[U, tuple[float, int]],
         after; ``ratio``: pooled CV RMS before / after; ``ci95_ratio``: the
         experiment-level bootstrap interval of that ratio (units resampled with
         replacement) and ``log_ratio_sd`` the bootstrap standard deviation of its log;
-        ``wins``: units improved.
+        ``wins``: units improved. Units without a residual on either side (a cell
+        the data leave empty) carry nothing and are left out.
     """
-    units = [u for u in before if u in after]
+    units = [u for u in before if u in after and (before[u][1] or after[u][1])]
     d = np.array([before[u][0] / max(before[u][1], 1) - after[u][0] / max(after[u][1], 1)
                   for u in units])
     sb = np.array([before[u][0] for u in units])

@@ -1,4 +1,4 @@
-"""Issue 16: disturbance estimation (EKF, MHE), offset-free and delay-aware MPC."""
+"""Disturbance estimation (EKF, MHE), offset-free and delay-aware MPC."""
 import json
 
 import numpy as np

@@ -54,6 +54,19 @@ def test_paired_improvement_sees_a_real_and_a_null_improvement(rng):
     assert null["ci95_ratio"][0] < 1.0 < null["ci95_ratio"][1]
 
 
+def test_paired_improvement_leaves_out_empty_units(rng):
+    """A unit with no residuals (a cell the data leave empty) changes nothing and takes
+    no logarithm of zero."""
+    import warnings
+    before = {u: (100.0 * (1 + 0.1 * rng.random()), 100) for u in range(8)}
+    after = {u: (v[0] / (2 + rng.random()), v[1]) for u, v in before.items()}
+    full = paired_improvement(before, after)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        empty = paired_improvement({**before, "none": (0.0, 0)}, {**after, "none": (0.0, 0)})
+    assert empty == full
+
+
 def test_whiteness_tells_noise_from_structure(rng):
     t = np.linspace(0, 1, 400)
     white = [{"resid": {"p1_kpa": rng.normal(size=400)}} for _ in range(3)]
