@@ -227,6 +227,15 @@ def _predict(pv: ArrayLike, law: str, t_lost: float, alpha0: float, data: Mappin
     return np.array(out).ravel()
 
 
+def rig_constants(law: str, flow_form: str) -> list[str]:
+    """The rig constants a pulse fit frees: C, the supply pressure and the lost opening
+    ``t_lost``, the dead volume for ``+dead`` volume laws, the subsonic index m for the
+    ``iso6358-2`` flow form (a fit needs at least two pulses per constant)."""
+    return ["C_m3_per_s_pa", "p_supply_pa", "t_lost_s"] + (
+        ["dead_volume_m3"] if law.endswith("+dead") else []) + (
+        ["subsonic_index_m"] if flow_form == "iso6358-2" else [])
+
+
 @dataclass
 class PulseFit:
     """One volume law fitted to pulses: the model, the values, bounds hit, RMSE of rise."""
@@ -252,9 +261,7 @@ def fit_pulses(data: Mapping[str, Any], rows: ArrayLike, law: str = "geometric+d
                          leak_C_m3_per_s_pa=0.0, polytropic_n=1.0, valve1_flow_scale=1.0,
                          subsonic_index_m=0.5)
     alpha0 = start["braid_alpha0_rad"] if "braid_alpha0_rad" in start.values else 0.44
-    free = ["C_m3_per_s_pa", "p_supply_pa", "t_lost_s"] + (
-        ["dead_volume_m3"] if law.endswith("+dead") else []) + (
-        ["subsonic_index_m"] if flow_form == "iso6358-2" else [])
+    free = rig_constants(law, flow_form)
     rows = np.asarray(rows, int)
     if len(rows) < 2 * len(free):
         raise PamError(f"{len(rows)} pulses cannot determine {len(free)} rig constants")

@@ -170,9 +170,10 @@ def _diagnose_measured(kind: str, data_path: Path | str, nominal: ParameterSet,
     if not np.isfinite(data[measured]).any():
         raise DataError(data_path, f"column {measured} has no value: nothing measured to "
                         "diagnose against", column=measured)
+    _check_measured(kind, data, data_path)
     echo = echo or (lambda *a: None)
     _log.info("diagnosing %s as a %s (each rest length held out in turn) ...", data_path,
-              kind.replace("_", " "))
+              {"pulses": "pulse table", "force_map": "force map"}[kind])
     result = diagnose_measured(kind, data, nominal)
     text = markdown(result, str(data_path))
     echo(text)
@@ -184,6 +185,42 @@ def _diagnose_measured(kind: str, data_path: Path | str, nominal: ParameterSet,
         write_text_safely(report_out, text, force=force)
         echo(f"  wrote {report_out}")
     return result
+
+
+def _check_measured(kind: str, data: Record, data_path: Path | str) -> None:
+    """What a measured table's diagnosis needs, as a :class:`DataError` naming the file
+    and column: pulses from a plateau the rig's constants can be fitted on (a pulse table),
+    and at least two rest lengths among them (each is held out in turn)."""
+    l0 = np.asarray(data["rest_length_m"], float)
+    rows = np.arange(len(l0))
+    need = 0
+    if kind == "pulses":
+        from identification.pulses import (
+            FLOW_FORMS,
+            MIN_P_BEFORE_KPA,
+            VOLUME_LAWS,
+            rig_constants,
+            usable_rows,
+        )
+        rows = usable_rows(data)
+        need = 2 * max(len(rig_constants(law, form)) for law in VOLUME_LAWS
+                       for form in FLOW_FORMS)
+        used = (f"pulse(s) from a plateau of at least {MIN_P_BEFORE_KPA:g} kPa with a rise "
+                "(columns p_before_kpa, p_after_kpa)")
+        if len(rows) < need:
+            raise DataError(data_path, f"{len(rows)} {used}: fitting every volume law and "
+                            f"flow form needs at least {need}", column="p_before_kpa")
+    lengths = np.unique(l0[rows])
+    if len(lengths) < 2:
+        raise DataError(data_path, f"one rest length ({lengths[0]:g} m) in the rows used: "
+                        "each rest length is held out in turn, so at least two are needed",
+                        column="rest_length_m")
+    for x in lengths:
+        train = int(np.sum(l0[rows] != x))
+        if train < need:
+            raise DataError(data_path, f"with the rest length {x:g} m held out, {train} "
+                            f"{used} remain to fit on; every volume law and flow form "
+                            f"needs at least {need}", column="rest_length_m")
 
 
 def diagnose(data_path: Path | str, nominal: ParameterSet, effects: str | None = None,

@@ -115,3 +115,44 @@ def test_pulse_diagnosis_on_the_rig(tmp_path):
     assert nf["source"] == pulse["name"] and pulse["floor"] > 5 * reading["floor"]
     assert 1.1 < nf["ratio"] < 1.3 and not nf["remains"]
     assert 0.15 < nf["share_above_floor"] < 0.35 and reading["share"] < 0.02
+
+
+def _rows(name, keep):
+    """The built-in file's header and its rows for which ``keep(row dict)`` holds."""
+    import csv
+    with open(data_file(name), newline="") as f:
+        rows = list(csv.DictReader(f))
+    return list(rows[0]), [r for r in rows if keep(r)]
+
+
+def _write(path, header, rows):
+    import csv
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, header)
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+@pytest.mark.parametrize("name,keep,column,words", [
+    ("festo20_pulses.csv", lambda r: r["rest_length_m"] == "0.098", "rest_length_m",
+     "one rest length (0.098 m)"),
+    ("festo20_plateaus.csv", lambda r: r["rest_length_m"] == "0.098", "rest_length_m",
+     "one rest length (0.098 m)"),
+    ("festo20_pulses.csv", lambda r: float(r["p_before_kpa"]) < 100, "p_before_kpa",
+     "0 pulse(s) from a plateau of at least 100 kPa"),
+    ("festo20_pulses.csv", lambda r: r["rest_length_m"] == "0.397" or (
+        r["rest_length_m"] == "0.228" and float(r["p_before_kpa"]) < 130), "rest_length_m",
+     "with the rest length 0.397 m held out, 7 pulse(s)")])
+def test_tables_the_hold_out_cannot_use_are_named(name, keep, column, words, tmp_path,
+                                                    capsys):
+    """A pulse table or force map with one rest length, no pulse from a plateau the rig's
+    constants can be fitted on, or too few of them with a rest length held out: exit 2,
+    the file and the column named, nothing written."""
+    header, rows = _rows(name, keep)
+    path = _write(tmp_path / "t.csv", header, rows)
+    out = tmp_path / "d.json"
+    assert main(["diagnose", str(path), "--json", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"t.csv, column '{column}'" in err and words in err, err
+    assert not out.exists()
