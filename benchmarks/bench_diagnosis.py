@@ -15,7 +15,9 @@ Usage: ``python benchmarks/bench_diagnosis.py [--repeats N] [--jobs J] [--sweep]
    sparse regression), each candidate fit's time, and the findings. Target: <= 20 s wall
    on 2 cores.
 2. The paper's measured Table 3 (``data/table3_measured.csv``): verdict, the baseline's
-   and the selected model's held-out RMSE, and the p1 error trend over the opening time.
+   and the selected model's held-out RMSE, and the p1 error trend over the opening time;
+   its wall time with simulated rest states under the reference and the default settings
+   and on the torque balance, in this run (target: <= 10 s).
 3. ``--sweep``: every effect of the library at a seeded plausible magnitude (the tests'
    draws and noise): rank, recovered key quantity, held-out improvement, time.
 
@@ -91,6 +93,26 @@ def _table(runs):
                                for k, c in enumerate(row)) for row in rows)
 
 
+def _table_speed(params, jobs):
+    """Table 3 diagnosed with simulated rest states under the reference and the default
+    settings, and on the torque balance: wall time and selection of each, in this run."""
+    from pam_casadi import ActuatorModel
+    from pam_casadi.data import load_steady_table
+    table = load_steady_table(data_file("table3_measured.csv"))
+    presets = {"simulated, reference": DiagnosisSettings.reference(jobs=jobs),
+               "simulated, default": DiagnosisSettings(jobs=jobs),
+               "balance, default": DiagnosisSettings(jobs=jobs, table_rest="balance")}
+    out = {}
+    for name, settings in presets.items():
+        t0 = time.perf_counter()
+        rep = run_diagnosis(ActuatorModel(params), steady=table, settings=settings,
+                            source="table3")
+        out[name] = {"wall_s": time.perf_counter() - t0, "selected": rep.result["selected"]}
+        print(f"Table 3, {name}: {out[name]['wall_s']:.1f} s wall, selected "
+              f"{', '.join(out[name]['selected']) or 'none'}", file=sys.stderr, flush=True)
+    return out
+
+
 def main():
     args = sys.argv[1:]
     repeats = int(args[args.index("--repeats") + 1]) if "--repeats" in args else 1
@@ -133,6 +155,7 @@ def main():
             "where": t3["where"], "trend": t3["trend"], "time_s": t3["timing"]["total_s"],
             "ranking": [(r["effect"], r["improvement"], r["significant"])
                         for r in t3["ranking"]]}
+        out["table3"]["speed"] = _table_speed(params, jobs)
         if "--sweep" in args:
             rows = []
             for i in range(len(EFFECT_ORDER)):

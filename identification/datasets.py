@@ -24,6 +24,7 @@ from pam_casadi.params import ParameterSet
 from pam_casadi.simulate import is_stiff, same_event_order, trace_function
 from pam_casadi.steady import (
     REST_KINDS,
+    REST_TOLERANCES,
     STEADY_OUTPUTS,
     steady_inputs,
     steady_row_function,
@@ -74,6 +75,8 @@ class SteadyData:
         balance (default) or the dynamics simulated until it is read.
     hysteresis : bool
         With ``rest="simulated"``: the model variant with the hysteresis states.
+    tolerances : (float, float)
+        With ``rest="simulated"``: CVODES (reltol, abstol) of the rest states.
     """
 
     table: Columns
@@ -86,6 +89,7 @@ class SteadyData:
     columns: tuple[str, ...] = tuple(STEADY_OUTPUTS)
     rest: str = "balance"
     hysteresis: bool = False
+    tolerances: tuple[float, float] = REST_TOLERANCES
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.columns if c not in STEADY_OUTPUTS]
@@ -127,7 +131,8 @@ class SteadyData:
         """Weighted residual (MX) of a symbolic parameter vector ``p``, and its labels."""
         y0, u, tt = self._inputs()
         n = len(self.rows)
-        y = steady_row_function(self.rest, self.hysteresis).map(n)(
+        y = steady_row_function(self.rest, self.hysteresis, False,
+                                tuple(self.tolerances)).map(n)(
             y0, u, tt, ca.repmat(p, 1, n))  # 4 x n (symbolic p: the non-stiff integrator)
         ii, jj, w, target, labels = self._cells()
         parts = [w[k] * (y[int(jj[k]), int(ii[k])] - target[k]) for k in range(len(w))]
@@ -149,8 +154,10 @@ class SteadyData:
         def mapped(pv: FloatArray) -> tuple[Any, Any]:
             stiff = self.rest == "simulated" and is_stiff(pv)
             if stiff not in maps:
-                maps[stiff] = (steady_row_function(self.rest, self.hysteresis, stiff).map(n),
-                               steady_row_jacobian(self.rest, self.hysteresis, stiff).map(n))
+                tol = tuple(self.tolerances)
+                maps[stiff] = (
+                    steady_row_function(self.rest, self.hysteresis, stiff, tol).map(n),
+                    steady_row_jacobian(self.rest, self.hysteresis, stiff, tol).map(n))
             return maps[stiff]
 
         def r(z: FloatArray) -> FloatArray:

@@ -105,6 +105,8 @@ REST_KINDS = ("balance", "simulated")
 #: (``friction_speed_rad_s``) lets an arm held by friction creep on, so a simulated rest
 #: is the state at this reading time, not a limit.
 SETTLE_S = 2.0
+#: CVODES (reltol, abstol) of a simulated rest state by default (states in SI)
+REST_TOLERANCES = (1e-8, 1e-6)
 
 
 @lru_cache(maxsize=None)
@@ -123,16 +125,18 @@ def _pulse_integrator(reltol: float = 1e-8, abstol: float = 1e-6) -> ca.Function
 
 
 @lru_cache(maxsize=None)
-def _variant_integrator(hysteresis: bool, stiff: bool = False) -> ca.Function:
+def _variant_integrator(hysteresis: bool, stiff: bool = False,
+                        tolerances: tuple[float, float] = REST_TOLERANCES) -> ca.Function:
     """:func:`_pulse_integrator` of the model variant a simulated rest needs (the
     hysteresis states with ``hysteresis``), with the steps a settling arm takes; BDF in
-    place of Adams for a steep friction sign (``stiff``, :func:`.simulate.is_stiff`)."""
+    place of Adams for a steep friction sign (``stiff``, :func:`.simulate.is_stiff`);
+    ``tolerances`` CVODES' (reltol, abstol)."""
     model = build_model(False, hysteresis)
     x, u = ca.SX.sym("x", model.n_x), ca.SX.sym("u", 2)
     p, h = ca.SX.sym("p", model.n_p), ca.SX.sym("h")
     return ca.integrator(f"pulse_h{int(hysteresis)}{'_stiff' if stiff else ''}", "cvodes",
                          {"x": x, "p": ca.vertcat(u, p, h), "ode": h * model.ode(x, u, p)},
-                         0.0, 1.0, {"reltol": 1e-8, "abstol": 1e-6,
+                         0.0, 1.0, {"reltol": tolerances[0], "abstol": tolerances[1],
                                     "linear_multistep_method": "bdf" if stiff else "adams",
                                     "max_num_steps": 50000})
 
@@ -144,7 +148,8 @@ def _check_rest(rest: str) -> None:
 
 @lru_cache(maxsize=None)
 def steady_row_function(rest: str = "balance", hysteresis: bool = False,
-                        stiff: bool = False) -> ca.Function:
+                        stiff: bool = False,
+                        tolerances: tuple[float, float] = REST_TOLERANCES) -> ca.Function:
     """One steady-state experiment: ``(y0, u, t_open, p) -> y`` with
     ``y = [p1_final_kpa, p2_final_kpa, k2_final_percent, theta_final_deg]``.
 
@@ -154,10 +159,11 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False,
     "balance"`` at the torque balance (:func:`equilibrium_function`), with
     ``"simulated"`` as the full dynamics leave it :data:`SETTLE_S` after the valve
     closed (``hysteresis``: the variant with the hysteresis states, started at 0;
-    ``stiff``: integrated by BDF, for a steep friction sign, :func:`.simulate.is_stiff`);
-    ``y`` is read through the same edge. Its Jacobian w.r.t. ``p`` (:func:`steady_row_jacobian`)
-    is computed in reverse mode: four adjoint sweeps of the integrator, much cheaper than
-    one forward sensitivity per parameter.
+    ``stiff``: integrated by BDF, for a steep friction sign, :func:`.simulate.is_stiff`;
+    ``tolerances``: CVODES' (reltol, abstol) there); ``y`` is read through the same
+    edge. Its Jacobian w.r.t. ``p`` (:func:`steady_row_jacobian`) is computed in reverse
+    mode: four adjoint sweeps of the integrator, much cheaper than one forward
+    sensitivity per parameter.
     """
     _check_rest(rest)
     model = build_model(False, hysteresis and rest == "simulated")
@@ -168,7 +174,7 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False,
         xc = _pulse_integrator()(x0=x0, p=ca.vertcat(u, p, t))["xf"]
         xr = equilibrium_function()(xc, p)
     else:
-        integ = _variant_integrator(hysteresis, stiff)
+        integ = _variant_integrator(hysteresis, stiff, tuple(tolerances))
         xc = integ(x0=x0, p=ca.vertcat(u, p, t))["xf"]
         xr = integ(x0=xc, p=ca.vertcat(ca.DM.zeros(2), p, SETTLE_S))["xf"]
     y = model.outputs(xr, p)
@@ -178,9 +184,10 @@ def steady_row_function(rest: str = "balance", hysteresis: bool = False,
 
 @lru_cache(maxsize=None)
 def steady_row_jacobian(rest: str = "balance", hysteresis: bool = False,
-                        stiff: bool = False) -> ca.Function:
+                        stiff: bool = False,
+                        tolerances: tuple[float, float] = REST_TOLERANCES) -> ca.Function:
     """``(y0, u, t_open, p) -> dy/dp`` (4 x np) of :func:`steady_row_function`."""
-    g = steady_row_function(rest, hysteresis, stiff)
+    g = steady_row_function(rest, hysteresis, stiff, tolerances)
     return g.factory("steady_row_jac", ["y0", "u", "t_open", "p"], ["jac:y:p"])
 
 
@@ -201,12 +208,13 @@ def steady_inputs(t_open: Numbers, p1_initial_kpa: Numbers, p2_initial_kpa: Numb
 def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
                           p2_initial_kpa: Numbers, p_atm_pa: float | None,
                           mode: str = "exhaust", muscle: int = 2, rest: str = "balance",
-                          hysteresis: bool = False, stiff: bool = False) -> ca.Function:
+                          hysteresis: bool = False, stiff: bool = False,
+                          tolerances: tuple[float, float] = REST_TOLERANCES) -> ca.Function:
     """Symbolic map ``p -> Y`` of a steady-state table's final values, exact derivatives.
 
     Each row starts at rest at theta = 0 with its own initial pressures, opens ``muscle``'s
     valve in ``mode`` for its ``t_open`` (CVODES), then settles as ``rest`` says
-    (:func:`steady_row_function`, with its ``hysteresis`` and ``stiff``).
+    (:func:`steady_row_function`, with its ``hysteresis``, ``stiff`` and ``tolerances``).
 
     Returns
     -------
@@ -216,14 +224,17 @@ def steady_table_function(t_open: Numbers, p1_initial_kpa: Numbers,
     x0, u, t = steady_inputs(t_open, p1_initial_kpa, p2_initial_kpa, p_atm_pa, mode, muscle)
     n = x0.shape[1]
     p = ca.MX.sym("p", build_model().n_p)
-    y = steady_row_function(rest, hysteresis, stiff).map(n)(x0, u, t, ca.repmat(p, 1, n))
+    y = steady_row_function(rest, hysteresis, stiff, tuple(tolerances)).map(n)(
+        x0, u, t, ca.repmat(p, 1, n))
     return ca.Function("steady_table", [p], [y.T], ["p"], ["Y"])
 
 
 def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
                          mode: str = "exhaust", muscle: int = 2,
                          method: str = "cvodes", rest: str = "balance",
-                         hysteresis: bool = False) -> dict[str, FloatArray]:
+                         hysteresis: bool = False,
+                         tolerances: tuple[float, float] = REST_TOLERANCES
+                         ) -> dict[str, FloatArray]:
     """Model's final values for each row of a steady-state table.
 
     Each row starts at rest at theta = 0 with its own initial pressures and opens
@@ -235,6 +246,8 @@ def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
     ----------
     table : dict
         Columns of :data:`pam_casadi.data.STEADY_COLUMNS`.
+    tolerances : (float, float)
+        CVODES (reltol, abstol) of the simulated rest states (``rest="simulated"``).
 
     Returns
     -------
@@ -243,7 +256,8 @@ def predict_steady_table(table: Mapping[str, Numbers], params: ParameterSet,
     """
     f = steady_table_function(table["t_open_s"], table["p1_initial_kpa"],
                               table["p2_initial_kpa"], params["p_atm_pa"], mode, muscle,
-                              rest, hysteresis, rest == "simulated" and is_stiff(params))
+                              rest, hysteresis, rest == "simulated" and is_stiff(params),
+                              tolerances)
     try:
         with solver_dump_withheld():
             y = np.array(f(params.vector()))

@@ -29,7 +29,7 @@ from pam_casadi.experiment import Experiment
 from pam_casadi.model import ActuatorModel
 from pam_casadi.params import ParameterSet
 from pam_casadi.results import JsonResult, jsonable
-from pam_casadi.steady import REST_KINDS, SETTLE_S
+from pam_casadi.steady import REST_KINDS, REST_TOLERANCES, SETTLE_S
 
 from .._typing import Columns
 from ..datasets import keep_residual_graphs
@@ -41,6 +41,7 @@ from .cases import (
     FIT_TOL,
     REFERENCE_FIT_TOL,
     REFERENCE_TOLERANCES,
+    REST_RANKING_TOLERANCES,
     TOLERANCES,
     Case,
     Evaluation,
@@ -97,8 +98,13 @@ class DiagnosisSettings:
         Fit every ``decimate``-th trace sample (>= 1).
     tolerances : (float, float)
         CVODES (reltol, abstol) of the trace fits (:data:`.cases.TOLERANCES`).
+    rest_tolerances : (float, float)
+        CVODES (reltol, abstol) of a table's simulated rest states
+        (:data:`.cases.REST_RANKING_TOLERANCES`).
     fit_tol : float
-        Stopping tolerance of the trace fits' trust region (:data:`.cases.FIT_TOL`).
+        Stopping tolerance of the trust region of the trace fits and of a table's fits on
+        simulated rest states (:data:`.cases.FIT_TOL`; on the torque balance a table's
+        fits are cheap and keep :data:`.cases.REFERENCE_FIT_TOL`).
     blas_threads : int or None
         BLAS threads while diagnosing (one: the Jacobians are thin, see :func:`diagnose`);
         None leaves them as they are.
@@ -107,8 +113,8 @@ class DiagnosisSettings:
         (:data:`pam_casadi.steady.REST_KINDS`): ``"simulated"`` (the default), each row's
         experiment simulated until its rest state is read, so that the path-dependent
         candidates (:data:`.candidates.PATH_DEPENDENT`) are tested on the table too; or
-        ``"balance"``, the frictionless torque balance (about ten times faster; friction
-        and hysteresis cannot act, and other effects may absorb theirs).
+        ``"balance"``, the frictionless torque balance (about four times faster on
+        Table 3; friction and hysteresis cannot act, and other effects may absorb theirs).
     """
 
     effects: list[str] | None = None
@@ -117,6 +123,7 @@ class DiagnosisSettings:
     max_effects: int = 3
     decimate: int = 10
     tolerances: tuple[float, float] = TOLERANCES
+    rest_tolerances: tuple[float, float] = REST_RANKING_TOLERANCES
     fit_tol: float = FIT_TOL
     blas_threads: int | None = 1
     table_rest: str = "simulated"
@@ -125,8 +132,8 @@ class DiagnosisSettings:
     def reference(cls, **changes: Any) -> DiagnosisSettings:
         """Tighter settings (CVODES tolerances and the fits' stop) with the default BLAS
         threads: what ``benchmarks/bench_diagnosis.py`` compares the defaults with."""
-        return cls(tolerances=REFERENCE_TOLERANCES, fit_tol=REFERENCE_FIT_TOL,
-                   blas_threads=None, **changes)
+        return cls(tolerances=REFERENCE_TOLERANCES, rest_tolerances=REST_TOLERANCES,
+                   fit_tol=REFERENCE_FIT_TOL, blas_threads=None, **changes)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -137,6 +144,8 @@ class DiagnosisSettings:
         checks = [("jobs", self.jobs is None or self.jobs >= 1),
                   ("max_effects", self.max_effects >= 1), ("decimate", self.decimate >= 1),
                   ("tolerances", len(self.tolerances) == 2 and min(self.tolerances) > 0),
+                  ("rest_tolerances", len(self.rest_tolerances) == 2
+                   and min(self.rest_tolerances) > 0),
                   ("fit_tol", self.fit_tol > 0),
                   ("blas_threads", self.blas_threads is None or self.blas_threads >= 1),
                   ("table_rest", self.table_rest in REST_KINDS)]
@@ -227,6 +236,9 @@ def _case(experiments: Sequence[Experiment] | None, steady: Columns | None,
                f"{SETTLE_S:g} s after its valve closes (friction and hysteresis act as the "
                "arm settles)" if settings.table_rest == "simulated"
                else "from the frictionless torque balance"))
+    if settings.table_rest == "simulated":
+        return SteadyCase(steady, rows, source, fit_tol=settings.fit_tol, rest="simulated",
+                          tolerances=settings.rest_tolerances), [note]
     return SteadyCase(steady, rows, source, rest=settings.table_rest), [note]
 
 

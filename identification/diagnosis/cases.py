@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike
 from pam_casadi.errors import DataError, PamError, SolverError
 from pam_casadi.experiment import Experiment
 from pam_casadi.params import ParameterSet
-from pam_casadi.steady import STEADY_OUTPUTS, predict_steady_table
+from pam_casadi.steady import REST_TOLERANCES, STEADY_OUTPUTS, predict_steady_table
 
 from .._typing import Columns, FloatArray
 from ..datasets import STEADY_SIGMA, TRACE_SIGMA, TRACE_SIGNALS, SteadyData, TraceData
@@ -59,6 +59,12 @@ BASELINE_FREE = {"traces": ["R_m2s", "k0", "C_m3_per_s_pa", "K_S_N"],
 TOLERANCES = (1e-6, 1e-4)
 FIT_TOL = 1e-5
 REFERENCE_TOLERANCES = (1e-7, 1e-5)
+#: CVODES tolerances of a table's simulated rest states in a ranking: their reverse-mode
+#: Jacobians feed the linearised leave-one-out, which is more sensitive than the traces'
+#: forward ones (on Table 3 at the traces' 1e-6 / 1e-4 a candidate's cross-validated
+#: ratio moved by up to 0.4; at these, by at most 0.003 from the 1e-8 / 1e-6 of
+#: :data:`pam_casadi.steady.REST_TOLERANCES`, in about four fifths of the time)
+REST_RANKING_TOLERANCES = (1e-7, 1e-5)
 REFERENCE_FIT_TOL = 1e-8
 #: one start, that stopping tolerance, a start that uses up its evaluations kept
 FIT_SETTINGS = FitSettings(n_starts=1, tol=FIT_TOL, accept_max_nfev=True)
@@ -204,11 +210,15 @@ class SteadyCase:
 
     def __init__(self, table: Columns, holdout_rows: Iterable[int], path: str = "<table>",
                  sigma: Mapping[str, float] | None = None,
-                 fit_tol: float = REFERENCE_FIT_TOL, rest: str = "balance") -> None:
+                 fit_tol: float = REFERENCE_FIT_TOL, rest: str = "balance",
+                 tolerances: tuple[float, float] = REST_TOLERANCES) -> None:
         self.rest = rest
-        # the steady fits are cheap (one rootfinder per row): they keep the tight stop
+        # on the torque balance the fits are cheap (one rootfinder per row) and keep the
+        # tight stop; simulated rest states cost what trace fits do, and the caller passes
+        # the ranking's stop and CVODES tolerances (``tolerances``: simulated rests only)
         self.path = path
         self.table = table
+        self.tolerances = (float(tolerances[0]), float(tolerances[1]))
         self.fit_settings = FIT_SETTINGS.replace(tol=fit_tol)
         n = len(table["t_open_s"])
         self.hold_rows = np.array(sorted(holdout_rows), int)
@@ -217,7 +227,8 @@ class SteadyCase:
             raise PamError(f"{path}: needs at least two training rows and one held-out row "
                            f"(table has {n} row(s))")
         self.sigma = dict(STEADY_SIGMA, **(sigma or {}))
-        self.data = SteadyData(table, self.train_rows, self.sigma, rest=rest)
+        self.data = SteadyData(table, self.train_rows, self.sigma, rest=rest,
+                               tolerances=self.tolerances)
         self.n_train = int(sum(np.isfinite(table[c][self.train_rows]).sum()
                                for c in STEADY_OUTPUTS))
 
@@ -242,7 +253,8 @@ class SteadyCase:
                  start: Evaluation | None = None, thermal: bool = False, line: bool = False,
                  fit_result: FitResult | None = None) -> Evaluation:
         pred = predict_steady_table(self.table, params, rest=self.rest,
-                                    hysteresis=hysteresis and self.rest == "simulated")
+                                    hysteresis=hysteresis and self.rest == "simulated",
+                                    tolerances=self.tolerances)
         rows = self.hold_rows
         cells: list[dict[str, Any]] = []
         sse, n = 0.0, 0

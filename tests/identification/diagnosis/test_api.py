@@ -38,6 +38,25 @@ def test_table3_object_api(params, table3, caplog, monkeypatch):
     assert "**Verdict: dead_volume**" in rep.markdown()
     with pytest.raises(ValueError, match="max_effects"):
         DiagnosisSettings(max_effects=0)
+    with pytest.raises(ValueError, match="rest_tolerances"):
+        DiagnosisSettings(rest_tolerances=(1e-7, 0.0))
+
+
+def test_simulated_rests_take_the_ranking_settings(table3):
+    """A table's simulated rest states are fitted with the ranking's stop and their own
+    CVODES tolerances (the reference settings: the tight ones); on the torque balance the
+    fits keep the tight stop."""
+    from identification.diagnosis._diagnose import _case
+    from identification.diagnosis.cases import REFERENCE_FIT_TOL, REST_RANKING_TOLERANCES
+    from pam_casadi.steady import REST_TOLERANCES
+    case, _ = _case(None, table3, None, "t3", DiagnosisSettings(), None)
+    assert case.data.rest == "simulated" and case.tolerances == REST_RANKING_TOLERANCES
+    assert case.data.tolerances == REST_RANKING_TOLERANCES
+    assert case.fit_settings.tol == DiagnosisSettings().fit_tol
+    ref, _ = _case(None, table3, None, "t3", DiagnosisSettings.reference(), None)
+    assert ref.data.tolerances == REST_TOLERANCES
+    bal, _ = _case(None, table3, None, "t3", DiagnosisSettings(table_rest="balance"), None)
+    assert bal.data.rest == "balance" and bal.fit_settings.tol == REFERENCE_FIT_TOL
 
 
 def _model(params, sse, n_train, k_free, hold_sse, n_hold, status=1, effects=(), unit_sse=None,
