@@ -230,10 +230,15 @@ def _predict(pv: ArrayLike, law: str, t_lost: float, alpha0: float, data: Mappin
 def rig_constants(law: str, flow_form: str) -> list[str]:
     """The rig constants a pulse fit frees: C, the supply pressure and the lost opening
     ``t_lost``, the dead volume for ``+dead`` volume laws, the subsonic index m for the
-    ``iso6358-2`` flow form (a fit needs at least two pulses per constant)."""
+    ``iso6358-2`` flow form."""
     return ["C_m3_per_s_pa", "p_supply_pa", "t_lost_s"] + (
         ["dead_volume_m3"] if law.endswith("+dead") else []) + (
         ["subsonic_index_m"] if flow_form == "iso6358-2" else [])
+
+
+def pulses_needed(law: str, flow_form: str) -> int:
+    """Fewest pulses a fit of ``law`` and ``flow_form`` takes: two per rig constant."""
+    return 2 * len(rig_constants(law, flow_form))
 
 
 @dataclass
@@ -263,7 +268,7 @@ def fit_pulses(data: Mapping[str, Any], rows: ArrayLike, law: str = "geometric+d
     alpha0 = start["braid_alpha0_rad"] if "braid_alpha0_rad" in start.values else 0.44
     free = rig_constants(law, flow_form)
     rows = np.asarray(rows, int)
-    if len(rows) < 2 * len(free):
+    if len(rows) < pulses_needed(law, flow_form):
         raise PamError(f"{len(rows)} pulses cannot determine {len(free)} rig constants")
     scale = np.array([RIG_FREE[n][0] for n in free])
     lo = np.array([RIG_FREE[n][1][0] for n in free]) / scale

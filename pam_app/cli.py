@@ -622,7 +622,7 @@ def _parser_diagnose(sub: Subparsers) -> None:
     p.add_argument("--table-rest", choices=("simulated", "balance"), default=None,
                    help="a steady table's rest states: each row's experiment simulated "
                    "until it is read (default: friction and hysteresis act on the table) "
-                   "or the frictionless torque balance (about four times faster)")
+                   "or the frictionless torque balance (about five times faster)")
     p.add_argument("--force", action="store_true", help="replace existing output files")
     _add_params(p)
     p.set_defaults(func=cmd_diagnose)

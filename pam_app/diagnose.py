@@ -199,12 +199,11 @@ def _check_measured(kind: str, data: Record, data_path: Path | str) -> None:
             FLOW_FORMS,
             MIN_P_BEFORE_KPA,
             VOLUME_LAWS,
-            rig_constants,
+            pulses_needed,
             usable_rows,
         )
         rows = usable_rows(data)
-        need = 2 * max(len(rig_constants(law, form)) for law in VOLUME_LAWS
-                       for form in FLOW_FORMS)
+        need = max(pulses_needed(law, form) for law in VOLUME_LAWS for form in FLOW_FORMS)
         used = (f"pulse(s) from a plateau of at least {MIN_P_BEFORE_KPA:g} kPa with a rise "
                 "(columns p_before_kpa, p_after_kpa)")
         if len(rows) < need:

@@ -113,7 +113,7 @@ class DiagnosisSettings:
         (:data:`pam_casadi.steady.REST_KINDS`): ``"simulated"`` (the default), each row's
         experiment simulated until its rest state is read, so that the path-dependent
         candidates (:data:`.candidates.PATH_DEPENDENT`) are tested on the table too; or
-        ``"balance"``, the frictionless torque balance (about four times faster on
+        ``"balance"``, the frictionless torque balance (about five times faster on
         Table 3; friction and hysteresis cannot act, and other effects may absorb theirs).
     """
 
